@@ -1,0 +1,1 @@
+"""Estimators of the test-mass mass centre and spin (paper Sec. VII)."""

@@ -1,0 +1,1 @@
+"""FMU harness, HDF5 I/O and the mgrs command line."""
