@@ -1,0 +1,625 @@
+"""Stochastic inputs of the MGRS plant: sensor noise, drag-free residual, attitude jitter.
+
+Every generator takes an explicit :class:`numpy.random.Generator` and streams: ``draw(n)``
+(alias ``step(n)``) returns the next ``n`` samples as an ``(n, channels)`` array, time
+along axis 0.  The output is *chunk-invariant*: draws of sizes ``n1, n2, ...``
+concatenated are bit-identical to one draw of ``n1 + n2 + ...``.  To guarantee it, each
+draw consumes exactly one ``standard_normal((n, m))`` block (C order, ``m`` fixed per
+generator, so sample ``j`` always uses the same ``m`` numbers of the stream) and filter
+states are carried between draws.  The numbers consumed per sample do not depend on the
+amplitudes, so changing an ASD rescales a realisation without changing it; give each
+generator its own Generator (e.g. ``numpy.random.default_rng(seed).spawn(3)``).
+
+Spectral densities are one-sided [unit²/Hz], ASDs their square roots.  A white sequence
+of per-sample standard deviation σ sampled at ``fs`` has one-sided PSD ``2σ²/fs``, hence
+``σ = asd·√(fs/2)`` (3 pm/√Hz at 1 kHz → 67 pm).
+
+References: paper Sec. IV (3 pm/√Hz sensor noise), Sec. VII (1 kHz sampling), Eq. 17-18
+(attitude sensitivity, ≤ 30 µrad/√Hz).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Final
+
+import numpy as np
+import numpy.typing as npt
+from scipy import signal, stats
+
+from ._format import show_value as _show
+
+__all__ = [
+    "SensorNoise",
+    "DragFreeResidual",
+    "AttitudeJitter",
+    "ScienceSignal",
+    "sensor_noise_psd",
+    "drag_free_residual_psd",
+    "drag_free_residual_rms",
+    "white_noise_sigma",
+    "psd_confidence_band",
+]
+
+_TWO_PI: Final[float] = 2.0 * math.pi
+
+
+
+
+# --------------------------------------------------------------------------- checks
+def _check_rng(rng: object) -> np.random.Generator:
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(
+            "rng must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed)), "
+            f"got {type(rng).__name__}"
+        )
+    return rng
+
+
+def _check_positive(name: str, value: object, unit: str) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        v = math.nan
+    if not (math.isfinite(v) and v > 0.0):
+        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {_show(value)}")
+    return v
+
+
+def _check_amplitude(name: str, value: object, unit: str, channels: int) -> np.ndarray:
+    """Scalar or per-channel ``(channels,)`` amplitude ≥ 0, returned as ``(channels,)``."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != channels):
+        raise ValueError(
+            f"{name} must be a scalar or of shape ({channels},), got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+        raise ValueError(f"{name} must be finite and >= 0 {unit}, got {_show(value)}")
+    out = np.array(np.broadcast_to(arr, (channels,)))
+    out.flags.writeable = False
+    return out
+
+
+def _check_frequency_below_nyquist(name: str, value: object, sample_rate: float, *,
+                                   allow_zero: bool) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        v = math.nan
+    lower_ok = v >= 0.0 if allow_zero else v > 0.0
+    if not (math.isfinite(v) and lower_ok and v < 0.5 * sample_rate):
+        bound = "0 <=" if allow_zero else "0 <"
+        raise ValueError(
+            f"{name} must satisfy {bound} {name} < sample_rate/2 = {0.5 * sample_rate:g} Hz, "
+            f"got {_show(value)}"
+        )
+    return v
+
+
+def _check_count(n: object) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ValueError(f"n must be an integer >= 0 samples, got {_show(n)}")
+    return int(n)
+
+
+def white_noise_sigma(asd: float | npt.ArrayLike, sample_rate: float) -> np.ndarray | float:
+    """Per-sample standard deviation of white noise of one-sided ASD ``asd``.
+
+    Parameters
+    ----------
+    asd : float or array_like
+        one-sided amplitude spectral density [unit/√Hz].
+    sample_rate : float
+        samples per second [Hz].
+
+    Returns
+    -------
+    float or numpy.ndarray
+        ``asd·√(sample_rate/2)`` [unit].
+    """
+    fs = _check_positive("sample_rate", sample_rate, "Hz")
+    out = np.asarray(asd, dtype=float) * math.sqrt(0.5 * fs)
+    return float(out) if out.ndim == 0 else out
+
+
+# -------------------------------------------------------------------- model spectra
+def sensor_noise_psd(
+    f: npt.ArrayLike, asd: float, knee_frequency: float, sample_rate: float
+) -> np.ndarray:
+    """Exact one-sided PSD of :class:`SensorNoise` (white plus random walk).
+
+    ``S(f) = asd² + (2π·asd·f_k/fs)² / (4 sin²(πf/fs))``: the white part plus a random
+    walk whose increments are white.  For ``f ≪ fs`` it is ``asd²·(1 + (f_k/f)²)``, so the
+    ASD rises as ``1/f`` below the knee ``f_k``.
+
+    Parameters
+    ----------
+    f : array_like
+        frequencies [Hz], ``0 ≤ f ≤ fs/2`` (``S(0) = inf`` if ``f_k > 0``).
+    asd : float
+        white one-sided ASD [m/√Hz].
+    knee_frequency : float
+        ``f_k`` [Hz], where the random walk equals the white level; 0 for white noise.
+    sample_rate : float
+        ``fs`` [Hz].
+
+    Returns
+    -------
+    numpy.ndarray
+        one-sided PSD [m²/Hz], shape of ``f``.
+    """
+    fs = _check_positive("sample_rate", sample_rate, "Hz")
+    _check_frequency_below_nyquist("knee_frequency", knee_frequency, fs, allow_zero=True)
+    freq = np.asarray(f, dtype=float)
+    white = float(asd) ** 2
+    if knee_frequency == 0.0:
+        return np.full(freq.shape, white)
+    with np.errstate(divide="ignore"):
+        walk = (_TWO_PI * float(asd) * float(knee_frequency) / fs) ** 2 / (
+            4.0 * np.sin(math.pi * freq / fs) ** 2
+        )
+    return white + walk
+
+
+def drag_free_residual_psd(
+    f: npt.ArrayLike, asd: float, corner_frequency: float, sample_rate: float
+) -> np.ndarray:
+    """Exact one-sided PSD of the sampled Ornstein-Uhlenbeck residual, per axis.
+
+    The sampled process is AR(1), ``x_j = a x_{j-1} + e_j`` with ``a = exp(-2π f_c/fs)``
+    and ``var(e) = σ²(1 - a²)``, ``σ²`` the stationary variance; hence
+    ``S(f) = (2 var(e)/fs) / (1 - 2a cos(2πf/fs) + a²)``, which tends to the continuous
+    ``asd² / (1 + (f/f_c)²)`` for ``f, f_c ≪ fs``.
+
+    Parameters
+    ----------
+    f : array_like
+        frequencies [Hz].
+    asd : float
+        low-frequency one-sided ASD of the continuous process [m/√Hz].
+    corner_frequency : float
+        ``f_c`` [Hz].
+    sample_rate : float
+        ``fs`` [Hz].
+
+    Returns
+    -------
+    numpy.ndarray
+        one-sided PSD [m²/Hz], shape of ``f``.
+    """
+    fs = _check_positive("sample_rate", sample_rate, "Hz")
+    fc = _check_positive("corner_frequency", corner_frequency, "Hz")
+    a = math.exp(-_TWO_PI * fc / fs)
+    var_e = drag_free_residual_rms(asd, fc) ** 2 * -math.expm1(-2.0 * _TWO_PI * fc / fs)
+    freq = np.asarray(f, dtype=float)
+    return (2.0 * var_e / fs) / (1.0 - 2.0 * a * np.cos(_TWO_PI * freq / fs) + a * a)
+
+
+def drag_free_residual_rms(asd: float, corner_frequency: float) -> float:
+    """Stationary RMS per axis of the drag-free residual [m].
+
+    ``σ = asd·√(π f_c / 2)``: the integral of ``asd²/(1 + (f/f_c)²)`` over ``f > 0``.  The
+    exact discretisation keeps this variance, so it is also the RMS of the samples.
+
+    Parameters
+    ----------
+    asd : float
+        low-frequency one-sided ASD [m/√Hz].
+    corner_frequency : float
+        ``f_c`` [Hz].
+    """
+    return float(asd) * math.sqrt(0.5 * math.pi * float(corner_frequency))
+
+
+def psd_confidence_band(
+    psd_model: npt.ArrayLike, n_averages: int, confidence: float = 0.99
+) -> tuple[np.ndarray, np.ndarray]:
+    """Two-sided χ² confidence band of an averaged periodogram (Welch) around a model.
+
+    For a Gaussian process each windowed periodogram bin (not DC, not Nyquist) is
+    ``S·χ²₂/2``; the mean of ``M`` independent (non-overlapping) segments is
+    ``S·χ²_{2M}/(2M)``.  The band holds the estimate with probability ``confidence``.
+
+    Parameters
+    ----------
+    psd_model : array_like
+        model PSD ``S`` [unit²/Hz].
+    n_averages : int
+        number ``M`` of independent averaged segments [1], ≥ 1.
+    confidence : float, optional
+        per-bin probability of falling inside the band [1], in (0, 1).
+
+    Returns
+    -------
+    lower, upper : numpy.ndarray
+        band limits [unit²/Hz], shape of ``psd_model``.
+
+    Raises
+    ------
+    ValueError
+        if ``n_averages`` < 1 or ``confidence`` is outside (0, 1).
+    """
+    if isinstance(n_averages, bool) or not isinstance(n_averages, (int, np.integer)) \
+            or n_averages < 1:
+        raise ValueError(f"n_averages must be an integer >= 1, got {_show(n_averages)}")
+    if not (isinstance(confidence, (int, float, np.floating)) and 0.0 < confidence < 1.0):
+        raise ValueError(f"confidence must be in (0, 1), got {_show(confidence)}")
+    dof = 2 * int(n_averages)
+    model = np.asarray(psd_model, dtype=float)
+    lo = stats.chi2.ppf(0.5 * (1.0 - confidence), dof) / dof
+    hi = stats.chi2.ppf(0.5 * (1.0 + confidence), dof) / dof
+    return model * lo, model * hi
+
+
+# ----------------------------------------------------------------------- generators
+class _Stream:
+    """Shared streaming bookkeeping: ``draw``/``step`` and the sample counter."""
+
+    _channels: int
+    _samples: int
+
+    @property
+    def n_channels(self) -> int:
+        """Number of output columns [1]."""
+        return self._channels
+
+    @property
+    def samples_drawn(self) -> int:
+        """Samples returned so far [1]; the next sample's time is this over the rate."""
+        return self._samples
+
+    def draw(self, n: int) -> np.ndarray:
+        """Return the next ``n`` samples, ``(n, n_channels)``.
+
+        Raises
+        ------
+        ValueError
+            if ``n`` is not an integer ≥ 0.
+        """
+        count = _check_count(n)
+        out = self._generate(count)
+        self._samples += count
+        return out
+
+    def step(self, n: int) -> np.ndarray:
+        """Alias of :meth:`draw`."""
+        return self.draw(n)
+
+    def _generate(self, n: int) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class SensorNoise(_Stream):
+    """Independent Gaussian readout noise of ``n_sensors`` displacement sensors [m].
+
+    White noise of one-sided ASD ``asd`` plus, when ``knee_frequency > 0``, a random walk
+    with per-sample increment σ_r = ``2π (f_k/fs)·σ_w`` whose PSD equals the white level at
+    ``f_k`` and rises as ``1/f²`` below it (see :func:`sensor_noise_psd`).  The walk
+    starts at 0.  Each sample consumes ``n_sensors`` standard normals (white) or
+    ``2·n_sensors`` (white, then walk increments) when a knee is set.
+
+    Parameters
+    ----------
+    n_sensors : int
+        number of sensors K [1], ≥ 1.
+    sample_rate : float
+        samples per second ``fs`` [Hz].
+    asd : float or array_like
+        white one-sided ASD [m/√Hz], scalar or ``(K,)``, ≥ 0 (3e-12 in the paper, Sec. IV).
+    knee_frequency : float, optional
+        ``f_k`` [Hz], ``0 ≤ f_k < fs/2``; 0 (default) for white noise.
+    rng : numpy.random.Generator
+        source of randomness (keyword-only, required).
+
+    Raises
+    ------
+    ValueError
+        on a non-positive count or rate, a negative ASD, or a knee outside [0, fs/2).
+    TypeError
+        if ``rng`` is not a Generator.
+    """
+
+    def __init__(
+        self,
+        n_sensors: int,
+        sample_rate: float,
+        asd: float | npt.ArrayLike,
+        *,
+        knee_frequency: float = 0.0,
+        rng: np.random.Generator,
+    ) -> None:
+        if isinstance(n_sensors, bool) or not isinstance(n_sensors, (int, np.integer)) \
+                or n_sensors < 1:
+            raise ValueError(f"n_sensors must be an integer >= 1, got {_show(n_sensors)}")
+        self._channels = int(n_sensors)
+        self._fs = _check_positive("sample_rate", sample_rate, "Hz")
+        self._asd = _check_amplitude("asd", asd, "m/sqrt(Hz)", self._channels)
+        self._knee = _check_frequency_below_nyquist(
+            "knee_frequency", knee_frequency, self._fs, allow_zero=True
+        )
+        self._rng = _check_rng(rng)
+        self._sigma = self._asd * math.sqrt(0.5 * self._fs)
+        self._walk_sigma = _TWO_PI * self._knee / self._fs * self._sigma
+        self._walk = np.zeros(self._channels)
+        self._samples = 0
+
+    @property
+    def sample_rate(self) -> float:
+        """Samples per second [Hz]."""
+        return self._fs
+
+    @property
+    def asd(self) -> np.ndarray:
+        """White one-sided ASD per sensor, ``(K,)`` [m/√Hz]."""
+        return self._asd
+
+    @property
+    def knee_frequency(self) -> float:
+        """Knee frequency of the random walk [Hz]."""
+        return self._knee
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """Per-sample standard deviation of the white part, ``(K,)`` [m]."""
+        return self._sigma.copy()
+
+    @property
+    def walk_sigma(self) -> np.ndarray:
+        """Per-sample standard deviation of the random-walk increments, ``(K,)`` [m]."""
+        return self._walk_sigma.copy()
+
+    def psd(self, f: npt.ArrayLike) -> np.ndarray:
+        """Model one-sided PSD per sensor, shape ``f.shape + (K,)`` [m²/Hz]."""
+        unit = sensor_noise_psd(f, 1.0, self._knee, self._fs)
+        return unit[..., None] * self._asd**2
+
+    def _generate(self, n: int) -> np.ndarray:
+        k = self._channels
+        if self._knee == 0.0:
+            out = self._rng.standard_normal((n, k))
+            out *= self._sigma
+            return out
+        e = self._rng.standard_normal((n, 2 * k))
+        if n == 0:
+            return e[:, :k].copy()
+        out = e[:, :k] * self._sigma
+        walk = e[:, k:] * self._walk_sigma
+        # Sequential sum from the carried state: walk_j = walk_{j-1} + inc_j exactly as in
+        # one long draw, so chunking does not change a single bit.
+        walk[0] += self._walk
+        np.cumsum(walk, axis=0, out=walk)
+        self._walk = walk[-1].copy()
+        out += walk
+        return out
+
+
+class DragFreeResidual(_Stream):
+    """Residual mass-centre motion ``p(t)`` of the housing relative to the TM, 3 axes [m].
+
+    Each axis is an Ornstein-Uhlenbeck process (white noise through a first-order
+    low-pass of corner ``f_c``) of one-sided ASD ``asd`` below the corner and ``∝ 1/f``
+    above, sampled by its exact discretisation ``x_j = a x_{j-1} + √(1-a²)·σ·ε_j``,
+    ``a = exp(-2π f_c/fs)``, ``σ`` = :func:`drag_free_residual_rms`.  The initial state is
+    drawn from the stationary distribution at construction (3 normals), so the output is
+    stationary from the first sample; each sample then consumes 3 normals.
+
+    Parameters
+    ----------
+    sample_rate : float
+        ``fs`` [Hz].
+    asd : float or array_like
+        low-frequency one-sided ASD [m/√Hz], scalar or ``(3,)``, ≥ 0.
+    corner_frequency : float
+        ``f_c`` [Hz], ``0 < f_c < fs/2``.
+    rng : numpy.random.Generator
+        source of randomness (keyword-only, required).
+
+    Raises
+    ------
+    ValueError
+        on a non-positive rate, a negative ASD or a corner outside (0, fs/2).
+    TypeError
+        if ``rng`` is not a Generator.
+    """
+
+    def __init__(
+        self,
+        sample_rate: float,
+        asd: float | npt.ArrayLike,
+        corner_frequency: float,
+        *,
+        rng: np.random.Generator,
+    ) -> None:
+        self._channels = 3
+        self._fs = _check_positive("sample_rate", sample_rate, "Hz")
+        self._asd = _check_amplitude("asd", asd, "m/sqrt(Hz)", 3)
+        self._fc = _check_frequency_below_nyquist(
+            "corner_frequency", corner_frequency, self._fs, allow_zero=False
+        )
+        self._rng = _check_rng(rng)
+        self._a = math.exp(-_TWO_PI * self._fc / self._fs)
+        self._rms = self._asd * math.sqrt(0.5 * math.pi * self._fc)
+        self._innovation = self._rms * math.sqrt(-math.expm1(-2.0 * _TWO_PI * self._fc / self._fs))
+        self._b = np.array([1.0])
+        self._den = np.array([1.0, -self._a])
+        x0 = self._rng.standard_normal(3) * self._rms
+        self._zi = (self._a * x0)[None, :]
+        self._samples = 0
+
+    @property
+    def sample_rate(self) -> float:
+        """Samples per second [Hz]."""
+        return self._fs
+
+    @property
+    def asd(self) -> np.ndarray:
+        """Low-frequency one-sided ASD per axis, ``(3,)`` [m/√Hz]."""
+        return self._asd
+
+    @property
+    def corner_frequency(self) -> float:
+        """Low-pass corner ``f_c`` [Hz]."""
+        return self._fc
+
+    @property
+    def rms(self) -> np.ndarray:
+        """Stationary RMS per axis, ``(3,)`` [m]."""
+        return self._rms.copy()
+
+    def psd(self, f: npt.ArrayLike) -> np.ndarray:
+        """Exact one-sided PSD per axis, shape ``f.shape + (3,)`` [m²/Hz]."""
+        unit = drag_free_residual_psd(f, 1.0, self._fc, self._fs)
+        return unit[..., None] * self._asd**2
+
+    def _generate(self, n: int) -> np.ndarray:
+        e = self._rng.standard_normal((n, 3))
+        if n == 0:
+            return e
+        e *= self._innovation
+        out, self._zi = signal.lfilter(self._b, self._den, e, axis=0, zi=self._zi)
+        return out
+
+
+class AttitudeJitter(_Stream):
+    """Small spacecraft attitude angles: the housing's rotation vector, 3 axes [rad].
+
+    White Gaussian, one-sided ASD ``asd`` per axis, σ = ``asd·√(fs/2)``; each sample
+    consumes 3 normals.  The paper bounds the science-band jitter at 30 µrad/√Hz
+    (Eq. 17-18); LISA's instrument default is 5 nrad/√Hz.
+
+    Parameters
+    ----------
+    sample_rate : float
+        ``fs`` [Hz].
+    asd : float or array_like
+        one-sided ASD [rad/√Hz], scalar or ``(3,)``, ≥ 0.
+    rng : numpy.random.Generator
+        source of randomness (keyword-only, required).
+
+    Raises
+    ------
+    ValueError
+        on a non-positive rate or a negative ASD.
+    TypeError
+        if ``rng`` is not a Generator.
+    """
+
+    def __init__(self, sample_rate: float, asd: float | npt.ArrayLike, *,
+                 rng: np.random.Generator) -> None:
+        self._channels = 3
+        self._fs = _check_positive("sample_rate", sample_rate, "Hz")
+        self._asd = _check_amplitude("asd", asd, "rad/sqrt(Hz)", 3)
+        self._rng = _check_rng(rng)
+        self._sigma = self._asd * math.sqrt(0.5 * self._fs)
+        self._samples = 0
+
+    @property
+    def sample_rate(self) -> float:
+        """Samples per second [Hz]."""
+        return self._fs
+
+    @property
+    def asd(self) -> np.ndarray:
+        """One-sided ASD per axis, ``(3,)`` [rad/√Hz]."""
+        return self._asd
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """Per-sample standard deviation per axis, ``(3,)`` [rad]."""
+        return self._sigma.copy()
+
+    def psd(self, f: npt.ArrayLike) -> np.ndarray:
+        """One-sided PSD per axis, shape ``f.shape + (3,)`` [rad²/Hz]."""
+        freq = np.asarray(f, dtype=float)
+        return np.broadcast_to(self._asd**2, freq.shape + (3,)).copy()
+
+    def _generate(self, n: int) -> np.ndarray:
+        out = self._rng.standard_normal((n, 3))
+        out *= self._sigma
+        return out
+
+
+# --------------------------------------------------------------------- science signal
+def _readonly(arr: np.ndarray) -> np.ndarray:
+    arr.flags.writeable = False
+    return arr
+
+
+@dataclasses.dataclass(frozen=True)
+class ScienceSignal:
+    """Deterministic mass-centre signal: a sum of sinusoids with vector amplitudes.
+
+    ``p(t) = Σ_j A_j sin(2π f_j t + φ_j)``.
+
+    Parameters
+    ----------
+    amplitudes : array_like
+        ``(J, 3)`` amplitude vectors ``A_j`` [m].
+    frequencies : array_like
+        ``(J,)`` frequencies ``f_j`` [Hz], ≥ 0.
+    phases : array_like, optional
+        ``(J,)`` phases ``φ_j`` at ``t = 0`` [rad]; zeros by default.
+
+    Raises
+    ------
+    ValueError
+        on shapes that do not agree, values that are not finite or negative frequencies.
+    """
+
+    amplitudes: np.ndarray
+    frequencies: np.ndarray
+    phases: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        amp = np.array(self.amplitudes, dtype=float, copy=True)
+        if amp.ndim == 1 and amp.shape == (3,):
+            amp = amp[None, :]
+        if amp.ndim != 2 or amp.shape[1] != 3:
+            raise ValueError(f"amplitudes must have shape (J, 3), got shape {amp.shape}")
+        j = amp.shape[0]
+        freq = np.array(self.frequencies, dtype=float, copy=True).reshape(-1)
+        if freq.shape != (j,):
+            raise ValueError(f"frequencies must have shape ({j},), got shape {freq.shape}")
+        if self.phases is None:
+            ph = np.zeros(j)
+        else:
+            ph = np.array(self.phases, dtype=float, copy=True).reshape(-1)
+        if ph.shape != (j,):
+            raise ValueError(f"phases must have shape ({j},), got shape {ph.shape}")
+        for name, arr in (("amplitudes", amp), ("frequencies", freq), ("phases", ph)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name} must be finite, got {arr}")
+        if np.any(freq < 0.0):
+            raise ValueError(f"frequencies must be >= 0 Hz, got {freq}")
+        object.__setattr__(self, "amplitudes", _readonly(amp))
+        object.__setattr__(self, "frequencies", _readonly(freq))
+        object.__setattr__(self, "phases", _readonly(ph))
+
+    @property
+    def n_components(self) -> int:
+        """Number of sinusoids J [1]."""
+        return int(self.amplitudes.shape[0])
+
+    def evaluate(self, t: npt.ArrayLike) -> np.ndarray:
+        """Signal at times ``t``.
+
+        The phase is reduced to whole cycles before the ``2π`` multiply (``f·t`` minus its
+        nearest integer), so long times keep the sine argument small.
+
+        Parameters
+        ----------
+        t : array_like
+            times [s], any shape (converted to float64).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``t.shape + (3,)`` signal [m].
+        """
+        time = np.asarray(t, dtype=np.float64)
+        cycles = np.multiply.outer(time, self.frequencies)
+        cycles -= np.rint(cycles)
+        arg = _TWO_PI * cycles
+        arg += self.phases
+        return np.sin(arg) @ self.amplitudes
