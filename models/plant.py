@@ -1,0 +1,441 @@
+"""The MGRS plant: test mass, spin, sensors and noise, streamed sample by sample or in chunks.
+
+:class:`Plant` turns a :class:`~models.scenario.Scenario` into sensor samples
+
+    z^k(t_i) = F[p](t_i)·ŝ^k − F[shape lines](t_i) + n^k_i,
+
+where the shape lines are the full (Eq. 11–12) or simplified (Eq. 20–21) model, F is the
+analog anti-alias filter (applied exactly to each spin line through its response, and to
+the MC motion p through its bilinear digital equivalent), and n^k is the sensor noise of the
+sampled output (white at ``noise_asd``, optionally with a 1/f knee). Spacecraft attitude
+angles α (the housing's small rotation vector [rad]) move the sensor directions and enter
+to first order through the gradients of the line coefficients with respect to α (valid for
+|α| ≪ 1/l_max).
+
+Every random draw comes from ``numpy.random.SeedSequence(seed)``: children 0, 1, 2 (SFC64 bit generators) drive
+the sensor noise, the drag-free residual and the attitude jitter; the shape has its own
+``testmass.shape_seed``. Outputs depend only on the sample index, so any chunking of
+``step`` gives bit-identical samples.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .antialias import AntiAliasFilter
+from .noise import AttitudeJitter, DragFreeResidual, ScienceSignal, SensorNoise
+from .phase import wrapped_phase
+from .readout import (
+    LineSeries,
+    UniformSpinSynth,
+    direct_output,
+    full_harmonics,
+    inertial_frame,
+    polhode_band,
+    rotate_about,
+    simplified_harmonics,
+)
+from .rigidbody import (
+    STEPS_PER_SPIN_PERIOD,
+    SymmetricMotion,
+    euler_from_rotation,
+    initial_state,
+    integrate_euler,
+    principal_moments,
+    quaternion_to_rotation,
+    rotation_from_euler,
+)
+from .scenario import Scenario, ScenarioError, scenario_to_toml
+from .sensors import custom_layout, layout
+from .testmass import TestMassShape, degree_norm, rough_shape, shape_from_table
+
+__all__ = ["Plant", "PlantChunk", "build_shape", "sensor_directions"]
+
+_ATTITUDE_STEP = 1e-6  # rad: central-difference step of the attitude gradients
+
+
+@dataclass(frozen=True)
+class PlantChunk:
+    """Samples of one call to :meth:`Plant.step` (SI units).
+
+    time : (n,) [s]; z : (n, K) [m]; p : (n, 3) true MC motion [m];
+    attitude : (n, 3) housing rotation vector [rad]; spin_frequency : (n,) [Hz];
+    spin_phase : (n,) φ_s wrapped to [−π, π) [rad].
+    """
+
+    time: np.ndarray
+    z: np.ndarray
+    p: np.ndarray
+    attitude: np.ndarray
+    spin_frequency: np.ndarray
+    spin_phase: np.ndarray
+
+
+def build_shape(scenario: Scenario) -> TestMassShape:
+    """The test-mass shape of a scenario: a table file or the seeded rough model."""
+    tm = scenario.testmass
+    if tm.shape_table:
+        path = Path(tm.shape_table)
+        if not path.is_absolute() and scenario.source:
+            path = Path(scenario.source).parent / path
+        try:
+            with path.open(newline="") as fh:
+                rows = [
+                    tuple(float(x) for x in row)
+                    for row in csv.reader(fh)
+                    if row and not row[0].lstrip().startswith("#")
+                ]
+        except FileNotFoundError:
+            raise ScenarioError(f"testmass.shape_table: file not found: {path}") from None
+        except ValueError as exc:
+            raise ScenarioError(f"testmass.shape_table: rows must be numbers l, m, re, im ({exc})") from None
+        try:
+            return shape_from_table(rows, radius=tm.radius)
+        except ValueError as exc:
+            raise ScenarioError(f"testmass.shape_table: {exc}") from None
+    rng = np.random.default_rng(tm.shape_seed)
+    return rough_shape(
+        radius=tm.radius,
+        l_max=tm.l_max,
+        mc_offset_rms=tm.mc_offset_rms,
+        shape_amplitude=tm.shape_amplitude,
+        spectral_index=tm.spectral_index,
+        rng=rng,
+    )
+
+
+def sensor_directions(scenario: Scenario) -> np.ndarray:
+    """Sensor unit vectors in the housing frame, (K, 3)."""
+    s = scenario.sensors
+    try:
+        if s.layout == "custom":
+            return custom_layout(np.array(s.directions, dtype=float))
+        return layout(s.layout, s.count)
+    except ValueError as exc:
+        raise ScenarioError(f"sensors.directions: {exc}") from None
+
+
+class Plant:
+    """Streaming MGRS plant for one scenario and seed.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    seed : int, optional
+        Seed of the noise, residual and jitter draws; default ``scenario.simulation.seed``.
+    attitude_input : bool
+        Prepare the attitude gradient terms even when the scenario has no jitter, so that
+        attitude angles can be passed to :meth:`step` (an FMU input does this).
+
+    Attributes
+    ----------
+    sample_rate : float [Hz]; n_sensors : int; sensor_directions : (K, 3) housing frame;
+    shape : TestMassShape; n_harmonics : highest spin harmonic kept; n_sidebands : B.
+    """
+
+    def __init__(self, scenario: Scenario, *, seed: int | None = None, attitude_input: bool = False) -> None:
+        self.scenario = scenario
+        self.seed = scenario.simulation.seed if seed is None else int(seed)
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        s = scenario.sensors
+        self.sample_rate = s.sample_rate
+        self.sensor_directions = sensor_directions(scenario)
+        self.n_sensors = self.sensor_directions.shape[0]
+        self.shape = build_shape(scenario)
+        self.frame = inertial_frame(np.array(scenario.spin.axis))
+        self._dirs_inertial = self.sensor_directions @ self.frame.T
+        aa = scenario.antialias
+        self.antialias = AntiAliasFilter(aa.order, aa.cutoff, s.sample_rate) if aa.enabled else None
+        self._setup_motion()
+        self._with_attitude = attitude_input or scenario.attitude.jitter_asd > 0
+        if s.model == "direct":
+            self._series = None
+            self.n_harmonics = self.shape.l_max
+            self.n_sidebands = 0
+        else:
+            self._series = self._build_series()
+        self._uniform = None
+        if self._series is not None and self._series.coefficients.shape[3] == 1 and self._spin_drift == 0:
+            self._uniform = UniformSpinSynth(self._series, self._spin_cycles,
+                                             scenario.spin.initial_phase / (2 * math.pi))
+        children = np.random.SeedSequence(self.seed).spawn(3)
+        rng_noise, rng_motion, rng_attitude = (np.random.Generator(np.random.SFC64(c)) for c in children)
+        self._noise = SensorNoise(self.n_sensors, s.sample_rate, s.noise_asd,
+                                  knee_frequency=s.noise_knee_frequency, rng=rng_noise)
+        m = scenario.motion
+        self._residual = (DragFreeResidual(s.sample_rate, m.residual_asd, m.residual_corner, rng=rng_motion)
+                          if m.residual_asd > 0 else None)
+        self._signal = (ScienceSignal(np.array([l.amplitude for l in m.signal]),
+                                      np.array([l.frequency for l in m.signal]),
+                                      np.array([l.phase for l in m.signal]))
+                        if m.signal else None)
+        self._jitter = (AttitudeJitter(s.sample_rate, scenario.attitude.jitter_asd, rng=rng_attitude)
+                        if scenario.attitude.jitter_asd > 0 else None)
+        self._p_filter = self.antialias.new_state(3) if self.antialias else None
+        # The direct model samples the unfiltered surface; its filter is the digital equivalent.
+        self._direct_filter = (self.antialias.new_state(self.n_sensors)
+                               if self.antialias and s.model == "direct" else None)
+        self._index = 0
+
+    # ------------------------------------------------------------------ set-up
+    def _setup_motion(self) -> None:
+        """Rates of the spin and polhode phases [cycles/sample] (Eq. 3–4)."""
+        sc = self.scenario
+        fs = sc.sensors.sample_rate
+        f = sc.spin.frequency
+        theta = sc.spin.polhode_angle
+        self.moments = principal_moments(sc.testmass.k1, sc.testmass.k3)
+        i1, _, i3 = self.moments
+        # Observed spin frequency f = −(ω_p + Ω_p)/2π with Ω_p = −(I3−I1)/I3 cosθ ω_p (Eq. 4).
+        omega_p = -2.0 * math.pi * f / (1.0 - (i3 - i1) / i3 * math.cos(theta))
+        big_omega_p = -(i3 - i1) / i3 * math.cos(theta) * omega_p
+        self.precession_rate = omega_p  # ω_p [rad/s]
+        self.polhode_rate = big_omega_p  # Ω_p [rad/s]
+        self._spin_cycles = f / fs
+        self._polhode_cycles = big_omega_p / (2.0 * math.pi * fs)
+        # A constant spin drift scales both rates alike.
+        self._relative_drift = sc.spin.frequency_drift / f
+        self._spin_drift = sc.spin.frequency_drift / fs**2
+        self._polhode_drift = self._polhode_cycles * self._relative_drift / fs
+        self._motion = None
+        self._euler_state = None
+        if sc.sensors.model == "direct":
+            psi0 = -sc.spin.initial_phase - sc.spin.polhode_phase
+            if sc.testmass.k3 > 0:
+                # Asymmetric body: integrate the Euler equations chunk by chunk; the spin
+                # frequency is then the angular speed |ω|/2π at t = 0.
+                if sc.spin.polhode_damping_rate > 0:
+                    raise ScenarioError("spin.polhode_damping_rate: expected 0 for an asymmetric body "
+                                        f"(k3 > 0), got {sc.spin.polhode_damping_rate!r}")
+                w0, q0 = initial_state(self.moments, 2 * math.pi * f, theta, phi_p=sc.spin.polhode_phase,
+                                       psi_p=psi0)
+                self._euler_state = (w0, q0)
+                self._euler_substeps = max(1, math.ceil(STEPS_PER_SPIN_PERIOD * f / fs))
+            else:
+                spin_rate = -omega_p * math.sqrt(math.sin(theta) ** 2 + (i1 / i3 * math.cos(theta)) ** 2)
+                self._motion = SymmetricMotion(i1=i1, i3=i3, spin_rate=spin_rate, theta0=theta,
+                                               damping_rate=sc.spin.polhode_damping_rate,
+                                               phi0=sc.spin.polhode_phase, psi0=psi0)
+        elif sc.spin.polhode_damping_rate > 0:
+            raise ScenarioError("spin.polhode_damping_rate: expected 0 with sensors.model = "
+                                f"'{sc.sensors.model}' (a damped polhode needs model 'direct'), "
+                                f"got {sc.spin.polhode_damping_rate!r}")
+
+    def _line_frequencies(self, n: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Frequency [Hz] of the line e^{−inφ_s + ijφ_p}."""
+        fs = self.sample_rate
+        return -n * self._spin_cycles * fs + j * self._polhode_cycles * fs
+
+    def _amplitude_bound(self) -> float:
+        """Upper bound of any |H_n^k| [m]: Σ_l √(Σ_m |A_lm|²) √((2l+1)/4π)."""
+        l = np.arange(self.shape.l_max + 1)
+        return float(np.sum(degree_norm(self.shape) * np.sqrt((2 * l + 1) / (4 * np.pi))))
+
+    def _harmonic_limit(self) -> int:
+        """Highest n whose filtered line can exceed the tolerance, from the amplitude bound."""
+        tol = self.scenario.sensors.line_tolerance
+        l_max = self.shape.l_max
+        if self.antialias is None:
+            return l_max
+        bound = self._amplitude_bound()
+        n = np.arange(l_max + 1)
+        gain = np.abs(self.antialias.response(n * self._spin_cycles * self.sample_rate))
+        above = np.flatnonzero(gain * bound > tol)
+        return int(above.max()) if above.size else 0
+
+    def _coefficients(self, directions: np.ndarray, n_max: int, band: int) -> np.ndarray:
+        """Unfiltered line coefficients (K, N+1, 2B+1) for inertial sensor directions."""
+        theta = self.scenario.spin.polhode_angle
+        if self.scenario.sensors.model == "simplified" or theta == 0.0:
+            h = simplified_harmonics(self.shape, directions, n_max)
+            out = np.zeros(h.shape + (2 * band + 1,), complex)
+            out[..., band] = h
+            return out
+        return full_harmonics(self.shape, directions, n_max, theta, band=band)
+
+    def _build_series(self) -> LineSeries:
+        tol = self.scenario.sensors.line_tolerance
+        theta = self.scenario.spin.polhode_angle
+        n_limit = self._harmonic_limit()
+        band = polhode_band(self.shape, n_limit, theta, tolerance=tol / 10) if theta > 0 else 0
+        base = self._coefficients(self._dirs_inertial, n_limit, band)
+        terms = [base]
+        if self._with_attitude:
+            eps = _ATTITUDE_STEP
+            for a in range(3):
+                axis = self.frame[:, a]  # housing axis a in inertial coordinates
+                plus = self._coefficients(rotate_about(self._dirs_inertial, axis, eps), n_limit, band)
+                minus = self._coefficients(rotate_about(self._dirs_inertial, axis, -eps), n_limit, band)
+                terms.append((plus - minus) / (2 * eps))
+        coeff = np.stack(terms)  # (Q, K, N+1, J)
+        n = np.arange(n_limit + 1)[:, None]
+        j = np.arange(-band, band + 1)[None, :]
+        if self.antialias is not None:
+            coeff = coeff * self.antialias.response(self._line_frequencies(n, j))[None, None]
+        # Drop harmonics and sidebands whose filtered lines all stay below the tolerance
+        # (gradient terms judged at an attitude of 1 mrad).
+        scale = np.array([1.0] + [1e-3] * (coeff.shape[0] - 1))[:, None, None, None]
+        weight = np.where(n == 0, 1.0, 2.0)[None, None]
+        big = np.abs(coeff) * scale * weight > tol
+        keep_n = np.flatnonzero(big.any(axis=(0, 1, 3)))
+        n_max = int(keep_n.max()) if keep_n.size else 0
+        keep_j = np.flatnonzero(big.any(axis=(0, 1, 2)))
+        b = int(np.max(np.abs(keep_j - band))) if keep_j.size else 0
+        coeff = coeff[:, :, : n_max + 1, band - b: band + b + 1]
+        self.n_harmonics = n_max
+        self.n_sidebands = b
+        return LineSeries(coeff)
+
+    # ------------------------------------------------------------------ streaming
+    @property
+    def samples_done(self) -> int:
+        """Number of samples produced so far [1]."""
+        return self._index
+
+    @property
+    def time(self) -> float:
+        """Time of the next sample [s]."""
+        return self._index / self.sample_rate
+
+    def phases(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Spin phase φ_s and polhode phase φ_p at sample indices, wrapped [rad]."""
+        sp = self.scenario.spin
+        spin = wrapped_phase(index, self._spin_cycles, offset=sp.initial_phase / (2 * math.pi),
+                             drift=self._spin_drift)
+        polhode = wrapped_phase(index, self._polhode_cycles, offset=sp.polhode_phase / (2 * math.pi),
+                                drift=self._polhode_drift)
+        return spin, polhode
+
+    def step(self, n_samples: int, *, p: np.ndarray | None = None,
+             attitude: np.ndarray | None = None) -> PlantChunk:
+        """The next ``n_samples`` samples.
+
+        Parameters
+        ----------
+        n_samples : int
+        p : ndarray of shape (n, 3), or callable, optional
+            MC motion to use instead of the scenario's residual and signal [m]; a callable
+            is called with the sample times (n,) [s] and returns (n, 3).
+        attitude : ndarray, shape (n, 3), optional
+            Housing rotation vector to use instead of the scenario's jitter [rad]; needs
+            ``attitude_input=True`` or a scenario with jitter.
+
+        Returns
+        -------
+        PlantChunk
+        """
+        n = int(n_samples)
+        if n < 0:
+            raise ValueError(f"n_samples must be >= 0, got {n_samples!r}")
+        fs = self.sample_rate
+        index = np.arange(self._index, self._index + n, dtype=np.int64)
+        t = index / fs
+        spin, polhode = self.phases(index)
+        # MC motion
+        if p is None:
+            motion = np.zeros((n, 3))
+            if self._residual is not None:
+                motion += self._residual.draw(n)
+            if self._signal is not None:
+                motion += self._signal.evaluate(t)
+        else:
+            motion = np.asarray(p(t) if callable(p) else p, dtype=float)
+            if motion.shape != (n, 3):
+                raise ValueError(f"p must have shape ({n}, 3), got {motion.shape}")
+            if not np.all(np.isfinite(motion)):
+                raise ValueError("p must be finite")
+        if attitude is None:
+            att = self._jitter.draw(n) if self._jitter is not None else np.zeros((n, 3))
+        else:
+            att = np.asarray(attitude, dtype=float)
+            if att.shape != (n, 3):
+                raise ValueError(f"attitude must have shape ({n}, 3), got {att.shape}")
+            if not np.all(np.isfinite(att)):
+                raise ValueError("attitude must be finite")
+            if not self._with_attitude and np.any(att != 0):
+                raise ValueError("attitude input needs Plant(..., attitude_input=True)")
+        seen = self._p_filter.apply(motion) if self._p_filter is not None else motion
+        z = seen @ self.sensor_directions.T
+        if self._uniform is not None:
+            lines = self._uniform.values(int(index[0]) if n else 0, n)  # (Q, K, n)
+            z -= lines[0].T
+            if self._with_attitude:
+                z -= np.einsum("qkt,tq->tk", lines[1:], att)
+        elif self._series is not None:
+            if self._with_attitude:
+                weights = np.concatenate([np.ones((n, 1)), att], axis=1)
+            else:
+                weights = None
+            polhode_arg = polhode if self._series.coefficients.shape[3] > 1 else None
+            z -= self._series.evaluate(spin, polhode_arg, weights)
+        else:
+            shape_part, spin = self._direct(t, att)
+            z += shape_part
+        z += self._noise.draw(n)
+        self._index += n
+        if self._motion is not None:
+            freq = self._motion.spin_frequency(t)
+        else:
+            freq = self.scenario.spin.frequency + self.scenario.spin.frequency_drift * t
+        return PlantChunk(time=t, z=z, p=motion, attitude=att, spin_frequency=freq, spin_phase=spin)
+
+    def _rotations(self, t: np.ndarray) -> np.ndarray:
+        """Body-to-inertial rotations at the sample times, (n, 3, 3)."""
+        if self._motion is not None:
+            return rotation_from_euler(*self._motion.angles(t))
+        n = t.size
+        w, q = self._euler_state
+        sub = self._euler_substeps
+        sol = integrate_euler(self.moments, w, q, duration=n / self.sample_rate,
+                              step=1.0 / (self.sample_rate * sub), output_every=sub)
+        self._euler_state = (sol.omega_body[n], sol.q[n])
+        return quaternion_to_rotation(sol.q[:n])
+
+    def _direct(self, t: np.ndarray, att: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Shape part of z by direct evaluation of Eq. 5 in the body frame (slow), and the
+        spin phase −(φ_p + ψ_p) of the motion, wrapped [rad]."""
+        rot = self._rotations(t)
+        dirs = np.broadcast_to(self.sensor_directions, (t.size,) + self.sensor_directions.shape)
+        if np.any(att != 0):
+            dirs = dirs + np.cross(att[:, None, :], dirs)
+        inertial = dirs @ self.frame.T
+        body = np.einsum("nji,nkj->nki", rot, inertial)  # R^T s
+        out = direct_output(self.shape, body)
+        if self._direct_filter is not None:
+            out = self._direct_filter.apply(out)
+        if self._motion is not None:
+            phi, _, psi = self._motion.angles(t)
+        else:
+            phi, _, psi = euler_from_rotation(rot)
+        return out, np.angle(np.exp(-1j * (phi + psi)))
+
+    @property
+    def metadata(self) -> dict[str, object]:
+        """Scalar facts worth recording with the data [SI]."""
+        sc = self.scenario
+        meta: dict[str, object] = {
+            "seed": self.seed,
+            "shape_seed": sc.testmass.shape_seed,
+            "sensor_model": sc.sensors.model,
+            "noise_asd": sc.sensors.noise_asd,
+            "spin_frequency_nominal": sc.spin.frequency,
+            "spin_axis": np.asarray(sc.spin.axis, dtype=float),
+            "polhode_angle": sc.spin.polhode_angle,
+            "precession_rate": self.precession_rate,
+            "polhode_rate": self.polhode_rate,
+            "l_max": self.shape.l_max,
+            "n_harmonics": self.n_harmonics,
+            "n_sidebands": self.n_sidebands,
+            "antialias_filter": "butterworth" if self.antialias else "none",
+            "scenario": scenario_to_toml(sc),
+        }
+        if self.antialias is not None:
+            meta.update(antialias_order=self.antialias.order, antialias_cutoff=self.antialias.cutoff,
+                        antialias_group_delay=self.antialias.group_delay_at_dc())
+        return meta

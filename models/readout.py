@@ -1,0 +1,379 @@
+"""Sensor output models: the full model (Eq. 11–12), the simplified model (Eq. 20–21) and a
+direct evaluation used to check both.
+
+Frames. Sensor directions ŝ^k are given in the housing frame. The inertial frame of the
+paper has its Z axis along the TM angular momentum (the spin axis); :func:`inertial_frame`
+builds the rotation from housing to inertial coordinates for a given spin axis, and the
+spherical angles (ξ^k, η^k) of Eq. 8–12 are those of R ŝ^k. The sensor output is reported
+without the constant gap h^k − r_0 (sensors measure distance variations):
+
+    z^k = p·ŝ^k − Σ_n H_n^k e^{inψ_p}           (full, Eq. 11; H_n^k of Eq. 12)
+    z^k = p·ŝ^k − Σ_n H_n^k e^{−inφ_s}          (simplified, Eq. 20; H_n^k of Eq. 21)
+
+Fast synthesis. With H_n^k = Σ_m C^k_{nm} e^{imφ_p} and j = m − n,
+e^{inψ_p + imφ_p} = e^{−inφ_s} e^{ijφ_p} (φ_s = −(φ_p + ψ_p)), so the full model is a
+two-dimensional Fourier series in the spin phase and the polhode phase, and the simplified
+model a one-dimensional one in φ_s. Only n >= 0 is kept (H_{−n} = conj(H_n) for a real
+surface), the series is evaluated at the sample phases with a non-uniform FFT (FINUFFT,
+type 2, tolerance 1e-14 relative to the coefficient sum), and the analog anti-alias filter
+multiplies each line by its response at the line's frequency.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import finufft
+import numpy as np
+
+from .harmonics import evaluate_surface, sph_harm_columns, wigner_d_columns
+from .phase import wrapped_phase
+from .testmass import TestMassShape, degree_norm
+
+__all__ = [
+    "inertial_frame",
+    "rotate_about",
+    "simplified_harmonics",
+    "full_harmonics",
+    "polhode_band",
+    "LineSeries",
+    "UniformSpinSynth",
+    "direct_output",
+]
+
+NUFFT_TOLERANCE = 1e-14
+
+
+def inertial_frame(spin_axis: np.ndarray) -> np.ndarray:
+    """Rotation R from housing to inertial coordinates with inertial Z along ``spin_axis``.
+
+    Parameters
+    ----------
+    spin_axis : array_like, shape (3,)
+        Direction of the TM angular momentum in the housing frame [1].
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        v_inertial = R @ v_housing; rows are the inertial X, Y, Z axes in housing coordinates.
+    """
+    u = np.asarray(spin_axis, dtype=float)
+    norm = np.linalg.norm(u)
+    if u.shape != (3,) or not np.isfinite(norm) or norm == 0:
+        raise ValueError(f"spin_axis must be a non-zero 3-vector, got {spin_axis!r}")
+    z = u / norm
+    ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = ref - (ref @ z) * z
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return np.vstack([x, y, z])
+
+
+def rotate_about(vectors: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotate row vectors (P, 3) about a unit ``axis`` by ``angle`` [rad] (Rodrigues)."""
+    k = np.asarray(axis, dtype=float)
+    v = np.asarray(vectors, dtype=float)
+    c, s = np.cos(angle), np.sin(angle)
+    return v * c + np.cross(k, v) * s + np.outer(v @ k, k) * (1.0 - c)
+
+
+def _ylm_table(shape: TestMassShape, directions: np.ndarray, n_max: int) -> np.ndarray:
+    """Y_ln(directions) for l <= l_max, 0 <= n <= n_max: shape (l_max+1, n_max+1, P)."""
+    return sph_harm_columns(shape.l_max, n_max, directions)
+
+
+def simplified_harmonics(shape: TestMassShape, directions: np.ndarray, n_max: int) -> np.ndarray:
+    """Complex spin harmonics H_n^k of the simplified model, Eq. 21.
+
+    Parameters
+    ----------
+    shape : TestMassShape
+    directions : ndarray, shape (K, 3)
+        Sensor directions in the inertial frame [1].
+    n_max : int
+        Highest harmonic [1].
+
+    Returns
+    -------
+    ndarray of complex, shape (K, n_max + 1)
+        H_n^k = Σ_{l>=max(n,1)} A_ln Y_ln(ξ^k, η^k) [m]; H_{−n} = conj(H_n).
+    """
+    n_top = min(int(n_max), shape.l_max)
+    y = _ylm_table(shape, directions, n_top)  # (L+1, N+1, K)
+    a = shape.alm[:, : n_top + 1].copy()
+    a[0] = 0.0
+    h = np.einsum("ln,lnk->kn", a, y)
+    if n_max > n_top:
+        h = np.concatenate([h, np.zeros((h.shape[0], n_max - n_top), complex)], axis=1)
+    return h
+
+
+def polhode_band(shape: TestMassShape, n_max: int, theta_p: float, *, tolerance: float) -> int:
+    """Number B of polhode sidebands j = m − n (|j| <= B) whose terms can exceed ``tolerance`` [m].
+
+    Runs the d-matrix recursion for the extreme columns n = 0 and n = n_max over all rows and
+    keeps every |m − n| at which |A_l| √((2l+1)/4π) |d^l_{mn}(θ_p)| reaches the tolerance
+    for some l (|A_l| the degree RMS times √(2l+1), an upper scale for Σ_m over one row).
+    """
+    l_max = shape.l_max
+    if theta_p == 0.0:
+        return 0
+    scale = degree_norm(shape) * np.sqrt((2 * np.arange(l_max + 1) + 1) / (4 * np.pi))
+    cols = np.unique([0, min(n_max, l_max)])
+    rows = np.arange(-l_max, l_max + 1)
+    best = 0
+    for l, d in wigner_d_columns(l_max, cols, theta_p):
+        if scale[l] == 0:
+            continue
+        big = np.abs(d) * scale[l] > tolerance
+        if big.any():
+            r, c = np.nonzero(big)
+            best = max(best, int(np.max(np.abs(rows[r] - cols[c]))))
+    return best
+
+
+def full_harmonics(
+    shape: TestMassShape,
+    directions: np.ndarray,
+    n_max: int,
+    theta_p: float,
+    *,
+    band: int,
+    block: int = 64,
+) -> np.ndarray:
+    """Coefficients C^k_{n,j} of the full model, Eq. 12, with m = n + j.
+
+    H_n^k(φ_p) = Σ_j C^k_{n,j} e^{i(n+j)φ_p}, C^k_{n,j} = Σ_l A_{l,n+j} d^l_{n+j,n}(θ_p) Y_ln(ξ^k, η^k).
+
+    Parameters
+    ----------
+    shape : TestMassShape
+    directions : ndarray, shape (K, 3)
+        Sensor directions in the inertial frame [1].
+    n_max : int
+        Highest precession harmonic n [1].
+    theta_p : float
+        Polhode angle [rad].
+    band : int
+        Highest |j| kept (see :func:`polhode_band`) [1].
+    block : int
+        Degrees accumulated per matrix product (memory/speed trade-off) [1].
+
+    Returns
+    -------
+    ndarray of complex, shape (K, n_max + 1, 2·band + 1)
+        Entry [k, n, j + band] [m].
+    """
+    l_max = shape.l_max
+    n_top = min(int(n_max), l_max)
+    d_dirs = np.atleast_2d(directions)
+    y = _ylm_table(shape, d_dirs, n_top)  # (L+1, N+1, K)
+    k_count = d_dirs.shape[0]
+    rows = np.arange(-band, n_top + band + 1)
+    rows = rows[np.abs(rows) <= l_max]
+    cols = np.arange(n_top + 1)
+    # A_lm on the needed rows, any sign of m (reality condition).
+    a_rows = np.zeros((l_max + 1, rows.size), complex)
+    pos = rows >= 0
+    a_rows[:, pos] = shape.alm[:, rows[pos]]
+    neg = ~pos
+    a_rows[:, neg] = ((-1.0) ** rows[neg])[None, :] * np.conj(shape.alm[:, -rows[neg]])
+    a_rows[0] = 0.0
+    acc = np.zeros((n_top + 1, k_count, rows.size), complex)  # [n, k, m-row]
+    g_block = np.zeros((block, n_top + 1, rows.size), complex)  # [l, n, m-row]
+    y_block = np.zeros((block, n_top + 1, k_count), complex)
+    fill = 0
+    for l, d in wigner_d_columns(l_max, cols, theta_p, rows=rows):
+        # d[row, col] = d^l_{m n}(θ_p)
+        g_block[fill] = (a_rows[l][:, None] * d).T
+        y_block[fill] = y[l]
+        fill += 1
+        if fill == block or l == l_max:
+            # acc[n, k, m] += Σ_l y[l, n, k] g[l, n, m]
+            acc += np.matmul(y_block[:fill].transpose(1, 2, 0), g_block[:fill].transpose(1, 0, 2))
+            fill = 0
+    out = np.zeros((k_count, int(n_max) + 1, 2 * band + 1), complex)
+    # Re-index rows m to sidebands j = m - n.
+    for n in range(n_top + 1):
+        j = rows - n
+        keep = np.abs(j) <= band
+        out[:, n, j[keep] + band] = acc[n][:, keep]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class LineSeries:
+    """A bank of spin (and polhode) lines evaluated at arbitrary sample phases.
+
+    The value for sensor k at a sample with spin phase φ_s and polhode phase φ_p is
+
+        s^k = Re[ Σ_q u_q Σ_{n>=0} Σ_j w_n c[q, k, n, j] e^{−inφ_s + ijφ_p} ],   w_0 = 1, w_n = 2,
+
+    i.e. the real series Σ_{n=−∞}^{∞} of Eq. 11/20 for each term q, weighted per sample by
+    u_q (1 for the static shape; attitude angles for their gradient terms).
+
+    Parameters
+    ----------
+    coefficients : ndarray of complex, shape (Q, K, N+1, J)
+        c[q, k, n, j + B] [m, or m/rad for gradient terms]; J = 2B + 1 (J = 1: no polhode).
+    """
+
+    coefficients: np.ndarray
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.coefficients, dtype=complex)
+        if c.ndim != 4 or c.shape[3] % 2 != 1:
+            raise ValueError(f"coefficients must have shape (Q, K, N+1, 2B+1), got {c.shape}")
+        c = c.copy()
+        c[:, :, 1:, :] *= 2.0
+        c.setflags(write=False)
+        object.__setattr__(self, "coefficients", c)
+        q, k, n1, j = c.shape
+        m1 = 2 * n1  # modes -n1 .. n1-1 along n; only n >= 0 filled
+        grid = np.zeros((q * k, m1, j) if j > 1 else (q * k, m1), complex)
+        if j > 1:
+            grid[:, n1:, :] = c.reshape(q * k, n1, j)
+        else:
+            grid[:, n1:] = c.reshape(q * k, n1)
+        grid.setflags(write=False)
+        object.__setattr__(self, "_grid", grid)
+
+    @property
+    def n_terms(self) -> int:
+        return self.coefficients.shape[0]
+
+    @property
+    def n_sensors(self) -> int:
+        return self.coefficients.shape[1]
+
+    def evaluate(self, spin_phase: np.ndarray, polhode_phase: np.ndarray | None = None,
+                 weights: np.ndarray | None = None) -> np.ndarray:
+        """Series values at the given phases.
+
+        Parameters
+        ----------
+        spin_phase : ndarray, shape (T,)
+            φ_s at each sample, wrapped to [−π, π) [rad].
+        polhode_phase : ndarray, shape (T,), optional
+            φ_p at each sample, wrapped [rad]; required when J > 1.
+        weights : ndarray, shape (T, Q), optional
+            u_q per sample; default: the first term only with weight 1.
+
+        Returns
+        -------
+        ndarray, shape (T, K)
+        """
+        x = -np.asarray(spin_phase, dtype=float)
+        t = x.size
+        q, k, n1, j = self.coefficients.shape
+        if t == 0:
+            return np.zeros((0, k))
+        grid = self._grid
+        if j > 1:
+            if polhode_phase is None:
+                raise ValueError("polhode_phase is required for a series with polhode sidebands")
+            plan = finufft.Plan(2, (2 * n1, j), n_trans=q * k, eps=NUFFT_TOLERANCE, isign=1,
+                                nthreads=1, fftw=0)
+            plan.setpts(x, np.asarray(polhode_phase, dtype=float))
+        else:
+            plan = finufft.Plan(2, (2 * n1,), n_trans=q * k, eps=NUFFT_TOLERANCE, isign=1,
+                                nthreads=1, fftw=0)
+            plan.setpts(x)
+        vals = plan.execute(grid).real.reshape(q, k, t)
+        if weights is None:
+            return vals[0].T.copy()
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (t, q):
+            raise ValueError(f"weights must have shape ({t}, {q}), got {w.shape}")
+        return np.einsum("qkt,tq->tk", vals, w)
+
+
+class UniformSpinSynth:
+    """Spin lines of a 1-D :class:`LineSeries` at a constant spin rate, by blocks.
+
+    For φ_s(i) = 2π(offset + r·i) the sample i = aP + b of block a has
+    e^{−inφ_s(i)} = e^{−inφ_s(aP)} e^{−in·2πrb}: the second factor is one fixed
+    (N+1) × P matrix for the whole run, so each block is a matrix product — exact, and
+    faster than a non-uniform FFT. Blocks are computed in fixed groups aligned to absolute
+    sample indices (and the last group is kept), so every sample has the same value
+    whatever the chunking of the calls.
+
+    Parameters
+    ----------
+    series : LineSeries
+        With no polhode sidebands (J = 1).
+    rate : float
+        Spin rate [cycles/sample].
+    offset : float
+        Spin phase at sample 0 [cycles].
+    block : int
+        Samples per block P [1].
+    group : int
+        Blocks per matrix product [1].
+    """
+
+    def __init__(self, series: LineSeries, rate: float, offset: float, *, block: int = 1000, group: int = 10) -> None:
+        c = series.coefficients
+        if c.shape[3] != 1:
+            raise ValueError(f"UniformSpinSynth needs a series without sidebands, got J = {c.shape[3]}")
+        self._c = c[..., 0]  # (Q, K, N+1), weights w_n included
+        self._rate = float(rate)
+        self._offset = float(offset)
+        self._block = int(block)
+        self._group = int(group)
+        n = np.arange(self._c.shape[2])
+        b = np.arange(self._block)
+        ph = wrapped_phase(n[:, None] * b[None, :], self._rate)
+        self._basis = np.vstack([np.cos(ph), np.sin(ph)])  # (2(N+1), P)
+        self._n = n
+        self._cached: tuple[int, np.ndarray] | None = None
+
+    @property
+    def span(self) -> int:
+        """Samples per group [1]."""
+        return self._block * self._group
+
+    def _compute(self, g: int) -> np.ndarray:
+        q, k, n1 = self._c.shape
+        starts = (g * self._group + np.arange(self._group)) * self._block
+        phi = wrapped_phase(starts, self._rate, offset=self._offset)  # (A,)
+        rot = np.exp(-1j * self._n[None, :] * phi[:, None])  # (A, N+1)
+        coeff = self._c[None] * rot[:, None, None, :]  # (A, Q, K, N+1)
+        mat = np.concatenate([coeff.real, coeff.imag], axis=-1).reshape(-1, 2 * n1)
+        out = (mat @ self._basis).reshape(self._group, q, k, self._block)
+        return out.transpose(1, 2, 0, 3).reshape(q, k, self.span)
+
+    def values(self, start: int, count: int) -> np.ndarray:
+        """Line sums for samples start … start+count−1, shape (Q, K, count)."""
+        q, k, _ = self._c.shape
+        out = np.empty((q, k, count))
+        pos = 0
+        span = self.span
+        while pos < count:
+            i = start + pos
+            g = i // span
+            if self._cached is None or self._cached[0] != g:
+                self._cached = (g, self._compute(g))
+            lo = i - g * span
+            take = min(span - lo, count - pos)
+            out[:, :, pos: pos + take] = self._cached[1][:, :, lo: lo + take]
+            pos += take
+        return out
+
+
+def direct_output(shape: TestMassShape, body_directions: np.ndarray) -> np.ndarray:
+    """Independent check of the models: −(r − r_0) evaluated directly from A_lm, Eq. 5 and 8.
+
+    Parameters
+    ----------
+    body_directions : ndarray, shape (T, K, 3)
+        Each sensor's direction rotated into the body frame at each sample [1].
+
+    Returns
+    -------
+    ndarray, shape (T, K)
+        The shape part of z^k (without p·ŝ^k) [m].
+    """
+    b = np.asarray(body_directions, dtype=float)
+    flat = b.reshape(-1, 3)
+    return -evaluate_surface(shape.alm, flat).reshape(b.shape[:-1])

@@ -1,0 +1,136 @@
+"""The streaming plant (models.plant): determinism, filtering, attitude coupling."""
+
+import math
+
+import numpy as np
+import pytest
+
+from models.antialias import AntiAliasFilter
+from models.plant import Plant
+from models.readout import simplified_harmonics
+from models.scenario import ScenarioError, scenario_from_dict
+from models.systematics import attitude_sensitivity
+
+
+def _small(**sections):
+    base = {"testmass": {"l_max": 120}, "simulation": {"seed": 3}}
+    for k, v in sections.items():
+        base.setdefault(k, {}).update(v)
+    return scenario_from_dict(base)
+
+
+@pytest.mark.parametrize("model,theta", [("simplified", 0.0), ("full", 0.02)])
+def test_same_seed_same_samples_whatever_the_chunking(model, theta):
+    sc = _small(sensors={"model": model}, spin={"polhode_angle": theta}, attitude={"jitter_asd": 1e-6})
+    a = Plant(sc)
+    one = a.step(3000)
+    b = Plant(sc)
+    parts = [b.step(n) for n in (1, 999, 7, 1993)]
+    for name in ("z", "p", "attitude", "spin_phase", "time"):
+        joined = np.concatenate([getattr(c, name) for c in parts])
+        assert np.array_equal(joined, getattr(one, name)), name
+    other = Plant(sc, seed=4).step(3000)
+    assert not np.array_equal(other.z, one.z)
+
+
+def test_sensor_sees_p_through_the_filter_and_noise_has_its_level():
+    # No shape, no residual: z = F[p]·ŝ + noise. A constant p passes the filter with unit DC
+    # gain once its transient is over; the noise has σ = ASD·√(fs/2) (67 pm at 3 pm/√Hz).
+    sc = _small(testmass={"mc_offset_rms": 0.0, "shape_amplitude": 0.0}, motion={"residual_asd": 0.0})
+    plant = Plant(sc)
+    p = np.tile([1e-9, -2e-9, 0.5e-9], (20000, 1))
+    chunk = plant.step(20000, p=p)
+    noise = chunk.z[1000:] - p[1000:] @ plant.sensor_directions.T
+    assert abs(noise.mean()) < 5 * 67e-12 / math.sqrt(noise.size)
+    assert noise.std() == pytest.approx(3e-12 * math.sqrt(500.0), rel=0.01)  # 228000 samples: ±0.3% at 1σ
+
+
+def test_spin_lines_carry_the_analog_filter_response_and_alias():
+    # 10 Hz spin at 1 kHz: 100 samples per period, so a 1 s DFT at harmonic n collects the
+    # line n·f and its aliases n + 100k and 100k − n (conjugated). Each line is
+    # H_n · H_aa(n f) (Eq. 21 times the analog Butterworth response at the line).
+    # Noise and motion off: agreement to rounding.
+    sc = _small(sensors={"noise_asd": 0.0}, motion={"residual_asd": 0.0})
+    plant = Plant(sc)
+    z = plant.step(1000).z
+    spin = plant.phases(np.arange(1000))[0]
+    n_top = plant.n_harmonics
+    assert n_top > 100  # lines above Nyquist are kept, so aliasing is exercised
+    h = simplified_harmonics(plant.shape, plant.sensor_directions @ plant.frame.T, n_top)
+    aa = AntiAliasFilter(8, 300.0, 1000.0)
+    line = h * aa.response(-np.arange(n_top + 1) * 10.0)[None, :]
+    for n in (1, 7, 25, 33, 45):
+        measured = 2 * np.mean(-z * np.exp(1j * n * spin)[:, None], axis=0)
+        expected = np.zeros(plant.n_sensors, complex)
+        for m in range(1, n_top + 1):
+            if (m - n) % 100 == 0:
+                expected += 2 * line[:, m]
+            elif (m + n) % 100 == 0:
+                expected += 2 * np.conj(line[:, m])
+        np.testing.assert_allclose(measured, expected, rtol=0, atol=1e-18)
+
+
+def test_attitude_gradient_at_the_equator_is_eq17():
+    # A sensor in the spin equator (ξ = π/2): tilting the housing about the axis normal to
+    # the sensor and the spin axis changes ξ one for one, so the spin-averaged (n = 0)
+    # gradient is dz/dξ of Eq. 17 for this shape (sign included: z = −H_0).
+    dirs = [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
+    sc = _small(sensors={"layout": "custom", "directions": dirs, "noise_asd": 0.0},
+                spin={"axis": [0.0, 0.0, 1.0]}, motion={"residual_asd": 0.0}, antialias={"enabled": False},
+                testmass={"l_max": 200})
+    plant = Plant(sc, attitude_input=True)
+    coeff = plant._series.coefficients  # (Q, K, N+1, 1); q = 1..3 about housing x, y, z
+    # Sensor 0 at +x: a rotation by +α about housing y moves it towards −z, i.e. ξ grows by α.
+    dz_dxi = -coeff[2, 0, 0, 0].real
+    assert dz_dxi == pytest.approx(attitude_sensitivity(plant.shape), rel=1e-6)
+
+
+def test_invalid_combinations_are_reported():
+    with pytest.raises(ScenarioError, match="polhode_damping_rate"):
+        Plant(_small(sensors={"model": "full"}, spin={"polhode_angle": 0.01, "polhode_damping_rate": 1e-3}))
+    plant = Plant(_small())
+    with pytest.raises(ValueError, match=r"p must have shape \(5, 3\)"):
+        plant.step(5, p=np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="attitude_input=True"):
+        plant.step(5, attitude=np.ones((5, 3)) * 1e-6)
+
+
+def test_direct_model_equals_full_model_for_a_symmetric_body():
+    # Two independent paths for the same physics: direct evaluation of Eq. 5 along the
+    # analytic attitude (SymmetricMotion) and the Wigner-d series of Eq. 11-12.
+    # Unfiltered, noise-free; l_max = 30, θ_p = 0.2 rad: rounding only (~1e-20 m).
+    common = {"testmass": {"l_max": 30}, "spin": {"polhode_angle": 0.2, "initial_phase": 0.3, "polhode_phase": 0.7},
+              "antialias": {"enabled": False}, "motion": {"residual_asd": 0.0}}
+    full = _small(sensors={"model": "full", "noise_asd": 0.0, "line_tolerance": 1e-22}, **common)
+    direct = _small(sensors={"model": "direct", "noise_asd": 0.0}, **common)
+    a, b = Plant(full).step(500), Plant(direct).step(500)
+    assert np.abs(a.z - b.z).max() < 1e-18
+    assert np.abs(np.angle(np.exp(1j * (a.spin_phase - b.spin_phase)))).max() < 1e-12
+
+
+def test_asymmetric_and_damped_bodies_stream():
+    # k3 > 0: the attitude is integrated chunk by chunk (Gauss-Legendre); chunked and
+    # one-shot runs agree to the integrator's rounding (not bit for bit: the step is
+    # re-derived per chunk). Damped polhode: θ_p decays at constant L, so the spin
+    # frequency −(ω_p+Ω_p)/2π = (L/2πI1)(1 − (I3−I1)/I3 cos θ_p) falls towards L/(2π I3).
+    asym = _small(testmass={"l_max": 20, "k3": 1e-3}, spin={"polhode_angle": 0.2},
+                  sensors={"model": "direct", "noise_asd": 0.0}, antialias={"enabled": False},
+                  motion={"residual_asd": 0.0})
+    one = Plant(asym).step(600).z
+    p = Plant(asym)
+    parts = np.concatenate([p.step(250).z, p.step(350).z])
+    assert np.abs(parts - one).max() < 1e-19
+    damped = _small(testmass={"l_max": 20}, spin={"polhode_angle": 0.3, "polhode_damping_rate": 0.5},
+                    sensors={"model": "direct"}, antialias={"enabled": False})
+    plant = Plant(damped)
+    chunk = plant.step(3000)
+    assert np.all(np.diff(chunk.spin_frequency) < 0)
+    limit = plant._motion.angular_momentum / (2 * np.pi * plant.moments[2])
+    assert chunk.spin_frequency[-1] > limit
+    assert chunk.spin_frequency[-1] - limit < 0.1 * (chunk.spin_frequency[0] - limit)
+
+
+def test_user_motion_callable():
+    sc = _small(motion={"residual_asd": 0.0})
+    a = Plant(sc).step(100, p=lambda t: np.stack([t * 1e-9, 0 * t, 0 * t], axis=1))
+    assert np.allclose(a.p[:, 0], np.arange(100) / 1000.0 * 1e-9)
