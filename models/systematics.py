@@ -1,0 +1,165 @@
+"""Systematic errors from orientation variations (paper Sec. V.B, Eq. 15–18).
+
+Once the spin and polhode harmonics are removed, what is left of sensor k is Eq. 15,
+z^k = … − Σ_l A_l0 c_l0 P_l(cos ξ^k) P_l(cos θ_p), c_l0 = √((2l+1)/4π): variations of
+the polar angle ξ^k (spacecraft attitude) or of θ_p (polhode decay) couple to the
+spin-symmetric Y_l0 harmonics. Eq. 17 gives the slope at ξ = π/2, where the l = 1 (MC
+offset) term is steepest:
+
+    dz/dξ |_{ξ=π/2} = Σ_l A_l0 c_l0 l P_{l−1}(0)          (P_l'(0) = l P_{l−1}(0)),
+
+the sign being that of z = −Σ_l A_l0 c_l0 P_l(cos ξ) in Eq. 15 (Eq. 16 drops the minus).
+
+The paper's order-of-magnitude figure (Eq. 18, ~300 nm/rad) is the root-sum-square of the
+terms for the rough model's amplitudes |A_l0| = 300 nm (l = 1), 30/l nm (l >= 2) summed
+to l = 1000; :func:`attitude_sensitivity_rss` gives it, :func:`attitude_sensitivity`
+the signed value for one shape realisation. Dividing the 10 pm/√Hz science requirement by
+the slope bounds the attitude jitter in the science band (paper: 30 µrad/√Hz).
+
+The rate limit: the finest harmonic the sensors resolve, l_max ≈ 1000, has an angular size
+2π/l_max ≈ 6 mrad; an angle drifting through it in 1/f_low = 1e4 s puts a signal at the
+bottom of the band, so the spacecraft angular rate and the polhode decay rate must stay
+below 2π f_low / l_max ≈ 0.6 µrad/s.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.special import eval_legendre
+
+from .testmass import TestMassShape
+
+__all__ = [
+    "legendre_at_zero",
+    "attitude_sensitivity",
+    "attitude_sensitivity_rss",
+    "attitude_jitter_bound",
+    "angular_rate_limit",
+    "harmonic_angular_size",
+    "annual_attitude_rate",
+    "slope_from_surface",
+    "systematics_report",
+    "SCIENCE_REQUIREMENT",
+    "SCIENCE_BAND",
+]
+
+SCIENCE_REQUIREMENT = 10e-12  # m/√Hz, MC measurement in the science band (paper Sec. I)
+SCIENCE_BAND = (1e-4, 1.0)  # Hz (paper Sec. I)
+
+
+def legendre_at_zero(l_max: int) -> np.ndarray:
+    """P_l(0) for l = 0 … l_max, by the stable ratio P_l(0) = −(l−1)/l · P_{l−2}(0) [1]."""
+    p = np.zeros(l_max + 1)
+    p[0] = 1.0
+    for l in range(2, l_max + 1, 2):
+        p[l] = -(l - 1) / l * p[l - 2]
+    return p
+
+
+def _slope_terms(a_l0: np.ndarray) -> np.ndarray:
+    """The terms A_l0 c_l0 l P_{l−1}(0) of Eq. 17 for l = 0 … l_max [m/rad]."""
+    l_max = a_l0.size - 1
+    l = np.arange(l_max + 1)
+    p0 = legendre_at_zero(max(l_max - 1, 0))
+    p_lm1 = np.zeros(l_max + 1)
+    p_lm1[1:] = p0[: l_max]
+    return a_l0 * np.sqrt((2 * l + 1) / (4 * np.pi)) * l * p_lm1
+
+
+def attitude_sensitivity(shape: TestMassShape) -> float:
+    """Signed dz/dξ at ξ = π/2 of Eq. 17 for one shape realisation [m/rad]."""
+    return float(np.sum(_slope_terms(shape.alm[:, 0].real)))
+
+
+def attitude_sensitivity_rss(
+    *, mc_offset_rms: float = 300e-9, shape_amplitude: float = 30e-9, l_max: int = 1000,
+    spectral_index: float = 1.0
+) -> float:
+    """Root-sum-square of the Eq. 17 terms for the rough model's amplitudes (Eq. 18) [m/rad]."""
+    l = np.arange(l_max + 1, dtype=float)
+    a = np.zeros(l_max + 1)
+    a[1] = mc_offset_rms
+    a[2:] = shape_amplitude * l[2:] ** (-spectral_index)
+    return float(np.sqrt(np.sum(_slope_terms(a) ** 2)))
+
+
+def attitude_jitter_bound(sensitivity: float, requirement: float = SCIENCE_REQUIREMENT) -> float:
+    """Largest attitude ASD whose effect stays under ``requirement`` [rad/√Hz]."""
+    if sensitivity == 0:
+        return math.inf
+    return requirement / abs(sensitivity)
+
+
+def harmonic_angular_size(l_max: int) -> float:
+    """Angular size 2π/l of the finest resolved harmonic [rad]."""
+    return 2.0 * math.pi / l_max
+
+
+def angular_rate_limit(l_max: int = 1000, f_low: float = SCIENCE_BAND[0]) -> float:
+    """Maximum angular (or polhode-decay) rate 2π f_low / l_max [rad/s] (Sec. V.B)."""
+    return harmonic_angular_size(l_max) * f_low
+
+
+def annual_attitude_rate() -> float:
+    """LISA's attitude rate from its 60° inclination, (π/3)(2π)/(1 yr) [rad/s] (Sec. V.B)."""
+    return (math.pi / 3.0) * (2.0 * math.pi) / (365.25 * 86400.0)
+
+
+def slope_from_surface(shape: TestMassShape, *, step: float = 1e-6) -> float:
+    """dz/dξ at ξ = π/2 by central difference of the spin-averaged surface (check of Eq. 17) [m/rad].
+
+    z(ξ) = −Σ_l A_l0 c_l0 P_l(cos ξ): the part of the surface that spinning about I3 does
+    not average out.
+    """
+    l = np.arange(shape.l_max + 1)
+    a = shape.alm[:, 0].real.copy()
+    a[0] = 0.0
+    c = np.sqrt((2 * l + 1) / (4 * np.pi))
+
+    def z(xi: float) -> float:
+        return -float(np.sum(a * c * eval_legendre(l, math.cos(xi))))
+
+    return (z(math.pi / 2 + step) - z(math.pi / 2 - step)) / (2 * step)
+
+
+def systematics_report(scenario) -> dict[str, dict[str, object]]:
+    """The Sec. V.B figures for a scenario: name -> {value, unit, description}."""
+    from .plant import build_shape  # local: plant imports much more
+
+    tm = scenario.testmass
+    shape = build_shape(scenario)
+    rss = attitude_sensitivity_rss(mc_offset_rms=tm.mc_offset_rms, shape_amplitude=tm.shape_amplitude,
+                                   l_max=shape.l_max, spectral_index=tm.spectral_index)
+    real = attitude_sensitivity(shape)
+    return {
+        "attitude_sensitivity_rss": {
+            "value": rss, "unit": "m/rad",
+            "description": "dz/dξ at ξ=π/2, root-sum-square over l of Eq. 17 for the model amplitudes (paper Eq. 18: ~300 nm/rad)",
+        },
+        "attitude_sensitivity_realisation": {
+            "value": real, "unit": "m/rad",
+            "description": f"dz/dξ at ξ=π/2 of Eq. 17 for this shape (seed {tm.shape_seed})",
+        },
+        "attitude_jitter_bound_rss": {
+            "value": attitude_jitter_bound(rss), "unit": "rad/√Hz",
+            "description": "attitude ASD keeping the effect under 10 pm/√Hz, from the RSS slope (paper: 30 µrad/√Hz)",
+        },
+        "attitude_jitter_bound_realisation": {
+            "value": attitude_jitter_bound(real), "unit": "rad/√Hz",
+            "description": "the same bound from this shape's slope",
+        },
+        "harmonic_angular_size": {
+            "value": harmonic_angular_size(shape.l_max), "unit": "rad",
+            "description": f"angular size 2π/l of the finest harmonic, l = {shape.l_max} (paper: ~6 mrad)",
+        },
+        "angular_rate_limit": {
+            "value": angular_rate_limit(shape.l_max), "unit": "rad/s",
+            "description": "max spacecraft angular rate / polhode decay rate for signals above 0.1 mHz (paper: 0.6 µrad/s)",
+        },
+        "annual_attitude_rate": {
+            "value": annual_attitude_rate(), "unit": "rad/s",
+            "description": "LISA's rate from its 60° inclination (paper: ~0.2 µrad/s, below the limit)",
+        },
+    }

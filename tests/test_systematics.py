@@ -1,0 +1,55 @@
+"""Sec. V.B systematics (models.systematics)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from models.scenario import Scenario
+from models.systematics import (
+    angular_rate_limit,
+    annual_attitude_rate,
+    attitude_jitter_bound,
+    attitude_sensitivity,
+    attitude_sensitivity_rss,
+    harmonic_angular_size,
+    legendre_at_zero,
+    slope_from_surface,
+    systematics_report,
+)
+from models.testmass import rough_shape
+from scipy.special import eval_legendre
+
+
+def test_paper_figures_reproduced():
+    # Eq. 18: ~300 nm/rad for the rough model to l = 1000; the paper's own precision is a
+    # factor 2 (an order-of-magnitude RSS). From it the 30 µrad/√Hz bound (same factor),
+    # and the 6 mrad / 0.6 µrad/s rate limit (2π/1000 and 2π/1000 × 0.1 mHz, paper rounds).
+    rss = attitude_sensitivity_rss()
+    assert 150e-9 <= rss <= 600e-9
+    bound = attitude_jitter_bound(rss)
+    assert 15e-6 <= bound <= 60e-6
+    assert harmonic_angular_size(1000) == pytest.approx(6e-3, rel=0.05)
+    assert angular_rate_limit(1000) == pytest.approx(0.6e-6, rel=0.05)
+    assert annual_attitude_rate() == pytest.approx(0.2e-6, rel=0.05)
+    assert annual_attitude_rate() < angular_rate_limit(1000)
+
+
+def test_eq17_equals_the_slope_of_the_spin_averaged_surface():
+    # Eq. 17 (P_l'(0) = l P_{l−1}(0)) against a central difference of Eq. 15's z(ξ):
+    # step 1e-6 rad gives truncation ~ l² 1e-12 ≈ 1e-8 relative at l = 300.
+    shape = rough_shape(radius=0.0375, l_max=300, rng=np.random.default_rng(2))
+    assert slope_from_surface(shape) == pytest.approx(attitude_sensitivity(shape), rel=1e-6)
+
+
+def test_legendre_at_zero():
+    l = np.arange(40)
+    np.testing.assert_allclose(legendre_at_zero(39), eval_legendre(l, 0.0), atol=1e-15)
+
+
+def test_report_has_units_and_descriptions():
+    report = systematics_report(Scenario().replace("testmass", l_max=200))
+    for name, item in report.items():
+        assert set(item) == {"value", "unit", "description"}
+        assert math.isfinite(item["value"])
+    assert report["angular_rate_limit"]["value"] == pytest.approx(2 * math.pi / 200 * 1e-4)
