@@ -1,0 +1,346 @@
+"""The ``mgrs`` command line: a thin shell over the plant, the systematics and the files.
+
+Commands
+--------
+``mgrs simulate SCENARIO.toml -o data.h5 [--duration S] [--seed N] [--json]``
+    Run the plant over the scenario and write a sensor-data file with ``truth/``.
+``mgrs systematics [SCENARIO.toml] [--json]``
+    Print the systematic error budget of a scenario (default: the paper's).
+``mgrs bench plant``
+    Time the plant and print the figures as JSON.
+
+Exit status: 0 on success, 2 on a user error (bad arguments, a missing file, a scenario or
+data file that does not validate), printed as one line ``mgrs: error: <message>`` on
+stderr; 130 on Ctrl-C or SIGTERM, leaving no partial output file.  A traceback means a bug;
+``-vv`` shows the traceback of user errors too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import math
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Final, NoReturn
+
+from mgrs_fmu.io import SensorDataWriter
+from mgrs_fmu.progress import progress_bar, progress_enabled
+
+__all__ = ["main", "PAPER_SCENARIO"]
+
+PAPER_SCENARIO: Final[Path] = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+"""Default scenario of ``mgrs systematics``; the built-in paper configuration stands in
+where the file is not installed."""
+
+EXIT_USAGE: Final[int] = 2
+EXIT_INTERRUPTED: Final[int] = 130  # 128 + SIGINT, as shells report Ctrl-C
+
+_LOGGERS: Final[tuple[str, ...]] = ("mgrs_fmu", "models", "estimators")
+"""The project's loggers, which ``-q``/``-v`` set; third-party loggers keep theirs."""
+
+_FORMAT_ATTRS: Final[frozenset[str]] = frozenset({"format", "format_version", "sample_rate"})
+"""Root attributes the sensor-data writer sets itself."""
+
+log = logging.getLogger(__name__)
+
+
+class _UsageError(Exception):
+    """Bad command-line arguments (argparse's own errors, turned into one line)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise _UsageError(f"{message} (see '{self.prog} --help')")
+
+
+# ----------------------------------------------------------------------------- arguments
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 < value < math.inf:
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def _version() -> str:
+    try:
+        return metadata.version("mgrs-fmu")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _parser() -> _Parser:
+    # -q/-v on the top parser and on each command, so that both `mgrs -v simulate` and
+    # `mgrs simulate -v` work; SUPPRESS keeps a command's absent flag from resetting them.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "-v", "--verbose", action="count", default=argparse.SUPPRESS,
+        help="more log output on stderr (-vv: debug, with tracebacks)",
+    )
+    common.add_argument(
+        "-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+        help="errors only on stderr, no progress bar",
+    )
+    parser = _Parser(
+        prog="mgrs",
+        description="Modular Gravitational Reference Sensor: simulation, systematics, files.",
+        parents=[common],
+    )
+    parser.add_argument("--version", action="version", version=f"mgrs-fmu {_version()}")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    simulate = commands.add_parser(
+        "simulate", parents=[common], help="run the plant and write a sensor-data file",
+        description="Run the plant over a scenario and write a sensor-data file "
+        "(data-format.md) with truth/; its attribute 'scenario' holds the scenario run, "
+        "as TOML that this command reads back.",
+    )
+    simulate.add_argument("scenario", metavar="SCENARIO.toml", type=Path)
+    simulate.add_argument(
+        "-o", "--output", required=True, type=Path, metavar="DATA.h5",
+        help="sensor-data file to write (replaced only when the run completes)",
+    )
+    simulate.add_argument(
+        "--duration", type=_positive_float, metavar="S",
+        help="simulated time [s], instead of the scenario's simulation.duration",
+    )
+    simulate.add_argument(
+        "--seed", type=_seed, metavar="N",
+        help="random seed, instead of the scenario's simulation.seed",
+    )
+    simulate.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    simulate.set_defaults(run=_simulate)
+
+    systematics = commands.add_parser(
+        "systematics", parents=[common], help="print the systematic error budget",
+        description="Print the systematic error budget of a scenario.",
+    )
+    systematics.add_argument(
+        "scenario", metavar="SCENARIO.toml", type=Path, nargs="?",
+        help=f"default: {PAPER_SCENARIO.relative_to(PAPER_SCENARIO.parents[1])}, or the "
+        "built-in paper configuration where that file is not installed",
+    )
+    systematics.add_argument("--json", action="store_true", help="print the report as JSON")
+    systematics.set_defaults(run=_systematics)
+
+    bench = commands.add_parser(
+        "bench", parents=[common], help="time a component, print JSON",
+        description="Time a component and print the figures as one JSON line.",
+    )
+    bench.add_argument("target", choices=["plant"])
+    bench.set_defaults(run=_bench)
+    return parser
+
+
+# ----------------------------------------------------------------------------- commands
+def _json_default(value: Any) -> Any:
+    """JSON for numpy values and paths (``json.dumps(..., default=_json_default)``)."""
+    if hasattr(value, "tolist"):  # numpy arrays and scalars
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"cannot write {type(value).__name__} as JSON")
+
+
+def _with_simulation(scenario: Any, **overrides: Any) -> Any:
+    """``scenario`` with ``simulation.<key>`` replaced for each override not None."""
+    overrides = {key: value for key, value in overrides.items() if value is not None}
+    return scenario.replace("simulation", **overrides) if overrides else scenario
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from models.plant import Plant
+    from models.scenario import load_scenario, scenario_to_toml
+
+    start = time.perf_counter()
+    scenario = _with_simulation(load_scenario(args.scenario), duration=args.duration, seed=args.seed)
+    sim = scenario.simulation
+    plant = Plant(scenario)
+    rate = plant.sample_rate
+    n_total = round(sim.duration * rate)
+    if n_total < 1:
+        raise ValueError(
+            f"simulation.duration: expected at least one sample period 1/sample_rate = {1 / rate:g} s, "
+            f"got {sim.duration!r} s"
+        )
+    n_chunk = max(1, round(sim.chunk_duration * rate))
+    attrs = {key: value for key, value in plant.metadata.items() if key not in _FORMAT_ATTRS}
+    attrs.update(
+        scenario=scenario_to_toml(scenario),
+        seed=sim.seed,
+        software=f"mgrs-fmu {_version()}",
+    )
+    log.info("simulating %d samples x %d sensors in chunks of %d", n_total, plant.n_sensors, n_chunk)
+    setup = time.perf_counter() - start
+
+    show = progress_enabled() and not args.quiet
+    with (
+        SensorDataWriter(
+            args.output, sample_rate=rate, sensor_direction=plant.sensor_directions,
+            truth=True, attrs=attrs,
+        ) as out,
+        progress_bar(n_total, desc="simulate", unit="sample", enabled=show) as bar,
+    ):
+        done = 0
+        while done < n_total:
+            n = min(n_chunk, n_total - done)
+            chunk = plant.step(n)
+            if chunk.time.shape[0] != n:
+                raise RuntimeError(f"Plant.step({n}) returned {chunk.time.shape[0]} samples")
+            out.append(
+                chunk.time, chunk.z, p=chunk.p,
+                spin_frequency=chunk.spin_frequency, spin_phase=chunk.spin_phase,
+            )
+            done += n
+            bar.update(n)
+    wall = time.perf_counter() - start
+
+    duration = n_total / rate
+    summary = {
+        "output": str(args.output),
+        "samples": n_total,
+        "sensors": plant.n_sensors,
+        "sample_rate": rate,
+        "duration": duration,
+        "seed": sim.seed,
+        "setup_time": setup,
+        "wall_time": wall,
+        "real_time_factor": duration / wall,
+    }
+    if args.json:
+        print(json.dumps(summary, default=_json_default))
+    else:
+        print(
+            f"wrote {summary['output']}\n"
+            f"  samples     {n_total} x {plant.n_sensors} sensors at {rate:g} Hz\n"
+            f"  duration    {duration:g} s simulated, seed {sim.seed}\n"
+            f"  wall time   {wall:.3g} s ({setup:.3g} s setup), "
+            f"{summary['real_time_factor']:.3g}x real time"
+        )
+    return 0
+
+
+def _load_or_paper(path: Path | None) -> Any:
+    """The scenario at ``path``; by default :data:`PAPER_SCENARIO`, or the built-in paper
+    configuration where that file is not installed."""
+    from models.scenario import load_scenario, scenario_from_dict
+
+    if path is not None:
+        return load_scenario(path)
+    if PAPER_SCENARIO.is_file():
+        log.info("scenario: %s", PAPER_SCENARIO)
+        return load_scenario(PAPER_SCENARIO)
+    log.info("scenario: built-in paper configuration (%s not found)", PAPER_SCENARIO)
+    return scenario_from_dict({})
+
+
+def _table(report: dict[str, dict[str, Any]]) -> str:
+    """The systematics report as an aligned text table."""
+    rows = [("name", "value", "unit", "description")]
+    rows += [
+        (name, f"{entry['value']:.3g}", entry["unit"], entry["description"])
+        for name, entry in report.items()
+    ]
+    widths = [max(len(row[i]) for row in rows) for i in range(3)]
+    return "\n".join(
+        f"{name:<{widths[0]}}  {value:>{widths[1]}}  {unit:<{widths[2]}}  {description}".rstrip()
+        for name, value, unit, description in rows
+    )
+
+
+def _systematics(args: argparse.Namespace) -> int:
+    from models.systematics import systematics_report
+
+    report = systematics_report(_load_or_paper(args.scenario))
+    print(json.dumps(report, default=_json_default) if args.json else _table(report))
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from mgrs_fmu.bench import bench_plant
+
+    print(json.dumps(bench_plant(), default=_json_default))
+    return 0
+
+
+# ----------------------------------------------------------------------------- main
+def _one_line(error: BaseException) -> str:
+    if isinstance(error, OSError) and error.strerror and error.filename is not None:
+        message = f"{error.filename}: {error.strerror}"
+    else:
+        message = str(error) or type(error).__name__
+    return "; ".join(line.strip() for line in message.splitlines() if line.strip())
+
+
+@contextlib.contextmanager
+def _logging(verbose: int, quiet: bool) -> Iterator[None]:
+    """Log the project's loggers to stderr at the level ``-q``/``-v`` ask for, then put
+    them back as they were (``main`` may run many times in one process)."""
+    level = logging.ERROR if quiet else max(logging.DEBUG, logging.WARNING - 10 * verbose)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("mgrs: %(levelname)s: %(message)s"))
+    loggers = [logging.getLogger(name) for name in _LOGGERS]
+    previous = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.addHandler(handler)
+        logger.setLevel(level)
+    try:
+        yield
+    finally:
+        for logger, old_level in zip(loggers, previous):
+            logger.removeHandler(handler)
+            logger.setLevel(old_level)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``mgrs`` command line.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments without the program name; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit status: 0 success, 2 user error, 130 interrupted.
+    """
+    try:
+        args = _parser().parse_args(argv)
+    except _UsageError as error:
+        print(f"mgrs: error: {_one_line(error)}", file=sys.stderr)
+        return EXIT_USAGE
+    except SystemExit as stop:  # --help, --version
+        return stop.code if isinstance(stop.code, int) else 0
+    args.quiet = getattr(args, "quiet", False)
+    with _logging(getattr(args, "verbose", 0), args.quiet):
+        try:
+            return args.run(args)
+        except KeyboardInterrupt:
+            print("mgrs: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except (ValueError, OSError) as error:
+            log.debug("traceback of the error below", exc_info=True)
+            print(f"mgrs: error: {_one_line(error)}", file=sys.stderr)
+            return EXIT_USAGE
+
+if __name__ == "__main__":
+    sys.exit(main())
