@@ -1,0 +1,84 @@
+"""Speed benchmarks (``mgrs bench …``): real-time factors on one core, printed as JSON.
+
+Timed figures belong here, not in the test suite. Each benchmark builds its plant once
+(the precomputation is reported apart), warms up, then times a fixed stretch of data.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from models.plant import Plant
+from models.scenario import Scenario, scenario_from_dict
+
+__all__ = ["bench_plant"]
+
+
+def _plant_scenario(model: str) -> Scenario:
+    """K = 12, fs = 1 kHz, spin 10 Hz, l_max = 1000 (issue figures); full: θ_p = 0.01, k1 = 0.1."""
+    spin = {"frequency": 10.0}
+    if model == "full":
+        spin["polhode_angle"] = 0.01
+    return scenario_from_dict({
+        "testmass": {"l_max": 1000, "k1": 0.1},
+        "spin": spin,
+        "sensors": {"layout": "icosahedral", "count": 12, "model": model, "sample_rate": 1000.0},
+    })
+
+
+def _time_plant(model: str, duration: float, chunk: float) -> dict[str, float]:
+    t0 = time.perf_counter()
+    plant = Plant(_plant_scenario(model))
+    setup = time.perf_counter() - t0
+    n_chunk = int(round(chunk * plant.sample_rate))
+    plant.step(n_chunk)  # warm-up
+    n_chunks = max(1, int(round(duration / chunk)))
+    t0 = time.perf_counter()
+    for _ in range(n_chunks):
+        plant.step(n_chunk)
+    wall = time.perf_counter() - t0
+    simulated = n_chunks * n_chunk / plant.sample_rate
+    return {
+        "real_time_factor": simulated / wall,
+        "setup_seconds": setup,
+        "simulated_seconds": simulated,
+        "n_harmonics": plant.n_harmonics,
+        "n_sidebands": plant.n_sidebands,
+    }
+
+
+def bench_plant(*, duration: float = 100.0, chunk: float = 10.0) -> dict[str, object]:
+    """Plant speed: simplified and full polhode model, noise and anti-alias filter included.
+
+    Parameters
+    ----------
+    duration : float
+        Simulated time per model [s].
+    chunk : float
+        Length of each ``Plant.step`` call [s].
+
+    Returns
+    -------
+    dict
+        ``simplified_real_time_factor``, ``full_real_time_factor`` and per-model details.
+    """
+    with threadpool_limits(limits=1):  # one core, as the figures are specified
+        simplified = _time_plant("simplified", duration, chunk)
+        full = _time_plant("full", duration, chunk)
+    return {
+        "benchmark": "plant",
+        "sensors": 12,
+        "sample_rate_hz": 1000.0,
+        "l_max": 1000,
+        "simplified_real_time_factor": simplified["real_time_factor"],
+        "full_real_time_factor": full["real_time_factor"],
+        "simplified": simplified,
+        "full": full,
+        "threads": 1,
+        "machine": platform.machine(),
+        "numpy": np.__version__,
+    }
