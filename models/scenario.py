@@ -290,6 +290,9 @@ class Scenario:
         if self.sensors.model == "simplified":
             _require(self.spin.polhode_angle == 0, "spin.polhode_angle",
                      "0 with sensors.model = 'simplified' (a damped polhode; use model 'full')", self.spin.polhode_angle)
+        if self.sensors.model == "direct":
+            _require(self.spin.frequency_drift == 0, "spin.frequency_drift",
+                     "0 with sensors.model = 'direct' (torque-free motion)", self.spin.frequency_drift)
         if self.testmass.k3 > 0:
             _require(self.sensors.model == "direct", "sensors.model", "'direct' for an asymmetric body (k3 > 0)",
                      self.sensors.model)
