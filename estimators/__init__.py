@@ -1,1 +1,23 @@
-"""Estimators of the test-mass mass centre and spin (paper Sec. VII)."""
+"""Estimators of the test-mass mass centre and spin (paper Sec. VII).
+
+``batch_ls``: the paper's batch least-squares algorithm (the reference);
+``spectral``: initial spin frequency by FFT-peak interpolation (Sec. VII.B);
+``metrics``: log-spaced ASD, MC noise floor, Cramér–Rao bound, NEES.
+"""
+
+from .batch_ls import BatchEstimates, BatchLSConfig, BatchLSEstimator
+from .metrics import asd_log, asd_ratio_by_decade, crlb_from_asd, mc_noise_floor_asd, spin_frequency_crlb
+from .spectral import SpinFrequencyGuess, initial_spin_frequency
+
+__all__ = [
+    "BatchEstimates",
+    "BatchLSConfig",
+    "BatchLSEstimator",
+    "SpinFrequencyGuess",
+    "initial_spin_frequency",
+    "asd_log",
+    "asd_ratio_by_decade",
+    "crlb_from_asd",
+    "mc_noise_floor_asd",
+    "spin_frequency_crlb",
+]

@@ -1,0 +1,135 @@
+"""The paper's batch least-squares estimator (estimators.batch_ls)."""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from estimators.batch_ls import BatchLSConfig, BatchLSEstimator, HarmonicFit, harmonic_design
+from models.plant import Plant
+from models.readout import simplified_harmonics
+from models.scenario import scenario_from_dict
+
+
+def _scenario(**sections):
+    base = {"testmass": {"l_max": 200}, "spin": {"frequency": 10.0037}, "simulation": {"seed": 5}}
+    for k, v in sections.items():
+        base.setdefault(k, {}).update(v)
+    return scenario_from_dict(base)
+
+
+def _run(sc, seconds, **config):
+    plant = Plant(sc)
+    chunk = plant.step(int(seconds * plant.sample_rate))
+    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    est = BatchLSEstimator(plant.sample_rate, plant.sensor_directions, config=BatchLSConfig(**config), delay=delay)
+    return plant, chunk, est, est.step(chunk.z)
+
+
+def test_harmonic_fit_is_exact_on_noise_free_harmonics():
+    # Eq. 22 with the right frequency reproduces a sum of harmonics to rounding.
+    fs, f, n = 1000.0, 10.0037, 12
+    fit = HarmonicFit.build(1000, fs, f, n, 0.4995)
+    rng = np.random.default_rng(0)
+    truth = rng.standard_normal((2 * n + 1, 3)) * 1e-8
+    z = harmonic_design(1000, fs, f, n, 0.4995) @ truth
+    coef, resid = fit.solve(z)
+    np.testing.assert_allclose(coef, truth, rtol=0, atol=1e-19)
+    # residual variance from ‖Z‖² − ‖QᵀZ‖²: zero up to cancellation at ~1e-16 of ‖Z‖²
+    assert np.all(resid < 1e-14 * np.mean(z**2, axis=0))
+
+
+def test_spin_frequency_converges_like_fig4_with_six_sensors():
+    # Paper Fig. 4: six sensors, relative error ~1e-6 within 20 s and the stated error within
+    # a factor 10 of the actual one (RMS over 5-20 s).
+    sc = _scenario(sensors={"layout": "octahedral", "count": 6}, spin={"axis": [1.0, 1.0, 1.0]})
+    plant, chunk, est, out = _run(sc, 20.0)
+    rel = (out.spin_frequency - 10.0037) / 10.0037
+    assert abs(rel[-1]) <= 1e-6
+    late = slice(5, None)
+    ratio = np.sqrt(np.mean(rel[late] ** 2)) / np.sqrt(np.mean((out.spin_frequency_std[late] / 10.0037) ** 2))
+    assert 0.1 <= ratio <= 10.0
+    assert abs(out.fit_frequency[-1] - 10.0037) / 10.0037 < 1e-7  # long-baseline fit frequency
+
+
+def test_mc_estimate_and_its_covariance_are_consistent():
+    # Constant p, no residual motion. z_0 = p·ŝ + c^k (Eq. 23) with c^k = −H_0^k, the spin-
+    # symmetric shape; removing S† c, p̂ − p over 150 batches has NEES (3 dof) whose mean lies
+    # in the 99% χ² band of 150 × 3 dof — the residual-based covariance means what it says.
+    # Shape to l = 40 and no filter, so that no spin line lies above Nyquist: aliased lines
+    # between the fitted harmonics would add to the residual variance and make the stated
+    # covariance conservative (by ~35% in the default plant, measured).
+    sc = _scenario(motion={"residual_asd": 0.0}, testmass={"l_max": 40}, antialias={"enabled": False})
+    plant = Plant(sc)
+    n = 150_000
+    p = np.tile([2e-9, -1e-9, 0.5e-9], (n, 1))
+    chunk = plant.step(n, p=p)
+    est = BatchLSEstimator(plant.sample_rate, plant.sensor_directions)
+    out = est.step(chunk.z)
+    h0 = simplified_harmonics(plant.shape, plant.sensor_directions @ plant.frame.T, 0)[:, 0].real
+    bias = est.s_pinv @ (-h0)
+    err = out.p[5:] - p[0] - bias
+    nees = np.einsum("ni,nij,nj->n", err, np.linalg.inv(out.p_covariance[5:]), err)
+    lo, hi = stats.chi2.ppf([0.005, 0.995], 3 * nees.size) / nees.size
+    assert lo <= nees.mean() <= hi
+    # and the stated σ is the sensor-noise floor of a 1 s batch: 3 pm/√Hz·√(3/K)/√2 per axis
+    sigma = np.sqrt(np.diagonal(out.p_covariance[5:], axis1=1, axis2=2)).mean(axis=0)
+    np.testing.assert_allclose(sigma, 3e-12 * np.sqrt(3 / 12) / np.sqrt(2.0), rtol=0.05)
+
+
+def test_chunking_does_not_change_the_estimates():
+    sc = _scenario()
+    plant = Plant(sc)
+    z = plant.step(5500).z
+    a = BatchLSEstimator(1000.0, plant.sensor_directions).step(z)
+    b_est = BatchLSEstimator(1000.0, plant.sensor_directions)
+    parts = [b_est.step(z[i:j]) for i, j in ((0, 1), (1, 1700), (1700, 3001), (3001, 5500))]
+    for name in ("time", "p", "spin_frequency", "spin_frequency_std"):
+        assert np.array_equal(np.concatenate([getattr(q, name) for q in parts]), getattr(a, name)), name
+    assert a.time.size == 5
+
+
+def test_sensors_on_the_spin_axis_give_no_phase_but_still_measure_p():
+    # Octahedral layout with the spin along z: sensors 5 and 6 see no spin harmonics.
+    sc = _scenario(sensors={"layout": "octahedral", "count": 6}, spin={"axis": [0.0, 0.0, 1.0]})
+    plant, chunk, est, out = _run(sc, 10.0)
+    assert np.all(out.first_harmonic[:, 4:] < 1e-10)
+    assert np.all(np.isfinite(out.p))
+    assert abs(out.spin_frequency[-1] - 10.0037) / 10.0037 < 2e-6
+
+
+def test_a_sensor_with_missing_samples_is_left_out_of_that_batch():
+    sc = _scenario()
+    plant = Plant(sc)
+    z = plant.step(4000).z
+    z[2100:2200, 3] = np.nan
+    out = BatchLSEstimator(1000.0, plant.sensor_directions).step(z)
+    assert np.all(np.isfinite(out.p)) and np.all(np.isfinite(out.spin_frequency))
+    assert np.isnan(out.z0[2, 3]) and np.isfinite(out.z0[1, 3])
+    # the covariance of that batch grows (11 sensors instead of 12)
+    assert np.trace(out.p_covariance[2]) > np.trace(out.p_covariance[1])
+
+
+def test_science_and_calibration_modes():
+    # Opposing pairs: science ½(z0_a − z0_b) carries p·ŝ_a, calibration ½(z0_a + z0_b) does not.
+    sc = _scenario(motion={"residual_asd": 0.0}, sensors={"noise_asd": 0.0})
+    plant = Plant(sc)
+    p = np.tile([3e-9, 0.0, 0.0], (3000, 1))
+    out = BatchLSEstimator(1000.0, plant.sensor_directions, delay=0.0).step(plant.step(3000, p=p).z)
+    pairs = BatchLSEstimator(1000.0, plant.sensor_directions).pairs
+    pa = plant.sensor_directions[pairs[:, 0]] @ p[0]
+    shape_odd = out.science[-1] - pa
+    shape_even = out.calibration[-1]
+    # Without p the same quantities are the odd and even static shape parts: compare runs.
+    out0 = BatchLSEstimator(1000.0, plant.sensor_directions, delay=0.0).step(Plant(sc).step(3000, p=0 * p).z)
+    np.testing.assert_allclose(shape_odd, out0.science[-1], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(shape_even, out0.calibration[-1], rtol=0, atol=1e-14)
+
+
+def test_bad_configuration_is_reported():
+    with pytest.raises(ValueError, match="phase_reference must be 'middle' or 'start', got 'end'"):
+        BatchLSConfig(phase_reference="end")
+    with pytest.raises(ValueError, match="batch_duration must be > 0 s"):
+        BatchLSConfig(batch_duration=0.0)
+    est = BatchLSEstimator(1000.0, np.eye(3))
+    with pytest.raises(ValueError, match=r"z must have shape \(n, 3\)"):
+        est.step(np.zeros((10, 4)))
