@@ -15,7 +15,7 @@ from threadpoolctl import threadpool_limits
 from models.plant import Plant
 from models.scenario import Scenario, scenario_from_dict
 
-__all__ = ["bench_plant"]
+__all__ = ["bench_plant", "bench_estimate"]
 
 
 def _plant_scenario(model: str) -> Scenario:
@@ -81,4 +81,40 @@ def bench_plant(*, duration: float = 100.0, chunk: float = 10.0) -> dict[str, ob
         "threads": 1,
         "machine": platform.machine(),
         "numpy": np.__version__,
+    }
+
+
+def bench_estimate(*, duration: float = 300.0, n_harmonics: int = 50) -> dict[str, object]:
+    """Batch least-squares speed: K = 12, 1 kHz, 1 s batches, ``n_harmonics`` harmonics.
+
+    The plant makes the data first (not timed); the estimator is warmed up on the first
+    100 s (acquisition and the early refactorisations) and timed on the rest.
+    """
+    from estimators.batch_ls import BatchLSConfig, BatchLSEstimator
+
+    sc = scenario_from_dict({"spin": {"frequency": 10.0037}, "sensors": {"layout": "icosahedral", "count": 12}})
+    plant = Plant(sc)
+    z = plant.step(int(round(duration * plant.sample_rate))).z
+    warm = int(round(100.0 * plant.sample_rate))
+    with threadpool_limits(limits=1):
+        est = BatchLSEstimator(plant.sample_rate, plant.sensor_directions,
+                               config=BatchLSConfig(n_harmonics=n_harmonics))
+        est.step(z[:warm])
+        refits = est.refits
+        t0 = time.perf_counter()
+        out = est.step(z[warm:])
+        wall = time.perf_counter() - t0
+    timed = (z.shape[0] - warm) / plant.sample_rate
+    return {
+        "benchmark": "estimate",
+        "method": "ls",
+        "sensors": 12,
+        "sample_rate_hz": plant.sample_rate,
+        "batch_s": 1.0,
+        "n_harmonics": n_harmonics,
+        "real_time_factor": timed / wall,
+        "timed_seconds_of_data": timed,
+        "batches": int(out.time.size),
+        "refactorisations_while_timed": est.refits - refits,
+        "threads": 1,
     }

@@ -141,11 +141,26 @@ def _parser() -> _Parser:
     systematics.add_argument("--json", action="store_true", help="print the report as JSON")
     systematics.set_defaults(run=_systematics)
 
+    estimate = commands.add_parser(
+        "estimate", parents=[common], help="estimate p and the spin frequency from a sensor-data file",
+        description="Run an estimator over any sensor-data file (data-format.md) and write an "
+        "estimate file. Method 'ls': the paper's batch least squares (Sec. VII).",
+    )
+    estimate.add_argument("data", metavar="DATA.h5", type=Path)
+    estimate.add_argument("--method", default="ls", choices=["ls"], help="estimator (default: ls)")
+    estimate.add_argument(
+        "-o", "--output", required=True, type=Path, metavar="EST.h5",
+        help="estimate file to write (replaced only when the run completes)",
+    )
+    estimate.add_argument("--batch", type=_positive_float, metavar="S", help="batch length [s] (default 1)")
+    estimate.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    estimate.set_defaults(run=_estimate)
+
     bench = commands.add_parser(
         "bench", parents=[common], help="time a component, print JSON",
         description="Time a component and print the figures as one JSON line.",
     )
-    bench.add_argument("target", choices=["plant"])
+    bench.add_argument("target", choices=["plant", "estimate"])
     bench.set_defaults(run=_bench)
     return parser
 
@@ -238,6 +253,28 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _estimate(args: argparse.Namespace) -> int:
+    from .estimate import estimate_file
+    from .io import read_sensor_data
+
+    meta = read_sensor_data(args.data, load=False)
+    total = meta.n_samples
+    show = progress_enabled() and not args.quiet
+    with progress_bar(total, desc="estimate", unit="sample", enabled=show) as bar:
+        summary = estimate_file(args.data, args.output, method=args.method, batch_duration=args.batch,
+                                on_progress=bar.update)
+    if args.json:
+        print(json.dumps(summary, default=_json_default))
+    else:
+        print(
+            f"wrote {summary['output']}\n"
+            f"  method      {summary['method']}, {summary['batches']} batches\n"
+            f"  duration    {summary['duration']:g} s of data, delay {summary['delay_applied']:.3g} s applied\n"
+            f"  wall time   {summary['wall_time']:.3g} s, {summary['real_time_factor']:.3g}x real time"
+        )
+    return 0
+
+
 def _load_or_paper(path: Path | None) -> Any:
     """The scenario at ``path``; by default :data:`PAPER_SCENARIO`, or the built-in paper
     configuration where that file is not installed."""
@@ -275,9 +312,10 @@ def _systematics(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from mgrs_fmu.bench import bench_plant
+    from mgrs_fmu.bench import bench_estimate, bench_plant
 
-    print(json.dumps(bench_plant(), default=_json_default))
+    result = bench_plant() if args.target == "plant" else bench_estimate()
+    print(json.dumps(result, default=_json_default))
     return 0
 
 

@@ -647,6 +647,15 @@ class _AtomicH5Writer:
     def _finish(self) -> None:
         """Last checks before the commit; raise to discard the file."""
 
+    def set_attrs(self, **values: Any) -> None:
+        """Add or replace root attributes while the file is open (not the format's own)."""
+        f = self._opened()
+        reserved = sorted(set(values) & set(self._reserved_attrs))
+        if reserved:
+            raise ValueError(f"attrs: expected none of the format's own attributes {list(self._reserved_attrs)}, got {reserved}")
+        for name, value in values.items():
+            f.attrs[name] = value
+
     def _opened(self) -> h5py.File:
         if self._file is None:
             name = type(self).__name__
