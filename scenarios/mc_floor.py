@@ -1,0 +1,186 @@
+"""Sensor-noise-limited MC estimate: ASD of p̂ − p against the floor, K = 12.
+
+    python scenarios/mc_floor.py [--duration 20000] [--seed N] [--output out/mc_floor]
+                                 [--compare-harmonics]
+
+Streams ``scenarios/paper.toml`` (spin set to 10.0037 Hz, not commensurate with the
+sampling) through the batch least-squares estimator in chunks (nothing is kept but the
+per-batch results), and compares p̂ with the truth averaged over the same batch windows,
+shifted by the anti-alias group delay the estimator corrects for. The log-spaced ASD of the
+error is divided by the floor 3 pm/√Hz·√diag((SᵀS)⁻¹) per decade from 0.1 mHz to 0.5 Hz,
+with its 1σ statistical uncertainty. ``--compare-harmonics`` runs a second estimator that
+fits only the harmonics below the anti-alias cut-off, to show what the lines between the
+cut-off and Nyquist leak. Writes ``mc_floor.png``; prints a one-line JSON summary last
+(``asd_ratio_to_floor_max``: the largest per-decade ratio).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from estimators.batch_ls import BatchLSConfig, BatchLSEstimator  # noqa: E402
+from estimators.metrics import asd_log, asd_ratio_by_decade, mc_noise_floor_asd  # noqa: E402
+from models.plant import Plant  # noqa: E402
+from models.scenario import load_scenario  # noqa: E402
+
+SCENARIO = ROOT / "scenarios" / "paper.toml"
+
+
+class _DelayedBatchMean:
+    """Batch means of the truth p(t − delay), streamed chunk by chunk."""
+
+    def __init__(self, batch: int, delay_samples: float) -> None:
+        self.batch = batch
+        self.shift = delay_samples
+        self.tail = np.zeros((0, 3))
+        self.start = 0  # index of the first sample of self.tail
+        self.pending = np.zeros((0, 3))
+
+    def feed(self, p: np.ndarray) -> np.ndarray:
+        keep = int(math.ceil(self.shift)) + 1
+        data = np.concatenate([self.tail, p])
+        first = self.start
+        idx = np.arange(first + self.tail.shape[0], first + data.shape[0]) - self.shift
+        pos = idx - first
+        lo = np.floor(pos).astype(int)
+        frac = pos - lo
+        valid = lo >= 0
+        shifted = np.full((p.shape[0], 3), np.nan)
+        shifted[valid] = (data[lo[valid]] * (1 - frac[valid])[:, None] + data[np.minimum(lo[valid] + 1, data.shape[0] - 1)]
+                          * frac[valid][:, None])
+        # Before the record starts the truth is not known: hold the first value.
+        shifted[~valid] = p[0]
+        self.tail = data[-keep:]
+        self.start = first + data.shape[0] - keep
+        self.pending = np.concatenate([self.pending, shifted])
+        n = self.pending.shape[0] // self.batch
+        out = self.pending[: n * self.batch].reshape(n, self.batch, 3).mean(axis=1)
+        self.pending = self.pending[n * self.batch:]
+        return out
+
+
+def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Path = "out/mc_floor",
+        compare_harmonics: bool = False, show: bool = False, scenario_path: str | Path = SCENARIO,
+        chunk_seconds: float = 100.0) -> dict[str, object]:
+    """Stream plant → estimator(s); return the summary (and write the plot)."""
+    scenario = load_scenario(scenario_path).replace("spin", frequency=10.0037)
+    scenario = scenario.replace("simulation", duration=float(duration))
+    if seed is not None:
+        scenario = scenario.replace("simulation", seed=int(seed))
+    plant = Plant(scenario)
+    fs = plant.sample_rate
+    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    estimators = {"all_below_nyquist": BatchLSEstimator(fs, plant.sensor_directions, delay=delay)}
+    if compare_harmonics and plant.antialias:
+        n_cut = int(math.floor(plant.antialias.cutoff / scenario.spin.frequency))
+        estimators["below_cutoff"] = BatchLSEstimator(
+            fs, plant.sensor_directions, delay=delay, config=BatchLSConfig(n_harmonics=n_cut))
+    first = next(iter(estimators.values()))
+    truth = _DelayedBatchMean(first.batch_samples, delay * fs)
+    p_hat = {k: [] for k in estimators}
+    p_true = []
+    n_total = int(round(duration * fs))
+    n_chunk = int(round(chunk_seconds * fs))
+    done = 0
+    while done < n_total:
+        n = min(n_chunk, n_total - done)
+        chunk = plant.step(n)
+        for name, est in estimators.items():
+            p_hat[name].append(est.step(chunk.z).p)
+        p_true.append(truth.feed(chunk.p))
+        done += n
+    truth_mean = np.concatenate(p_true)
+    floor = mc_noise_floor_asd(plant.sensor_directions, scenario.sensors.noise_asd)
+    batch_rate = 1.0 / first.batch_duration
+    results = {}
+    spectra = {}
+    for name in estimators:
+        est_p = np.concatenate(p_hat[name])
+        m = min(est_p.shape[0], truth_mean.shape[0])
+        err = est_p[:m] - truth_mean[:m]
+        err = err[10:]  # the first batches run on the acquisition estimate of the spin
+        f, asd, n_avg = asd_log(err, batch_rate, f_min=1e-4, f_max=0.5 * batch_rate)
+        spectra[name] = (f, asd)
+        per_axis = []
+        for axis in range(3):
+            decades = asd_ratio_by_decade(f, asd[:, axis], floor[axis], n_avg, f_min=1e-4, f_max=0.5 * batch_rate)
+            per_axis.append(decades)
+        worst = max(d["ratio"] for axis in per_axis for d in axis)
+        results[name] = {"asd_ratio_to_floor_max": float(worst), "decades": per_axis,
+                         "error_rms_m": [float(x) for x in err.std(axis=0)]}
+    main_result = results["all_below_nyquist"]
+    summary = {
+        "scenario": str(scenario_path),
+        "duration_s": duration,
+        "sensors": plant.n_sensors,
+        "floor_m_rthz": [float(x) for x in floor],
+        "asd_ratio_to_floor_max": main_result["asd_ratio_to_floor_max"],
+        "decades": [[{k: float(v) for k, v in d.items()} for d in axis] for axis in main_result["decades"]],
+    }
+    if "below_cutoff" in results:
+        summary["below_cutoff_asd_ratio_to_floor_max"] = results["below_cutoff"]["asd_ratio_to_floor_max"]
+    out_dir = Path(output)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    f, asd = spectra["all_below_nyquist"]
+    for axis, label in enumerate("xyz"):
+        ax.loglog(f, asd[:, axis], lw=1, label=f"p̂ − p, {label}")
+    if "below_cutoff" in spectra:
+        f2, asd2 = spectra["below_cutoff"]
+        ax.loglog(f2, asd2[:, 0], lw=0.8, color="0.6", label="x, harmonics below the cut-off only")
+    ax.axhline(floor[0], color="k", ls="--", lw=1, label=f"floor {floor[0] * 1e12:.2f} pm/√Hz")
+    ax.axhline(10e-12, color="r", ls=":", lw=1, label="requirement 10 pm/√Hz")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("ASD [m/√Hz]")
+    ax.set_title(f"MC estimate error, K = {plant.n_sensors}, {duration:g} s")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_dir / "mc_floor.png", dpi=110)
+    if show:
+        plt.show()
+    plt.close(fig)
+    summary["plot"] = str(out_dir / "mc_floor.png")
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=20000.0)
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--output", default="out/mc_floor")
+    parser.add_argument("--compare-harmonics", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        s = run(duration=args.duration, seed=args.seed, output=args.output, compare_harmonics=args.compare_harmonics)
+    except ValueError as exc:
+        print(f"mc_floor: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"K = {s['sensors']}, {s['duration_s']:g} s; floor {s['floor_m_rthz'][0] * 1e12:.3f} pm/√Hz per axis")
+    for axis, label in enumerate("xyz"):
+        parts = ", ".join(f"{d['f_low']:.0e}–{d['f_high']:.0e} Hz: {d['ratio']:.3f}±{d['ratio_std']:.3f}"
+                          for d in s["decades"][axis])
+        print(f"  {label}: ASD/floor per decade  {parts}")
+    if "below_cutoff_asd_ratio_to_floor_max" in s:
+        print(f"fitting only the harmonics below the anti-alias cut-off: worst ratio "
+              f"{s['below_cutoff_asd_ratio_to_floor_max']:.3f}")
+    print(f"plot: {s['plot']}")
+    print(json.dumps(s))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
