@@ -577,8 +577,22 @@ def _restore_handler(signum: int, previous: Any) -> None:
         signal.signal(signum, previous)
 
 
+_terminated: list[int] = []  # SIGTERMs seen while a writer is open (see _sigterm_interrupts)
+
+
 def _sigterm_interrupts(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
+    # Only a flag: raising from the handler is lost when it happens to run inside a
+    # callback whose exceptions Python ignores (an h5py weakref clean-up) and prints a
+    # traceback. The writer's next call (append, or the commit) raises KeyboardInterrupt,
+    # so a terminated run stops within one chunk.
+    _terminated.append(signum)
+
+
+def _raise_if_terminated() -> None:
+    if _terminated:
+        signum = _terminated[0]
+        _terminated.clear()
+        raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
 
 
 def _growing_dataset(group: h5py.Group, name: str, rest: tuple[int, ...]) -> h5py.Dataset:
@@ -620,8 +634,8 @@ class _AtomicH5Writer:
     when the ``with`` block ends cleanly; single use.
 
     Subclasses lay out the file in :meth:`_create` and check it in :meth:`_finish`.  While
-    the block runs, SIGTERM raises KeyboardInterrupt (main thread only), so a terminated
-    run cleans up as a Ctrl-C does; during the commit or the clean-up, SIGINT and SIGTERM
+    the block runs, SIGTERM makes the next append or the commit raise KeyboardInterrupt
+    (main thread only), so a terminated run cleans up as a Ctrl-C does; during the commit or the clean-up, SIGINT and SIGTERM
     are held back and delivered right after.
     """
 
@@ -670,6 +684,7 @@ class _AtomicH5Writer:
             raise IsADirectoryError(f"output path {self.path} is a directory")
         if not self.path.parent.is_dir():
             raise FileNotFoundError(f"output directory {self.path.parent} does not exist")
+        _terminated.clear()
         self._previous_sigterm = _set_handler(signal.SIGTERM, _sigterm_interrupts)
         try:
             self._tmp = self.path.parent / f".{self.path.name}.{secrets.token_hex(4)}.part"
@@ -689,6 +704,10 @@ class _AtomicH5Writer:
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: Any, tb: Any) -> None:
+        if exc_type is None and _terminated:
+            self._close(commit=False)
+            _raise_if_terminated()
+        _terminated.clear()
         self._close(commit=exc_type is None)
 
     def _close(self, *, commit: bool) -> None:
@@ -800,7 +819,7 @@ class SensorDataWriter(_AtomicH5Writer):
                 _growing_dataset(group, name, rest)
 
     def append(self, time: Any, z: Any, p: Any = None, spin_frequency: Any = None, spin_phase: Any = None) -> None:
-        """Append the next samples.
+        """Append the next samples (raises KeyboardInterrupt if SIGTERM arrived meanwhile).
 
         Parameters
         ----------
@@ -823,6 +842,7 @@ class SensorDataWriter(_AtomicH5Writer):
         RuntimeError
             Outside the ``with`` block.
         """
+        _raise_if_terminated()
         f = self._opened()
         time = _time_rows(time)
         n = time.shape[0]
@@ -884,7 +904,7 @@ class EstimateWriter(_AtomicH5Writer):
             _growing_dataset(f, name, rest)
 
     def append(self, time: Any, p: Any, p_covariance: Any, spin_frequency: Any, spin_frequency_std: Any) -> None:
-        """Append the next estimates.
+        """Append the next estimates (raises KeyboardInterrupt if SIGTERM arrived meanwhile).
 
         Parameters
         ----------
@@ -906,6 +926,7 @@ class EstimateWriter(_AtomicH5Writer):
         RuntimeError
             Outside the ``with`` block.
         """
+        _raise_if_terminated()
         f = self._opened()
         time = _time_rows(time)
         m = time.shape[0]
