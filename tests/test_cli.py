@@ -1,23 +1,24 @@
-"""Tests of the ``mgrs`` command line (mgrs_fmu.cli).
+"""Tests of the ``mgrs`` command line (mgrs_fmu.cli) over the real models and real files.
 
-Most tests run the command line over stand-ins for the model modules, built on their
-contract (``load_scenario``/``scenario_from_dict``/``Scenario.to_dict``, ``Plant.step``,
-``systematics_report``, ``bench_plant``): they test the shell, not the physics.  The tests
-at the end run the real modules.
+Every test runs the real ``models.scenario``, ``models.plant`` and ``models.systematics``
+on scenario TOML files written here with small settings (l_max = 20, six sensors, runs of
+a fraction of a second), and reads back the real HDF5 files the command writes.  Where a
+test needs to see the chunking or to interrupt a run, it wraps the real ``Plant.step``
+(the wrapper still calls it).  ``mgrs bench`` takes 15–60 s for real and is only checked
+for its argument handling; ``mgrs estimate`` is tested in test_estimate_cli.py.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
+import math
 import os
 import signal
 import subprocess
 import sys
 import time
 import tomllib
-import types
 from pathlib import Path
 
 import numpy as np
@@ -26,135 +27,64 @@ import pytest
 from mgrs_fmu import cli
 from mgrs_fmu.io import read_sensor_data
 from mgrs_fmu.progress import progress_enabled
+from models.plant import Plant
+from models.scenario import load_scenario, scenario_from_dict
+from models.sensors import layout
+from models.systematics import systematics_report
 
-DIRS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 MGRS = [sys.executable, "-m", "mgrs_fmu.cli"]
+_REAL_STEP = Plant.step
 
+# A small, fast scenario: 0.35 s at the default 1 kHz in 0.1 s chunks, six sensors, a test
+# mass to l = 20; everything else is the paper's configuration (motion, noise, anti-alias).
+SMALL = """\
+[testmass]
+l_max = 20
 
-# ----------------------------------------------------------------------------- stand-ins
-class FakeScenarioError(ValueError):
-    pass
+[sensors]
+layout = "octahedral"
+count = 6
 
-
-@dataclasses.dataclass(frozen=True)
-class _Simulation:
-    duration: float = 0.35
-    seed: int = 1
-    chunk_duration: float = 0.1
-
-    def __post_init__(self):
-        if not self.duration > 0:
-            raise FakeScenarioError(f"simulation.duration must be > 0 s, got {self.duration}")
-
-
-@dataclasses.dataclass(frozen=True)
-class _Sensors:
-    sample_rate: float = 1000.0
-
-
-@dataclasses.dataclass(frozen=True)
-class _Scenario:
-    simulation: _Simulation
-    sensors: _Sensors
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    def replace(self, section: str, **values) -> _Scenario:
-        return dataclasses.replace(
-            self, **{section: dataclasses.replace(getattr(self, section), **values)}
-        )
-
-
-def _scenario_to_toml(scenario: _Scenario) -> str:
-    return "\n".join(
-        f"[{section}]\n" + "".join(f"{key} = {value!r}\n" for key, value in values.items())
-        for section, values in scenario.to_dict().items()
-    )
-
-
-class _Models:
-    """The stand-in modules, and what the command line did with them."""
-
-    def __init__(self) -> None:
-        self.interrupt_at_step: int | None = None
-        self.steps: list[int] = []
-        self.loaded: list[Path | None] = []
-
-    def scenario_from_dict(self, d: dict) -> _Scenario:
-        self.loaded.append(None)
-        return _Scenario(_Simulation(**d.get("simulation", {})), _Sensors(**d.get("sensors", {})))
-
-    def load_scenario(self, path) -> _Scenario:
-        with open(path, "rb") as f:
-            d = tomllib.load(f)
-        scenario = self.scenario_from_dict(d)
-        self.loaded[-1] = Path(path)
-        return scenario
-
-    def plant(self, scenario: _Scenario, *, seed: int | None = None):
-        models = self
-
-        class Plant:
-            sample_rate = scenario.sensors.sample_rate
-            n_sensors = DIRS.shape[0]
-            sensor_directions = DIRS
-            metadata = {"model": "stand-in", "sample_rate": scenario.sensors.sample_rate}
-
-            def __init__(self) -> None:
-                self._rng = np.random.default_rng(scenario.simulation.seed if seed is None else seed)
-                self._i = 0
-
-            def step(self, n: int) -> types.SimpleNamespace:
-                models.steps.append(n)
-                if len(models.steps) == models.interrupt_at_step:
-                    raise KeyboardInterrupt
-                t = (self._i + np.arange(n)) / self.sample_rate
-                self._i += n
-                return types.SimpleNamespace(
-                    time=t,
-                    z=self._rng.normal(scale=1e-9, size=(n, self.n_sensors)),
-                    p=np.zeros((n, 3)),
-                    spin_frequency=np.full(n, 10.0),
-                    spin_phase=(2 * np.pi * 10.0 * t) % (2 * np.pi),
-                )
-
-        return Plant()
-
-    @staticmethod
-    def systematics_report(scenario: _Scenario) -> dict:
-        return {
-            "mc_bias": {"value": 1.234e-12, "unit": "m", "description": "mass-centre bias"},
-            "spin_rate_error": {"value": 2e-9, "unit": "1", "description": "relative"},
-        }
-
-
-@pytest.fixture
-def models(monkeypatch) -> _Models:
-    """Put the stand-ins in place of models.scenario, models.plant, models.systematics and
-    mgrs_fmu.bench for this test."""
-    fake = _Models()
-    modules = {
-        "models.scenario": {"load_scenario": fake.load_scenario,
-                            "scenario_from_dict": fake.scenario_from_dict,
-                            "scenario_to_toml": _scenario_to_toml,
-                            "ScenarioError": FakeScenarioError},
-        "models.plant": {"Plant": fake.plant},
-        "models.systematics": {"systematics_report": fake.systematics_report},
-        "mgrs_fmu.bench": {"bench_plant": lambda: {"samples_per_second": np.float64(2.5e6)}},
-    }
-    for name, content in modules.items():
-        module = types.ModuleType(name)
-        module.__dict__.update(content)
-        monkeypatch.setitem(sys.modules, name, module)
-    return fake
+[simulation]
+duration = 0.35
+seed = 4
+chunk_duration = 0.1
+"""
 
 
 @pytest.fixture
 def scenario_file(tmp_path) -> Path:
     path = tmp_path / "run.toml"
-    path.write_text("[simulation]\nduration = 0.35\nseed = 4\nchunk_duration = 0.1\n")
+    path.write_text(SMALL)
     return path
+
+
+class _StepRecorder:
+    """The sizes the command line asks the real ``Plant.step`` for; optionally a real
+    signal raised right after a given call, as if it had arrived during that chunk."""
+
+    def __init__(self) -> None:
+        self.sizes: list[int] = []
+        self.signal_after: tuple[int, int] | None = None  # (call number, signal)
+
+
+@pytest.fixture
+def steps(monkeypatch) -> _StepRecorder:
+    """Wrap the real ``Plant.step``: record each size, then call the real method."""
+    record = _StepRecorder()
+    def step(self, n_samples, **kwargs):
+        record.sizes.append(n_samples)
+        chunk = _REAL_STEP(self, n_samples, **kwargs)
+        if record.signal_after is not None and len(record.sizes) == record.signal_after[0]:
+            signum = record.signal_after[1]
+            # A signal without a Python handler would end pytest itself: fail instead.
+            handler = signal.getsignal(signum)
+            assert callable(handler), f"no Python handler for {signal.Signals(signum).name}: {handler!r}"
+            signal.raise_signal(signum)  # the handler runs here and raises KeyboardInterrupt
+        return chunk
+
+    monkeypatch.setattr(Plant, "step", step)
+    return record
 
 
 def _error_line(stderr: str) -> str:
@@ -166,96 +96,180 @@ def _error_line(stderr: str) -> str:
     return lines[0]
 
 
+def _simulate(scenario: Path, out: Path, *extra: str) -> int:
+    return cli.main(["simulate", str(scenario), "-o", str(out), *extra])
+
+
 # ----------------------------------------------------------------------------- simulate
-def test_simulate_writes_the_file_in_chunks(models, scenario_file, tmp_path, capsys):
+def test_simulate_writes_the_file_in_chunks(steps, scenario_file, tmp_path, capsys):
     out = tmp_path / "data.h5"
-    assert cli.main(["simulate", str(scenario_file), "-o", str(out), "--json"]) == 0
+    assert _simulate(scenario_file, out, "--json") == 0
     # 0.35 s at 1 kHz in chunks of 0.1 s: three full chunks and the rest
-    assert models.steps == [100, 100, 100, 50]
+    assert steps.sizes == [100, 100, 100, 50]
     stdout, stderr = capsys.readouterr()
     assert stderr == ""  # no progress bar off a terminal
     summary = json.loads(stdout)
     assert summary["samples"] == 350 and summary["sensors"] == 6 and summary["seed"] == 4
-    assert summary["duration"] == pytest.approx(0.35) and summary["output"] == str(out)
+    assert summary["sample_rate"] == 1000.0 and summary["output"] == str(out)
+    assert summary["duration"] == pytest.approx(0.35)
     assert summary["real_time_factor"] == pytest.approx(0.35 / summary["wall_time"])
+    assert 0 < summary["setup_time"] <= summary["wall_time"]
 
     data = read_sensor_data(out)
-    assert data.n_samples == 350 and data.sample_rate == 1000.0
+    assert data.n_samples == 350 and data.sample_rate == 1000.0 and data.z.shape == (350, 6)
+    np.testing.assert_array_equal(data.sensor_direction, layout("octahedral", 6))
+    np.testing.assert_array_equal(data.time, np.arange(350) / 1000.0)
     assert set(data.truth) == {"p", "spin_frequency", "spin_phase"}
-    assert data.attrs["seed"] == 4 and data.attrs["model"] == "stand-in"
+    assert data.attrs["seed"] == 4 and data.attrs["l_max"] == 20
+    assert data.attrs["sensor_model"] == "simplified"  # the plant's own metadata
     assert data.attrs["software"].startswith("mgrs-fmu ")
-    assert tomllib.loads(data.attrs["scenario"])["simulation"]["duration"] == 0.35
+    # the stored scenario is the one run, as TOML that reads back to the same values
+    assert scenario_from_dict(tomllib.loads(data.attrs["scenario"])) == load_scenario(scenario_file)
     assert sorted(os.listdir(tmp_path)) == ["data.h5", "run.toml"]  # no temporary file left
 
+    # Cross-check: the chunked file holds exactly what one unchunked run of the real plant
+    # gives (its outputs depend only on the sample index: "any chunking of step gives
+    # bit-identical samples", models/plant.py).
+    whole = _REAL_STEP(Plant(load_scenario(scenario_file)), 350)
+    assert data.z.tobytes() == whole.z.tobytes()
+    for name in ("p", "spin_frequency", "spin_phase"):
+        assert data.truth[name].tobytes() == getattr(whole, name).tobytes(), name
 
-def test_duration_and_seed_override_the_scenario(models, scenario_file, tmp_path, capsys):
+
+def test_duration_and_seed_override_the_scenario(steps, scenario_file, tmp_path, capsys):
     out = tmp_path / "data.h5"
-    args = ["simulate", str(scenario_file), "-o", str(out), "--duration", "0.2", "--seed", "9"]
-    assert cli.main(args) == 0
-    data = read_sensor_data(out)
-    assert data.n_samples == 200 and data.attrs["seed"] == 9
-    stored = tomllib.loads(data.attrs["scenario"])["simulation"]
-    assert stored["duration"] == 0.2 and stored["seed"] == 9  # the file reproduces itself
+    assert _simulate(scenario_file, out, "--duration", "0.2", "--seed", "9") == 0
+    assert steps.sizes == [100, 100]
     stdout = capsys.readouterr().out
     assert f"wrote {out}" in stdout and "200 x 6 sensors at 1000 Hz" in stdout
-    assert "seed 9" in stdout and "real time" in stdout
+    assert "0.2 s simulated, seed 9" in stdout and "real time" in stdout
+    data = read_sensor_data(out)
+    assert data.n_samples == 200 and data.attrs["seed"] == 9
+    stored = tomllib.loads(data.attrs["scenario"])
+    assert stored["simulation"] == {"duration": 0.2, "seed": 9, "chunk_duration": 0.1}
+    assert stored["testmass"]["l_max"] == 20  # the rest of the scenario file is kept
+
+    # The file reproduces itself: its stored scenario, run again, gives the same samples.
+    again = tmp_path / "again.toml"
+    again.write_text(data.attrs["scenario"])
+    assert _simulate(again, tmp_path / "again.h5") == 0
+    assert read_sensor_data(tmp_path / "again.h5").z.tobytes() == data.z.tobytes()
 
 
-def test_same_seed_same_data(models, scenario_file, tmp_path):
-    for name in ("a.h5", "b.h5"):
-        assert cli.main(["-q", "simulate", str(scenario_file), "-o", str(tmp_path / name)]) == 0
-    a, b = read_sensor_data(tmp_path / "a.h5"), read_sensor_data(tmp_path / "b.h5")
+def test_same_seed_same_data(scenario_file, tmp_path):
+    for name, seed in (("a.h5", "4"), ("b.h5", "4"), ("c.h5", "5")):
+        assert cli.main(["-q", "simulate", str(scenario_file), "-o", str(tmp_path / name), "--seed", seed]) == 0
+    a, b, c = (read_sensor_data(tmp_path / name) for name in ("a.h5", "b.h5", "c.h5"))
     assert a.z.tobytes() == b.z.tobytes()
+    assert a.truth["p"].tobytes() == b.truth["p"].tobytes()
+    # Another seed draws other noise: with 3 pm/√Hz at 1 kHz (about 0.07 pm RMS per
+    # sample) no sample of 2100 agreeing exactly is the expected outcome.
+    assert not np.any(a.z == c.z)
 
 
-def test_interrupt_exits_130_and_leaves_previous_output(models, scenario_file, tmp_path, capsys):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_interrupt_exits_130_and_leaves_previous_output(signum, steps, scenario_file, tmp_path, capsys):
     out = tmp_path / "data.h5"
     out.write_bytes(b"previous run")
-    models.interrupt_at_step = 3
-    assert cli.main(["simulate", str(scenario_file), "-o", str(out)]) == 130
+    steps.signal_after = (3, signum)  # a real signal to this process after the third chunk
+    sigterm_handler = signal.getsignal(signal.SIGTERM)
+    assert _simulate(scenario_file, out) == 130
+    assert steps.sizes == [100, 100, 100]
     assert capsys.readouterr().err == "mgrs: interrupted\n"
     assert out.read_bytes() == b"previous run"
-    assert sorted(os.listdir(tmp_path)) == ["data.h5", "run.toml"]
+    assert sorted(os.listdir(tmp_path)) == ["data.h5", "run.toml"]  # temporary file removed
+    assert signal.getsignal(signal.SIGTERM) is sigterm_handler  # the writer's handler is gone
 
 
-def test_scenario_error_is_one_line(models, tmp_path, capsys):
+def test_sigterm_to_a_running_process_exits_130(tmp_path):
+    # End to end in a real process: SIGTERM while it writes a long run.
+    scenario = tmp_path / "long.toml"
+    scenario.write_text(SMALL)
+    out = tmp_path / "data.h5"
+    out.write_bytes(b"previous run")
+    child = subprocess.Popen(
+        [*MGRS, "simulate", str(scenario), "-o", str(out), "--duration", "1e5"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not any(name.endswith(".part") for name in os.listdir(tmp_path)):  # writing has begun
+            assert child.poll() is None, child.stderr.read()
+            assert time.monotonic() < deadline, "the simulation wrote nothing in 30 s"
+            time.sleep(0.02)
+        time.sleep(0.3)
+        child.send_signal(signal.SIGTERM)
+        try:
+            _, stderr = child.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            _, stderr = child.communicate()
+            pytest.fail(f"still running 15 s after SIGTERM; stderr:\n{stderr}")
+    finally:
+        child.kill()
+        child.wait()
+    assert child.returncode == 130, stderr
+    assert stderr == "mgrs: interrupted\n"
+    assert out.read_bytes() == b"previous run"
+    assert sorted(os.listdir(tmp_path)) == ["data.h5", "long.toml"]
+
+
+# ----------------------------------------------------------------------------- user errors
+@pytest.mark.parametrize(
+    ("toml", "message"),
+    [
+        ("[simulation]\nduration = -1.0\n", "simulation.duration: expected a duration > 0 s, got -1.0"),
+        ("[simulation]\nduraton = 1.0\n",
+         "simulation.duraton: unknown key (did you mean 'duration'?); "
+         "expected one of: duration, seed, chunk_duration"),
+        ('[simulation]\nseed = "x"\n', "simulation.seed: expected an integer, got 'x'"),
+        ('[sensors]\nlayout = "octahedral"\ncount = 12\n',
+         "sensors.count: expected 6 for layout 'octahedral', got 12"),
+        ("[spin]\nfrequency = 300.0\n", "spin.frequency: expected a frequency below Nyquist/2 = 250 Hz, got 300.0"),
+    ],
+    ids=["value", "unknown-key", "type", "layout", "cross-check"],
+)
+def test_scenario_error_is_one_line(toml, message, steps, tmp_path, capsys):
     bad = tmp_path / "bad.toml"
-    bad.write_text("[simulation]\nduration = -1.0\n")
-    assert cli.main(["simulate", str(bad), "-o", str(tmp_path / "d.h5")]) == 2
-    line = _error_line(capsys.readouterr().err)
-    assert line == "mgrs: error: simulation.duration must be > 0 s, got -1.0"
-    assert not (tmp_path / "d.h5").exists()
+    bad.write_text(toml)
+    assert _simulate(bad, tmp_path / "d.h5") == 2
+    assert _error_line(capsys.readouterr().err) == f"mgrs: error: {bad}: {message}"
+    assert steps.sizes == [] and not (tmp_path / "d.h5").exists()
 
 
-def test_toml_syntax_error_is_one_line(models, tmp_path, capsys):
+def test_toml_syntax_error_is_one_line(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text("[simulation\n")
-    assert cli.main(["simulate", str(bad), "-o", str(tmp_path / "d.h5")]) == 2
-    assert "Expected ']'" in _error_line(capsys.readouterr().err)
+    assert _simulate(bad, tmp_path / "d.h5") == 2
+    line = _error_line(capsys.readouterr().err)
+    assert line.startswith(f"mgrs: error: {bad}: not valid TOML: ") and "Expected ']'" in line
 
 
-def test_missing_scenario_is_one_line(models, tmp_path, capsys):
+def test_missing_scenario_is_one_line(tmp_path, capsys):
     missing = tmp_path / "missing.toml"
-    assert cli.main(["simulate", str(missing), "-o", str(tmp_path / "d.h5")]) == 2
-    assert _error_line(capsys.readouterr().err) == (
-        f"mgrs: error: {missing}: No such file or directory"
-    )
+    assert _simulate(missing, tmp_path / "d.h5") == 2
+    assert _error_line(capsys.readouterr().err) == f"mgrs: error: scenario file not found: {missing}"
+    assert os.listdir(tmp_path) == []
 
 
-def test_duration_shorter_than_a_sample_is_one_line(models, scenario_file, tmp_path, capsys):
-    argv = ["simulate", str(scenario_file), "-o", str(tmp_path / "d.h5"), "--duration", "1e-4"]
-    assert cli.main(argv) == 2
+def test_duration_shorter_than_a_sample_is_one_line(steps, scenario_file, tmp_path, capsys):
+    assert _simulate(scenario_file, tmp_path / "d.h5", "--duration", "1e-4") == 2
     assert _error_line(capsys.readouterr().err) == (
         "mgrs: error: simulation.duration: expected at least one sample period "
         "1/sample_rate = 0.001 s, got 0.0001 s"
     )
-    assert models.steps == [] and not (tmp_path / "d.h5").exists()
+    assert steps.sizes == [] and not (tmp_path / "d.h5").exists()
 
 
-def test_missing_output_directory_is_one_line(models, scenario_file, tmp_path, capsys):
-    out = tmp_path / "nowhere" / "d.h5"
-    assert cli.main(["simulate", str(scenario_file), "-o", str(out)]) == 2
-    assert "output directory" in _error_line(capsys.readouterr().err)
+def test_output_errors_are_one_line(steps, scenario_file, tmp_path, capsys):
+    nowhere = tmp_path / "nowhere" / "d.h5"
+    assert _simulate(scenario_file, nowhere) == 2
+    assert _error_line(capsys.readouterr().err) == (
+        f"mgrs: error: output directory {nowhere.parent} does not exist"
+    )
+    assert _simulate(scenario_file, tmp_path) == 2
+    assert _error_line(capsys.readouterr().err) == f"mgrs: error: output path {tmp_path} is a directory"
+    assert steps.sizes == [] and sorted(os.listdir(tmp_path)) == ["run.toml"]
 
 
 @pytest.mark.parametrize(
@@ -266,39 +280,64 @@ def test_missing_output_directory_is_one_line(models, scenario_file, tmp_path, c
         (["simulate", "s.toml", "-o", "d.h5", "--duration", "-1"],
          "argument --duration: expected a finite number > 0, got -1"),
         (["simulate", "s.toml", "-o", "d.h5", "--duration", "nan"], "expected a finite number > 0"),
+        (["simulate", "s.toml", "-o", "d.h5", "--duration", "inf"], "expected a finite number > 0"),
         (["simulate", "s.toml", "-o", "d.h5", "--seed", "x"], "argument --seed: expected an integer"),
         (["simulate", "s.toml", "-o", "d.h5", "--seed", "-3"], "expected an integer >= 0, got -3"),
-        (["bench", "estimator"], "argument target: invalid choice: 'estimator'"),
         (["frobnicate"], "invalid choice: 'frobnicate'"),
     ],
 )
 def test_bad_arguments_are_one_line(argv, match, capsys):
     assert cli.main(argv) == 2
-    line = _error_line(capsys.readouterr().err)
-    assert match in line and "--help" in line
+    stdout, stderr = capsys.readouterr()
+    line = _error_line(stderr)
+    assert match in line and "--help" in line and stdout == ""
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["bench", "estimator"], "argument target: invalid choice: 'estimator' (choose from 'plant', 'estimate')"),
+        (["bench"], "the following arguments are required: target"),
+    ],
+)
+def test_bench_rejects_an_unknown_target(argv, match, capsys):
+    # argparse rejects it before anything is timed (the real targets take 15-60 s).
+    start = time.perf_counter()
+    assert cli.main(argv) == 2
+    stdout, stderr = capsys.readouterr()
+    assert match in _error_line(stderr) and stdout == ""
+    assert time.perf_counter() - start < 5
 
 
 def test_help_and_version_exit_0(capsys):
     assert cli.main(["--help"]) == 0
     assert "simulate" in capsys.readouterr().out
+    assert cli.main(["simulate", "--help"]) == 0
+    assert "--duration" in capsys.readouterr().out
     assert cli.main(["--version"]) == 0
     assert capsys.readouterr().out.startswith("mgrs-fmu ")
 
 
-def test_verbosity_sets_and_restores_the_project_loggers(models, scenario_file, tmp_path, capsys):
-    logger = logging.getLogger("mgrs_fmu")
-    before = (logger.level, list(logger.handlers))
+# ----------------------------------------------------------------------------- logging
+def test_verbosity_sets_and_restores_the_project_loggers(scenario_file, tmp_path, capsys):
+    loggers = [logging.getLogger(name) for name in ("mgrs_fmu", "models", "estimators")]
+    before = [(logger.level, list(logger.handlers)) for logger in loggers]
     assert cli.main(["-v", "simulate", str(scenario_file), "-o", str(tmp_path / "d.h5")]) == 0
-    assert "mgrs: INFO: simulating 350 samples x 6 sensors" in capsys.readouterr().err
+    assert "mgrs: INFO: simulating 350 samples x 6 sensors in chunks of 100" in capsys.readouterr().err
     assert cli.main(["simulate", "-q", str(scenario_file), "-o", str(tmp_path / "d.h5")]) == 0
     assert capsys.readouterr().err == ""
-    assert (logger.level, list(logger.handlers)) == before
+    assert [(logger.level, list(logger.handlers)) for logger in loggers] == before
+    # also after an error
+    assert cli.main(["-vv", "simulate", str(tmp_path / "missing.toml"), "-o", str(tmp_path / "d.h5")]) == 2
+    capsys.readouterr()
+    assert [(logger.level, list(logger.handlers)) for logger in loggers] == before
 
 
-def test_debug_shows_the_traceback_of_a_user_error(models, tmp_path, capsys):
+def test_debug_shows_the_traceback_of_a_user_error(tmp_path, capsys):
     assert cli.main(["-vv", "systematics", str(tmp_path / "missing.toml")]) == 2
     err = capsys.readouterr().err
-    assert "Traceback" in err and err.splitlines()[-1].startswith("mgrs: error: ")
+    assert "Traceback" in err and "ScenarioError" in err
+    assert err.splitlines()[-1] == f"mgrs: error: scenario file not found: {tmp_path / 'missing.toml'}"
 
 
 class _Terminal:
@@ -309,47 +348,66 @@ class _Terminal:
 def test_progress_only_on_a_terminal_outside_ci(monkeypatch):
     monkeypatch.delenv("CI", raising=False)
     assert progress_enabled(_Terminal())
-    assert not progress_enabled(open(os.devnull, "w"))
+    with open(os.devnull, "w") as devnull:
+        assert not progress_enabled(devnull)
     monkeypatch.setenv("CI", "true")
     assert not progress_enabled(_Terminal())
 
 
-# ----------------------------------------------------------------------------- systematics, bench
-def test_systematics_table(models, scenario_file, capsys):
+# ----------------------------------------------------------------------------- systematics
+def test_systematics_table(scenario_file, capsys):
     assert cli.main(["systematics", str(scenario_file)]) == 0
     lines = capsys.readouterr().out.splitlines()
+    report = systematics_report(load_scenario(scenario_file))
     assert lines[0].split() == ["name", "value", "unit", "description"]
-    assert lines[1].split()[:3] == ["mc_bias", "1.23e-12", "m"]
-    assert lines[2].split()[:3] == ["spin_rate_error", "2e-09", "1"]
-    assert lines[0].index("unit") == lines[1].index(" m ") + 1 == lines[2].index(" 1 ") + 1
-    assert models.loaded == [scenario_file]
+    assert len(lines) == len(report) + 1
+    unit_column = lines[0].index("unit")
+    for line, (name, entry) in zip(lines[1:], report.items()):
+        assert line.split()[:3] == [name, f"{entry['value']:.3g}", entry["unit"]]
+        assert line[unit_column:].startswith(entry["unit"] + " ")  # aligned under "unit"
+        assert line.endswith(entry["description"])
+    # the scenario file was read: the finest harmonic is l = 20, not the paper's 1000
+    size = next(line for line in lines if line.startswith("harmonic_angular_size"))
+    assert size.split()[1] == f"{2 * math.pi / 20:.3g}"
 
 
-def test_systematics_json(models, scenario_file, capsys):
+def test_systematics_json(scenario_file, capsys):
     assert cli.main(["systematics", str(scenario_file), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out) == models.systematics_report(None)
+    report = json.loads(capsys.readouterr().out)
+    assert report == systematics_report(load_scenario(scenario_file))
+    assert report["harmonic_angular_size"]["value"] == pytest.approx(2 * math.pi / 20)
 
 
-def test_systematics_default_is_the_paper_file(models, monkeypatch, tmp_path, scenario_file):
+def test_systematics_default_is_the_paper_file(capsys):
+    assert cli.PAPER_SCENARIO.is_file()  # scenarios/paper.toml of the checkout
+    assert cli.main(["-v", "systematics", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out) == systematics_report(load_scenario(cli.PAPER_SCENARIO))
+    assert f"mgrs: INFO: scenario: {cli.PAPER_SCENARIO}" in err
+
+
+def test_systematics_default_follows_paper_scenario(monkeypatch, scenario_file, capsys):
     monkeypatch.setattr(cli, "PAPER_SCENARIO", scenario_file)
-    assert cli.main(["systematics"]) == 0
-    assert models.loaded == [scenario_file]
+    assert cli.main(["systematics", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["harmonic_angular_size"]["value"] == pytest.approx(2 * math.pi / 20)
 
 
-def test_systematics_falls_back_to_the_built_in_paper_configuration(models, monkeypatch, tmp_path):
+def test_systematics_falls_back_to_the_built_in_paper_configuration(monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(cli, "PAPER_SCENARIO", tmp_path / "not-installed.toml")
-    assert cli.main(["systematics"]) == 0
-    assert models.loaded == [None]  # scenario_from_dict({})
+    assert cli.main(["-v", "systematics", "--json"]) == 0
+    out, err = capsys.readouterr()
+    report = json.loads(out)
+    assert report == systematics_report(scenario_from_dict({}))
+    assert report["harmonic_angular_size"]["value"] == pytest.approx(2 * math.pi / 1000)
+    assert "built-in paper configuration" in err and "not-installed.toml not found" in err
 
 
-def test_explicit_missing_scenario_does_not_fall_back(models, tmp_path, capsys):
-    assert cli.main(["systematics", str(tmp_path / "typo.toml")]) == 2
-    assert "typo.toml: No such file or directory" in _error_line(capsys.readouterr().err)
-
-
-def test_bench_plant_prints_json(models, capsys):
-    assert cli.main(["bench", "plant"]) == 0
-    assert json.loads(capsys.readouterr().out) == {"samples_per_second": 2.5e6}
+def test_explicit_missing_scenario_does_not_fall_back(tmp_path, capsys):
+    typo = tmp_path / "typo.toml"
+    assert cli.main(["systematics", str(typo)]) == 2
+    stdout, stderr = capsys.readouterr()
+    assert stdout == ""
+    assert _error_line(stderr) == f"mgrs: error: scenario file not found: {typo}"
 
 
 # ----------------------------------------------------------------------------- as a program
@@ -364,68 +422,12 @@ def test_console_script_and_module_run(tmp_path):
         assert "required" in _error_line(done.stderr)
 
 
-# ----------------------------------------------------------------------------- real models
 def test_bad_scenario_path_in_a_subprocess(tmp_path):
+    missing = tmp_path / "missing.toml"
     done = subprocess.run(
-        [*MGRS, "simulate", str(tmp_path / "missing.toml"), "-o", str(tmp_path / "d.h5")],
-        capture_output=True, text=True, timeout=120,
+        [*MGRS, "simulate", str(missing), "-o", str(tmp_path / "d.h5")],
+        capture_output=True, text=True, timeout=60,
     )
-    assert done.returncode == 2
-    assert "missing.toml" in _error_line(done.stderr)
+    assert done.returncode == 2 and done.stdout == ""
+    assert _error_line(done.stderr) == f"mgrs: error: scenario file not found: {missing}"
     assert os.listdir(tmp_path) == []
-
-
-def test_real_bad_scenario_is_one_line(tmp_path, capsys):
-    bad = tmp_path / "bad.toml"
-    bad.write_text("[simulation]\nduration = -1.0\n")
-    assert cli.main(["simulate", str(bad), "-o", str(tmp_path / "d.h5")]) == 2
-    assert "simulation.duration" in _error_line(capsys.readouterr().err)
-
-
-def test_real_simulate_short_run(tmp_path, capsys):
-    outputs = [tmp_path / "a.h5", tmp_path / "b.h5"]
-    for out in outputs:
-        argv = ["simulate", str(cli.PAPER_SCENARIO), "-o", str(out), "--duration", "0.2",
-                "--seed", "3", "--json"]
-        assert cli.main(argv) == 0
-    summary = json.loads(capsys.readouterr().out.splitlines()[-1])
-    a, b = (read_sensor_data(out) for out in outputs)
-    assert a.n_samples == summary["samples"] == round(0.2 * a.sample_rate)
-    assert a.n_sensors == summary["sensors"]
-    assert set(a.truth) == {"p", "spin_frequency", "spin_phase"}
-    assert a.attrs["seed"] == 3
-    assert tomllib.loads(a.attrs["scenario"])["simulation"] == {
-        "duration": 0.2, "seed": 3, "chunk_duration": 10.0,
-    }
-    assert a.z.tobytes() == b.z.tobytes()  # same seed, same samples
-
-
-def test_real_simulate_terminated_leaves_no_file(tmp_path):
-    out = tmp_path / "long.h5"
-    child = subprocess.Popen(
-        [*MGRS, "simulate", str(cli.PAPER_SCENARIO), "-o", str(out), "--duration", "1e5"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
-    try:
-        deadline = time.monotonic() + 120
-        while not os.listdir(tmp_path):  # the temporary file: writing has begun
-            assert child.poll() is None, child.stderr.read()
-            assert time.monotonic() < deadline, "the simulation wrote nothing in 120 s"
-            time.sleep(0.05)
-        time.sleep(0.5)
-        child.send_signal(signal.SIGTERM)
-        _, stderr = child.communicate(timeout=60)
-    finally:
-        child.kill()
-    assert child.returncode == 130, stderr
-    assert stderr.splitlines()[-1] == "mgrs: interrupted" and "Traceback" not in stderr
-    assert os.listdir(tmp_path) == []
-
-
-def test_real_systematics(capsys):
-    assert cli.main(["systematics", "--json"]) == 0
-    report = json.loads(capsys.readouterr().out)
-    assert report and all({"value", "unit", "description"} <= set(v) for v in report.values())
-    assert cli.main(["systematics"]) == 0
-    table = capsys.readouterr().out.splitlines()
-    assert len(table) == len(report) + 1 and all(line.split()[0] in report for line in table[1:])
