@@ -120,7 +120,10 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
             decades = asd_ratio_by_decade(f, asd[:, axis], floor[axis], n_avg, f_min=1e-4, f_max=0.5 * batch_rate)
             per_axis.append(decades)
         worst = max(d["ratio"] for axis in per_axis for d in axis)
-        results[name] = {"asd_ratio_to_floor_max": float(worst), "decades": per_axis,
+        # Lines (leakage) show in single frequencies; above 10 mHz each point has > 20 averages.
+        band = f >= 1e-2
+        peak = float(np.max(asd[band] / floor[None, :])) if band.any() else float("nan")
+        results[name] = {"asd_ratio_to_floor_max": float(worst), "decades": per_axis, "peak_ratio_above_10mHz": peak,
                          "error_rms_m": [float(x) for x in err.std(axis=0)]}
     main_result = results["all_below_nyquist"]
     summary = {
@@ -129,10 +132,12 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
         "sensors": plant.n_sensors,
         "floor_m_rthz": [float(x) for x in floor],
         "asd_ratio_to_floor_max": main_result["asd_ratio_to_floor_max"],
+        "peak_ratio_above_10mHz": main_result["peak_ratio_above_10mHz"],
         "decades": [[{k: float(v) for k, v in d.items()} for d in axis] for axis in main_result["decades"]],
     }
     if "below_cutoff" in results:
         summary["below_cutoff_asd_ratio_to_floor_max"] = results["below_cutoff"]["asd_ratio_to_floor_max"]
+        summary["below_cutoff_peak_ratio_above_10mHz"] = results["below_cutoff"]["peak_ratio_above_10mHz"]
     out_dir = Path(output)
     out_dir.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
@@ -174,9 +179,11 @@ def main(argv: list[str] | None = None) -> int:
         parts = ", ".join(f"{d['f_low']:.0e}–{d['f_high']:.0e} Hz: {d['ratio']:.3f}±{d['ratio_std']:.3f}"
                           for d in s["decades"][axis])
         print(f"  {label}: ASD/floor per decade  {parts}")
+    print(f"largest ASD/floor at a single frequency above 10 mHz: {s['peak_ratio_above_10mHz']:.2f}")
     if "below_cutoff_asd_ratio_to_floor_max" in s:
-        print(f"fitting only the harmonics below the anti-alias cut-off: worst ratio "
-              f"{s['below_cutoff_asd_ratio_to_floor_max']:.3f}")
+        print(f"fitting only the harmonics below the anti-alias cut-off: worst decade ratio "
+              f"{s['below_cutoff_asd_ratio_to_floor_max']:.3f}, largest single-frequency ratio above 10 mHz "
+              f"{s['below_cutoff_peak_ratio_above_10mHz']:.2f}")
     print(f"plot: {s['plot']}")
     print(json.dumps(s))
     return 0
