@@ -336,12 +336,15 @@ class Plant:
         fs = self.sample_rate
         index = np.arange(self._index, self._index + n, dtype=np.int64)
         t = index / fs
-        spin, polhode = self.phases(index)
+        sp = self.scenario.spin
+        series = self._series
+        if series is not None:
+            # Same numbers as self.phases(index); the polhode phase only where a series has sidebands.
+            spin = wrapped_phase(index, self._spin_cycles, offset=sp.initial_phase / (2 * math.pi),
+                                 drift=self._spin_drift)
         # MC motion
         if p is None:
-            motion = np.zeros((n, 3))
-            if self._residual is not None:
-                motion += self._residual.draw(n)
+            motion = self._residual.draw(n) if self._residual is not None else np.zeros((n, 3))
             if self._signal is not None:
                 motion += self._signal.evaluate(t)
         else:
@@ -363,17 +366,23 @@ class Plant:
         seen = self._p_filter.apply(motion) if self._p_filter is not None else motion
         z = seen @ self.sensor_directions.T
         if self._uniform is not None:
-            lines = self._uniform.values(int(index[0]) if n else 0, n)  # (Q, K, n)
-            z -= lines[0].T
             if self._with_attitude:
+                lines = self._uniform.values(self._index, n)  # (Q, K, n)
+                z -= lines[0].T
                 z -= np.einsum("qkt,tq->tk", lines[1:], att)
-        elif self._series is not None:
+            else:
+                self._uniform._subtract_from(z, self._index)
+        elif series is not None:
             if self._with_attitude:
                 weights = np.concatenate([np.ones((n, 1)), att], axis=1)
             else:
                 weights = None
-            polhode_arg = polhode if self._series.coefficients.shape[3] > 1 else None
-            z -= self._series.evaluate(spin, polhode_arg, weights)
+            if series.coefficients.shape[3] > 1:
+                polhode_arg = wrapped_phase(index, self._polhode_cycles, offset=sp.polhode_phase / (2 * math.pi),
+                                            drift=self._polhode_drift)
+            else:
+                polhode_arg = None
+            z -= series.evaluate(spin, polhode_arg, weights)
         else:
             shape_part, spin = self._direct(t, att)
             z += shape_part
@@ -381,8 +390,10 @@ class Plant:
         self._index += n
         if self._motion is not None:
             freq = self._motion.spin_frequency(t)
+        elif sp.frequency_drift == 0:
+            freq = np.full(n, float(sp.frequency))  # = f + 0·t
         else:
-            freq = self.scenario.spin.frequency + self.scenario.spin.frequency_drift * t
+            freq = sp.frequency + sp.frequency_drift * t
         return PlantChunk(time=t, z=z, p=motion, attitude=att, spin_frequency=freq, spin_phase=spin)
 
     def _rotations(self, t: np.ndarray) -> np.ndarray:

@@ -21,6 +21,7 @@ multiplies each line by its response at the line's frequency.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import finufft
@@ -42,6 +43,10 @@ __all__ = [
 ]
 
 NUFFT_TOLERANCE = 1e-14
+# FFTW_ESTIMATE | FFTW_UNALIGNED: a plan chosen without timing runs and independent of the
+# arrays' alignment, so the same inputs give the same bits in every process (FINUFFT's
+# default, FFTW_MEASURE, picks plans by timing and changed the last bits between runs).
+_FFTW_FLAGS = 64 | 2
 
 
 def inertial_frame(spin_axis: np.ndarray) -> np.ndarray:
@@ -273,11 +278,11 @@ class LineSeries:
             if polhode_phase is None:
                 raise ValueError("polhode_phase is required for a series with polhode sidebands")
             plan = finufft.Plan(2, (2 * n1, j), n_trans=q * k, eps=NUFFT_TOLERANCE, isign=1,
-                                nthreads=1, fftw=0)
+                                nthreads=1, fftw=_FFTW_FLAGS)
             plan.setpts(x, np.asarray(polhode_phase, dtype=float))
         else:
             plan = finufft.Plan(2, (2 * n1,), n_trans=q * k, eps=NUFFT_TOLERANCE, isign=1,
-                                nthreads=1, fftw=0)
+                                nthreads=1, fftw=_FFTW_FLAGS)
             plan.setpts(x)
         vals = plan.execute(grid).real.reshape(q, k, t)
         if weights is None:
@@ -312,7 +317,7 @@ class UniformSpinSynth:
         Blocks per matrix product [1].
     """
 
-    def __init__(self, series: LineSeries, rate: float, offset: float, *, block: int = 1000, group: int = 10) -> None:
+    def __init__(self, series: LineSeries, rate: float, offset: float, *, block: int = 1000, group: int = 20) -> None:
         c = series.coefficients
         if c.shape[3] != 1:
             raise ValueError(f"UniformSpinSynth needs a series without sidebands, got J = {c.shape[3]}")
@@ -326,6 +331,13 @@ class UniformSpinSynth:
         ph = wrapped_phase(n[:, None] * b[None, :], self._rate)
         self._basis = np.vstack([np.cos(ph), np.sin(ph)])  # (2(N+1), P)
         self._n = n
+        self._minus_in = -1j * n[None, :]  # (1, N+1)
+        self._block_offsets = np.arange(self._group) * self._block
+        q, k, n1 = self._c.shape
+        # Work arrays reused by every group: the real block matrix and the product. The
+        # cached group is the product itself (A, Q, K, P), read block by block.
+        self._mat = np.empty((self._group, q, k, 2 * n1))
+        self._out = np.empty((self._group * q * k, self._block))
         self._cached: tuple[int, np.ndarray] | None = None
 
     @property
@@ -334,31 +346,50 @@ class UniformSpinSynth:
         return self._block * self._group
 
     def _compute(self, g: int) -> np.ndarray:
+        """Group g as (A, Q, K, P): blocks a of samples (gA + a)P + b."""
         q, k, n1 = self._c.shape
-        starts = (g * self._group + np.arange(self._group)) * self._block
+        starts = g * self.span + self._block_offsets
         phi = wrapped_phase(starts, self._rate, offset=self._offset)  # (A,)
-        rot = np.exp(-1j * self._n[None, :] * phi[:, None])  # (A, N+1)
+        rot = np.exp(self._minus_in * phi[:, None])  # (A, N+1)
         coeff = self._c[None] * rot[:, None, None, :]  # (A, Q, K, N+1)
-        mat = np.concatenate([coeff.real, coeff.imag], axis=-1).reshape(-1, 2 * n1)
-        out = (mat @ self._basis).reshape(self._group, q, k, self._block)
-        return out.transpose(1, 2, 0, 3).reshape(q, k, self.span)
+        mat = self._mat
+        mat[..., :n1] = coeff.real
+        mat[..., n1:] = coeff.imag
+        out = np.matmul(mat.reshape(-1, 2 * n1), self._basis, out=self._out)
+        return out.reshape(self._group, q, k, self._block)
+
+    def _pieces(self, start: int, count: int) -> Iterator[tuple[int, np.ndarray, int, int]]:
+        """Samples start … start+count−1 by block: yields (pos, lines, lo, take) with
+        lines (Q, K, P) the block holding samples start+pos … start+pos+take−1 at lo … lo+take−1.
+        A view into the cached group, valid until the next group is computed."""
+        pos = 0
+        span = self._block * self._group
+        p = self._block
+        while pos < count:
+            i = start + pos
+            g = i // span
+            if self._cached is None or self._cached[0] != g:
+                self._cached = None  # the work array is about to be overwritten
+                self._cached = (g, self._compute(g))
+            a, lo = divmod(i - g * span, p)
+            take = min(p - lo, count - pos)
+            yield pos, self._cached[1][a], lo, take
+            pos += take
 
     def values(self, start: int, count: int) -> np.ndarray:
         """Line sums for samples start … start+count−1, shape (Q, K, count)."""
         q, k, _ = self._c.shape
         out = np.empty((q, k, count))
-        pos = 0
-        span = self.span
-        while pos < count:
-            i = start + pos
-            g = i // span
-            if self._cached is None or self._cached[0] != g:
-                self._cached = (g, self._compute(g))
-            lo = i - g * span
-            take = min(span - lo, count - pos)
-            out[:, :, pos: pos + take] = self._cached[1][:, :, lo: lo + take]
-            pos += take
+        for pos, lines, lo, take in self._pieces(start, count):
+            out[:, :, pos: pos + take] = lines[:, :, lo: lo + take]
         return out
+
+    def _subtract_from(self, z: np.ndarray, start: int) -> None:
+        """z[t] −= line sum of the first term (q = 0) at sample start + t, in place; z (count, K).
+
+        The same numbers as ``z -= values(start, count)[0].T``, without the copies."""
+        for pos, lines, lo, take in self._pieces(start, z.shape[0]):
+            z[pos: pos + take] -= lines[0, :, lo: lo + take].T
 
 
 def direct_output(shape: TestMassShape, body_directions: np.ndarray) -> np.ndarray:

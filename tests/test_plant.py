@@ -134,3 +134,25 @@ def test_user_motion_callable():
     sc = _small(motion={"residual_asd": 0.0})
     a = Plant(sc).step(100, p=lambda t: np.stack([t * 1e-9, 0 * t, 0 * t], axis=1))
     assert np.allclose(a.p[:, 0], np.arange(100) / 1000.0 * 1e-9)
+
+
+def test_full_model_is_bit_identical_across_processes():
+    # The full model's non-uniform FFT must not depend on process state (FFTW planning by
+    # timing did): two fresh processes with different memory layouts give the same bytes.
+    import hashlib
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, hashlib, numpy as np\n"
+        "junk = [np.empty(int(sys.argv[1])) for _ in range(3)]\n"
+        "from models.scenario import scenario_from_dict\n"
+        "from models.plant import Plant\n"
+        "sc = scenario_from_dict({'sensors': {'model': 'full'}, 'spin': {'polhode_angle': 0.01},"
+        " 'testmass': {'l_max': 120}, 'attitude': {'jitter_asd': 1e-6}})\n"
+        "print(hashlib.sha1(Plant(sc).step(3000).z.tobytes()).hexdigest())\n"
+    )
+    hashes = {subprocess.run([sys.executable, "-c", code, str(n)], capture_output=True, text=True,
+                             check=True).stdout.strip() for n in (1, 4099, 77777)}
+    assert len(hashes) == 1, hashes
+    assert hashlib.sha1(b"").hexdigest() not in hashes
