@@ -1,5 +1,9 @@
 """Run an estimator over a sensor-data file and write an estimate file (``mgrs estimate``).
 
+Besides the format's datasets the file holds ``z0`` (M, K) [m], ``fit_frequency`` (M,)
+[Hz], ``first_harmonic`` (M, K) [m] and, for paired layouts, ``science`` and
+``calibration`` (M, K/2) [m] (Sec. V.A).
+
 Any file of the interchange format is accepted, whoever wrote it: everything the
 estimator needs is read from the file (sample rate, sensor directions, and — when stated —
 the anti-alias group delay, attribute ``antialias_group_delay`` [s], by which the estimate
@@ -35,6 +39,15 @@ def make_estimator(method: str, sample_rate: float, directions: np.ndarray, *, d
     raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
 
 
+def _extras(out) -> dict[str, np.ndarray]:
+    """Per-estimate datasets beyond the format's: z0 (m, K), the fit frequency, and the
+    science and calibration modes (m, K/2) when the layout has opposing pairs."""
+    extra = {"z0": out.z0, "fit_frequency": out.fit_frequency, "first_harmonic": out.first_harmonic}
+    if out.science.shape[1]:
+        extra.update(science=out.science, calibration=out.calibration)
+    return extra
+
+
 def estimate_file(
     data_path: str | Path,
     output: str | Path,
@@ -64,7 +77,8 @@ def estimate_file(
                                            start_time=t0, batch_duration=batch_duration)
             out = estimator.step(chunk.z)
             if out.time.size:
-                writer.append(out.time, out.p, out.p_covariance, out.spin_frequency, out.spin_frequency_std)
+                writer.append(out.time, out.p, out.p_covariance, out.spin_frequency, out.spin_frequency_std,
+                              extra=_extras(out))
                 n_out += out.time.size
             total += chunk.z.shape[0]
             if on_progress is not None:

@@ -903,7 +903,8 @@ class EstimateWriter(_AtomicH5Writer):
         for name, rest in _ESTIMATE_SHAPES.items():
             _growing_dataset(f, name, rest)
 
-    def append(self, time: Any, p: Any, p_covariance: Any, spin_frequency: Any, spin_frequency_std: Any) -> None:
+    def append(self, time: Any, p: Any, p_covariance: Any, spin_frequency: Any, spin_frequency_std: Any,
+               extra: Mapping[str, Any] | None = None) -> None:
         """Append the next estimates (raises KeyboardInterrupt if SIGTERM arrived meanwhile).
 
         Parameters
@@ -918,11 +919,15 @@ class EstimateWriter(_AtomicH5Writer):
             ``(m,)`` estimated spin frequency [Hz].
         spin_frequency_std : array_like
             ``(m,)`` its standard deviation [Hz].
+        extra : mapping of str to array_like, optional
+            Further per-estimate datasets beyond the format's (readers ignore unknown items),
+            each with m rows and the same trailing shape in every call, e.g. ``z0`` (m, K).
 
         Raises
         ------
         ValueError
-            Inconsistent shapes; nothing of this call is written then.
+            Inconsistent shapes or a name of the format's own; nothing of this call is
+            written then.
         RuntimeError
             Outside the ``with`` block.
         """
@@ -933,6 +938,17 @@ class EstimateWriter(_AtomicH5Writer):
         given = {"time": time, "p": p, "p_covariance": p_covariance, "spin_frequency": spin_frequency,
                  "spin_frequency_std": spin_frequency_std}
         rows = {name: _rows(name, given[name], m, rest) for name, rest in _ESTIMATE_SHAPES.items()}
+        for name, value in (extra or {}).items():
+            if name in _ESTIMATE_SHAPES or not isinstance(name, str) or not name:
+                raise ValueError(f"extra: expected names other than the format's datasets, got {name!r}")
+            array = np.asarray(value, dtype=float)
+            if array.ndim < 1 or array.shape[0] != m:
+                raise ValueError(f"extra[{name!r}]: expected {m} rows, got shape {array.shape}")
+            if name in f and f[name].shape[1:] != array.shape[1:]:
+                raise ValueError(f"extra[{name!r}]: expected rows of shape {f[name].shape[1:]}, got {array.shape[1:]}")
+            rows[name] = array
         for name, array in rows.items():
+            if name not in f:
+                _growing_dataset(f, name, array.shape[1:])
             _append_rows(f[name], array)
         self.n_estimates += m

@@ -33,6 +33,9 @@ def test_estimate_writes_the_estimate_file(data_file, tmp_path, capsys):
     np.testing.assert_allclose(est.time, np.arange(12) + 0.4995 - delay)
     assert np.all(np.abs(est.spin_frequency[2:] - 9.87) < 1e-4)
     assert np.all(np.isfinite(est.p_covariance))
+    with h5py.File(out) as f:  # the extra datasets: z0 per sensor, science/calibration per pair
+        assert f["z0"].shape == (12, 12) and f["science"].shape == (12, 6) and f["calibration"].shape == (12, 6)
+        np.testing.assert_allclose(f["science"][:], 0.5 * (f["z0"][:, 0::2] - f["z0"][:, 1::2]))
 
 
 def test_estimate_reads_a_foreign_minimal_file(tmp_path):
@@ -65,3 +68,18 @@ def test_estimate_errors_are_one_line(tmp_path):
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and r.stderr.startswith("mgrs: error:")
     assert not (tmp_path / "e.h5").exists()
+
+
+def test_estimate_writer_extra_datasets_are_checked(tmp_path):
+    from mgrs_fmu.io import EstimateWriter
+
+    path = tmp_path / "e.h5"
+    with pytest.raises(ValueError, match=r"extra\['z0'\]: expected 2 rows, got shape \(3, 4\)"):
+        with EstimateWriter(path, method="ls") as w:
+            w.append(np.arange(2.0), np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1)), np.ones(2), np.ones(2),
+                     extra={"z0": np.zeros((3, 4))})
+    assert not path.exists()
+    with pytest.raises(ValueError, match="expected names other than the format's datasets, got 'p'"):
+        with EstimateWriter(path, method="ls") as w:
+            w.append(np.arange(2.0), np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1)), np.ones(2), np.ones(2),
+                     extra={"p": np.zeros((2, 3))})
