@@ -179,7 +179,7 @@ class BatchEstimates:
     time (m,) [s] : batch mid-time minus the readout delay; p (m, 3) [m];
     p_covariance (m, 3, 3) [m²]; spin_frequency (m,) [Hz] (Eq. 27, this batch);
     spin_frequency_std (m,) [Hz]; fit_frequency (m,) [Hz] (long-baseline estimate used by
-    the fit); z0 (m, K) [m]; first_harmonic (m, K) amplitude [m]; science (m, K/2) and
+    the fit); z0 (m, K) [m]; first_harmonic (m, K) amplitude √(A_1² + B_1²) [m]; science (m, K/2) and
     calibration (m, K/2) [m] (empty when the layout has no opposing pairs).
     """
 
@@ -366,7 +366,7 @@ class BatchLSEstimator:
             time=np.array([t_mid - self.delay]), p=p[None, :], p_covariance=p_cov[None],
             spin_frequency=np.array([f_batch]), spin_frequency_std=np.array([f_std]),
             fit_frequency=np.array([fit.frequency]), z0=z0[None, :],
-            first_harmonic=np.where(good, 2 * amp / 2, np.nan)[None, :],
+            first_harmonic=np.where(good, amp, np.nan)[None, :],
             science=science[None, :], calibration=calibration[None, :],
         )
 
