@@ -34,6 +34,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+from collections.abc import Callable
 from types import ModuleType
 from typing import Final, Literal, NamedTuple, TypedDict
 
@@ -55,6 +56,9 @@ __all__ = [
     "truth_batch_average",
     "nees",
     "nees_band",
+    "filtered_truth",
+    "HarmonicInformation",
+    "harmonic_information",
 ]
 
 Window = Literal["hann", "kaiser"]
@@ -697,3 +701,152 @@ def nees_band(dof: int, n: int, confidence: float = 0.95) -> tuple[float, float]
         raise ValueError(f"confidence must be in (0, 1), got {_show(confidence)}")
     return (float(stats.chi2.ppf(0.5 * (1.0 - c), total)) / n,
             float(stats.chi2.ppf(0.5 * (1.0 + c), total)) / n)
+
+
+# ----------------------------------------------------------------------- compare helpers
+def filtered_truth(
+    read: Callable[[int, int], np.ndarray],
+    n_samples: int,
+    sample_rate: float,
+    taps: npt.ArrayLike,
+    times: npt.ArrayLike,
+    *,
+    start_time: float = 0.0,
+    rows_per_read: int = 20_000,
+) -> np.ndarray:
+    """A truth series seen through an estimator's output filter, at the estimate times.
+
+    Row ``i`` is ``Σ_j h_j x(t_i + (j − (L−1)/2)/fs)``, the taps ``h`` centred on
+    ``t_i`` (sample positions interpolated linearly between neighbours): what an
+    estimate at ``t_i`` made through that filter would show without noise.  Rows whose
+    window leaves the record are NaN.  The truth is read in slices, so memory stays
+    bounded for long records.
+
+    Parameters
+    ----------
+    read : callable
+        ``read(start, stop)`` returns truth samples ``start..stop−1`` as ``(n, C)`` [unit].
+    n_samples : int
+        Samples in the record [1].
+    sample_rate : float
+        fs [Hz], > 0.
+    taps : array_like
+        ``(L,)`` filter taps [1].
+    times : array_like
+        ``(m,)`` estimate times [s].
+    start_time : float
+        Time of truth sample 0 [s].
+    rows_per_read : int
+        Estimates evaluated per slice read [1].
+    """
+    fs = _positive("sample_rate", sample_rate, "Hz")
+    h = np.asarray(taps, dtype=float)
+    if h.ndim != 1 or h.size < 1:
+        raise ValueError(f"taps must be a non-empty 1-D array, got shape {h.shape}")
+    t = np.asarray(times, dtype=float)
+    length = h.size
+    pos = (t - start_time) * fs - 0.5 * (length - 1)  # window start, fractional samples
+    first = np.floor(pos).astype(np.int64)
+    frac = pos - first
+    ok = np.isfinite(pos) & (first >= 0) & (first + length < n_samples)
+    out: np.ndarray | None = None
+    idx = np.flatnonzero(ok)
+    for k in range(0, idx.size, max(1, int(rows_per_read))):
+        rows = idx[k : k + rows_per_read]
+        lo, hi = int(first[rows].min()), int(first[rows].max()) + length + 1
+        x = np.asarray(read(lo, hi), dtype=float)
+        x = x[:, None] if x.ndim == 1 else x
+        if out is None:
+            out = np.full((t.size, x.shape[1]), np.nan)
+        win = np.lib.stride_tricks.sliding_window_view(x, length, axis=0)  # (n, C, L)
+        a = win[first[rows] - lo] @ h
+        b = win[first[rows] - lo + 1] @ h
+        out[rows] = (1.0 - frac[rows, None]) * a + frac[rows, None] * b
+    if out is None:
+        probe = np.asarray(read(0, min(1, n_samples)), dtype=float)
+        out = np.full((t.size, 1 if probe.ndim == 1 else probe.shape[1]), np.nan)
+    return out
+
+
+class HarmonicInformation(NamedTuple):
+    """Spin-frequency information of a record, from :func:`harmonic_information`.
+
+    amplitudes : ``(K, N_h)`` peak amplitudes [m]; noise : ``(K, N_h)`` per-sample noise
+    deviation at each harmonic, σ_{n,k} = √(S_k(n f)·fs/2) [m]; information : Σ n² a²/(2σ²)
+    [1]; sample_rate [Hz].
+    """
+
+    amplitudes: np.ndarray
+    noise: np.ndarray
+    information: float
+    sample_rate: float
+
+    def bound(self, duration: float | npt.ArrayLike) -> np.ndarray:
+        """Cramér–Rao bound on the spin frequency for ``duration`` [s] of such data [Hz]."""
+        n = np.round(np.asarray(duration, dtype=float) * self.sample_rate)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.sqrt(12.0 * self.sample_rate**2
+                           / ((2.0 * math.pi) ** 2 * n * (n * n - 1.0) * self.information))
+
+
+def harmonic_information(
+    z: npt.ArrayLike,
+    phase: npt.ArrayLike,
+    sample_rate: float,
+    frequency: float,
+    *,
+    n_harmonics: int | None = None,
+    segment: float = 1.0,
+) -> HarmonicInformation:
+    """Harmonic amplitudes and the noise at each harmonic, for the spin-frequency bound.
+
+    Fits Σ_n a cos nφ + b sin nφ (φ the true spin phase), with a cubic for the MC drift, to
+    each sensor's record; the residual's PSD (Welch, ``segment`` [s] Hann segments) at
+    n·f, averaged over ±1 Hz, gives σ_{n,k}. The bound of :func:`spin_frequency_crlb`
+    with this coloured noise (each harmonic weighted by its own SNR) is then
+    ``var f̂ ≥ 12 fs²/((2π)² N(N²−1) Σ_{k,n} n² a²_{n,k}/(2σ²_{n,k}))``. Sensors with
+    non-finite samples are left out.
+
+    Parameters
+    ----------
+    z : array_like
+        ``(N, K)`` sensor samples [m].
+    phase : array_like
+        ``(N,)`` true spin phase [rad].
+    sample_rate, frequency : float
+        fs and the spin frequency [Hz] (the harmonics used lie below Nyquist).
+    n_harmonics : int, optional
+        Harmonics fitted (default all with n·f < fs/2 − 1 Hz).
+    segment : float
+        Welch segment [s].
+    """
+    from scipy import signal
+
+    fs = _positive("sample_rate", sample_rate, "Hz")
+    f0 = _positive("frequency", frequency, "Hz")
+    x = np.asarray(z, dtype=float)
+    x = x[:, None] if x.ndim == 1 else x
+    ph = np.asarray(phase, dtype=float)
+    if ph.shape != (x.shape[0],):
+        raise ValueError(f"phase must have shape ({x.shape[0]},), got {ph.shape}")
+    good = np.all(np.isfinite(x), axis=0)
+    x = x[:, good]
+    n_h = int(n_harmonics) if n_harmonics is not None else int(math.floor((0.5 * fs - 1.0) / f0))
+    if n_h < 1 or x.shape[1] == 0:
+        raise ValueError("harmonic_information needs a harmonic below Nyquist and a sensor with finite samples")
+    m = x.shape[0]
+    t = np.linspace(-1.0, 1.0, m)
+    h = np.arange(1, n_h + 1)
+    arg = np.outer(ph, h)
+    design = np.hstack([np.vander(t, 4, increasing=True), np.cos(arg), np.sin(arg)])
+    coef, *_ = np.linalg.lstsq(design, x, rcond=None)
+    resid = x - design @ coef
+    amp = np.hypot(coef[4 : 4 + n_h], coef[4 + n_h :]).T  # (K, N_h)
+    nper = max(16, min(m, int(round(segment * fs))))
+    freq, psd = signal.welch(resid, fs, nperseg=nper, axis=0)
+    noise = np.empty_like(amp)
+    for j, n in enumerate(h):
+        band = np.abs(freq - n * f0) <= max(1.0, 1.5 * fs / nper)
+        noise[:, j] = np.sqrt(psd[band].mean(axis=0) * fs / 2.0)
+    info = float(np.sum((h[None, :] * amp) ** 2 / (2.0 * noise**2)))
+    return HarmonicInformation(amp, noise, info, fs)

@@ -70,6 +70,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _methods(text: str) -> list[str]:
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    known = ("ls", "kf")
+    bad = [name for name in names if name not in known]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated names from {', '.join(known)}, got {text!r}")
+    return list(dict.fromkeys(names))
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -144,23 +154,45 @@ def _parser() -> _Parser:
     estimate = commands.add_parser(
         "estimate", parents=[common], help="estimate p and the spin frequency from a sensor-data file",
         description="Run an estimator over any sensor-data file (data-format.md) and write an "
-        "estimate file. Method 'ls': the paper's batch least squares (Sec. VII).",
+        "estimate file. Method 'ls': the paper's batch least squares (Sec. VII); 'kf': the "
+        "Kalman filter that tracks all spin harmonics (estimators/kalman.py).",
     )
     estimate.add_argument("data", metavar="DATA.h5", type=Path)
-    estimate.add_argument("--method", default="ls", choices=["ls"], help="estimator (default: ls)")
+    estimate.add_argument("--method", default="ls", choices=["ls", "kf"], help="estimator (default: ls)")
     estimate.add_argument(
         "-o", "--output", required=True, type=Path, metavar="EST.h5",
         help="estimate file to write (replaced only when the run completes)",
     )
-    estimate.add_argument("--batch", type=_positive_float, metavar="S", help="batch length [s] (default 1)")
+    estimate.add_argument("--batch", type=_positive_float, metavar="S",
+                          help="batch (ls) or phase-measurement block (kf) length [s] (default 1)")
+    estimate.add_argument("--rate", type=_positive_float, metavar="HZ",
+                          help="output rate of method kf [Hz] (default 10; a divisor of the sample rate)")
     estimate.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     estimate.set_defaults(run=_estimate)
+
+    compare = commands.add_parser(
+        "compare", parents=[common], help="run estimators over a data file with truth and score them",
+        description="Run estimators over a sensor-data file that has truth/ (from 'mgrs simulate'), "
+        "print per method the spin-frequency error at 5/20/100 s and its ratio to the "
+        "Cramér-Rao bound, the MC error ASD over the noise floor per decade, NEES and the "
+        "real-time factor, and write plots (spin convergence, MC error ASD).",
+    )
+    compare.add_argument("data", metavar="DATA.h5", type=Path)
+    compare.add_argument("--methods", default="ls,kf", type=_methods, metavar="M[,M]",
+                         help="comma-separated methods (default: ls,kf)")
+    compare.add_argument("-o", "--output", type=Path, default=Path("out/compare"), metavar="DIR",
+                         help="directory for the estimate files and plots (default: out/compare)")
+    compare.add_argument("--json", action="store_true",
+                         help="print the table as JSON: one object per method, keyed by its name")
+    compare.set_defaults(run=_compare)
 
     bench = commands.add_parser(
         "bench", parents=[common], help="time a component, print JSON",
         description="Time a component and print the figures as one JSON line.",
     )
     bench.add_argument("target", choices=["plant", "estimate"])
+    bench.add_argument("--method", default="ls", choices=["ls", "kf"],
+                       help="estimator timed by 'bench estimate' (default: ls)")
     bench.set_defaults(run=_bench)
     return parser
 
@@ -262,16 +294,28 @@ def _estimate(args: argparse.Namespace) -> int:
     show = progress_enabled() and not args.quiet
     with progress_bar(total, desc="estimate", unit="sample", enabled=show) as bar:
         summary = estimate_file(args.data, args.output, method=args.method, batch_duration=args.batch,
-                                on_progress=bar.update)
+                                output_rate=args.rate, on_progress=bar.update)
     if args.json:
         print(json.dumps(summary, default=_json_default))
     else:
         print(
             f"wrote {summary['output']}\n"
-            f"  method      {summary['method']}, {summary['batches']} batches\n"
+            f"  method      {summary['method']}, {summary['batches']} estimates\n"
             f"  duration    {summary['duration']:g} s of data, delay {summary['delay_applied']:.3g} s applied\n"
             f"  wall time   {summary['wall_time']:.3g} s, {summary['real_time_factor']:.3g}x real time"
         )
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from .compare import compare_file, format_table
+
+    results = compare_file(args.data, methods=args.methods, output_dir=args.output)
+    if args.json:
+        print(json.dumps(results, default=_json_default))
+    else:
+        print(format_table(results))
+        print(f"plots and estimate files in {args.output}")
     return 0
 
 
@@ -314,7 +358,7 @@ def _systematics(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from mgrs_fmu.bench import bench_estimate, bench_plant
 
-    result = bench_plant() if args.target == "plant" else bench_estimate()
+    result = bench_plant() if args.target == "plant" else bench_estimate(method=args.method)
     print(json.dumps(result, default=_json_default))
     return 0
 

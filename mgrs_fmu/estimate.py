@@ -1,8 +1,15 @@
 """Run an estimator over a sensor-data file and write an estimate file (``mgrs estimate``).
 
-Besides the format's datasets the file holds ``z0`` (M, K) [m], ``fit_frequency`` (M,)
-[Hz], ``first_harmonic`` (M, K) [m] and, for paired layouts, ``science`` and
-``calibration`` (M, K/2) [m] (Sec. V.A).
+Methods: ``ls``, the paper's batch least squares (:mod:`estimators.batch_ls`), and ``kf``,
+the Kalman filter (:mod:`estimators.kalman`).
+
+Besides the format's datasets the file holds ``z0`` (M, K) [m] and, for paired layouts,
+``science`` and ``calibration`` (M, K/2) [m] (Sec. V.A); ``ls`` adds ``fit_frequency``
+(M,) [Hz] and ``first_harmonic`` (M, K) [m]; ``kf`` adds ``spin_drift`` and
+``spin_drift_std`` (M,) [Hz/s], ``drift_probability`` (M,) [1] and ``spin_phase`` (M,)
+[rad]. The attribute ``output_filter`` holds the taps [1] of the filter through which the
+estimate sees p (the batch's boxcar for ``ls``, the FIR low-pass for ``kf``), centred on
+the estimate time: the reference against which ``mgrs compare`` measures p̂ − p.
 
 Any file of the interchange format is accepted, whoever wrote it: everything the
 estimator needs is read from the file (sample rate, sensor directions, and — when stated —
@@ -22,30 +29,71 @@ from typing import Any
 import numpy as np
 
 from estimators.batch_ls import BatchLSConfig, BatchLSEstimator
+from estimators.kalman import KalmanConfig, KalmanEstimator
 
 from .io import EstimateWriter, iter_sensor_chunks, read_sensor_data
 
 __all__ = ["METHODS", "estimate_file", "make_estimator"]
 
-METHODS = ("ls",)
+METHODS = ("ls", "kf")
 
 
 def make_estimator(method: str, sample_rate: float, directions: np.ndarray, *, delay: float = 0.0,
-                   start_time: float = 0.0, batch_duration: float | None = None) -> BatchLSEstimator:
-    """The estimator called ``method`` for data of this rate and layout."""
+                   start_time: float = 0.0, batch_duration: float | None = None,
+                   output_rate: float | None = None) -> BatchLSEstimator | KalmanEstimator:
+    """The estimator called ``method`` for data of this rate and layout.
+
+    ``batch_duration`` is the batch (``ls``) or phase-measurement block (``kf``) [s];
+    ``output_rate`` the row rate of ``kf`` [Hz] (``ls`` gives one row per batch).
+    """
     if method == "ls":
+        if output_rate is not None:
+            raise ValueError("output_rate: expected none for method 'ls' (one estimate per batch), "
+                             f"got {output_rate!r}")
         config = BatchLSConfig() if batch_duration is None else BatchLSConfig(batch_duration=batch_duration)
         return BatchLSEstimator(sample_rate, directions, config=config, delay=delay, start_time=start_time)
+    if method == "kf":
+        settings: dict[str, float] = {}
+        if batch_duration is not None:
+            settings["block_duration"] = batch_duration
+            settings["acquisition_duration"] = max(3.0, batch_duration)
+        if output_rate is not None:
+            settings["output_rate"] = output_rate
+        return KalmanEstimator(sample_rate, directions, config=KalmanConfig(**settings), delay=delay,
+                               start_time=start_time)
     raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
 
 
 def _extras(out) -> dict[str, np.ndarray]:
-    """Per-estimate datasets beyond the format's: z0 (m, K), the fit frequency, and the
-    science and calibration modes (m, K/2) when the layout has opposing pairs."""
+    """Per-estimate datasets beyond the format's (see the module notes)."""
+    if hasattr(out, "extras"):
+        return out.extras()
     extra = {"z0": out.z0, "fit_frequency": out.fit_frequency, "first_harmonic": out.first_harmonic}
     if out.science.shape[1]:
         extra.update(science=out.science, calibration=out.calibration)
     return extra
+
+
+def _method_attrs(estimator: BatchLSEstimator | KalmanEstimator) -> dict[str, Any]:
+    """Settings of the run, and the taps through which the estimate sees p."""
+    if isinstance(estimator, KalmanEstimator):
+        return {
+            "block_duration": estimator.block_samples / estimator.sample_rate,
+            "output_rate": estimator.sample_rate / estimator.decimation,
+            "n_harmonics": estimator.n_harmonics,
+            "reference_frequency": estimator.frequency0 or 0.0,
+            "output_filter": np.asarray(estimator._taps if estimator.frequency0 else [1.0]),
+            "output_filter_delay": estimator.output_delay,
+            "config": str(asdict(estimator.config)),
+        }
+    m = estimator.batch_samples
+    return {
+        "batch_duration": estimator.batch_duration,
+        "phase_reference": estimator.config.phase_reference,
+        "n_harmonics": estimator._fit.n_harmonics if estimator._fit else 0,
+        "output_filter": np.full(m, 1.0 / m),
+        "config": str(asdict(estimator.config)),
+    }
 
 
 def estimate_file(
@@ -54,6 +102,7 @@ def estimate_file(
     *,
     method: str = "ls",
     batch_duration: float | None = None,
+    output_rate: float | None = None,
     chunk_samples: int = 100_000,
     on_progress: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
@@ -74,7 +123,8 @@ def estimate_file(
             if estimator is None:
                 t0 = float(chunk.time[0]) if chunk.time.size else 0.0
                 estimator = make_estimator(method, meta.sample_rate, meta.sensor_direction, delay=delay,
-                                           start_time=t0, batch_duration=batch_duration)
+                                           start_time=t0, batch_duration=batch_duration,
+                                           output_rate=output_rate)
             out = estimator.step(chunk.z)
             if out.time.size:
                 writer.append(out.time, out.p, out.p_covariance, out.spin_frequency, out.spin_frequency_std,
@@ -84,17 +134,13 @@ def estimate_file(
             if on_progress is not None:
                 on_progress(chunk.z.shape[0])
         if n_out == 0:
+            need = (estimator.acquisition_samples + estimator.output_delay * meta.sample_rate
+                    if isinstance(estimator, KalmanEstimator) else estimator.batch_samples) if estimator else "?"
             raise ValueError(
-                f"{data_path}: z: expected at least one batch of "
-                f"{estimator.batch_samples if estimator else '?'} samples, got {total}"
+                f"{data_path}: z: expected at least {need} samples for one estimate "
+                f"with method {method!r}, got {total}"
             )
-        writer.set_attrs(
-            delay_applied=delay,
-            batch_duration=estimator.batch_duration,
-            phase_reference=estimator.config.phase_reference,
-            n_harmonics=estimator._fit.n_harmonics if estimator._fit else 0,
-            config=str(asdict(estimator.config)),
-        )
+        writer.set_attrs(delay_applied=delay, **_method_attrs(estimator))
     wall = _time.perf_counter() - start
     duration = total / meta.sample_rate
     return {

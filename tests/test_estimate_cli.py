@@ -83,3 +83,68 @@ def test_estimate_writer_extra_datasets_are_checked(tmp_path):
         with EstimateWriter(path, method="ls") as w:
             w.append(np.arange(2.0), np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1)), np.ones(2), np.ones(2),
                      extra={"p": np.zeros((2, 3))})
+
+
+def test_estimate_kf_writes_rows_at_the_output_rate(data_file, tmp_path, capsys):
+    out = tmp_path / "kf.h5"
+    assert main(["-q", "estimate", str(data_file), "--method", "kf", "--output", str(out), "--json"]) == 0
+    est = read_estimate(out)
+    assert est.method == "kf"
+    np.testing.assert_allclose(np.diff(est.time), 0.1, atol=1e-9)  # 10 Hz by default
+    assert abs(est.spin_frequency[-1] - 9.87) < 1e-5
+    assert np.all(np.isfinite(est.p_covariance))
+    taps = np.asarray(est.attrs["output_filter"])
+    assert taps.size % 2 == 1 and abs(taps.sum() - 1.0) < 1e-9
+    with h5py.File(out) as f:
+        for name in ("z0", "spin_drift", "drift_probability", "spin_phase", "science"):
+            assert f[name].shape[0] == est.time.size
+
+
+def test_estimate_kf_rate_option(data_file, tmp_path):
+    out = tmp_path / "kf20.h5"
+    assert main(["-q", "estimate", str(data_file), "--method", "kf", "--rate", "20", "--output", str(out)]) == 0
+    np.testing.assert_allclose(np.diff(read_estimate(out).time), 0.05, atol=1e-9)
+
+
+def test_estimate_kf_bad_rate_is_one_line(data_file, tmp_path, capsys):
+    out = tmp_path / "bad.h5"
+    assert main(["-q", "estimate", str(data_file), "--method", "kf", "--rate", "7", "--output", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "output_rate must divide the sample rate" in err
+    assert not out.exists()
+
+
+def test_compare_json_has_the_keys_per_method(data_file, tmp_path, capsys):
+    import json
+
+    assert main(["-q", "compare", str(data_file), "--methods", "ls,kf", "--output", str(tmp_path / "c"),
+                 "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(result) == {"ls", "kf"}
+    for row in result.values():
+        for key in ("spin_rel_error_5s", "crlb_ratio_5s", "asd_ratio_to_floor_max", "real_time_factor"):
+            assert key in row
+    # 12 s of data: no 20 s checkpoint, said as null rather than made up
+    assert result["kf"]["spin_rel_error_20s"] is None
+    assert result["kf"]["crlb_ratio_5s"] < result["ls"]["crlb_ratio_5s"]
+    assert (tmp_path / "c" / "spin_convergence.png").stat().st_size > 0
+    assert (tmp_path / "c" / "mc_asd.png").stat().st_size > 0
+
+
+def test_compare_needs_truth(tmp_path, capsys):
+    path = tmp_path / "no_truth.h5"
+    with h5py.File(path, "w") as f:
+        f.attrs["format"] = "mgrs-sensor-data"
+        f.attrs["format_version"] = 1
+        f.attrs["sample_rate"] = 1000.0
+        f["time"] = np.arange(100) / 1000.0
+        f["z"] = np.zeros((100, 6))
+        f["sensor_direction"] = np.vstack([np.eye(3), -np.eye(3)])
+    assert main(["-q", "compare", str(path), "--output", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "truth/p" in err
+
+
+def test_compare_rejects_unknown_method(data_file, capsys):
+    assert main(["compare", str(data_file), "--methods", "ls,ukf"]) == 2
+    assert "expected comma-separated names from ls, kf" in capsys.readouterr().err
