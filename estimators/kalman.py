@@ -99,6 +99,8 @@ from scipy.signal.windows import dpss
 from models.phase import wrapped_phase
 from models.sensors import calibration_mode, opposing_pairs, pseudo_inverse, science_mode
 
+from ._fir import Decimator as _Decimator
+from ._fir import lowpass as _lowpass
 from .spectral import initial_spin_frequency
 
 __all__ = ["KalmanConfig", "KalmanEstimates", "KalmanEstimator"]
@@ -115,7 +117,8 @@ class KalmanConfig:
     [Hz]; acquisition_duration : data used for the initial frequency and template [s];
     n_harmonics : harmonics of the template (None: all below Nyquist);
     spin_model : "auto", "constant" or "drift"; drift_prior : 1σ prior of the spin-down
-    rate [Hz/s]; frequency_noise : random-walk density of the spin frequency
+    rate [Hz/s]; drift_model_probability : prior probability of the spin-down model in
+    "auto" [1]; frequency_noise : random-walk density of the spin frequency
     [Hz/√s] (0: none); band_edge : upper edge of the MC band where the transfer is flat
     [Hz]; attenuation : FIR stop-band attenuation and pass-band ripple [dB];
     template_interval : time between template re-solves [s]; noise_memory : memory of the
@@ -127,7 +130,8 @@ class KalmanConfig:
     acquisition_duration: float = 3.0
     n_harmonics: int | None = None
     spin_model: str = "auto"
-    drift_prior: float = 1e-9
+    drift_prior: float = 1e-8
+    drift_model_probability: float = 0.1
     frequency_noise: float = 0.0
     band_edge: float = 1.0
     attenuation: float = 100.0
@@ -147,6 +151,8 @@ class KalmanConfig:
             raise ValueError(f"spin_model must be one of {', '.join(_MODELS)}, got {self.spin_model!r}")
         if not (math.isfinite(self.drift_prior) and self.drift_prior > 0):
             raise ValueError(f"drift_prior must be > 0 Hz/s, got {self.drift_prior!r}")
+        if not 0.0 < self.drift_model_probability < 1.0:
+            raise ValueError(f"drift_model_probability must be in (0, 1), got {self.drift_model_probability!r}")
         if not (math.isfinite(self.frequency_noise) and self.frequency_noise >= 0):
             raise ValueError(f"frequency_noise must be >= 0 Hz/sqrt(s), got {self.frequency_noise!r}")
         if self.initial_frequency is not None and not (self.initial_frequency > 0):
@@ -213,49 +219,6 @@ class KalmanEstimates:
 
 
 # ---------------------------------------------------------------------------- pieces
-class _Decimator:
-    """Streaming FIR filter of K channels, evaluated only at every ``step``-th sample.
-
-    Output j is centred on global sample ``j·step`` (odd length L, symmetric taps); it is
-    available once sample ``j·step + (L − 1)/2`` has arrived.
-    """
-
-    def __init__(self, taps: np.ndarray, step: int, channels: int) -> None:
-        self.taps = np.asarray(taps, dtype=float)
-        self.half = (self.taps.size - 1) // 2
-        self.step = int(step)
-        self._buffer = np.zeros((0, channels))
-        self._start = 0  # global index of the buffer's first sample
-        self._next = -(-self.half // self.step)  # first output whose window starts at sample >= 0
-
-    def push(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Append samples; return (centre indices (m,), outputs (m, K))."""
-        buf = np.concatenate([self._buffer, u]) if self._buffer.size else u
-        end = self._start + buf.shape[0]  # one past the last sample held
-        last = (end - 1 - self.half) // self.step  # last output whose window is complete
-        if last < self._next:
-            self._buffer = buf
-            return np.zeros(0, dtype=np.int64), np.zeros((0, u.shape[1]))
-        centres = np.arange(self._next, last + 1, dtype=np.int64) * self.step
-        first = int(centres[0]) - self.half - self._start
-        windows = np.lib.stride_tricks.sliding_window_view(buf, self.taps.size, axis=0)  # (n, K, L)
-        out = windows[first : first + self.step * (centres.size - 1) + 1 : self.step] @ self.taps
-        self._next = last + 1
-        keep = self._next * self.step - self.half - self._start
-        self._buffer = buf[keep:]
-        self._start += keep
-        return centres, out
-
-
-def _lowpass(sample_rate: float, band_edge: float, stop: float, attenuation: float) -> np.ndarray:
-    """Odd-length Kaiser-window low-pass: |H| within 10^(−A/20) of 1 below band_edge,
-    below 10^(−A/20) above ``stop`` [Hz]."""
-    width = (stop - band_edge) / (0.5 * sample_rate)
-    n, beta = scipy.signal.kaiserord(attenuation, width)
-    n += 1 - n % 2
-    return scipy.signal.firwin(n, 0.5 * (band_edge + stop), window=("kaiser", beta), fs=sample_rate)
-
-
 class _Model:
     """One filterpy KalmanFilter on [θ, δω(, ω̇)] with its accumulated log likelihood."""
 
@@ -293,10 +256,10 @@ class _Model:
 class _ModelBank:
     """The constant-spin and spin-down filters, weighted by their likelihoods."""
 
-    def __init__(self, spin_model: str, p0: np.ndarray, q_frequency: float) -> None:
+    def __init__(self, spin_model: str, p0: np.ndarray, q_frequency: float, drift_probability: float) -> None:
         dims = {"constant": (2,), "drift": (3,), "auto": (2, 3)}[spin_model]
-        prior = -math.log(len(dims))
-        self.models = [_Model(d, p0, q_frequency, prior) for d in dims]
+        priors = {2: math.log(1.0 - drift_probability), 3: math.log(drift_probability)} if len(dims) > 1 else {dims[0]: 0.0}
+        self.models = [_Model(d, p0, q_frequency, priors[d]) for d in dims]
         self.time: float | None = None
 
     def predict(self, t: float) -> None:
@@ -543,7 +506,7 @@ class KalmanEstimator:
         self._sigma2 = sigma2  # broadband per-sample variance (relative levels for the MC noise)
         self._harm_var = np.broadcast_to(sigma2, (n, k)).copy()  # per harmonic and sensor
         self._harm_mean = np.zeros((2 * n, k), dtype=float)
-        self._harm_count = np.full((n, k), 10.0)  # prior weight in blocks
+        self._harm_count = np.full((n, k), 2.0)  # prior weight in blocks
         # MC noise scale (cross-sensor residual) with a white-noise prior.
         self._band_var = sigma2 * float(np.sum(self._taps**2))
         self._hat_residual = np.eye(k) - self.directions @ self.s_pinv
@@ -558,7 +521,7 @@ class KalmanEstimator:
         sw = _TWO_PI * f0_std * 3.0
         p0 = np.diag([(sw * t_acq) ** 2 + 1e-6, sw**2, (_TWO_PI * cfg.drift_prior) ** 2])
         q = (_TWO_PI * cfg.frequency_noise) ** 2
-        self._bank = _ModelBank(cfg.spin_model, p0, q)
+        self._bank = _ModelBank(cfg.spin_model, p0, q, cfg.drift_model_probability)
         self._blocks_since_solve = 0
         self._solve_every = max(1, int(round(cfg.template_interval / cfg.block_duration)))
         self._noise_blocks = max(1.0, cfg.noise_memory / cfg.block_duration)

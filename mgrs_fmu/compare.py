@@ -200,13 +200,15 @@ def _plot(out_dir: Path, curves, bound, f0: float, floor: np.ndarray, duration: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    colours = {"ls": "tab:blue", "kf": "tab:red"}
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for name, c in curves.items():
         keep = c["time"] > 0
-        line, = ax.loglog(c["time"][keep], c["rel"][keep], lw=0.8, label=f"{name}: |f̂ − f|/f")
-        ax.loglog(c["time"][keep], c["std"][keep], "--", color=line.get_color(), lw=0.8, label=f"{name}: stated σ/f")
+        colour = colours.get(name)
+        ax.loglog(c["time"][keep], c["rel"][keep], color=colour, lw=0.8, label=f"{name}: |f̂ − f|/f")
+        ax.loglog(c["time"][keep], c["std"][keep], "--", color=colour, lw=0.8, label=f"{name}: stated σ/f")
     t = np.logspace(0, math.log10(max(duration, 2.0)), 200)
-    ax.loglog(t, bound.bound(t) / f0, "k-", lw=1.2, label="Cramér–Rao bound")
+    ax.loglog(t, bound.bound(t) / f0, color="0.3", lw=2.5, alpha=0.5, label="Cramér–Rao bound")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("relative spin-frequency error")
     ax.grid(True, which="both", alpha=0.3)
@@ -220,8 +222,10 @@ def _plot(out_dir: Path, curves, bound, f0: float, floor: np.ndarray, duration: 
         if c["f"] is None:
             continue
         for a in range(3):
-            ax.loglog(c["f"], c["asd"][:, a], lw=0.8, label=f"{name} {_AXES[a]}")
-    ax.axhline(float(floor[0]), color="k", lw=1.2, label="sensor-noise floor")
+            ax.loglog(c["f"], c["asd"][:, a], lw=0.8, color=colours.get(name), alpha=(1.0, 0.7, 0.45)[a],
+                      label=f"{name} {_AXES[a]}")
+    for a in range(3):
+        ax.axhline(float(floor[a]), color="0.3", lw=2.5, alpha=0.5, label="sensor-noise floor" if a == 0 else None)
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("ASD of p̂ − p [m/√Hz]")
     ax.grid(True, which="both", alpha=0.3)
@@ -243,20 +247,20 @@ def format_table(results: dict[str, dict[str, Any]], checkpoints: Sequence[float
         key = f"{t:g}s"
         rows.append((f"|f̂−f|/f at {key}", *(cell(results[n].get(f"spin_rel_error_{key}"), ".3g") for n in names)))
         rows.append((f"  / Cramér–Rao at {key}", *(cell(results[n].get(f"crlb_ratio_{key}"), ".3g") for n in names)))
-    decades: list[tuple[float, float]] = []
+    def label(band: Sequence[float]) -> str:
+        return f"MC ASD/floor {band[0]:.2g}–{band[1]:.2g} Hz"
+
+    decades: dict[str, float] = {}
     for n in names:
         for d in results[n]["asd_ratio_to_floor"].get("x", []):
-            band = tuple(d["band_hz"])
-            if band not in decades:
-                decades.append(band)
-    for band in sorted(decades):
-        label = f"MC ASD/floor {band[0]:.2g}–{band[1]:.2g} Hz"
+            decades.setdefault(label(d["band_hz"]), d["band_hz"][0])
+    for text in sorted(decades, key=decades.get):
         vals = []
         for n in names:
             per = [next((d["ratio"] for d in results[n]["asd_ratio_to_floor"].get(a, [])
-                         if tuple(d["band_hz"]) == band), None) for a in _AXES]
+                         if label(d["band_hz"]) == text), None) for a in _AXES]
             vals.append("—" if any(v is None for v in per) else " ".join(f"{v:.2f}" for v in per))
-        rows.append((label, *vals))
+        rows.append((text, *vals))
     rows.append(("NEES p (3 dof)", *(cell(results[n].get("nees_p"), ".2f") for n in names)))
     rows.append(("  95% band", *("—" if "nees_p_band" not in results[n] else
                                  f"{results[n]['nees_p_band'][0]:.2f}–{results[n]['nees_p_band'][1]:.2f}" for n in names)))

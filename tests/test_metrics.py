@@ -524,3 +524,42 @@ def test_nees_band_values() -> None:
         nees_band(3, 10, 1.0)
     with pytest.raises(ValueError, match="dof must be an integer >= 1"):
         nees_band(0, 10)
+
+
+def test_harmonic_information_matches_the_white_noise_bound() -> None:
+    from estimators.metrics import harmonic_information
+
+    rng = np.random.default_rng(4)
+    fs, f0, n = 1000.0, 9.3, 40000
+    t = np.arange(n) / fs
+    phase = 2 * np.pi * f0 * t + 0.3
+    amp = np.array([[3e-10, 1e-10, 5e-11], [2e-10, 0.0, 1e-10]])  # (K, 3 harmonics)
+    z = sum(amp[:, j][None, :] * np.cos((j + 1) * phase)[:, None] for j in range(3))
+    sigma = np.array([67e-12, 90e-12])
+    z = z + rng.normal(size=(n, 2)) * sigma
+    info = harmonic_information(z, phase, fs, f0, n_harmonics=3)
+    np.testing.assert_allclose(info.amplitudes, amp, atol=3e-12)
+    np.testing.assert_allclose(info.noise, np.broadcast_to(sigma[:, None], (2, 3)), rtol=0.08)
+    white = spin_frequency_crlb(amp, sigma, n, fs)
+    assert float(info.bound(n / fs)) == pytest.approx(white, rel=0.12)
+
+
+def test_filtered_truth_agrees_with_the_streaming_delayed_filter() -> None:
+    from estimators._fir import DelayedDecimator, lowpass
+    from estimators.metrics import filtered_truth
+
+    rng = np.random.default_rng(5)
+    x = np.cumsum(rng.normal(size=(20000, 2)), axis=0)
+    taps = lowpass(1000.0, 1.0, 9.0, 80.0)
+    delay = 2.7  # samples
+    stream = DelayedDecimator(taps, 100, 2, delay)
+    centres, out = [], []
+    for i in range(0, x.shape[0], 3333):
+        c, y = stream.push(x[i : i + 3333])
+        centres.append(c)
+        out.append(y)
+    centres, out = np.concatenate(centres), np.concatenate(out)
+    times = (centres - delay) / 1000.0  # the instant the delayed output refers to
+    ref = filtered_truth(lambda a, b: x[a:b], x.shape[0], 1000.0, taps, times)
+    ok = np.all(np.isfinite(ref), axis=1) & (times > 0.5)
+    np.testing.assert_allclose(out[ok], ref[ok], rtol=0, atol=1e-9 * np.abs(x).max())

@@ -47,3 +47,27 @@ def test_cli_main_in_scenarios(capsys, tmp_path):
     assert mod.main(["--duration", "8", "--output", str(tmp_path)]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert "spin_rel_error_20s" in json.loads(last)
+
+
+def test_compare_estimators_short(tmp_path):
+    results = _load("compare_estimators").run(duration=25.0, output=tmp_path)
+    assert set(results) == {"ls", "kf"}
+    assert results["kf"]["crlb_ratio_20s"] < 3.0  # one seed: a χ₁ draw
+    assert results["ls"]["crlb_ratio_20s"] > 10.0
+    assert (tmp_path / "data.h5").exists() and (tmp_path / "spin_convergence.png").exists()
+    json.dumps(results)
+
+
+def test_kalman_spin_short(tmp_path):
+    s = _load("kalman_spin").run(seeds=3, checkpoints=(5.0, 20.0), output=tmp_path)
+    assert s["crlb_ratio_20s"] < 2.5 and s["ls_crlb_ratio_20s"] > 10.0
+    assert (tmp_path / "kalman_spin.png").exists()
+    json.dumps(s)
+
+
+def test_kalman_mc_short(tmp_path):
+    s = _load("kalman_mc").run(duration=300.0, output=tmp_path)
+    top = s["decades"][0][-1]  # 0.1-1 Hz, x axis
+    assert abs(top["ratio"] - 1) < 4 * top["ratio_std"] + 0.05
+    assert (tmp_path / "kalman_mc.png").exists()
+    json.dumps(s)

@@ -1,0 +1,82 @@
+"""Batch least squares against the Kalman filter on a fresh simulation (``mgrs compare``).
+
+    python scenarios/compare_estimators.py [--scenario scenarios/paper_six_sensors.toml]
+                                           [--duration 120] [--seed N] [--methods ls,kf]
+                                           [--output out/compare_estimators]
+
+Simulates the scenario into ``OUTPUT/data.h5`` (the interchange format, with truth), runs
+:func:`mgrs_fmu.compare.compare_file` on it — the same as ``mgrs compare`` — and prints the
+table: spin-frequency error at 5/20/100 s and its ratio to the Cramér–Rao bound, MC error
+ASD over the floor per decade, NEES and real-time factor per method. Plots
+``spin_convergence.png`` and ``mc_asd.png`` beside the data; the JSON object (one entry
+per method) is the last line printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from mgrs_fmu.compare import compare_file, format_table  # noqa: E402
+from mgrs_fmu.io import SensorDataWriter  # noqa: E402
+from models.plant import Plant  # noqa: E402
+from models.scenario import load_scenario, scenario_to_toml  # noqa: E402
+
+SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"
+_FORMAT_ATTRS = {"format", "format_version", "sample_rate"}
+
+
+def simulate(scenario, path: Path) -> Path:
+    """Write the scenario's run to ``path`` in chunks (with truth)."""
+    plant = Plant(scenario)
+    fs = plant.sample_rate
+    total = int(round(scenario.simulation.duration * fs))
+    step = max(1, int(round(scenario.simulation.chunk_duration * fs)))
+    attrs = {k: v for k, v in plant.metadata.items() if k not in _FORMAT_ATTRS}
+    attrs.update(scenario=scenario_to_toml(scenario), seed=scenario.simulation.seed)
+    with SensorDataWriter(path, sample_rate=fs, sensor_direction=plant.sensor_directions, truth=True,
+                          attrs=attrs) as out:
+        done = 0
+        while done < total:
+            chunk = plant.step(min(step, total - done))
+            out.append(chunk.time, chunk.z, p=chunk.p, spin_frequency=chunk.spin_frequency,
+                       spin_phase=chunk.spin_phase)
+            done += chunk.time.size
+    return path
+
+
+def run(*, scenario_path: str | Path = SCENARIO, duration: float = 120.0, seed: int | None = None,
+        methods: tuple[str, ...] = ("ls", "kf"), output: str | Path = "out/compare_estimators") -> dict:
+    """Simulate, compare, return the per-method results."""
+    scenario = load_scenario(scenario_path).replace("simulation", duration=float(duration))
+    if seed is not None:
+        scenario = scenario.replace("simulation", seed=int(seed))
+    out_dir = Path(output)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    data = simulate(scenario, out_dir / "data.h5")
+    return compare_file(data, methods=methods, output_dir=out_dir)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default=str(SCENARIO))
+    parser.add_argument("--duration", type=float, default=120.0)
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--methods", default="ls,kf")
+    parser.add_argument("--output", default="out/compare_estimators")
+    args = parser.parse_args(argv)
+    results = run(scenario_path=args.scenario, duration=args.duration, seed=args.seed,
+                  methods=tuple(m.strip() for m in args.methods.split(",") if m.strip()), output=args.output)
+    print(format_table(results))
+    print(json.dumps(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

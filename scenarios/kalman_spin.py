@@ -1,0 +1,155 @@
+"""Spin frequency of the Kalman filter against the Cramér–Rao bound, over noise seeds.
+
+    python scenarios/kalman_spin.py [--seeds 20] [--checkpoints 20,100,1000]
+                                    [--spin-down 0] [--output out/kalman_spin]
+
+Six sensors as the paper's Fig. 4 (``scenarios/paper_six_sensors.toml``), with a shape
+realisation and spin rate the filter was not developed on (shape seed 23, 10.4411 Hz).
+Each seed is one noise realisation of the whole run; at every checkpoint T the RMS over
+seeds of f̂ − f is compared with the bound for T seconds of data, computed from the data
+(harmonic amplitudes and the noise at each harmonic, :func:`estimators.metrics.harmonic_information`,
+first 20 s, true phase), and the NEES of the stated σ with its 95% χ² band. The batch
+least-squares reference runs on the first 20 s of the same data. ``--spin-down R`` adds a
+constant rate R [Hz/s] (e.g. -1e-10): then the error is also given relative to the stated
+σ over time, and the estimated rate. Writes ``kalman_spin.png``; prints a JSON line last.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from estimators.batch_ls import BatchLSEstimator  # noqa: E402
+from estimators.kalman import KalmanEstimator  # noqa: E402
+from estimators.metrics import harmonic_information, nees_band, spin_frequency_crlb  # noqa: E402
+from models.plant import Plant  # noqa: E402
+from models.scenario import load_scenario  # noqa: E402
+
+SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"
+
+
+def run(*, seeds: int = 20, checkpoints: tuple[float, ...] = (20.0, 100.0, 1000.0), spin_down: float = 0.0,
+        output: str | Path = "out/kalman_spin", scenario_path: str | Path = SCENARIO,
+        first_seed: int = 1000) -> dict[str, object]:
+    """Run the Monte Carlo; return the summary (and write the plot)."""
+    base = load_scenario(scenario_path).replace("testmass", shape_seed=23)
+    base = base.replace("spin", frequency=10.4411, frequency_drift=float(spin_down))
+    duration = max(checkpoints) + 1.0
+    err = np.zeros((seeds, len(checkpoints)))
+    std = np.zeros_like(err)
+    drift = np.zeros((seeds, len(checkpoints)))
+    drift_std = np.zeros_like(drift)
+    prob = np.zeros_like(drift)
+    ls_err = np.zeros(seeds)
+    curves = []
+    bound = None
+    wall = 0.0
+    for s in range(seeds):
+        plant = Plant(base.replace("simulation", seed=first_seed + s, duration=duration))
+        fs = plant.sample_rate
+        chunk = plant.step(int(round(duration * fs)))
+        delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+        est = KalmanEstimator(fs, plant.sensor_directions, delay=delay)
+        start = time.perf_counter()
+        out = est.step(chunk.z)
+        wall += time.perf_counter() - start
+        idx = np.clip(np.round((out.time + delay) * fs).astype(int), 0, chunk.z.shape[0] - 1)
+        f_true = chunk.spin_frequency[idx]
+        for c, t in enumerate(checkpoints):
+            i = int(np.argmin(np.abs(out.time - t)))
+            err[s, c] = out.spin_frequency[i] - f_true[i]
+            std[s, c] = out.spin_frequency_std[i]
+            drift[s, c] = out.spin_drift[i]
+            drift_std[s, c] = out.spin_drift_std[i]
+            prob[s, c] = out.drift_probability[i]
+        ls = BatchLSEstimator(fs, plant.sensor_directions, delay=delay).step(chunk.z[: int(20 * fs)])
+        ls_err[s] = ls.spin_frequency[-1] - chunk.spin_frequency[int(19.5 * fs)]
+        if bound is None:
+            n = int(20 * fs)
+            bound = harmonic_information(chunk.z[:n], np.unwrap(chunk.spin_phase[:n]), fs, float(chunk.spin_frequency[0]))
+        curves.append((out.time, np.abs(out.spin_frequency - f_true), out.spin_frequency_std))
+    f0 = float(base.spin.frequency)
+    rows = []
+    lo, hi = nees_band(1, seeds)
+    for c, t in enumerate(checkpoints):
+        rms = float(np.sqrt(np.mean(err[:, c] ** 2)))
+        b = float(bound.bound(t))
+        rows.append({
+            "time_s": t, "rms_error_hz": rms, "crlb_hz": b, "crlb_ratio": rms / b,
+            "rel_error_rms": rms / f0, "mean_error_hz": float(err[:, c].mean()),
+            "mean_error_over_std": float(np.mean(err[:, c] / std[:, c])),
+            "stated_std_rms_hz": float(np.sqrt(np.mean(std[:, c] ** 2))),
+            "nees_spin": float(np.mean((err[:, c] / std[:, c]) ** 2)), "nees_band": [lo, hi],
+            "drift_probability_mean": float(prob[:, c].mean()),
+            "drift_hz_s_mean": float(drift[:, c].mean()), "drift_std_hz_s": float(np.mean(drift_std[:, c])),
+        })
+    # The white-noise bound of numbers.md (σ = ASD·√(fs/2) at every harmonic), for reference.
+    fs = float(bound.sample_rate)
+    sigma = base.sensors.noise_asd * math.sqrt(0.5 * fs)
+    for r in rows:
+        white = spin_frequency_crlb(bound.amplitudes, sigma, int(round(r["time_s"] * fs)), fs)
+        r["crlb_white_hz"] = white
+        r["crlb_white_ratio"] = r["rms_error_hz"] / white
+    b20 = float(bound.bound(20.0))
+    ls_rms = float(np.sqrt(np.mean(ls_err**2)))
+    summary = {
+        "seeds": seeds, "spin_frequency_hz": f0, "spin_down_hz_s": spin_down, "checkpoints": rows,
+        "crlb_ratio_20s": next((r["crlb_ratio"] for r in rows if r["time_s"] == 20.0), None),
+        "ls_rms_error_20s_hz": ls_rms, "ls_crlb_ratio_20s": ls_rms / b20,
+        "real_time_factor": seeds * duration / wall,
+    }
+    out_dir = Path(output)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for k, (t, e, sd) in enumerate(curves[:5]):
+        ax.loglog(t, e / f0, lw=0.5, color="C0", alpha=0.6, label="|f̂ − f|/f, five seeds" if k == 0 else None)
+    ax.loglog(curves[0][0], curves[0][2] / f0, "C1--", lw=1.0, label="stated σ/f")
+    tt = np.logspace(0.5, math.log10(duration), 100)
+    ax.loglog(tt, bound.bound(tt) / f0, "k-", lw=1.2, label="Cramér–Rao bound")
+    ax.loglog([t for t in checkpoints], [r["rms_error_hz"] / f0 for r in rows], "ko", mfc="none",
+              label=f"RMS over {seeds} seeds")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("relative spin-frequency error")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_dir / "kalman_spin.png", dpi=120)
+    plt.close(fig)
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--checkpoints", default="20,100,1000")
+    parser.add_argument("--spin-down", type=float, default=0.0)
+    parser.add_argument("--output", default="out/kalman_spin")
+    args = parser.parse_args(argv)
+    checkpoints = tuple(float(x) for x in args.checkpoints.split(","))
+    s = run(seeds=args.seeds, checkpoints=checkpoints, spin_down=args.spin_down, output=args.output)
+    for r in s["checkpoints"]:
+        print(f"T = {r['time_s']:g} s: RMS {r['rms_error_hz']:.3g} Hz = {r['crlb_ratio']:.2f} x bound "
+              f"{r['crlb_hz']:.3g} Hz; NEES {r['nees_spin']:.2f} (band {r['nees_band'][0]:.2f}-{r['nees_band'][1]:.2f}); "
+              f"mean error/σ {r['mean_error_over_std']:+.2f}; P(drift) {r['drift_probability_mean']:.2f}; "
+              f"{r['crlb_white_ratio']:.2f} x the white-noise bound")
+    print(f"batch LS at 20 s: RMS {s['ls_rms_error_20s_hz']:.3g} Hz = {s['ls_crlb_ratio_20s']:.0f} x bound")
+    print(json.dumps(s))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
