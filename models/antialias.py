@@ -290,9 +290,27 @@ class AntiAliasFilter:
         _, h = signal.sosfreqz(self._sos, worN=freq.ravel(), fs=self.sample_rate)
         return h.reshape(freq.shape)
 
-    def new_state(self, n_channels: int, *, initial: npt.ArrayLike | None = None) -> FilterState:
-        """Streaming state for ``n_channels`` channels (see :class:`FilterState`)."""
-        return FilterState(self._sos, n_channels, initial=initial)
+    def low_frequency_sos(self) -> np.ndarray:
+        """Bilinear-transform equivalent *without* prewarping, as sections.
+
+        Its response tends to the analog one at low frequency (the bilinear map is
+        s = 2fs(z−1)/(z+1) ≈ iω there), so its group delay at DC is
+        :meth:`group_delay_at_dc`; the prewarped :meth:`digital_sos` matches the analog
+        filter at the cutoff instead, and its DC group delay is shorter by the factor
+        2π f_c / (2 fs tan(π f_c/fs)) (0.69 at 300 Hz, 1 kHz). Slow signals — the MC
+        motion p — go through this one, so they are delayed as by the analog readout.
+        """
+        z, p, k = signal.butter(self.order, 2.0 * math.pi * self.cutoff, btype="low", analog=True, output="zpk")
+        zd, pd, kd = signal.bilinear_zpk(z, p, k, self.sample_rate)
+        return signal.zpk2sos(zd, pd, kd)
+
+    def new_state(self, n_channels: int, *, initial: npt.ArrayLike | None = None,
+                  match: str = "cutoff") -> FilterState:
+        """Streaming state for ``n_channels`` channels (see :class:`FilterState`) of
+        :meth:`digital_sos` (``match="cutoff"``) or :meth:`low_frequency_sos` (``"dc"``)."""
+        if match not in ("cutoff", "dc"):
+            raise ValueError(f"match must be 'cutoff' or 'dc', got {match!r}")
+        return FilterState(self._sos if match == "cutoff" else self.low_frequency_sos(), n_channels, initial=initial)
 
 
 class _IdentityState:
@@ -351,7 +369,7 @@ class NoFilter:
         return np.ones(np.shape(f), dtype=complex)
 
     def new_state(self, n_channels: int, *,
-                  initial: npt.ArrayLike | None = None) -> _IdentityState:
+                  initial: npt.ArrayLike | None = None, match: str = "cutoff") -> _IdentityState:
         """Identity streaming state for ``n_channels`` channels."""
         return _IdentityState(n_channels)
 

@@ -6,7 +6,8 @@
 
 where the shape lines are the full (Eq. 11–12) or simplified (Eq. 20–21) model, F is the
 analog anti-alias filter (applied exactly to each spin line through its response, and to
-the MC motion p through its bilinear digital equivalent), and n^k is the sensor noise of the
+the MC motion p through its bilinear digital equivalent without prewarping, which matches
+the analog filter at low frequency and so delays p by the stated DC group delay), and n^k is the sensor noise of the
 sampled output (white at ``noise_asd``, optionally with a 1/f knee). Spacecraft attitude
 angles α (the housing's small rotation vector [rad]) move the sensor directions and enter
 to first order through the gradients of the line coefficients with respect to α (valid for
@@ -177,7 +178,9 @@ class Plant:
                         if m.signal else None)
         self._jitter = (AttitudeJitter(s.sample_rate, scenario.attitude.jitter_asd, rng=rng_attitude)
                         if scenario.attitude.jitter_asd > 0 else None)
-        self._p_filter = self.antialias.new_state(3) if self.antialias else None
+        # p is slow: it goes through the filter matched to the analog one at low frequency,
+        # so it lags by the stated antialias_group_delay (analog, DC).
+        self._p_filter = self.antialias.new_state(3, match="dc") if self.antialias else None
         # The direct model samples the unfiltered surface; its filter is the digital equivalent.
         self._direct_filter = (self.antialias.new_state(self.n_sensors)
                                if self.antialias and s.model == "direct" else None)

@@ -192,3 +192,19 @@ def test_filter_state_rejects_bad_input() -> None:
         FilterState(np.zeros((2, 5)), 1)
     with pytest.raises(ValueError, match=r"x must have shape \(n, 2\), got shape \(4,\)"):
         NoFilter().new_state(2).apply(np.zeros(4))
+
+
+def test_low_frequency_sections_keep_the_analog_delay() -> None:
+    """Without prewarping the digital filter matches the analog one at low frequency:
+    same DC group delay and the same response to 1e-6 at 1 Hz; the prewarped one is
+    shorter by 2πf_c/(2fs tan(πf_c/fs))."""
+    flt = AntiAliasFilter(8, 300.0, 1000.0)
+    f = np.array([0.1, 1.0])
+    _, h = signal.sosfreqz(flt.low_frequency_sos(), worN=f, fs=1000.0)
+    np.testing.assert_allclose(h, flt.response(f), rtol=0, atol=1e-6)
+    w = 2 * np.pi * 1e-3
+    _, hd = signal.sosfreqz(flt.low_frequency_sos(), worN=[1e-3], fs=1000.0)
+    assert -np.angle(hd[0]) / w == pytest.approx(flt.group_delay_at_dc(), rel=1e-6)
+    _, hp = signal.sosfreqz(flt.digital_sos(), worN=[1e-3], fs=1000.0)
+    ratio = 2 * np.pi * 300.0 / (2 * 1000.0 * np.tan(np.pi * 300.0 / 1000.0))
+    assert -np.angle(hp[0]) / w == pytest.approx(flt.group_delay_at_dc() * ratio, rel=1e-4)

@@ -113,14 +113,16 @@ def test_science_and_calibration_modes():
     # Opposing pairs: science ½(z0_a − z0_b) carries p·ŝ_a, calibration ½(z0_a + z0_b) does not.
     sc = _scenario(motion={"residual_asd": 0.0}, sensors={"noise_asd": 0.0})
     plant = Plant(sc)
-    p = np.tile([3e-9, 0.0, 0.0], (3000, 1))
-    out = BatchLSEstimator(1000.0, plant.sensor_directions, delay=0.0).step(plant.step(3000, p=p).z)
+    p = np.tile([3e-9, 0.0, 0.0], (4000, 1))
+    # The first second holds the readout filter's response to the p step at t = 0; it
+    # would move the acquisition and the fit of both runs apart at the 1e-14 m level.
+    out = BatchLSEstimator(1000.0, plant.sensor_directions, delay=0.0).step(plant.step(4000, p=p).z[1000:])
     pairs = BatchLSEstimator(1000.0, plant.sensor_directions).pairs
     pa = plant.sensor_directions[pairs[:, 0]] @ p[0]
     shape_odd = out.science[-1] - pa
     shape_even = out.calibration[-1]
     # Without p the same quantities are the odd and even static shape parts: compare runs.
-    out0 = BatchLSEstimator(1000.0, plant.sensor_directions, delay=0.0).step(Plant(sc).step(3000, p=0 * p).z)
+    out0 = BatchLSEstimator(1000.0, plant.sensor_directions, delay=0.0).step(Plant(sc).step(4000, p=0 * p).z[1000:])
     np.testing.assert_allclose(shape_odd, out0.science[-1], rtol=0, atol=1e-14)
     np.testing.assert_allclose(shape_even, out0.calibration[-1], rtol=0, atol=1e-14)
 

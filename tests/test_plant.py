@@ -156,3 +156,24 @@ def test_full_model_is_bit_identical_across_processes():
                              check=True).stdout.strip() for n in (1, 4099, 77777)}
     assert len(hashes) == 1, hashes
     assert hashlib.sha1(b"").hexdigest() not in hashes
+
+
+def test_mc_motion_lags_by_the_stated_delay() -> None:
+    """A slow p seen through the readout is p(t − antialias_group_delay)."""
+    from models.scenario import scenario_from_dict
+
+    sc = scenario_from_dict({"testmass": {"l_max": 20, "mc_offset_rms": 0.0, "shape_amplitude": 0.0},
+                             "sensors": {"layout": "octahedral", "count": 6, "noise_asd": 1e-19}})
+    plant = Plant(sc)
+    f0 = 0.5
+
+    def motion(t):
+        return 1e-9 * np.stack([np.sin(2 * np.pi * f0 * t), np.zeros_like(t), np.zeros_like(t)], axis=1)
+
+    ch = plant.step(4000, p=motion)
+    delay = plant.metadata["antialias_group_delay"]
+    expected = motion(ch.time - delay) @ plant.sensor_directions.T
+    np.testing.assert_allclose(ch.z[2000:], expected[2000:], rtol=0, atol=1e-15)
+    # A 0.86 ms shorter delay (the prewarped filter's) would be off by ~3e-12 m.
+    wrong = motion(ch.time - 0.685 * delay) @ plant.sensor_directions.T
+    assert np.max(np.abs(ch.z[2000:] - wrong[2000:])) > 1e-12
