@@ -375,6 +375,49 @@ def _refine_frequency(z: np.ndarray, fs: float, f0: float, f0_std: float, n: int
     return f, std
 
 
+_SLOPE_TOLERANCE = 1e-6  # rad, see KalmanEstimator._design
+
+
+class _BlockDesign:
+    """X = X_b·R and G̃ = Rᵀ G̃_b R for R the per-harmonic rotation by nφ_c
+    (cos nφ_c, sin nφ_c = ``c``, ``s``), applied without forming X."""
+
+    __slots__ = ("base", "c", "s", "_gram_base", "_gram")
+
+    def __init__(self, base: np.ndarray, gram_base: np.ndarray, c: np.ndarray, s: np.ndarray) -> None:
+        self.base = base
+        self._gram_base = gram_base
+        self.c = c[:, None]
+        self.s = s[:, None]
+        self._gram: np.ndarray | None = None
+
+    def _rt(self, y: np.ndarray) -> np.ndarray:
+        """Rᵀ y for y (2N, ·): [c·a − s·b; s·a + c·b]."""
+        n = self.c.shape[0]
+        a, b = y[:n], y[n:]
+        return np.vstack([self.c * a - self.s * b, self.s * a + self.c * b])
+
+    def _r(self, y: np.ndarray) -> np.ndarray:
+        """R y: [c·a + s·b; −s·a + c·b]."""
+        n = self.c.shape[0]
+        a, b = y[:n], y[n:]
+        return np.vstack([self.c * a + self.s * b, self.c * b - self.s * a])
+
+    def rhs(self, zp: np.ndarray) -> np.ndarray:
+        """Xᵀ zp (2N, K)."""
+        return self._rt(self.base.T @ zp)
+
+    def values(self, coef: np.ndarray) -> np.ndarray:
+        """X coef (M, ·)."""
+        return self.base @ self._r(coef)
+
+    @property
+    def gram(self) -> np.ndarray:
+        if self._gram is None:
+            self._gram = self._rt(self._rt(self._gram_base).T)  # Rᵀ G_b R (G_b symmetric)
+        return self._gram
+
+
 # ---------------------------------------------------------------------------- estimator
 class KalmanEstimator:
     """Streaming Kalman-filter estimator (see the module notes).
@@ -431,6 +474,9 @@ class KalmanEstimator:
         self.frequency0: float | None = None
         self.n_harmonics = 0
         self.template_solves = 0
+        self.base_builds = 0
+        self._base: tuple[np.ndarray, np.ndarray] | None = None
+        self._base_delta = 0.0
 
     # ------------------------------------------------------------------ set-up
     def _start(self, acquisition: np.ndarray) -> None:
@@ -480,8 +526,7 @@ class KalmanEstimator:
         blocks = acquisition.reshape(-1, m, k)
         good = np.all(np.isfinite(blocks), axis=1)
         for b, zb in enumerate(blocks):
-            phi0 = float(wrapped_phase(np.array([b * m]), self._rate, offset=self._ref_offset)[0])
-            design = self._design(phi0, _TWO_PI * self._rate)
+            design = self._design(self._centre_phase(b * m), _TWO_PI * self._rate)
             self._accumulate(design, np.where(good[b], zb, 0.0), good[b])
         coef = self._solve_template()
         if coef is None:
@@ -495,9 +540,8 @@ class KalmanEstimator:
         resid = np.zeros(k)
         count_b = np.zeros(k)
         for b, zb in enumerate(blocks):
-            phi0 = float(wrapped_phase(np.array([b * m]), self._rate, offset=self._ref_offset)[0])
-            x = self._exp(phi0, _TWO_PI * self._rate)
-            r = self._project(np.where(good[b], zb, 0.0) - x @ coef)
+            design = self._design(self._centre_phase(b * m), _TWO_PI * self._rate)
+            r = self._project(np.where(good[b], zb, 0.0) - design.values(coef))
             resid += np.where(good[b], np.einsum("ij,ij->j", r, r), 0.0)
             count_b += good[b]
         dof = m - self._basis.shape[1] - 2 * n
@@ -550,17 +594,36 @@ class KalmanEstimator:
         q = self._basis
         return x - q @ (q.T @ x)
 
-    def _design(self, phi0: float, delta: float):
-        """Block quantities: e^{inφ}, Gram G̃ = X̃ᵀX̃ (the low-frequency subspace removed)."""
-        x = self._exp(phi0, delta)
-        xq = x.T @ self._basis  # (2N, P)
-        gram = _phase_gram(phi0, delta, self.block_samples, self.n_harmonics) - xq @ xq.T
-        return x, gram
+    def _centre_phase(self, i0: int) -> float:
+        """Reference phase at the centre of the block starting at sample ``i0`` [rad]."""
+        return float(wrapped_phase(np.array([i0]), self._rate, offset=self._ref_offset)[0]) \
+            + _TWO_PI * self._rate * 0.5 * (self.block_samples - 1)
 
-    def _accumulate(self, design, z: np.ndarray, good: np.ndarray) -> np.ndarray:
+    def _design(self, phi_c: float, delta: float) -> "_BlockDesign":
+        """The block design for the phase φ_c + Δ·(j − (M−1)/2), j < M.
+
+        X and its projected Gram G̃ = X̃ᵀX̃ are those of a cached base (centre phase 0,
+        slope Δ_c) rotated per harmonic by nφ_c: X = X_b·R, G̃ = Rᵀ G̃_b R. The base is rebuilt
+        when n_max·|Δ − Δ_c|·M/2 exceeds ``_SLOPE_TOLERANCE`` rad: the slope error is odd about
+        the block centre, which the centred phase measurement does not see at first order.
+        """
+        m = self.block_samples
+        n = self.n_harmonics
+        if self._base is None or n * abs(delta - self._base_delta) * 0.5 * m > _SLOPE_TOLERANCE:
+            start = -delta * 0.5 * (m - 1)
+            x = self._exp(start, delta)
+            xq = x.T @ self._basis
+            gram = _phase_gram(start, delta, m, n) - xq @ xq.T
+            self._base = (x, gram)
+            self._base_delta = delta
+            self.base_builds += 1
+        arg = phi_c * self._harmonic
+        return _BlockDesign(self._base[0], self._base[1], np.cos(arg), np.sin(arg))
+
+    def _accumulate(self, design: "_BlockDesign", z: np.ndarray, good: np.ndarray) -> np.ndarray:
         """Add a block to the template's normal equations; return Xᵀz̃ (2N, K)."""
-        x, gram = design
-        rhs = x.T @ self._project(z)
+        rhs = design.rhs(self._project(z))
+        gram = design.gram
         self._gram_sum += gram
         for j in np.flatnonzero(~good):
             self._gram_missing[j] = self._gram_missing.get(j, 0.0) + gram
@@ -643,12 +706,10 @@ class KalmanEstimator:
         x, _, _ = bank.combined()
         theta, domega = float(x[0]), float(x[1])
         delta = _TWO_PI * self._rate + domega / fs
-        phi0 = float(wrapped_phase(np.array([i0]), self._rate, offset=self._ref_offset)[0]) \
-            + theta - domega * 0.5 * (m - 1) / fs
         good = np.all(np.isfinite(zb), axis=0)
         zg = np.where(good[None, :], zb, 0.0)
-        design = self._design(phi0, delta)
-        x_design, gram = design
+        design = self._design(self._centre_phase(i0) + theta, delta)
+        gram = design.gram
         coef = self._coef
         rhs = self._accumulate(design, zg, good)
         # Residual phasors and the phase measurement (harmonic domain).
@@ -666,7 +727,7 @@ class KalmanEstimator:
             self._learn_noise(resid, good)
         x_post, _, _ = bank.combined()
         # Template-free residual with the updated phase (first order) for the MC path.
-        both = x_design @ np.hstack([coef, c_d])
+        both = design.values(np.hstack([coef, c_d]))
         template, deriv = both[:, : self.n_sensors], both[:, self.n_sensors :]
         correction = (x_post[0] - theta) + (x_post[1] - domega) * self._tau
         u = zb - template - deriv * correction[:, None]
