@@ -6,7 +6,7 @@ Streams ``scenarios/paper.toml`` with a shape realisation and spin rate the filt
 developed on (shape seed 31, 9.618 Hz) through :class:`estimators.kalman.KalmanEstimator`
 in chunks. The truth p(t − delay) goes through the estimator's own output filter (flat to
 1 Hz within 1e-5; what a noiseless estimate shows), and the log-spaced ASD of the error is
-divided by the floor 3 pm/√Hz·√diag((SᵀS)⁻¹) per decade from 0.1 mHz (or 20/T) to 1 Hz,
+divided by the floor 3 pm/√Hz·√diag((SᵀS)⁻¹) per decade from 0.1 mHz (or 10/T) to 1 Hz,
 with its 1σ statistical uncertainty. The NEES of p over rows one filter length apart is
 given with its 95% band. Writes ``kalman_mc.png``; prints a one-line JSON summary last
 (``asd_ratio_to_floor_max``, ``asd_ratio_to_floor_min``, ``nees_p``, ``real_time_factor``).
@@ -85,7 +85,7 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
     err = err_all[use] - err_all[use].mean(axis=0)
     rate = fs / est.decimation
     floor = mc_noise_floor_asd(plant.sensor_directions, scenario.sensors.noise_asd)
-    f_lo = max(1e-4, 20.0 / duration)
+    f_lo = max(1e-4, 10.0 / duration)
     f, asd, n_avg = asd_log(err, rate, f_min=f_lo, f_max=0.5 * rate)
     per_axis = [asd_ratio_by_decade(f, asd[:, a], floor[a], n_avg, f_min=f[0], f_max=1.0) for a in range(3)]
     ratios = [d["ratio"] for axis in per_axis for d in axis]
