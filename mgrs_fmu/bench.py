@@ -7,6 +7,7 @@ Timed figures belong here, not in the test suite. Each benchmark builds its plan
 from __future__ import annotations
 
 import platform
+from pathlib import Path
 import time
 
 import numpy as np
@@ -150,5 +151,77 @@ def _bench_kalman(duration: float) -> dict[str, object]:
         "real_time_factor": timed / wall,
         "timed_seconds_of_data": timed,
         "rows": int(out.time.size),
+        "threads": 1,
+    }
+
+
+def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
+    """Plant FMU through fmpy at a 1 ms communication step, K = 12 (the paper scenario).
+
+    The master sets the six inputs, steps and reads the K + 1 outputs every step
+    (FMU2Slave, one core). The library reference runs the same samples one at a time
+    (``Plant.sample_stepper``, what the FMU wraps) and in 10 s chunks (``Plant.step``).
+    Set-up (build, instantiation, initialisation) is not timed.
+    """
+    import tempfile
+
+    import numpy as np
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from models.scenario import load_scenario
+
+    from .fmu import build_plant_fmu
+
+    root = Path(__file__).resolve().parents[1]
+    paper = root / "scenarios" / "paper.toml"
+    scenario = load_scenario(paper) if paper.is_file() else scenario_from_dict({})
+    with tempfile.TemporaryDirectory(prefix="mgrs_bench_fmu_") as tmp, threadpool_limits(limits=1):
+        path = str(build_plant_fmu(tmp, scenario))
+        md = read_model_description(path)
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path, unzipdir=Path(tmp) / "unzipped"),
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        inputs = [vr[f"p.{a}"] for a in "xyz"] + [vr[f"attitude.{a}"] for a in "xyz"]
+        k = sum(1 for name in vr if name.startswith("z["))
+        outputs = [vr[f"z[{i}]"] for i in range(1, k + 1)] + [vr["spin_phase"]]
+        t0 = time.perf_counter()
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        setup = time.perf_counter() - t0
+        step = 1.0 / float(scenario.sensors.sample_rate)
+        n = int(round(duration / step))
+        zeros = [0.0] * 6
+        t0 = time.perf_counter()
+        for i in range(n):
+            fmu.setReal(inputs, zeros)
+            fmu.doStep(currentCommunicationPoint=i * step, communicationStepSize=step)
+            fmu.getReal(outputs)
+        fmu_wall = time.perf_counter() - t0
+        fmu.terminate()
+        fmu.freeInstance()
+        stepper = Plant(scenario, attitude_input=True).sample_stepper()
+        p = np.zeros(3)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            stepper.step(p, p)
+        one_wall = time.perf_counter() - t0
+        plant = Plant(scenario)
+        t0 = time.perf_counter()
+        plant.step(n)
+        chunk_wall = time.perf_counter() - t0
+    return {
+        "benchmark": "fmu",
+        "sensors": k,
+        "communication_step_s": step,
+        "steps": n,
+        "real_time_factor": n * step / fmu_wall,
+        "fmu_us_per_step": 1e6 * fmu_wall / n,
+        "library_us_per_sample_one_at_a_time": 1e6 * one_wall / n,
+        "overhead_ratio_vs_library": fmu_wall / one_wall,
+        "overhead_ratio_vs_library_chunked": fmu_wall / chunk_wall,
+        "fmu_setup_s": setup,
         "threads": 1,
     }

@@ -186,11 +186,37 @@ def _parser() -> _Parser:
                          help="print the table as JSON: one object per method, keyed by its name")
     compare.set_defaults(run=_compare)
 
+    fmu = commands.add_parser(
+        "fmu", parents=[common], help="build or check FMI 2.0 Co-Simulation FMUs",
+        description="Build the project's FMUs (pythonfmu, FMI 2.0 Co-Simulation) or check any FMU.",
+    )
+    fmu_commands = fmu.add_subparsers(dest="fmu_command", metavar="ACTION", required=True)
+    fmu_build = fmu_commands.add_parser(
+        "build", parents=[common], help="build an FMU",
+        description="Build an FMU: 'plant' wraps models.plant.Plant for the scenario given "
+        "(inputs p and attitude, outputs z[1..K] and the true spin phase; step = 1/sample_rate).",
+    )
+    fmu_build.add_argument("kind", choices=["plant"], help="the FMU to build")
+    fmu_build.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
+                           help="directory (or .fmu path) to write")
+    fmu_build.add_argument("--scenario", type=Path, metavar="SCENARIO.toml",
+                           help=f"scenario baked into the FMU (default {PAPER_SCENARIO.name})")
+    fmu_build.set_defaults(run=_fmu_build)
+    fmu_check = fmu_commands.add_parser(
+        "check", parents=[common], help="validate an FMU and run it briefly",
+        description="Validate FILE.fmu with fmpy and simulate it for a short time; exit 1 on any "
+        "problem, printing each.",
+    )
+    fmu_check.add_argument("fmu", metavar="FILE.fmu", type=Path)
+    fmu_check.add_argument("--duration", type=_positive_float, default=0.1, metavar="S",
+                           help="simulated time of the check [s] (default 0.1)")
+    fmu_check.set_defaults(run=_fmu_check)
+
     bench = commands.add_parser(
         "bench", parents=[common], help="time a component, print JSON",
         description="Time a component and print the figures as one JSON line.",
     )
-    bench.add_argument("target", choices=["plant", "estimate"])
+    bench.add_argument("target", choices=["plant", "estimate", "fmu"])
     bench.add_argument("--method", default="ls", choices=["ls", "kf"],
                        help="estimator timed by 'bench estimate' (default: ls)")
     bench.set_defaults(run=_bench)
@@ -319,6 +345,24 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fmu_build(args: argparse.Namespace) -> int:
+    from .fmu import build_plant_fmu
+
+    path = build_plant_fmu(args.output, args.scenario if args.scenario is not None else None)
+    print(f"wrote {path}")
+    return 0
+
+
+def _fmu_check(args: argparse.Namespace) -> int:
+    from .fmu import check_fmu
+
+    problems, summary = check_fmu(args.fmu, duration=args.duration)
+    for problem in problems:
+        print(f"problem: {problem}")
+    print(summary)
+    return 1 if problems else 0
+
+
 def _load_or_paper(path: Path | None) -> Any:
     """The scenario at ``path``; by default :data:`PAPER_SCENARIO`, or the built-in paper
     configuration where that file is not installed."""
@@ -356,9 +400,14 @@ def _systematics(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from mgrs_fmu.bench import bench_estimate, bench_plant
+    from mgrs_fmu.bench import bench_estimate, bench_fmu, bench_plant
 
-    result = bench_plant() if args.target == "plant" else bench_estimate(method=args.method)
+    if args.target == "plant":
+        result = bench_plant()
+    elif args.target == "fmu":
+        result = bench_fmu()
+    else:
+        result = bench_estimate(method=args.method)
     print(json.dumps(result, default=_json_default))
     return 0
 

@@ -372,7 +372,8 @@ class Plant:
             if self._with_attitude:
                 lines = self._uniform.values(self._index, n)  # (Q, K, n)
                 z -= lines[0].T
-                z -= np.einsum("qkt,tq->tk", lines[1:], att)
+                for q in range(1, lines.shape[0]):  # term by term: SampleStepper repeats these operations
+                    z -= lines[q].T * att[:, q - 1 : q]
             else:
                 self._uniform._subtract_from(z, self._index)
         elif series is not None:
@@ -398,6 +399,11 @@ class Plant:
         else:
             freq = sp.frequency + sp.frequency_drift * t
         return PlantChunk(time=t, z=z, p=motion, attitude=att, spin_frequency=freq, spin_phase=spin)
+
+    def sample_stepper(self, block: int = 1000) -> "SampleStepper":
+        """A one-sample-at-a-time view of :meth:`step` with p and attitude given per sample
+        (see :class:`SampleStepper`)."""
+        return SampleStepper(self, block)
 
     def _rotations(self, t: np.ndarray) -> np.ndarray:
         """Body-to-inertial rotations at the sample times, (n, 3, 3)."""
@@ -453,3 +459,87 @@ class Plant:
             meta.update(antialias_order=self.antialias.order, antialias_cutoff=self.antialias.cutoff,
                         antialias_group_delay=self.antialias.group_delay_at_dc())
         return meta
+
+
+class SampleStepper:
+    """:meth:`Plant.step` one sample at a time, with given p and attitude, faster.
+
+    For the simplified model with constant spin (the :class:`~models.readout.UniformSpinSynth`
+    path) everything that does not depend on the inputs — the spin lines and their attitude
+    gradients, the sensor noise, the spin phase and frequency — is computed ahead for
+    ``block`` samples at once; each call then only filters its p sample and combines, with
+    the same operations as :meth:`Plant.step`, so the samples are bit-identical to it. Other
+    models fall back to ``Plant.step(1, ...)``.
+    """
+
+    def __init__(self, plant: Plant, block: int = 1000) -> None:
+        self.plant = plant
+        self.block = max(1, int(block))
+        self._fast = plant._uniform is not None and plant._with_attitude
+        self._sections: list[tuple[float, ...]] | None = None
+        self._pos = 0
+        self._n = 0
+
+    def _ahead(self) -> None:
+        plant = self.plant
+        n = self.block
+        i0 = plant._index
+        index = np.arange(i0, i0 + n, dtype=np.int64)
+        sp = plant.scenario.spin
+        self._spin = wrapped_phase(index, plant._spin_cycles, offset=sp.initial_phase / (2 * math.pi),
+                                   drift=plant._spin_drift)
+        self._lines = plant._uniform.values(i0, n)  # (Q, K, n)
+        self._noise = plant._noise.draw(n)
+        self._freq = float(sp.frequency)
+        self._pos = 0
+        self._n = n
+
+    def step(self, p: np.ndarray, attitude: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """Next sample: (z (K,), true spin phase [rad], true spin frequency [Hz])."""
+        plant = self.plant
+        if not self._fast:
+            chunk = plant.step(1, p=np.asarray(p, dtype=float).reshape(1, 3),
+                               attitude=np.asarray(attitude, dtype=float).reshape(1, 3))
+            return chunk.z[0], float(chunk.spin_phase[0]), float(chunk.spin_frequency[0])
+        px, py, pz = (float(v) for v in p)
+        ax, ay, az = (float(v) for v in attitude)
+        if not all(math.isfinite(v) for v in (px, py, pz, ax, ay, az)):
+            raise ValueError("p and attitude must be finite")
+        if self._pos == self._n:
+            self._ahead()
+        j = self._pos
+        seen = self._filter((px, py, pz))
+        z = seen @ plant.sensor_directions.T  # (1, K), the shapes of Plant.step
+        lines = self._lines[:, :, j]
+        z[0] -= lines[0]
+        # Attitude terms as in Plant.step; a zero angle leaves z unchanged exactly, so skip it.
+        for q, angle in enumerate((ax, ay, az), start=1):
+            if angle != 0.0:
+                z[0] -= lines[q] * angle
+        z[0] += self._noise[j]
+        self._pos += 1
+        plant._index += 1
+        return z[0], float(self._spin[j]), self._freq
+
+    def _filter(self, x: tuple[float, float, float]) -> np.ndarray:
+        """One sample of the plant's p filter: the transposed direct form II recursion of
+        ``scipy.signal.sosfilt`` (the plant's own filter state is used and advanced)."""
+        state = self.plant._p_filter
+        if state is None:
+            return np.array([x])
+        if self._sections is None:
+            self._sections = [tuple(float(c) for c in row) for row in state._sos]
+        zi = state._zi
+        if zi is None:
+            state.apply(np.zeros((0, 3)))  # creates the zero state
+            zi = state._zi
+        out = np.empty((1, 3))
+        for c in range(3):
+            cur = x[c]
+            for s, (b0, b1, b2, _, a1, a2) in enumerate(self._sections):
+                new = b0 * cur + zi[s, 0, c]
+                zi[s, 0, c] = b1 * cur - a1 * new + zi[s, 1, c]
+                zi[s, 1, c] = b2 * cur - a2 * new
+                cur = new
+            out[0, c] = cur
+        return out

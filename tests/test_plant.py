@@ -177,3 +177,21 @@ def test_mc_motion_lags_by_the_stated_delay() -> None:
     # A 0.86 ms shorter delay (the prewarped filter's) would be off by ~3e-12 m.
     wrong = motion(ch.time - 0.685 * delay) @ plant.sensor_directions.T
     assert np.max(np.abs(ch.z[2000:] - wrong[2000:])) > 1e-12
+
+
+@pytest.mark.parametrize("model, zero_attitude", [("simplified", False), ("simplified", True), ("full", False)])
+def test_sample_stepper_equals_step(model, zero_attitude) -> None:
+    """One sample at a time with the parts ahead computed in blocks: the same bits."""
+    from models.scenario import scenario_from_dict
+
+    sc = scenario_from_dict({"testmass": {"l_max": 40}, "sensors": {"layout": "octahedral", "count": 6, "model": model},
+                             "spin": {"axis": [1.0, 2.0, 2.0], "polhode_angle": 0.0}})
+    rng = np.random.default_rng(3)
+    p = 1e-9 * rng.normal(size=(250, 3))
+    att = np.zeros((250, 3)) if zero_attitude else 1e-6 * rng.normal(size=(250, 3))
+    ref = Plant(sc, attitude_input=True).step(250, p=p, attitude=att)
+    stepper = Plant(sc, attitude_input=True).sample_stepper(block=64)
+    out = [stepper.step(p[i], att[i]) for i in range(250)]
+    np.testing.assert_array_equal(np.array([o[0] for o in out]), ref.z)
+    np.testing.assert_array_equal(np.array([o[1] for o in out]), ref.spin_phase)
+    np.testing.assert_array_equal(np.array([o[2] for o in out]), ref.spin_frequency)

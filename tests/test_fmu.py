@@ -1,0 +1,139 @@
+"""The plant FMU (mgrs_fmu/fmu.py), built with pythonfmu and run through fmpy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from mgrs_fmu.fmu import build_plant_fmu
+from models.plant import Plant
+from models.scenario import load_scenario
+
+SCENARIO = """[testmass]
+l_max = 60
+[sensors]
+layout = "octahedral"
+count = 6
+[spin]
+axis = [1.0, 1.0, 1.0]
+frequency = 9.87
+[simulation]
+seed = 3
+"""
+
+
+@pytest.fixture(scope="module")
+def plant_fmu(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fmu")
+    (d / "sc.toml").write_text(SCENARIO)
+    return build_plant_fmu(d / "out", d / "sc.toml"), load_scenario(d / "sc.toml")
+
+
+def _open(path, name="plant"):
+    md = read_model_description(str(path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName=name)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    return md, fmu, vr
+
+
+def test_model_description_is_valid_and_complete(plant_fmu):
+    path, _ = plant_fmu
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    names = {v.name: v for v in md.modelVariables}
+    assert [f"z[{k}]" for k in range(1, 7)] == [n for n in names if n.startswith("z[")]
+    assert names["z[1]"].unit == "m" and names["p.x"].unit == "m" and names["attitude.x"].unit == "rad"
+    assert names["spin_frequency"].causality == "parameter" and names["p.x"].causality == "input"
+    assert float(names["spin_frequency"].start) == 9.87  # exact start values
+    assert {u.name for u in md.unitDefinitions} >= {"m", "rad", "Hz"}
+    assert len(md.initialUnknowns) == len(md.outputs) == 8
+
+
+def test_outputs_equal_the_library_bit_for_bit(plant_fmu):
+    """Same scenario, seed and inputs (p and attitude held per step): same samples."""
+    path, scenario = plant_fmu
+    md, fmu, vr = _open(path)
+    n = 500
+    rng = np.random.default_rng(0)
+    p = 1e-9 * rng.normal(size=(n, 3))
+    att = 1e-6 * rng.normal(size=(n, 3))
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    inputs = [vr[f"p.{a}"] for a in "xyz"] + [vr[f"attitude.{a}"] for a in "xyz"]
+    outputs = [vr[f"z[{k}]"] for k in range(1, 7)] + [vr["spin_phase"]]
+    fmu.setReal(inputs, [*p[0], *att[0]])
+    fmu.exitInitializationMode()
+    got = [fmu.getReal(outputs)]
+    for i in range(1, n):
+        fmu.setReal(inputs, [*p[i], *att[i]])
+        fmu.doStep(currentCommunicationPoint=(i - 1) / 1000.0, communicationStepSize=1e-3)
+        got.append(fmu.getReal(outputs))
+    fmu.terminate()
+    fmu.freeInstance()
+    got = np.array(got)
+    lib = Plant(scenario, attitude_input=True).step(n, p=p, attitude=att)
+    np.testing.assert_array_equal(got[:, :6], lib.z)
+    np.testing.assert_array_equal(got[:, 6], lib.spin_phase)
+
+
+def test_a_wrong_step_is_refused_with_a_message(plant_fmu):
+    path, _ = plant_fmu
+    md, fmu, vr = _open(path, "wrong_step")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    z1 = fmu.getReal([vr["z[1]"]])
+    with pytest.raises(FMICallException) as err:
+        fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=2e-3)
+    assert err.value.status == 2  # fmi2Discard: what pythonfmu returns for a refused step
+    assert fmu.getReal([vr["z[1]"]]) == z1  # the step did nothing
+    fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)  # the right step still works
+    assert fmu.getReal([vr["z[1]"]]) != z1
+    fmu.terminate()
+    fmu.freeInstance()
+    # The master is told why, through the FMI logger.
+    messages = []
+    simulate_fmu(str(path), stop_time=0.01, step_size=2e-3, output_interval=2e-3, debug_logging=True,
+                 logger=lambda *args: messages.append(args[-1].decode()))
+    assert any("communication step 0.002 s refused" in m and "1/sample_rate = 0.001 s" in m for m in messages)
+
+
+def test_cli_builds_and_checks(tmp_path, capsys):
+    import zipfile
+
+    from mgrs_fmu.cli import main
+
+    (tmp_path / "sc.toml").write_text(SCENARIO)
+    assert main(["-q", "fmu", "build", "plant", "--scenario", str(tmp_path / "sc.toml"), "-o", str(tmp_path)]) == 0
+    fmu = tmp_path / "MgrsPlant.fmu"
+    assert main(["fmu", "check", str(fmu)]) == 0
+    assert "valid FMI 2.0 co-simulation" in capsys.readouterr().out
+    # A copy whose model description lost its ModelStructure fails the check.
+    broken = tmp_path / "broken.fmu"
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(broken, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                text = data.decode()
+                start, end = text.index("<ModelStructure>"), text.index("</ModelStructure>") + len("</ModelStructure>")
+                data = (text[:start] + text[end:]).encode()
+            dst.writestr(item, data)
+    assert main(["fmu", "check", str(broken)]) == 1
+    assert "problem:" in capsys.readouterr().out
+
+
+def test_cli_build_with_a_bad_scenario_is_one_line(tmp_path, capsys):
+    from mgrs_fmu.cli import main
+
+    (tmp_path / "bad.toml").write_text("[sensors]\ncount = 5\n")
+    assert main(["-q", "fmu", "build", "plant", "--scenario", str(tmp_path / "bad.toml"), "-o", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "sensors.count: expected 12" in err
+    assert not list(tmp_path.glob("*.fmu"))
