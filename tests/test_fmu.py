@@ -137,3 +137,42 @@ def test_cli_build_with_a_bad_scenario_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "sensors.count: expected 12" in err
     assert not list(tmp_path.glob("*.fmu"))
+
+
+def test_state_get_set_and_reset_continue_bit_for_bit(plant_fmu):
+    path, _ = plant_fmu
+    md, fmu, vr = _open(path, "state")
+    assert md.coSimulation.canGetAndSetFMUstate
+    outputs = [vr[f"z[{k}]"] for k in range(1, 7)]
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    for i in range(50):
+        fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+    saved = fmu.getFMUstate()
+    run = []
+    for i in range(50, 80):
+        fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+        run.append(fmu.getReal(outputs))
+    fmu.setFMUstate(saved)
+    again = []
+    for i in range(50, 80):
+        fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+        again.append(fmu.getReal(outputs))
+    assert again == run
+    fmu.freeFMUstate(saved)
+    # reset: initialised again from the parameters, the run starts over from sample 0
+    fmu.reset()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    values = fmu.getReal(outputs)
+    fmu.terminate()
+    fmu.freeInstance()
+    import tomllib
+
+    from models.scenario import scenario_from_dict
+
+    lib = Plant(scenario_from_dict(tomllib.loads(SCENARIO)), attitude_input=True)
+    assert values == list(lib.step(1, p=np.zeros((1, 3)), attitude=np.zeros((1, 3))).z[0])
