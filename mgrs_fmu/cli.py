@@ -194,9 +194,13 @@ def _parser() -> _Parser:
     fmu_build = fmu_commands.add_parser(
         "build", parents=[common], help="build an FMU",
         description="Build an FMU: 'plant' wraps models.plant.Plant for the scenario given "
-        "(inputs p and attitude, outputs z[1..K] and the true spin phase; step = 1/sample_rate).",
+        "(inputs p and attitude, outputs z[1..K] and the true spin phase; step = 1/sample_rate); "
+        "'estimator' wraps the ls or kf estimator for that scenario's sensor layout (inputs "
+        "z[1..K], outputs p_hat, spin_frequency and their standard deviations).",
     )
-    fmu_build.add_argument("kind", choices=["plant"], help="the FMU to build")
+    fmu_build.add_argument("kind", choices=["plant", "estimator"], help="the FMU to build")
+    fmu_build.add_argument("--method", choices=["ls", "kf"], default="kf",
+                           help="start value of the estimator's method parameter (default kf)")
     fmu_build.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
                            help="directory (or .fmu path) to write")
     fmu_build.add_argument("--scenario", type=Path, metavar="SCENARIO.toml",
@@ -346,9 +350,12 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _fmu_build(args: argparse.Namespace) -> int:
-    from .fmu import build_plant_fmu
+    from .fmu import build_estimator_fmu, build_plant_fmu
 
-    path = build_plant_fmu(args.output, args.scenario if args.scenario is not None else None)
+    if args.kind == "plant":
+        path = build_plant_fmu(args.output, args.scenario)
+    else:
+        path = build_estimator_fmu(args.output, args.scenario, method=args.method)
     print(f"wrote {path}")
     return 0
 

@@ -176,3 +176,68 @@ def test_state_get_set_and_reset_continue_bit_for_bit(plant_fmu):
 
     lib = Plant(scenario_from_dict(tomllib.loads(SCENARIO)), attitude_input=True)
     assert values == list(lib.step(1, p=np.zeros((1, 3)), attitude=np.zeros((1, 3))).z[0])
+
+
+@pytest.fixture(scope="module")
+def estimator_fmu(tmp_path_factory):
+    from mgrs_fmu.fmu import build_estimator_fmu
+
+    d = tmp_path_factory.mktemp("efmu")
+    (d / "sc.toml").write_text(SCENARIO)
+    return build_estimator_fmu(d / "out", d / "sc.toml")
+
+
+def test_estimator_fmu_is_valid(estimator_fmu):
+    assert validate_fmu(str(estimator_fmu)) == []
+    md = read_model_description(str(estimator_fmu))
+    names = {v.name: v for v in md.modelVariables}
+    assert names["method"].causality == "parameter" and names["z[6]"].causality == "input"
+    assert names["p_hat.x"].unit == "m" and names["spin_frequency"].unit == "Hz"
+
+
+@pytest.mark.parametrize("method", ["kf", "ls"])
+def test_plant_fmu_into_estimator_fmu_matches_the_library(plant_fmu, estimator_fmu, method):
+    """Both FMUs co-simulated by the Python master give the library's estimates exactly."""
+    from estimators.batch_ls import BatchLSEstimator
+    from estimators.kalman import KalmanEstimator
+    from mgrs_fmu.harness import FmuComponent, Master
+
+    path, scenario = plant_fmu
+    k = 6
+    plant = FmuComponent(path, "plant")
+    est = FmuComponent(estimator_fmu, "estimator", {"method": method})
+    wires = [("plant", f"z[{i}]", "estimator", f"z[{i}]") for i in range(1, k + 1)]
+    names = ["p_hat.x", "p_hat.y", "p_hat.z", "spin_frequency", "spin_frequency_std", "estimate_time", "estimates"]
+    out = Master([plant, est], wires).run(12.0, 1e-3, record=[("estimator", n) for n in names])
+    lib_plant = Plant(scenario, attitude_input=True)
+    z = lib_plant.step(12001, p=np.zeros((12001, 3)), attitude=np.zeros((12001, 3))).z
+    delay = lib_plant.antialias.group_delay_at_dc()
+    cls = KalmanEstimator if method == "kf" else BatchLSEstimator
+    # The estimator FMU takes the samples of its steps, z(t_1) … z(t_12000), stamped from t_1.
+    lib = cls(1000.0, lib_plant.sensor_directions, delay=delay, start_time=1e-3).step(z[1:12001])
+    assert out["estimator.estimates"][-1] == lib.time.size > 0
+    assert out["estimator.estimate_time"][-1] == lib.time[-1]
+    assert out["estimator.spin_frequency"][-1] == lib.spin_frequency[-1]
+    assert [out[f"estimator.p_hat.{a}"][-1] for a in "xyz"] == list(lib.p[-1])
+
+
+def test_libcosim_runs_the_system_with_its_one_step_delay(plant_fmu, estimator_fmu):
+    """libcosim (libcosimpy) steps both FMUs in parallel: the estimator sees the plant's
+    sample of t_i in the step ending at t_{i+1}. That is the library's estimator fed with
+    z(t_0) … z(t_{n−1}) stamped from t_1: equal bit for bit."""
+    from estimators.kalman import KalmanEstimator
+    from mgrs_fmu.cosim import LibcosimFmu, run_libcosim
+
+    path, scenario = plant_fmu
+    wires = [("plant", f"z[{k}]", "estimator", f"z[{k}]") for k in range(1, 7)]
+    names = ("spin_frequency", "estimate_time", "p_hat.x", "p_hat.y", "p_hat.z", "estimates")
+    out = run_libcosim([LibcosimFmu(path, "plant"), LibcosimFmu(estimator_fmu, "estimator", {"method": "kf"})],
+                       wires, 8.0, 1e-3, record=[("estimator", n) for n in names])
+    lib_plant = Plant(scenario, attitude_input=True)
+    z = lib_plant.step(8000, p=np.zeros((8000, 3)), attitude=np.zeros((8000, 3))).z
+    lib = KalmanEstimator(1000.0, lib_plant.sensor_directions, delay=lib_plant.antialias.group_delay_at_dc(),
+                          start_time=1e-3).step(z)
+    assert out["estimator.estimates"] == lib.time.size > 0
+    assert out["estimator.estimate_time"] == lib.time[-1]
+    assert out["estimator.spin_frequency"] == lib.spin_frequency[-1]
+    assert [out[f"estimator.p_hat.{a}"] for a in "xyz"] == list(lib.p[-1])

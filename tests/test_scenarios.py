@@ -71,3 +71,10 @@ def test_kalman_mc_short(tmp_path):
     assert abs(top["ratio"] - 1) < 4 * top["ratio_std"] + 0.05
     assert (tmp_path / "kalman_mc.png").exists()
     json.dumps(s)
+
+
+def test_cosim_fmu_short(tmp_path):
+    s = _load("cosim_fmu").run(duration=8.0, output=tmp_path)
+    assert s["bit_identical"] and s["fmu_estimates"] == s["library_estimates"] > 0
+    assert s["spin_rel_error_fmu"] < 1e-7
+    json.dumps(s)

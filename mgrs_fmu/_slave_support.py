@@ -1,0 +1,87 @@
+"""What the project's FMU slaves share; copied into each FMU's bundle as ``_slave.py``.
+
+Only the standard library and pythonfmu are imported here: the module runs inside the FMU,
+from the FMU's own resources.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from pathlib import Path
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Status
+
+
+def check_bundle(bundle: str, digest: str) -> None:
+    """Raise unless the imported ``bundle`` package states ``digest``.
+
+    A bundle's name carries the hash of its content and the bundle states the hash, so a
+    package of that name imported before (by another instance of the same FMU) is accepted
+    only if it is the same code.
+    """
+    stamp = importlib.import_module(bundle + "._bundle")
+    if getattr(stamp, "HASH", None) != digest:
+        raise RuntimeError(f"{bundle} imported from {Path(stamp.__file__).parent} is not this FMU's "
+                           f"(hash {getattr(stamp, 'HASH', None)!r}, expected {digest!r})")
+
+
+class DescribedSlave(Fmi2Slave):
+    """A pythonfmu slave whose model description carries units, exact start values,
+    output dependencies and InitialUnknowns, and whose steps must be one sample period."""
+
+    #: unit name → SI base-unit exponents (empty: named only, e.g. m/sqrt(Hz))
+    units: dict[str, dict[str, int]] = {}
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self._variable_units: dict[str, str] = {}
+
+    def add(self, var, unit: str | None = None) -> None:
+        self.register_variable(var)
+        if unit is not None:
+            self._variable_units[var.name] = unit
+
+    @staticmethod
+    def setter(target: list, i: int):
+        def put(value) -> None:
+            target[i] = float(value)
+        return put
+
+    def refuse_step(self, step_size: float, period: float, what: str) -> bool:
+        """True if ``step_size`` is the sample period; otherwise log why and return False
+        (pythonfmu 0.7 reports that as fmi2Discard; an exception would be fmi2Fatal)."""
+        if math.isclose(step_size, period, rel_tol=1e-9, abs_tol=0.0):
+            return False
+        self.log(f"communication step {step_size!r} s refused: this {what}, 1/sample_rate = {period!r} s",
+                 Fmi2Status.error)
+        return True
+
+    def to_xml(self, model_options: dict = dict()) -> Element:
+        root = super().to_xml(model_options)
+        units = Element("UnitDefinitions")
+        for name, dims in self.units.items():
+            unit = SubElement(units, "Unit", attrib=dict(name=name))
+            if dims:
+                SubElement(unit, "BaseUnit", attrib={k: str(v) for k, v in dims.items()})
+        # FMI 2.0 schema order: CoSimulation, UnitDefinitions, …, LogCategories, …, ModelVariables.
+        root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
+        for sv in root.find("ModelVariables"):
+            unit = self._variable_units.get(sv.get("name"))
+            if unit is not None:
+                sv[0].set("unit", unit)
+            var = self.vars[int(sv.get("valueReference"))]
+            if sv[0].tag == "Real" and sv[0].get("start") is not None:
+                # Exact start values: a host may send them back as the parameters.
+                sv[0].set("start", repr(float(var.getter())))
+        structure = root.find("ModelStructure")
+        outputs = structure.find("Outputs")
+        if outputs is not None:
+            for unknown in outputs:
+                unknown.set("dependencies", "")  # no direct feedthrough: outputs at t+h use inputs held over the step
+            initial = SubElement(structure, "InitialUnknowns")
+            for unknown in outputs:
+                SubElement(initial, "Unknown", attrib=dict(index=unknown.get("index")))
+        return root

@@ -1,0 +1,80 @@
+"""Run a system of FMUs in libcosim (libcosimpy), the system-level co-simulation engine.
+
+:func:`run_libcosim` takes the same description as :class:`mgrs_fmu.harness.Master`: FMU
+paths with instance names and start values, connections by variable name, a fixed step.
+libcosim steps all instances in parallel from the values of the previous communication
+point, so every connection adds one step of delay: an estimator fed by the plant sees the
+plant's sample of t_i in the step that ends at t_{i+1} (its first step sees the plant's
+initial output). The Python master hands values on within the step instead; the two
+therefore agree exactly once the estimator's input is delayed by one sample
+(``tests/test_fmu.py`` checks this bit for bit).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["LibcosimFmu", "run_libcosim"]
+
+
+@dataclass
+class LibcosimFmu:
+    """One FMU instance of the system: ``path``, instance ``name``, start values."""
+
+    path: str | Path
+    name: str
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+
+def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, str, str, str]], stop_time: float,
+                 step: float, *, record: Sequence[tuple[str, str]] = ()) -> dict[str, float]:
+    """Simulate to ``stop_time`` [s] at ``step`` [s]; return the last value of each recorded
+    ``"instance.variable"`` (Real or Integer)."""
+    from fmpy import read_model_description
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimManipulator import CosimManipulator
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    step_ns = int(round(step * 1e9))
+    if step_ns <= 0:
+        raise ValueError(f"step: expected > 0 s, got {step!r}")
+    execution = CosimExecution.from_step_size(step_size=step_ns)
+    index: dict[str, int] = {}
+    refs: dict[str, dict[str, Any]] = {}
+    for fmu in fmus:
+        index[fmu.name] = execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmu.path), instance_name=fmu.name))
+        refs[fmu.name] = {v.name: v for v in read_model_description(str(fmu.path)).modelVariables}
+
+    def ref(instance: str, variable: str):
+        try:
+            return refs[instance][variable]
+        except KeyError:
+            raise ValueError(f"{instance}: no variable {variable!r}") from None
+
+    manipulator = CosimManipulator.create_override()
+    execution.add_manipulator(manipulator=manipulator)
+    for fmu in fmus:
+        for name, value in fmu.parameters.items():
+            var = ref(fmu.name, name)
+            setter = {"Real": execution.real_initial_value, "Integer": execution.integer_initial_value,
+                      "Boolean": execution.boolean_initial_value, "String": execution.string_initial_value}[var.type]
+            if not setter(index[fmu.name], var.valueReference, value):
+                raise ValueError(f"{fmu.name}.{name}: libcosim refused the start value {value!r}")
+    for src, src_var, dst, dst_var in connections:
+        a, b = ref(src, src_var), ref(dst, dst_var)
+        if execution.connect_real_variables(index[src], a.valueReference, index[dst], b.valueReference) is False:
+            raise ValueError(f"libcosim refused the connection {src}.{src_var} -> {dst}.{dst_var}")
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer=observer)
+    if not execution.simulate_until(target_time=int(round(stop_time * 1e9))):
+        raise RuntimeError("libcosim stopped before the end time")
+    out = {}
+    for instance, variable in record:
+        var = ref(instance, variable)
+        getter = observer.last_integer_values if var.type == "Integer" else observer.last_real_values
+        out[f"{instance}.{variable}"] = getter(slave_index=index[instance], variable_references=[var.valueReference])[0]
+    return out

@@ -1,0 +1,176 @@
+"""A fixed-step co-simulation master for FMI 2.0 Co-Simulation FMUs and Python components.
+
+Any FMU is loaded with fmpy (:class:`FmuComponent`); Python objects with the same small
+interface (:class:`PythonComponent`) sit in the loop beside them. Connections go by
+variable name, ``("plant", "z[1]") → ("estimator", "z[1]")``.
+
+Order: components are stepped in the order given (Gauss–Seidel). After a component's
+step its outputs at the new time are passed at once to the inputs they feed, so a chain
+plant → estimator runs without delay: the estimator's step that ends at t_{i+1} sees the
+plant's sample at t_{i+1}, exactly as the library does when it hands the estimator the
+plant's samples in order. Initialisation runs in the same order: a component leaves
+initialisation mode after its inputs got the initial outputs upstream.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+__all__ = ["Connection", "FmuComponent", "Master", "PythonComponent"]
+
+
+class PythonComponent(Protocol):
+    """What the master needs of a Python component."""
+
+    name: str
+
+    def set(self, variable: str, value: float) -> None: ...
+    def get(self, variable: str) -> float: ...
+    def enter_initialization(self, start_time: float) -> None: ...
+    def exit_initialization(self) -> None: ...
+    def step(self, time: float, step: float) -> None: ...
+    def terminate(self) -> None: ...
+
+
+class FmuComponent:
+    """An FMI 2.0 Co-Simulation FMU, any vendor's, loaded with fmpy.
+
+    ``parameters`` (name → value) are set before initialisation (Real, Integer, Boolean or
+    String by the variable's type).
+    """
+
+    def __init__(self, path: str | Path, name: str, parameters: dict[str, Any] | None = None,
+                 *, logging: bool = False) -> None:
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        self.path = Path(path)
+        self.name = name
+        md = read_model_description(str(self.path))
+        if md.coSimulation is None:
+            raise ValueError(f"{self.path}: expected an FMI 2.0 Co-Simulation FMU, it has no CoSimulation interface")
+        self.model_description = md
+        self.variables = {v.name: v for v in md.modelVariables}
+        self._dir = extract(str(self.path))
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir, modelIdentifier=md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.parameters = dict(parameters or {})
+        self._logging = logging
+        for key in self.parameters:
+            self._variable(key)
+
+    def _variable(self, name: str):
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise ValueError(f"{self.name}: no variable {name!r} in {self.path.name}") from None
+
+    def set(self, variable: str, value: Any) -> None:
+        v = self._variable(variable)
+        vr = [v.valueReference]
+        if v.type == "Real":
+            self.fmu.setReal(vr, [float(value)])
+        elif v.type in ("Integer", "Enumeration"):
+            self.fmu.setInteger(vr, [int(value)])
+        elif v.type == "Boolean":
+            self.fmu.setBoolean(vr, [bool(value)])
+        else:
+            self.fmu.setString(vr, [str(value)])
+
+    def get(self, variable: str) -> Any:
+        v = self._variable(variable)
+        vr = [v.valueReference]
+        if v.type == "Real":
+            return self.fmu.getReal(vr)[0]
+        if v.type in ("Integer", "Enumeration"):
+            return self.fmu.getInteger(vr)[0]
+        if v.type == "Boolean":
+            return self.fmu.getBoolean(vr)[0]
+        return self.fmu.getString(vr)[0]
+
+    def enter_initialization(self, start_time: float) -> None:
+        self.fmu.instantiate(loggingOn=self._logging)
+        self.fmu.setupExperiment(startTime=start_time)
+        for key, value in self.parameters.items():
+            self.set(key, value)
+        self.fmu.enterInitializationMode()
+
+    def exit_initialization(self) -> None:
+        self.fmu.exitInitializationMode()
+
+    def step(self, time: float, step: float) -> None:
+        self.fmu.doStep(currentCommunicationPoint=time, communicationStepSize=step)
+
+    def terminate(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+@dataclass(frozen=True)
+class Connection:
+    """Output ``source.variable`` feeds input ``target.variable``."""
+
+    source: str
+    source_variable: str
+    target: str
+    target_variable: str
+
+
+class Master:
+    """Fixed-step master over ``components`` (stepped in this order) and ``connections``."""
+
+    def __init__(self, components: Sequence[Any], connections: Iterable[Connection | tuple[str, str, str, str]]) -> None:
+        self.components = {c.name: c for c in components}
+        if len(self.components) != len(components):
+            raise ValueError("components: expected distinct names")
+        self.order = [c.name for c in components]
+        self.connections = [c if isinstance(c, Connection) else Connection(*c) for c in connections]
+        for c in self.connections:
+            for name in (c.source, c.target):
+                if name not in self.components:
+                    raise ValueError(f"connection {c}: no component {name!r}")
+
+    def _transfer(self, source: str) -> None:
+        for c in self.connections:
+            if c.source == source:
+                self.components[c.target].set(c.target_variable, self.components[source].get(c.source_variable))
+
+    def run(self, stop_time: float, step: float, *, start_time: float = 0.0,
+            record: Sequence[tuple[str, str]] = ()) -> dict[str, np.ndarray]:
+        """Simulate from ``start_time`` to ``stop_time`` [s] at communication step ``step`` [s].
+
+        Returns ``time`` and each recorded ``"component.variable"`` at every communication
+        point (start included).
+        """
+        if not (step > 0 and math.isfinite(step)):
+            raise ValueError(f"step: expected a finite number > 0 s, got {step!r}")
+        n = int(round((stop_time - start_time) / step))
+        if n < 1:
+            raise ValueError(f"stop_time: expected at least one step of {step:g} s after {start_time:g} s")
+        out = {f"{c}.{v}": np.empty(n + 1) for c, v in record}
+        times = start_time + step * np.arange(n + 1)
+        for name in self.order:
+            self.components[name].enter_initialization(start_time)
+        for name in self.order:
+            self.components[name].exit_initialization()
+            self._transfer(name)
+        try:
+            for i in range(n + 1):
+                for c, v in record:
+                    out[f"{c}.{v}"][i] = self.components[c].get(v)
+                if i == n:
+                    break
+                for name in self.order:
+                    self.components[name].step(times[i], step)
+                    self._transfer(name)
+        finally:
+            for name in self.order:
+                self.components[name].terminate()
+        out["time"] = times
+        return out
