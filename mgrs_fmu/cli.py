@@ -216,6 +216,19 @@ def _parser() -> _Parser:
                            help="simulated time of the check [s] (default 0.1)")
     fmu_check.set_defaults(run=_fmu_check)
 
+    cosim = commands.add_parser(
+        "cosim", parents=[common], help="co-simulate a system of FMUs described in TOML",
+        description="Run the FMUs and connections of SYSTEM.toml (see mgrs_fmu/system.py for the "
+        "format) in the Python master or in libcosim, and print the last value of each recorded "
+        "variable.",
+    )
+    cosim.add_argument("system", metavar="SYSTEM.toml", type=Path)
+    cosim.add_argument("--engine", choices=["python", "libcosim"], help="instead of the file's engine")
+    cosim.add_argument("--output", type=Path, metavar="FILE.csv",
+                       help="write the recorded series (Python engine) as CSV")
+    cosim.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    cosim.set_defaults(run=_cosim)
+
     bench = commands.add_parser(
         "bench", parents=[common], help="time a component, print JSON",
         description="Time a component and print the figures as one JSON line.",
@@ -368,6 +381,33 @@ def _fmu_check(args: argparse.Namespace) -> int:
         print(f"problem: {problem}")
     print(summary)
     return 1 if problems else 0
+
+
+def _cosim(args: argparse.Namespace) -> int:
+    from .system import load_system, run_system
+
+    system = load_system(args.system)
+    result = run_system(system, args.engine)
+    series = result.pop("series")
+    if args.output is not None:
+        if series is None:
+            raise ValueError("--output: expected the python engine (libcosim runs return last values only)")
+        import numpy as np
+
+        names = ["time"] + [k for k in series if k != "time"]
+        tmp = args.output.with_name(args.output.name + ".part")
+        np.savetxt(tmp, np.column_stack([series[n] for n in names]), delimiter=",", header=",".join(names),
+                   comments="", fmt="%.17g")
+        tmp.replace(args.output)
+        result["output"] = str(args.output)
+    if args.json:
+        print(json.dumps(result, default=_json_default))
+    else:
+        print(f"{result['engine']}: {result['stop_time']:g} s at {result['step']:g} s steps in "
+              f"{result['wall_time']:.3g} s ({result['real_time_factor']:.3g}x real time)")
+        for key, value in result["last"].items():
+            print(f"  {key} = {value:.17g}")
+    return 0
 
 
 def _load_or_paper(path: Path | None) -> Any:

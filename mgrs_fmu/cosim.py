@@ -35,10 +35,12 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
     ``"instance.variable"`` (Real or Integer)."""
     from fmpy import read_model_description
     from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimManipulator import CosimManipulator
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
+    log_output_level(CosimLogLevel.WARNING)  # libcosim logs every FMI call at its default level
     step_ns = int(round(step * 1e9))
     if step_ns <= 0:
         raise ValueError(f"step: expected > 0 s, got {step!r}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description, simulate_fmu
@@ -241,3 +243,112 @@ def test_libcosim_runs_the_system_with_its_one_step_delay(plant_fmu, estimator_f
     assert out["estimator.estimate_time"] == lib.time[-1]
     assert out["estimator.spin_frequency"] == lib.spin_frequency[-1]
     assert [out[f"estimator.p_hat.{a}"] for a in "xyz"] == list(lib.p[-1])
+
+
+def _c_fmu(tmp_path):
+    """Compile tests/data/sine_source.c into an FMU (gcc, fmpy's FMI 2 headers)."""
+    import os
+    import shutil
+    import subprocess
+    import zipfile
+
+    import fmpy
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler on this machine")
+    data = Path(__file__).with_name("data")
+    headers = Path(fmpy.__file__).parent / "c-code"
+    lib = tmp_path / "SineSource.so"
+    subprocess.run([cc, "-shared", "-fPIC", "-O2", "-I", str(headers), str(data / "sine_source.c"), "-o", str(lib),
+                    "-lm"], check=True)
+    fmu = tmp_path / "SineSource.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.write(data / "sine_source.xml", "modelDescription.xml")
+        z.write(lib, "binaries/linux64/SineSource.so")
+    os.remove(lib)
+    return fmu
+
+
+def test_a_c_fmu_drives_the_plant_fmu(plant_fmu, tmp_path):
+    """The master with an FMU this project did not build with pythonfmu: a C sine source
+    feeds the plant FMU's p.x; the plant's outputs equal the library's for that p."""
+    from mgrs_fmu.harness import FmuComponent, Master
+
+    source = _c_fmu(tmp_path)
+    assert validate_fmu(str(source)) == []
+    path, scenario = plant_fmu
+    sine = FmuComponent(source, "sine", {"amplitude": 2e-9, "frequency": 3.0})
+    plant = FmuComponent(path, "plant")
+    out = Master([sine, plant], [("sine", "y", "plant", "p.x")]).run(
+        0.5, 1e-3, record=[("sine", "y")] + [("plant", f"z[{k}]") for k in range(1, 7)])
+    t = out["time"]
+    # its own clock (t + h summed) and libm: equal to the formula to rounding
+    np.testing.assert_allclose(out["sine.y"], 2e-9 * np.sin(2 * np.pi * 3.0 * t), rtol=0, atol=1e-20)
+    p = np.zeros((t.size, 3))
+    p[:, 0] = out["sine.y"]  # the plant's step ending at t_i holds the source's value at t_i
+    lib = Plant(scenario, attitude_input=True).step(t.size, p=p, attitude=np.zeros((t.size, 3)))
+    np.testing.assert_array_equal(np.column_stack([out[f"plant.z[{k}]"] for k in range(1, 7)]), lib.z)
+
+
+def _system(tmp_path, plant, estimator, **extra):
+    import shutil
+
+    shutil.copy(plant, tmp_path / "MgrsPlant.fmu")
+    shutil.copy(estimator, tmp_path / "MgrsEstimator.fmu")
+    text = """stop_time = 4.0
+step = 0.001
+record = ["estimator.spin_frequency", "estimator.estimates", "plant.z[1]"]
+
+[[component]]
+name = "plant"
+fmu = "MgrsPlant.fmu"
+
+[[component]]
+name = "estimator"
+fmu = "MgrsEstimator.fmu"
+parameters = { method = "kf" }
+
+[[connection]]
+from = "plant.z[*]"
+to = "estimator.z[*]"
+""" + "".join(f"{k} = {v!r}\n" for k, v in extra.items())
+    path = tmp_path / "system.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("engine", ["python", "libcosim"])
+def test_cosim_cli_runs_a_system_file(plant_fmu, estimator_fmu, tmp_path, capsys, engine):
+    import json
+
+    from mgrs_fmu.cli import main
+
+    system = _system(tmp_path, plant_fmu[0], estimator_fmu)
+    args = ["-q", "cosim", str(system), "--engine", engine, "--json"]
+    if engine == "python":
+        args += ["--output", str(tmp_path / "series.csv")]
+    assert main(args) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["engine"] == engine and result["last"]["estimator.estimates"] > 0
+    assert abs(result["last"]["estimator.spin_frequency"] - 9.87) < 1e-6
+    if engine == "python":
+        series = np.loadtxt(tmp_path / "series.csv", delimiter=",", skiprows=1)
+        assert series.shape == (4001, 4)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda t: t.replace("stop_time = 4.0", "stop_time = -1"), "stop_time: expected a number > 0 s, got -1"),
+    (lambda t: t.replace('fmu = "MgrsPlant.fmu"', 'fmu = "Missing.fmu"'), "fmu: expected an existing file"),
+    (lambda t: t.replace('to = "estimator.z[*]"', 'to = "estimator.q[*]"'), "estimator has no variable 'q[1]'"),
+    (lambda t: "stepsize = 1\n" + t, "unknown key 'stepsize'"),
+    (lambda t: t + "extra = 1\n", "connection[0]: expected the keys from and to"),
+])
+def test_cosim_cli_bad_system_is_one_line(plant_fmu, estimator_fmu, tmp_path, capsys, edit, message):
+    from mgrs_fmu.cli import main
+
+    system = _system(tmp_path, plant_fmu[0], estimator_fmu)
+    system.write_text(edit(system.read_text()))
+    assert main(["-q", "cosim", str(system)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err
