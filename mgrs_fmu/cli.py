@@ -226,6 +226,9 @@ def _parser() -> _Parser:
     cosim.add_argument("--engine", choices=["python", "libcosim"], help="instead of the file's engine")
     cosim.add_argument("--output", type=Path, metavar="FILE.csv",
                        help="write the recorded series (Python engine) as CSV")
+    cosim.add_argument("--export-ssp", type=Path, metavar="FILE.ssp",
+                       help="also write the system as an SSP archive (SystemStructure.ssd and the FMUs), "
+                       "which libcosim and fmpy.ssp run")
     cosim.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     cosim.set_defaults(run=_cosim)
 
@@ -384,9 +387,11 @@ def _fmu_check(args: argparse.Namespace) -> int:
 
 
 def _cosim(args: argparse.Namespace) -> int:
-    from .system import load_system, run_system
+    from .system import export_ssp, load_system, run_system
 
     system = load_system(args.system)
+    if args.export_ssp is not None:
+        export_ssp(system, args.export_ssp)
     result = run_system(system, args.engine)
     series = result.pop("series")
     if args.output is not None:
@@ -400,6 +405,8 @@ def _cosim(args: argparse.Namespace) -> int:
                    comments="", fmt="%.17g")
         tmp.replace(args.output)
         result["output"] = str(args.output)
+    if args.export_ssp is not None:
+        result["ssp"] = str(args.export_ssp)
     if args.json:
         print(json.dumps(result, default=_json_default))
     else:

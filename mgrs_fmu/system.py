@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["System", "load_system", "run_system"]
+__all__ = ["System", "export_ssp", "load_system", "run_ssp", "run_system"]
 
 _TOP = {"stop_time", "step", "engine", "record", "component", "connection"}
 _ENGINES = ("python", "libcosim")
@@ -169,3 +169,94 @@ def run_system(system: System, engine: str | None = None) -> dict[str, Any]:
     wall = time.perf_counter() - start
     return {"engine": engine, "stop_time": system.stop_time, "step": system.step, "wall_time": wall,
             "real_time_factor": system.stop_time / wall, "last": last, "series": series}
+
+
+def export_ssp(system: System, path: str | Path) -> Path:
+    """Write ``system`` as an SSP 1.0 archive: ``SystemStructure.ssd`` and the FMUs under
+    ``resources/``. The connectors listed are the connected and the recorded variables;
+    parameters are not written (the FMUs' start values hold). Written atomically."""
+    import os
+    import zipfile
+    from xml.etree.ElementTree import Element, SubElement, tostring
+
+    from fmpy import read_model_description
+
+    path = Path(path)
+    ssd_ns, ssc_ns = "http://ssp-standard.org/SSP1/SystemStructureDescription", "http://ssp-standard.org/SSP1/SystemStructureCommon"
+    root = Element("ssd:SystemStructureDescription", {"xmlns:ssd": ssd_ns, "xmlns:ssc": ssc_ns, "version": "1.0",
+                                                      "name": system.path.stem})
+    sys_el = SubElement(root, "ssd:System", {"name": system.path.stem})
+    elements = SubElement(sys_el, "ssd:Elements")
+    used: dict[str, list[str]] = {c["name"]: [] for c in system.components}
+    for src, a, dst, b in system.connections:
+        used[src].append(a)
+        used[dst].append(b)
+    for name, variable in system.record:
+        used[name].append(variable)
+    for comp in system.components:
+        if comp["parameters"]:
+            raise ValueError(f"{system.path}: component {comp['name']}: parameters are not written to the SSP; "
+                             "expected none (build the FMU with the start values wanted)")
+        md = read_model_description(str(comp["fmu"]))
+        by_name = {v.name: v for v in md.modelVariables}
+        el = SubElement(elements, "ssd:Component", {"name": comp["name"], "type": "application/x-fmu-sharedlibrary",
+                                                    "source": f"resources/{comp['name']}.fmu"})
+        connectors = SubElement(el, "ssd:Connectors")
+        for variable in dict.fromkeys(used[comp["name"]]):
+            v = by_name[variable]
+            kind = v.causality if v.causality in ("input", "output", "parameter") else "output"
+            con = SubElement(connectors, "ssd:Connector", {"name": variable, "kind": kind})
+            SubElement(con, "ssc:" + ("Integer" if v.type == "Integer" else "Real"))
+    connections = SubElement(sys_el, "ssd:Connections")
+    for src, a, dst, b in system.connections:
+        SubElement(connections, "ssd:Connection", {"startElement": src, "startConnector": a, "endElement": dst,
+                                                   "endConnector": b})
+    SubElement(root, "ssd:DefaultExperiment", {"startTime": "0", "stopTime": repr(system.stop_time)})
+    tmp = path.with_name(path.name + ".part")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root))
+        for comp in system.components:
+            z.write(comp["fmu"], f"resources/{comp['name']}.fmu")
+    os.replace(tmp, path)
+    return path
+
+
+def run_ssp(path: str | Path, stop_time: float, step: float, *, engine: str = "libcosim",
+            record: list[tuple[str, str]] | None = None) -> dict[str, float]:
+    """Run an SSP archive in libcosim (``CosimExecution.from_ssp_file``) or with
+    ``fmpy.ssp.simulate_ssp``; return the last value of each recorded
+    ``"component.variable"`` (libcosim: ``record``; fmpy: every connector)."""
+    if engine == "fmpy":
+        from fmpy.ssp.simulation import simulate_ssp
+
+        result = simulate_ssp(str(path), stop_time=stop_time, step_size=step)
+        return {name: float(result[name][-1]) for name in result.dtype.names if name != "time"}
+    if engine != "libcosim":
+        raise ValueError(f"engine: expected 'libcosim' or 'fmpy', got {engine!r}")
+    import tempfile
+    import zipfile
+
+    from fmpy import read_model_description
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.WARNING)
+    with tempfile.TemporaryDirectory(prefix="mgrs_ssp_") as tmp:
+        with zipfile.ZipFile(path) as z:
+            z.extractall(tmp)
+        execution = CosimExecution.from_ssp_file(ssp_path=tmp, step_size=int(round(step * 1e9)))
+        observer = CosimObserver.create_last_value()
+        execution.add_observer(observer=observer)
+        index = {s.name.decode() if isinstance(s.name, bytes) else s.name: s.index
+                 for s in execution.slave_infos()}
+        if not execution.simulate_until(target_time=int(round(stop_time * 1e9))):
+            raise RuntimeError("libcosim stopped before the end time")
+        out = {}
+        for name, variable in record or []:
+            md = read_model_description(str(Path(tmp) / "resources" / f"{name}.fmu"))
+            var = next(v for v in md.modelVariables if v.name == variable)
+            getter = observer.last_integer_values if var.type == "Integer" else observer.last_real_values
+            out[f"{name}.{variable}"] = float(getter(slave_index=index[name],
+                                                     variable_references=[var.valueReference])[0])
+        return out

@@ -352,3 +352,38 @@ def test_cosim_cli_bad_system_is_one_line(plant_fmu, estimator_fmu, tmp_path, ca
     assert main(["-q", "cosim", str(system)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
+
+
+def test_ssp_runs_in_libcosim_and_fmpy(plant_fmu, estimator_fmu, tmp_path):
+    """The system as an SSP archive: libcosim gives what it gives for the system file, bit
+    for bit; fmpy.ssp (all components stepped, then connections, connectors 0 at start)
+    feeds the estimator 0, z(t_1), z(t_2), … and equals the library fed that. Against the
+    Python master (no delay) the estimates differ by the one-sample shift of the data only:
+    within the stated standard deviations."""
+    from estimators.kalman import KalmanEstimator
+    from mgrs_fmu.system import export_ssp, load_system, run_ssp, run_system
+
+    system_file = _system(tmp_path, plant_fmu[0], estimator_fmu)
+    system_file.write_text(system_file.read_text().replace('parameters = { method = "kf" }\n', "")
+                           .replace('"plant.z[1]"', '"plant.z[1]", "estimator.p_hat.x", "estimator.spin_frequency_std", '
+                                    '"estimator.p_std.x", "estimator.estimate_time"'))
+    system = load_system(system_file)
+    ssp = export_ssp(system, tmp_path / "system.ssp")
+    direct = run_system(system, "libcosim")["last"]
+    from_ssp = run_ssp(ssp, system.stop_time, system.step, engine="libcosim", record=system.record)
+    for key, value in from_ssp.items():
+        assert value == direct[key], key
+    fmpy_last = run_ssp(ssp, system.stop_time, system.step, engine="fmpy")
+    path, scenario = plant_fmu
+    lib_plant = Plant(scenario, attitude_input=True)
+    z = lib_plant.step(4001, p=np.zeros((4001, 3)), attitude=np.zeros((4001, 3))).z
+    fed = np.vstack([np.zeros((1, 6)), z[1:4000]])
+    lib = KalmanEstimator(1000.0, lib_plant.sensor_directions, delay=lib_plant.antialias.group_delay_at_dc(),
+                          start_time=1e-3).step(fed)
+    assert fmpy_last["estimator.spin_frequency"] == lib.spin_frequency[-1]
+    assert fmpy_last["estimator.p_hat.x"] == lib.p[-1][0]
+    python = run_system(system, "python")["last"]
+    assert python["estimator.estimate_time"] == direct["estimator.estimate_time"]
+    assert abs(python["estimator.spin_frequency"] - direct["estimator.spin_frequency"]) \
+        < 2 * python["estimator.spin_frequency_std"]
+    assert abs(python["estimator.p_hat.x"] - direct["estimator.p_hat.x"]) < 3 * python["estimator.p_std.x"]
