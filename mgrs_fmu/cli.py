@@ -196,9 +196,13 @@ def _parser() -> _Parser:
         description="Build an FMU: 'plant' wraps models.plant.Plant for the scenario given "
         "(inputs p and attitude, outputs z[1..K] and the true spin phase; step = 1/sample_rate); "
         "'estimator' wraps the ls or kf estimator for that scenario's sensor layout (inputs "
-        "z[1..K], outputs p_hat, spin_frequency and their standard deviations).",
+        "z[1..K], outputs p_hat, spin_frequency and their standard deviations); 'controller' "
+        "wraps a discrete state-space controller (models/controller.py) given as JSON.",
     )
-    fmu_build.add_argument("kind", choices=["plant", "estimator"], help="the FMU to build")
+    fmu_build.add_argument("kind", choices=["plant", "estimator", "controller"], help="the FMU to build")
+    fmu_build.add_argument("--controller", type=Path, metavar="CONTROLLER.json",
+                           help="for 'controller': the discrete state space (keys a, b, c, d, dt; "
+                           "inputs p_hat.x/y/z [m], outputs thrust.x/y/z [N])")
     fmu_build.add_argument("--method", choices=["ls", "kf"], default="kf",
                            help="start value of the estimator's method parameter (default kf)")
     fmu_build.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
@@ -366,12 +370,16 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _fmu_build(args: argparse.Namespace) -> int:
-    from .fmu import build_estimator_fmu, build_plant_fmu
+    from .fmu import build_controller_fmu, build_estimator_fmu, build_plant_fmu
 
     if args.kind == "plant":
         path = build_plant_fmu(args.output, args.scenario)
-    else:
+    elif args.kind == "estimator":
         path = build_estimator_fmu(args.output, args.scenario, method=args.method)
+    else:
+        if args.controller is None:
+            raise ValueError("--controller: expected a CONTROLLER.json for 'fmu build controller', got none")
+        path = build_controller_fmu(args.output, args.controller)
     print(f"wrote {path}")
     return 0
 

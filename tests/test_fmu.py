@@ -387,3 +387,38 @@ def test_ssp_runs_in_libcosim_and_fmpy(plant_fmu, estimator_fmu, tmp_path):
     assert abs(python["estimator.spin_frequency"] - direct["estimator.spin_frequency"]) \
         < 2 * python["estimator.spin_frequency_std"]
     assert abs(python["estimator.p_hat.x"] - direct["estimator.p_hat.x"]) < 3 * python["estimator.p_std.x"]
+
+
+def test_controller_fmu_runs_the_library_controller(tmp_path):
+    """The mechanism for the drag-free controller: a discrete state space (here a random
+    stable one) as an FMU; its outputs equal DiscreteController.step on the same inputs."""
+    import control
+
+    from mgrs_fmu.fmu import build_controller_fmu
+    from models.controller import DiscreteController
+
+    sys_d = control.drss(4, 3, 3, dt=0.1)
+    sys_d = control.ss(sys_d.A, sys_d.B, sys_d.C, sys_d.D, 0.1)
+    ctrl = DiscreteController.from_statespace(sys_d)
+    path = build_controller_fmu(tmp_path, ctrl)
+    assert validate_fmu(str(path)) == []
+    md, fmu, vr = _open(path, "ctrl")
+    names = {v.name: v for v in md.modelVariables}
+    assert names["thrust.x"].unit == "N" and names["p_hat.z"].causality == "input"
+    rng = np.random.default_rng(2)
+    u = 1e-9 * rng.normal(size=(40, 3))
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    got = []
+    for i in range(40):
+        fmu.setReal([vr[f"p_hat.{a}"] for a in "xyz"], list(u[i]))
+        fmu.doStep(currentCommunicationPoint=0.1 * i, communicationStepSize=0.1)
+        got.append(fmu.getReal([vr[f"thrust.{a}"] for a in "xyz"]))
+    with pytest.raises(FMICallException):
+        fmu.doStep(currentCommunicationPoint=4.0, communicationStepSize=0.001)
+    fmu.terminate()
+    fmu.freeInstance()
+    ref = DiscreteController.from_json(ctrl.to_json())
+    assert got == [list(ref.step(row)) for row in u]
