@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -422,3 +423,36 @@ def test_controller_fmu_runs_the_library_controller(tmp_path):
     fmu.freeInstance()
     ref = DiscreteController.from_json(ctrl.to_json())
     assert got == [list(ref.step(row)) for row in u]
+
+
+def test_the_plant_fmu_runs_in_a_c_host(plant_fmu, tmp_path):
+    """Outside a Python host: a C program loads the plant FMU with dlopen, libpython
+    preloaded and the environment's packages on PYTHONPATH (the README's recipe); its
+    z[1] equals the library's bit for bit."""
+    import os
+    import shutil
+    import subprocess
+    import sysconfig
+
+    import fmpy
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
+    if cc is None or not soname or not (Path(libdir) / soname).is_file():
+        pytest.skip("no C compiler or no shared libpython here")
+    host = tmp_path / "c_host"
+    subprocess.run([cc, "-O2", "-I", str(Path(fmpy.__file__).parent / "c-code"),
+                    str(Path(__file__).with_name("data") / "c_host.c"), "-o", str(host), "-ldl"], check=True)
+    path, scenario = plant_fmu
+    md = read_model_description(str(path))
+    unzipped = extract(str(path), unzipdir=tmp_path / "unzipped")
+    vr = next(v.valueReference for v in md.modelVariables if v.name == "z[1]")
+    env = {"PATH": os.environ.get("PATH", ""), "LD_PRELOAD": str(Path(libdir) / soname),
+           "PYTHONHOME": sys.base_prefix,
+           "PYTHONPATH": os.pathsep.join([sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]])}
+    run = subprocess.run([str(host), str(unzipped), md.coSimulation.modelIdentifier, md.guid, "0.001", "200", str(vr)],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    values = np.array([float(line) for line in run.stdout.split()])
+    lib = Plant(scenario, attitude_input=True).step(201, p=np.zeros((201, 3)), attitude=np.zeros((201, 3)))
+    np.testing.assert_array_equal(values, lib.z[:, 0])
