@@ -154,15 +154,19 @@ def test_state_get_set_and_reset_continue_bit_for_bit(plant_fmu):
     for i in range(50):
         fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
     saved = fmu.getFMUstate()
-    run = []
-    for i in range(50, 80):
-        fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
-        run.append(fmu.getReal(outputs))
+    p_in = [vr[f"p.{a}"] for a in "xyz"]
+
+    def steps():
+        got = []
+        for i in range(50, 80):
+            fmu.setReal(p_in, [1e-9 * i, -2e-9, 0.5e-9 * (i % 7)])  # inputs go through the setters
+            fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+            got.append(fmu.getReal(outputs))
+        return got
+
+    run = steps()
     fmu.setFMUstate(saved)
-    again = []
-    for i in range(50, 80):
-        fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
-        again.append(fmu.getReal(outputs))
+    again = steps()
     assert again == run
     fmu.freeFMUstate(saved)
     # reset: initialised again from the parameters, the run starts over from sample 0
@@ -456,3 +460,35 @@ def test_the_plant_fmu_runs_in_a_c_host(plant_fmu, tmp_path):
     values = np.array([float(line) for line in run.stdout.split()])
     lib = Plant(scenario, attitude_input=True).step(201, p=np.zeros((201, 3)), attitude=np.zeros((201, 3)))
     np.testing.assert_array_equal(values, lib.z[:, 0])
+
+
+def test_estimator_fmu_state_get_set(estimator_fmu, plant_fmu):
+    """Saved mid-run and restored, the estimator FMU repeats its estimates exactly."""
+    path, scenario = plant_fmu
+    z = Plant(scenario, attitude_input=True).step(6000, p=np.zeros((6000, 3)), attitude=np.zeros((6000, 3))).z
+    md, fmu, vr = _open(estimator_fmu, "est_state")
+    assert md.coSimulation.canGetAndSetFMUstate
+    ins = [vr[f"z[{k}]"] for k in range(1, 7)]
+    outs = [vr["spin_frequency"], vr["p_hat.x"], vr["estimate_time"]]
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+
+    def run(first, last):
+        got = []
+        for i in range(first, last):
+            fmu.setReal(ins, list(z[i]))
+            fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+            got.append(fmu.getReal(outs))
+        return got
+
+    run(0, 4005)
+    saved = fmu.getFMUstate()
+    once = run(4005, 6000)
+    fmu.setFMUstate(saved)
+    assert run(4005, 6000) == once
+    assert once[-1][2] > 4.0  # estimates kept coming after the restore point
+    fmu.freeFMUstate(saved)
+    fmu.terminate()
+    fmu.freeInstance()
