@@ -1,0 +1,131 @@
+"""Drag-free controller design with python-control (loop shaping, per axis).
+
+Plant per axis (:func:`models.spacecraft.linear_plant`): thrust → p,
+G(s) = −1/(M (s² + ω_s²)). The measurement is the estimator's p̂ at the control rate,
+late by ``delay`` (the Kalman filter's output filter and block latency; a pure delay
+z^−d at the control rate in the discrete loop, a Padé approximant in the continuous one).
+
+Controller (continuous design, then ``c2d`` Tustin at the control rate)::
+
+    C(s) = −M·k · (1 + s/ω_z)/(1 + s/ω_p) · (1 + ω_i/s) · 1/(1 + s/ω_r)
+
+a lead centred on the crossover ω_c (ω_z = ω_c/√α, ω_p = ω_c·√α, maximum phase
+asin((α−1)/(α+1))), an integrator below it (ω_i = ω_c/10) for the constant solar pressure,
+and a roll-off above it (ω_r = 10·ω_c); k sets |L(iω_c)| = 1. The −M makes the loop gain
+L = C·G positive for negative feedback u = −C p̂.
+
+:func:`design` returns the continuous and discrete controllers, and the gain and phase
+margins from ``control.stability_margins`` of the discrete loop with the delay, for the
+nominal mass and for the mass off by the factors in ``mass_factors`` (±50%: the
+controller's M is wrong by that much).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .controller import DiscreteController
+from .spacecraft import SpacecraftParameters, linear_plant
+
+__all__ = ["DragFreeDesign", "design", "margins"]
+
+
+@dataclass
+class DragFreeDesign:
+    """A designed loop: ``controller`` (continuous tf), ``discrete`` (tf at ``dt``),
+    ``margins`` (name → dict of gain margin [dB], phase margin [deg], their frequencies
+    [Hz], stable) for the nominal and off-nominal masses."""
+
+    controller: object
+    discrete: object
+    dt: float
+    delay: float
+    crossover: float
+    margins: dict[str, dict[str, float | bool]]
+
+    def to_controller(self) -> DiscreteController:
+        """The 3-axis discrete controller (the same SISO law on each axis), input p̂ [m],
+        output thrust [N]: a ``DiscreteController`` for the library and the controller FMU."""
+        import control
+        import scipy.linalg
+
+        siso = control.ss(self.discrete)
+        a = scipy.linalg.block_diag(*[siso.A] * 3)
+        b = scipy.linalg.block_diag(*[siso.B] * 3)
+        c = scipy.linalg.block_diag(*[siso.C] * 3)
+        d = scipy.linalg.block_diag(*[siso.D] * 3)
+        # u = −C(z) p̂: the sign of negative feedback is in the controller's output.
+        return DiscreteController(a, b, -c, -d, self.dt)
+
+
+def _loop(controller_d, plant, dt: float, delay: float):
+    import control
+
+    plant_d = control.c2d(plant, dt, method="zoh")
+    steps = int(round(delay / dt))
+    delay_tf = control.tf([1.0], [1.0] + [0.0] * steps, dt) if steps else control.tf([1.0], [1.0], dt)
+    return controller_d * plant_d * delay_tf
+
+
+def margins(loop) -> dict[str, float | bool]:
+    """Gain margin [dB] (the smaller of the upper and lower ones), phase margin [deg] and
+    crossover frequencies [Hz] of a discrete loop, and whether its closed loop is stable."""
+    import warnings
+
+    import control
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # its 'poly'→'frd' fallback notice
+        gms, pms, _, wpcs, wgcs, _ = control.stability_margins(loop, returnall=True)
+    closed = control.feedback(loop, 1)
+    stable = bool(np.all(np.abs(control.poles(closed)) < 1.0))
+    # A conditionally stable loop (double integrator, integral action) has a lower gain
+    # margin as well as an upper one: the smallest factor away from 1, in dB, counts.
+    gms = [g for g in np.atleast_1d(gms) if math.isfinite(g) and g > 0]
+    if gms:
+        i = int(np.argmin([abs(math.log10(g)) for g in gms]))
+        gm_db, wpc = abs(20.0 * math.log10(gms[i])), float(np.atleast_1d(wpcs)[i])
+    else:
+        gm_db, wpc = math.inf, math.nan
+    pms, wgcs = np.atleast_1d(pms), np.atleast_1d(wgcs)
+    j = int(np.argmin(pms)) if pms.size else 0
+    pm = float(pms[j]) if pms.size else math.inf
+    wgc = float(wgcs[j]) if wgcs.size else math.nan
+    return {"gain_margin_db": gm_db, "phase_margin_deg": pm, "phase_crossover_hz": wpc / (2 * math.pi),
+            "gain_crossover_hz": wgc / (2 * math.pi), "stable": stable}
+
+
+def design(parameters: SpacecraftParameters | None = None, *, control_rate: float = 10.0, delay: float = 1.0,
+           crossover: float = 0.02, lead_ratio: float = 16.0,
+           mass_factors: tuple[float, ...] = (0.5, 1.5)) -> DragFreeDesign:
+    """Design the controller for crossover ``crossover`` [Hz] with measurement ``delay`` [s]
+    at ``control_rate`` [Hz]; margins for the nominal and the off-nominal masses."""
+    import control
+
+    prm = parameters or SpacecraftParameters()
+    for name, value in (("control_rate", control_rate), ("crossover", crossover), ("lead_ratio", lead_ratio)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: expected a number > 0, got {value!r}")
+    if not (math.isfinite(delay) and delay >= 0):
+        raise ValueError(f"delay: expected a number >= 0 s, got {delay!r}")
+    if crossover >= 0.1 * control_rate:
+        raise ValueError(f"crossover: expected below a tenth of the control rate ({0.1 * control_rate:g} Hz), "
+                         f"got {crossover!r}")
+    dt = 1.0 / control_rate
+    wc = 2.0 * math.pi * crossover
+    sa = math.sqrt(lead_ratio)
+    s = control.tf("s")
+    shape = (1 + s / (wc / sa)) / (1 + s / (wc * sa)) * (1 + (wc / 10.0) / s) / (1 + s / (10.0 * wc))
+    plant = linear_plant(prm)
+    raw = -prm.mass * shape
+    gain = 1.0 / abs(control.evalfr(raw * plant, 1j * wc))
+    controller = control.minreal(raw * gain, verbose=False)
+    discrete = control.c2d(controller, dt, method="tustin")
+    result = {"nominal": margins(_loop(discrete, plant, dt, delay))}
+    for factor in mass_factors:
+        off = SpacecraftParameters(**{**prm.__dict__, "mass": prm.mass * factor})
+        result[f"mass_x{factor:g}"] = margins(_loop(discrete, linear_plant(off), dt, delay))
+    return DragFreeDesign(controller, discrete, dt, delay, crossover, result)

@@ -1,0 +1,146 @@
+"""Spacecraft (housing) translation relative to the free test mass, with its disturbances.
+
+State per axis: p = x_TM − x_housing (the MC position relative to the housing, what the
+sensors read, paper Eq. 24) and its rate. With spacecraft mass M, thrust command u, solar
+radiation pressure f_srp and thruster noise f_n on the spacecraft, TM acceleration noise a_tm
+and a parasitic TM–housing stiffness ω_s² (per unit TM mass; negative for the usual
+electrostatic negative stiffness)::
+
+    p̈ = −ω_s² p + a_tm − (u + f_srp + f_n) / M
+
+:func:`updfcn` / :func:`outfcn` have python-control's ``nlsys`` form
+``updfcn(t, x, u, params)`` with x = [p (3), ṗ (3)] and inputs u = [thrust (3) N,
+disturbance force (3) N, TM acceleration (3) m/s²]; :func:`spacecraft_nlsys` returns the
+``control.nlsys`` and :func:`linear_plant` the per-axis transfer function thrust → p,
+G(s) = −1/(M (s² + ω_s²)).
+
+Disturbance models (:class:`SpacecraftDisturbances`, drawn with seeded generators, one
+stream per source so the same seed gives the same numbers):
+
+- solar radiation pressure: mean force ``srp_force`` along ``srp_direction`` (default
+  13.5 µN ≈ 4.5 µN/m² × 3 m², absorbing) plus a fluctuation of relative ASD
+  ``srp_relative_asd`` (default 1e-3/√Hz, white: a conservative flat model of the solar
+  irradiance fluctuation at mHz frequencies);
+- thruster noise: white, ``thruster_asd`` per axis (default 0.1 µN/√Hz, colloid thrusters,
+  ST7-DRS);
+- TM acceleration noise: white, ``tm_acceleration_asd`` (default 3e-15 m/s²/√Hz, LISA).
+
+Thrust commands are limited per axis to ``[−thrust_max, thrust_max]`` (default 100 µN) by
+:func:`saturate`, which also reports whether it clipped.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["SpacecraftParameters", "SpacecraftDisturbances", "updfcn", "outfcn", "spacecraft_nlsys",
+           "linear_plant", "saturate"]
+
+
+@dataclass(frozen=True)
+class SpacecraftParameters:
+    """Spacecraft and disturbance parameters (SI units; see the module notes)."""
+
+    mass: float = 480.0                       # kg
+    stiffness: float = -1e-6                  # s⁻², ω_s² per unit TM mass (negative: destabilising)
+    thrust_max: float = 100e-6                # N per axis
+    srp_force: float = 13.5e-6                # N, mean
+    srp_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    srp_relative_asd: float = 1e-3            # 1/√Hz
+    thruster_asd: float = 0.1e-6              # N/√Hz per axis
+    tm_acceleration_asd: float = 3e-15        # m/s²/√Hz
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "thrust_max"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"spacecraft.{name}: expected a number > 0, got {value!r}")
+        for name in ("srp_force", "srp_relative_asd", "thruster_asd", "tm_acceleration_asd"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"spacecraft.{name}: expected a number >= 0, got {value!r}")
+        if not math.isfinite(self.stiffness):
+            raise ValueError(f"spacecraft.stiffness: expected a finite number [1/s²], got {self.stiffness!r}")
+        d = np.asarray(self.srp_direction, dtype=float)
+        if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
+            raise ValueError(f"spacecraft.srp_direction: expected a non-zero 3-vector, got {self.srp_direction!r}")
+
+
+def updfcn(t: float, x: np.ndarray, u: np.ndarray, params: dict | None = None) -> np.ndarray:
+    """ẋ for x = [p, ṗ] (6,) and u = [thrust (3), force (3), a_tm (3)] (9,)."""
+    params = params or {}
+    mass = float(params.get("mass", SpacecraftParameters.mass))
+    stiffness = float(params.get("stiffness", SpacecraftParameters.stiffness))
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    p, v = x[:3], x[3:6]
+    thrust, force, a_tm = u[:3], u[3:6], u[6:9]
+    return np.concatenate([v, -stiffness * p + a_tm - (thrust + force) / mass])
+
+
+def outfcn(t: float, x: np.ndarray, u: np.ndarray, params: dict | None = None) -> np.ndarray:
+    """The MC position p (3,) [m]."""
+    return np.asarray(x, dtype=float)[:3]
+
+
+def spacecraft_nlsys(parameters: SpacecraftParameters | None = None):
+    """The dynamics as a ``control.nlsys``: states p_x… v_z, inputs thrust_x…, force_x…,
+    a_tm_x… (python-control allows no '.' in signal names), outputs p_x, p_y, p_z."""
+    import control
+
+    prm = parameters or SpacecraftParameters()
+    axes = "xyz"
+    return control.nlsys(
+        updfcn, outfcn, states=[f"p_{a}" for a in axes] + [f"v_{a}" for a in axes],
+        inputs=[f"thrust_{a}" for a in axes] + [f"force_{a}" for a in axes] + [f"a_tm_{a}" for a in axes],
+        outputs=[f"p_{a}" for a in axes], params={"mass": prm.mass, "stiffness": prm.stiffness},
+        name="spacecraft")
+
+
+def linear_plant(parameters: SpacecraftParameters | None = None):
+    """Per-axis transfer function thrust [N] → p [m]: −1/(M (s² + ω_s²))."""
+    import control
+
+    prm = parameters or SpacecraftParameters()
+    return control.tf([-1.0 / prm.mass], [1.0, 0.0, prm.stiffness])
+
+
+def saturate(command: np.ndarray, thrust_max: float) -> tuple[np.ndarray, bool]:
+    """Clip each axis to ±``thrust_max`` [N]; also say whether any axis was clipped."""
+    c = np.asarray(command, dtype=float)
+    clipped = np.clip(c, -thrust_max, thrust_max)
+    return clipped, bool(np.any(clipped != c))
+
+
+@dataclass
+class SpacecraftDisturbances:
+    """Seeded disturbance streams at ``sample_rate`` [Hz] (see the module notes).
+
+    :meth:`draw` returns (force on the spacecraft (n, 3) [N], TM acceleration (n, 3)
+    [m/s²]); white noise of one-sided ASD A has per-sample deviation A·√(fs/2).
+    """
+
+    parameters: SpacecraftParameters
+    sample_rate: float
+    seed: int
+    _rngs: list = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.sample_rate) and self.sample_rate > 0):
+            raise ValueError(f"sample_rate: expected > 0 Hz, got {self.sample_rate!r}")
+        children = np.random.SeedSequence(int(self.seed)).spawn(3)
+        self._rngs = [np.random.Generator(np.random.SFC64(c)) for c in children]
+
+    def draw(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        prm = self.parameters
+        scale = math.sqrt(0.5 * self.sample_rate)
+        direction = np.asarray(prm.srp_direction, dtype=float)
+        direction = direction / np.linalg.norm(direction)
+        srp_rel = 1.0 + prm.srp_relative_asd * scale * self._rngs[0].standard_normal(n)
+        force = prm.srp_force * srp_rel[:, None] * direction[None, :]
+        force = force + prm.thruster_asd * scale * self._rngs[1].standard_normal((n, 3))
+        a_tm = prm.tm_acceleration_asd * scale * self._rngs[2].standard_normal((n, 3))
+        return force, a_tm
