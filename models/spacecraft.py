@@ -144,3 +144,29 @@ class SpacecraftDisturbances:
         force = force + prm.thruster_asd * scale * self._rngs[1].standard_normal((n, 3))
         a_tm = prm.tm_acceleration_asd * scale * self._rngs[2].standard_normal((n, 3))
         return force, a_tm
+
+
+class RelativeMotion:
+    """p per axis from the acceleration a = a_tm − (u + f)/M held over each sample: the
+    exact zero-order-hold discretisation of p̈ = −ω_s² p + a at ``sample_rate``, streamed
+    (any chunking gives the same numbers). Starts at rest at ``p0`` [m]."""
+
+    def __init__(self, parameters: SpacecraftParameters, sample_rate: float, p0: np.ndarray | None = None) -> None:
+        import control
+        from scipy import signal
+
+        g = control.c2d(control.tf([1.0], [1.0, 0.0, parameters.stiffness]), 1.0 / sample_rate, method="zoh")
+        self._b = np.asarray(g.num[0][0], dtype=float)
+        self._a = np.asarray(g.den[0][0], dtype=float)
+        self._b = np.concatenate([np.zeros(self._a.size - self._b.size), self._b])
+        p0 = np.zeros(3) if p0 is None else np.asarray(p0, dtype=float)
+        # initial conditions for a constant p0 with zero input
+        self._zi = np.stack([signal.lfiltic(self._b, self._a, y=[p0[i]] * (self._a.size - 1)) for i in range(3)], axis=1)
+
+    def step(self, acceleration: np.ndarray) -> np.ndarray:
+        """p at the ends of the next samples, (n, 3) [m], for accelerations (n, 3) [m/s²]."""
+        from scipy import signal
+
+        a = np.asarray(acceleration, dtype=float)
+        out, self._zi = signal.lfilter(self._b, self._a, a, axis=0, zi=self._zi)
+        return out

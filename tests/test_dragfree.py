@@ -71,3 +71,19 @@ def test_three_axis_controller_is_the_siso_law_with_the_feedback_sign():
 def test_design_rejects_a_crossover_too_close_to_the_rate():
     with pytest.raises(ValueError, match="crossover: expected below a tenth of the control rate"):
         design(crossover=2.0)
+
+
+def test_relative_motion_is_the_zoh_double_integrator_and_chunk_invariant():
+    from models.spacecraft import RelativeMotion
+
+    prm = SpacecraftParameters(stiffness=0.0)
+    a = np.full((1000, 3), 1e-9)
+    p = RelativeMotion(prm, 1000.0).step(a)
+    t = np.arange(1000) / 1000.0  # p(t_k) with a held over [t_k, t_k+1)
+    np.testing.assert_allclose(p[:, 0], 0.5 * 1e-9 * t**2, rtol=1e-9, atol=1e-24)
+    rng = np.random.default_rng(0)
+    acc = 1e-10 * rng.normal(size=(999, 3))
+    whole = RelativeMotion(SpacecraftParameters(), 1000.0).step(acc)
+    parts = RelativeMotion(SpacecraftParameters(), 1000.0)
+    pieces = np.concatenate([parts.step(acc[i:i + 111]) for i in range(0, 999, 111)])
+    np.testing.assert_array_equal(whole, pieces)

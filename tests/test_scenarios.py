@@ -78,3 +78,14 @@ def test_cosim_fmu_short(tmp_path):
     assert s["bit_identical"] and s["fmu_estimates"] == s["library_estimates"] > 0
     assert s["spin_rel_error_fmu"] < 1e-7
     json.dumps(s)
+
+
+def test_dragfree_loop_short(tmp_path):
+    """The loop closed through the Kalman filter holds the spacecraft within nanometres."""
+    s = _load("dragfree_loop").run(duration=300.0, output=tmp_path)
+    assert s["gain_margin_db"] >= 6.0 and s["phase_margin_deg"] >= 35.0
+    assert s["margins_mass_x0.5"]["stable"] and s["margins_mass_x1.5"]["stable"]
+    assert max(s["residual_rms_m"]) < 3e-9
+    assert max(s["measurement_error_rms_m"]) < 10e-12
+    assert not s["thrust_saturated"]
+    json.dumps(s)
