@@ -236,6 +236,19 @@ def _parser() -> _Parser:
     cosim.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     cosim.set_defaults(run=_cosim)
 
+    dragfree = commands.add_parser(
+        "dragfree", parents=[common], help="close the drag-free loop through the Kalman filter",
+        description="Run the drag-free loop of DRAGFREE.toml (see mgrs_fmu/dragfree.py): print the "
+        "margins, the residual RMS and ASD, the measurement error and the thrust statistics, and "
+        "write plots (Bode with margins, residual ASD against 3 nm/sqrt(Hz)).",
+    )
+    dragfree.add_argument("config", metavar="DRAGFREE.toml", type=Path)
+    dragfree.add_argument("--duration", type=_positive_float, metavar="S", help="instead of the file's duration")
+    dragfree.add_argument("-o", "--output", type=Path, default=Path("out/dragfree"), metavar="DIR",
+                          help="directory for the plots (default out/dragfree)")
+    dragfree.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    dragfree.set_defaults(run=_dragfree)
+
     bench = commands.add_parser(
         "bench", parents=[common], help="time a component, print JSON",
         description="Time a component and print the figures as one JSON line.",
@@ -422,6 +435,29 @@ def _cosim(args: argparse.Namespace) -> int:
               f"{result['wall_time']:.3g} s ({result['real_time_factor']:.3g}x real time)")
         for key, value in result["last"].items():
             print(f"  {key} = {value:.17g}")
+    return 0
+
+
+def _dragfree(args: argparse.Namespace) -> int:
+    from .dragfree import load_dragfree, run_dragfree
+
+    cfg = load_dragfree(args.config)
+    if args.duration is not None:
+        cfg.duration = args.duration
+    s = run_dragfree(cfg, output=args.output)
+    if args.json:
+        print(json.dumps(s, default=_json_default))
+    else:
+        print(f"margins: {s['gain_margin_db']:.1f} dB, {s['phase_margin_deg']:.1f} deg "
+              f"(latency {s['latency_s']:.2f} s; mass x0.5 stable: {s['margins_mass_x0.5']['stable']}, "
+              f"x1.5: {s['margins_mass_x1.5']['stable']})")
+        print("residual RMS [nm]: " + ", ".join(f"{v * 1e9:.3g}" for v in s["residual_rms_m"]))
+        if s["residual_asd_max_1_30mHz_m_rthz"]:
+            print("residual ASD max 1-30 mHz [nm/sqrt(Hz)]: "
+                  + ", ".join(f"{v * 1e9:.3g}" for v in s["residual_asd_max_1_30mHz_m_rthz"]))
+        print("measurement error RMS [pm]: " + ", ".join(f"{v * 1e12:.3g}" for v in s["measurement_error_rms_m"]))
+        print(f"thrust saturated: {s['thrust_saturated']}; plots in {args.output}")
+        print(json.dumps(s, default=_json_default))
     return 0
 
 

@@ -87,3 +87,24 @@ def test_relative_motion_is_the_zoh_double_integrator_and_chunk_invariant():
     parts = RelativeMotion(SpacecraftParameters(), 1000.0)
     pieces = np.concatenate([parts.step(acc[i:i + 111]) for i in range(0, 999, 111)])
     np.testing.assert_array_equal(whole, pieces)
+
+
+def test_mgrs_dragfree_json_and_errors(tmp_path, capsys):
+    import json
+    from pathlib import Path
+
+    from mgrs_fmu.cli import main
+
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    cfg = tmp_path / "df.toml"
+    cfg.write_text((root / "dragfree.toml").read_text().replace('plant_scenario = "paper.toml"',
+                                                                f'plant_scenario = "{root / "paper.toml"}"'))
+    assert main(["-q", "dragfree", str(cfg), "--duration", "60", "-o", str(tmp_path / "out"), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("residual_rms_m", "gain_margin_db", "phase_margin_deg", "measurement_error_rms_m", "thrust_saturated"):
+        assert key in s
+    assert (tmp_path / "out" / "bode.png").stat().st_size > 0 and (tmp_path / "out" / "residual_asd.png").exists()
+    cfg.write_text(cfg.read_text().replace("mass = 480.0", "mas = 480.0"))
+    assert main(["-q", "dragfree", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "spacecraft.mas: unknown key" in err
