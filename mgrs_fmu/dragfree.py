@@ -185,7 +185,12 @@ def _plots(out_dir: Path, loop, plant, f: np.ndarray, asd: np.ndarray) -> None:
     ax1.set_ylabel("|L|")
     ax1.set_title(f"loop with {loop.delay:.2f} s delay: GM {loop.margins['nominal']['gain_margin_db']:.1f} dB, "
                   f"PM {loop.margins['nominal']['phase_margin_deg']:.1f}°")
-    ax2.semilogx(freq, np.unwrap(np.angle(resp)) * 180 / math.pi, color="tab:blue")
+    phase = np.unwrap(np.angle(resp)) * 180 / math.pi
+    # Shift by whole turns so that the phase at the gain crossover lies in (−360°, 0°]:
+    # the phase margin is then its distance above the −180° line.
+    at_crossover = phase[int(np.argmin(np.abs(np.abs(resp) - 1.0)))]
+    phase -= 360.0 * math.ceil(at_crossover / 360.0)
+    ax2.semilogx(freq, phase, color="tab:blue")
     ax2.axhline(-180.0, color="0.5", lw=0.8)
     ax2.set_ylabel("phase [deg]")
     ax2.set_xlabel("frequency [Hz]")
