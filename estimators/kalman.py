@@ -103,7 +103,7 @@ from ._fir import Decimator as _Decimator
 from ._fir import lowpass as _lowpass
 from .spectral import initial_spin_frequency
 
-__all__ = ["KalmanConfig", "KalmanEstimates", "KalmanEstimator"]
+__all__ = ["KalmanConfig", "KalmanEstimates", "KalmanEstimator", "output_filter_taps"]
 
 _TWO_PI = 2.0 * math.pi
 _MODELS = ("auto", "constant", "drift")
@@ -219,6 +219,16 @@ class KalmanEstimates:
 
 
 # ---------------------------------------------------------------------------- pieces
+def output_filter_taps(sample_rate: float, config: KalmanConfig, spin_frequency: float) -> np.ndarray:
+    """Taps of the MC output filter: flat to ``band_edge``, stop band from
+    min(spin frequency, output rate) − band_edge [Hz] (see the module notes)."""
+    stop = min(spin_frequency, config.output_rate) - config.band_edge
+    if stop <= config.band_edge:
+        raise ValueError(f"band_edge {config.band_edge:g} Hz leaves no transition band below the spin frequency "
+                         f"{spin_frequency:g} Hz and the output rate {config.output_rate:g} Hz")
+    return _lowpass(sample_rate, config.band_edge, stop, config.attenuation)
+
+
 class _Model:
     """One filterpy KalmanFilter on [θ, δω(, ω̇)] with its accumulated log likelihood."""
 
@@ -511,11 +521,7 @@ class KalmanEstimator:
         basis = dpss(m, max(nw, 0.5), Kmax=count, sym=False).T if count > 1 else np.ones((m, 1))
         self._basis, _ = np.linalg.qr(np.column_stack([np.ones(m), self._tau, basis]))
         # MC low-pass and decimation.
-        stop = min(f0, cfg.output_rate) - cfg.band_edge
-        if stop <= cfg.band_edge:
-            raise ValueError(f"band_edge {cfg.band_edge:g} Hz leaves no transition band below the spin frequency "
-                             f"{f0:g} Hz and the output rate {cfg.output_rate:g} Hz")
-        self._taps = _lowpass(fs, cfg.band_edge, stop, cfg.attenuation)
+        self._taps = output_filter_taps(fs, cfg, f0)
         self._decimator = _Decimator(self._taps, self.decimation, self.n_sensors)
         self.fir_delay = 0.5 * (self._taps.size - 1) / fs
         # Template from the acquisition blocks at the reference phase.

@@ -439,25 +439,16 @@ def _cosim(args: argparse.Namespace) -> int:
 
 
 def _dragfree(args: argparse.Namespace) -> int:
-    from .dragfree import load_dragfree, run_dragfree
+    from .dragfree import format_report, load_dragfree, run_dragfree
 
     cfg = load_dragfree(args.config)
     if args.duration is not None:
         cfg.duration = args.duration
     s = run_dragfree(cfg, output=args.output)
-    if args.json:
-        print(json.dumps(s, default=_json_default))
-    else:
-        print(f"margins: {s['gain_margin_db']:.1f} dB, {s['phase_margin_deg']:.1f} deg "
-              f"(latency {s['latency_s']:.2f} s; mass x0.5 stable: {s['margins_mass_x0.5']['stable']}, "
-              f"x1.5: {s['margins_mass_x1.5']['stable']})")
-        print("residual RMS [nm]: " + ", ".join(f"{v * 1e9:.3g}" for v in s["residual_rms_m"]))
-        if s["residual_asd_max_1_30mHz_m_rthz"]:
-            print("residual ASD max 1-30 mHz [nm/sqrt(Hz)]: "
-                  + ", ".join(f"{v * 1e9:.3g}" for v in s["residual_asd_max_1_30mHz_m_rthz"]))
-        print("measurement error RMS [pm]: " + ", ".join(f"{v * 1e12:.3g}" for v in s["measurement_error_rms_m"]))
-        print(f"thrust saturated: {s['thrust_saturated']}; plots in {args.output}")
-        print(json.dumps(s, default=_json_default))
+    if not args.json:
+        print(format_report(s))
+        print(f"plots in {args.output}")
+    print(json.dumps(s, default=_json_default))
     return 0
 
 

@@ -35,15 +35,14 @@ from typing import Any
 
 import numpy as np
 
-from estimators._fir import lowpass
-from estimators.kalman import KalmanConfig, KalmanEstimator
+from estimators.kalman import KalmanConfig, KalmanEstimator, output_filter_taps
 from estimators.metrics import asd_log
 from models.dragfree import _loop, design
 from models.plant import Plant
 from models.scenario import Scenario, load_scenario
 from models.spacecraft import RelativeMotion, SpacecraftDisturbances, SpacecraftParameters, linear_plant, saturate
 
-__all__ = ["DragFreeConfig", "load_dragfree", "run_dragfree"]
+__all__ = ["DragFreeConfig", "format_report", "load_dragfree", "run_dragfree"]
 
 _LOOP_KEYS = {"crossover", "block", "attenuation", "output_rate"}
 
@@ -97,11 +96,6 @@ def load_dragfree(path: str | Path) -> DragFreeConfig:
     return DragFreeConfig(scenario, float(duration), SpacecraftParameters(**sc), **{k: float(v) for k, v in loop.items()})
 
 
-def _fir_half_length(fs: float, config: KalmanConfig, spin_frequency: float) -> float:
-    stop = min(spin_frequency, config.output_rate) - config.band_edge
-    return 0.5 * (lowpass(fs, config.band_edge, stop, config.attenuation).size - 1) / fs
-
-
 def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None) -> dict[str, Any]:
     """Run the closed loop; return the summary; with ``output``, write ``bode.png`` (loop
     gain and phase with the margins) and ``residual_asd.png`` (against 3 nm/√Hz)."""
@@ -115,7 +109,8 @@ def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None) -> di
     est = KalmanEstimator(fs, plant.sensor_directions, config=config, delay=delay_aa)
     rate = config.output_rate
     chunk = int(round(fs / rate))
-    latency = _fir_half_length(fs, config, scenario.spin.frequency) + cfg.block
+    taps = output_filter_taps(fs, config, scenario.spin.frequency)
+    latency = 0.5 * (taps.size - 1) / fs + cfg.block
     loop = design(sc, control_rate=rate, delay=latency, crossover=cfg.crossover)
     ctrl = loop.to_controller()
     motion = RelativeMotion(sc, fs)
@@ -211,3 +206,18 @@ def _plots(out_dir: Path, loop, plant, f: np.ndarray, asd: np.ndarray) -> None:
     fig.tight_layout()
     fig.savefig(out_dir / "residual_asd.png", dpi=120)
     plt.close(fig)
+
+
+def format_report(s: dict[str, Any]) -> str:
+    """The summary of :func:`run_dragfree` as text lines."""
+    lines = [f"margins: {s['gain_margin_db']:.1f} dB, {s['phase_margin_deg']:.1f} deg (latency {s['latency_s']:.2f} s; "
+             f"mass x0.5 stable: {s['margins_mass_x0.5']['stable']}, x1.5: {s['margins_mass_x1.5']['stable']})",
+             "residual RMS [nm]: " + ", ".join(f"{v * 1e9:.3g}" for v in s["residual_rms_m"])]
+    if s["residual_asd_max_1_30mHz_m_rthz"]:
+        lines.append("residual ASD max 1-30 mHz [nm/sqrt(Hz)]: "
+                     + ", ".join(f"{v * 1e9:.3g}" for v in s["residual_asd_max_1_30mHz_m_rthz"]))
+    lines.append("measurement error RMS [pm]: " + ", ".join(f"{v * 1e12:.3g}" for v in s["measurement_error_rms_m"]))
+    lines.append("thrust [uN]: " + ", ".join(f"{lo * 1e6:.3g}..{hi * 1e6:.3g}"
+                                              for lo, hi in zip(s["thrust_min_n"], s["thrust_max_n"]))
+                 + f"; saturated: {s['thrust_saturated']}; {s['real_time_factor']:.0f}x real time")
+    return "\n".join(lines)

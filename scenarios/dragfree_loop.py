@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from mgrs_fmu.dragfree import load_dragfree, run_dragfree  # noqa: E402
+from mgrs_fmu.dragfree import format_report, load_dragfree, run_dragfree  # noqa: E402
 
 CONFIG = ROOT / "scenarios" / "dragfree.toml"
 
@@ -36,19 +36,6 @@ def run(*, duration: float | None = None, config: str | Path = CONFIG,
     return run_dragfree(cfg, output=output)
 
 
-def report(s: dict[str, object]) -> str:
-    lines = [f"margins: {s['gain_margin_db']:.1f} dB, {s['phase_margin_deg']:.1f} deg (latency {s['latency_s']:.2f} s)",
-             "residual RMS [nm]: " + ", ".join(f"{v * 1e9:.3g}" for v in s["residual_rms_m"])]
-    if s["residual_asd_max_1_30mHz_m_rthz"]:
-        lines.append("residual ASD max 1-30 mHz [nm/rtHz]: "
-                     + ", ".join(f"{v * 1e9:.3g}" for v in s["residual_asd_max_1_30mHz_m_rthz"]))
-    lines.append("measurement error RMS [pm]: " + ", ".join(f"{v * 1e12:.3g}" for v in s["measurement_error_rms_m"]))
-    lines.append("thrust [uN]: " + ", ".join(f"{lo * 1e6:.3g}..{hi * 1e6:.3g}"
-                                              for lo, hi in zip(s["thrust_min_n"], s["thrust_max_n"]))
-                 + f"; saturated: {s['thrust_saturated']}; {s['real_time_factor']:.0f}x real time")
-    return "\n".join(lines)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float)
@@ -56,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", default="out/dragfree_loop")
     args = parser.parse_args(argv)
     s = run(duration=args.duration, config=args.config, output=args.output)
-    print(report(s))
+    print(format_report(s))
     print(json.dumps(s))
     return 0
 
