@@ -36,7 +36,10 @@ With the phase predicted by the filter over the block, the residual r = z − T(
 in the phase error: r ≈ D δθ + (low-frequency MC motion) + noise, D = ∂T/∂φ. A low-frequency
 subspace (discrete prolate spheroidal sequences of bandwidth W ≈ 2× the MC band, which
 contains the constant and the slope of Eq. 22's z_0) is projected out of every sensor, so
-the drag-free motion and science signals do not leak into the phase. In the harmonic
+the drag-free motion and science signals do not leak into the phase. A block shorter than
+1/(2W) (Shannon number 2WT < 1, e.g. the drag-free loop's 0.1 s) keeps the constant only:
+over a few spin periods a slope is nearly a sum of harmonics (a sawtooth), and projecting
+it out would leave the template singular in that direction. In the harmonic
 coordinates of the block (phasors ρ = Xᵀr̃, Gram G̃ = X̃ᵀX̃, computed in closed form)::
 
     δθ = Σ_k c_Dᵀ W_k ρ_k / Σ_k c_Dᵀ W_k G̃ c_D,   R = 1 / Σ_k c_Dᵀ W_k G̃ c_D
@@ -517,9 +520,17 @@ class KalmanEstimator:
         # Low-frequency subspace projected out of every block.
         band = min(2.0 * cfg.band_edge, 0.4 * f0)
         nw = band * cfg.block_duration
-        count = max(2, int(math.ceil(2.0 * nw)) + 1)
-        basis = dpss(m, max(nw, 0.5), Kmax=count, sym=False).T if count > 1 else np.ones((m, 1))
-        self._basis, _ = np.linalg.qr(np.column_stack([np.ones(m), self._tau, basis]))
+        if 2.0 * nw < 1.0:
+            # A block shorter than 1/(2W) holds less than one degree of freedom of the band
+            # (Shannon number 2WT < 1): the constant alone. A slope or a taper would lie
+            # almost inside the span of the harmonics of a block a few spin periods long
+            # (a ramp over one period is a sawtooth) and leave the template's normal
+            # equations singular in that direction, for ever at a whole number of periods.
+            self._basis = np.full((m, 1), 1.0 / math.sqrt(m))
+        else:
+            count = max(2, int(math.ceil(2.0 * nw)) + 1)
+            basis = dpss(m, max(nw, 0.5), Kmax=count, sym=False).T
+            self._basis, _ = np.linalg.qr(np.column_stack([np.ones(m), self._tau, basis]))
         # MC low-pass and decimation.
         self._taps = output_filter_taps(fs, cfg, f0)
         self._decimator = _Decimator(self._taps, self.decimation, self.n_sensors)

@@ -193,3 +193,21 @@ def test_missing_samples_of_one_sensor() -> None:
     assert np.all(np.isfinite(out.p[gap]))
     assert np.all(np.isnan(out.z0[gap & (out.time > 10.5) & (out.time < 11.5), 2]))
     assert abs(out.spin_frequency[-1] - ch.spin_frequency[0]) < 5.0 * out.spin_frequency_std[-1]
+
+
+@pytest.mark.parametrize("frequency", [10.0, 9.6180])
+def test_short_blocks_reach_the_floor_at_a_whole_number_of_periods(frequency) -> None:
+    # 0.1 s blocks (the drag-free loop's) hold one spin period at 10 Hz: a slope or a taper
+    # in the low-frequency subspace would lie almost inside the span of the harmonics and
+    # leave the template singular there (nm errors that never settled at exactly 10 Hz).
+    # The MC error must be that of 1 s blocks with the same output filter from the start.
+    sc = _twelve(5, 40.0).replace("spin", frequency=frequency)
+    errors = {}
+    for block in (0.1, 1.0):
+        cfg = KalmanConfig(block_duration=block, attenuation=60.0)
+        plant, est, out, _, p, _, _ = _run(sc, cfg, chunk=10.0)
+        t = np.arange(p.shape[0]) / plant.sample_rate - plant.antialias.group_delay_at_dc()
+        ref = np.stack([np.interp(out.time, t, p[:, a]) for a in range(3)], axis=1)
+        late = out.time > 10.0
+        errors[block] = np.std(out.p[late] - ref[late], axis=0)
+    assert np.all(errors[0.1] < 1.3 * errors[1.0]), errors
