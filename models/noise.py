@@ -484,8 +484,11 @@ class DragFreeResidual(_Stream):
 class AttitudeJitter(_Stream):
     """Small spacecraft attitude angles: the housing's rotation vector, 3 axes [rad].
 
-    White Gaussian, one-sided ASD ``asd`` per axis, σ = ``asd·√(fs/2)``; each sample
-    consumes 3 normals.  The paper bounds the science-band jitter at 30 µrad/√Hz
+    Gaussian, one-sided ASD ``asd`` per axis: white, σ = ``asd·√(fs/2)``, or, with
+    ``corner > 0``, white below the corner and falling as (corner/f)² above it (a
+    second-order Butterworth low-pass, bilinear at ``fs``, unit gain at DC): the shape of
+    an attitude-control loop that holds the jitter in its bandwidth. Each sample consumes 3
+    normals either way.  The paper bounds the science-band jitter at 30 µrad/√Hz
     (Eq. 17-18); LISA's instrument default is 5 nrad/√Hz.
 
     Parameters
@@ -494,24 +497,34 @@ class AttitudeJitter(_Stream):
         ``fs`` [Hz].
     asd : float or array_like
         one-sided ASD [rad/√Hz], scalar or ``(3,)``, ≥ 0.
+    corner : float
+        roll-off frequency [Hz], 0 (white) or in (0, fs/2).
     rng : numpy.random.Generator
         source of randomness (keyword-only, required).
 
     Raises
     ------
     ValueError
-        on a non-positive rate or a negative ASD.
+        on a non-positive rate, a negative ASD or a corner outside [0, fs/2).
     TypeError
         if ``rng`` is not a Generator.
     """
 
-    def __init__(self, sample_rate: float, asd: float | npt.ArrayLike, *,
+    def __init__(self, sample_rate: float, asd: float | npt.ArrayLike, *, corner: float = 0.0,
                  rng: np.random.Generator) -> None:
         self._channels = 3
         self._fs = _check_positive("sample_rate", sample_rate, "Hz")
         self._asd = _check_amplitude("asd", asd, "rad/sqrt(Hz)", 3)
+        corner = float(corner)
+        if not (math.isfinite(corner) and 0.0 <= corner < 0.5 * self._fs):
+            raise ValueError(f"corner: expected 0 (white) or a frequency in (0, {0.5 * self._fs:g}) Hz, "
+                             f"got {_show(corner)}")
+        self._corner = corner
         self._rng = _check_rng(rng)
         self._sigma = self._asd * math.sqrt(0.5 * self._fs)
+        if corner > 0:
+            self._b, self._a = signal.butter(2, corner, fs=self._fs)
+            self._zi = np.zeros((2, 3))
         self._samples = 0
 
     @property
@@ -521,22 +534,33 @@ class AttitudeJitter(_Stream):
 
     @property
     def asd(self) -> np.ndarray:
-        """One-sided ASD per axis, ``(3,)`` [rad/√Hz]."""
+        """One-sided ASD per axis below the corner, ``(3,)`` [rad/√Hz]."""
         return self._asd
 
     @property
+    def corner(self) -> float:
+        """Roll-off frequency [Hz] (0: white)."""
+        return self._corner
+
+    @property
     def sigma(self) -> np.ndarray:
-        """Per-sample standard deviation per axis, ``(3,)`` [rad]."""
+        """Per-sample standard deviation per axis of the white input, ``(3,)`` [rad]."""
         return self._sigma.copy()
 
     def psd(self, f: npt.ArrayLike) -> np.ndarray:
         """One-sided PSD per axis, shape ``f.shape + (3,)`` [rad²/Hz]."""
         freq = np.asarray(f, dtype=float)
-        return np.broadcast_to(self._asd**2, freq.shape + (3,)).copy()
+        gain = np.ones(freq.shape)
+        if self._corner > 0:
+            _, h = signal.freqz(self._b, self._a, worN=freq.ravel(), fs=self._fs)
+            gain = (np.abs(h) ** 2).reshape(freq.shape)
+        return gain[..., None] * self._asd**2
 
     def _generate(self, n: int) -> np.ndarray:
         out = self._rng.standard_normal((n, 3))
         out *= self._sigma
+        if self._corner > 0 and n:
+            out, self._zi = signal.lfilter(self._b, self._a, out, axis=0, zi=self._zi)
         return out
 
 

@@ -176,7 +176,8 @@ class Plant:
                                       np.array([l.frequency for l in m.signal]),
                                       np.array([l.phase for l in m.signal]))
                         if m.signal else None)
-        self._jitter = (AttitudeJitter(s.sample_rate, scenario.attitude.jitter_asd, rng=rng_attitude)
+        self._jitter = (AttitudeJitter(s.sample_rate, scenario.attitude.jitter_asd,
+                                       corner=scenario.attitude.jitter_corner, rng=rng_attitude)
                         if scenario.attitude.jitter_asd > 0 else None)
         # p is slow: it goes through the filter matched to the analog one at low frequency,
         # so it lags by the stated antialias_group_delay (analog, DC).

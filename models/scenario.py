@@ -14,7 +14,7 @@ received value::
                  model, line_tolerance
     [antialias]  enabled, order, cutoff
     [motion]     residual_asd, residual_corner, signal = [{amplitude, frequency, phase}, …]
-    [attitude]   jitter_asd
+    [attitude]   jitter_asd, jitter_corner
     [simulation] duration, seed, chunk_duration
 """
 
@@ -239,13 +239,17 @@ class MotionConfig:
 
 @dataclass(frozen=True)
 class AttitudeConfig:
-    """Spacecraft attitude jitter entering through ξ^k, η^k: white one-sided ASD [rad/√Hz]."""
+    """Spacecraft attitude jitter entering through ξ^k, η^k: one-sided ASD [rad/√Hz], white
+    or, with ``jitter_corner`` > 0 [Hz], rolling off as f⁻² above it (models.noise.AttitudeJitter)."""
 
     jitter_asd: float = 0.0
+    jitter_corner: float = 0.0
 
     def __post_init__(self) -> None:
         _require(_finite(self.jitter_asd) and self.jitter_asd >= 0, "attitude.jitter_asd", "an ASD >= 0 rad/√Hz",
                  self.jitter_asd)
+        _require(_finite(self.jitter_corner) and self.jitter_corner >= 0, "attitude.jitter_corner",
+                 "0 (white) or a frequency > 0 Hz", self.jitter_corner)
 
 
 @dataclass(frozen=True)
@@ -284,6 +288,8 @@ class Scenario:
         if self.antialias.enabled:
             _require(self.antialias.cutoff < fs / 2, "antialias.cutoff", f"a frequency below Nyquist = {fs / 2:g} Hz",
                      self.antialias.cutoff)
+        _require(self.attitude.jitter_corner < fs / 2, "attitude.jitter_corner",
+                 f"a frequency below Nyquist = {fs / 2:g} Hz", self.attitude.jitter_corner)
         if self.sensors.model == "full":
             _require(self.testmass.k3 == 0, "testmass.k3",
                      "0 with sensors.model = 'full' (a symmetric body; use model 'direct' for k3 > 0)", self.testmass.k3)

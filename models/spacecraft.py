@@ -23,7 +23,11 @@ stream per source so the same seed gives the same numbers):
   irradiance fluctuation at mHz frequencies);
 - thruster noise: white, ``thruster_asd`` per axis (default 0.1 µN/√Hz, colloid thrusters,
   ST7-DRS);
-- TM acceleration noise: white, ``tm_acceleration_asd`` (default 3e-15 m/s²/√Hz, LISA).
+- TM acceleration noise: white, ``tm_acceleration_asd`` (default 3e-15 m/s²/√Hz, LISA);
+- attitude jitter: the housing's small rotation vector [rad], one-sided ASD
+  ``attitude_asd`` per axis (default 5 nrad/√Hz, the LISA instrument default), white or,
+  with ``attitude_corner`` > 0, rolling off as f⁻² above it (``models.noise.AttitudeJitter``);
+  it enters the sensor model through ξ^k, η^k (the plant's attitude input).
 
 Thrust commands are limited per axis to ``[−thrust_max, thrust_max]`` (default 100 µN) by
 :func:`saturate`, which also reports whether it clipped.
@@ -37,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["SpacecraftParameters", "SpacecraftDisturbances", "updfcn", "outfcn", "spacecraft_nlsys",
-           "linear_plant", "saturate"]
+           "linear_plant", "saturate", "RelativeMotion"]
 
 
 @dataclass(frozen=True)
@@ -52,13 +56,16 @@ class SpacecraftParameters:
     srp_relative_asd: float = 1e-3            # 1/√Hz
     thruster_asd: float = 0.1e-6              # N/√Hz per axis
     tm_acceleration_asd: float = 3e-15        # m/s²/√Hz
+    attitude_asd: float = 5e-9                # rad/√Hz per axis
+    attitude_corner: float = 0.0              # Hz; 0: white
 
     def __post_init__(self) -> None:
         for name in ("mass", "thrust_max"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"spacecraft.{name}: expected a number > 0, got {value!r}")
-        for name in ("srp_force", "srp_relative_asd", "thruster_asd", "tm_acceleration_asd"):
+        for name in ("srp_force", "srp_relative_asd", "thruster_asd", "tm_acceleration_asd", "attitude_asd",
+                     "attitude_corner"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"spacecraft.{name}: expected a number >= 0, got {value!r}")
@@ -121,6 +128,7 @@ class SpacecraftDisturbances:
 
     :meth:`draw` returns (force on the spacecraft (n, 3) [N], TM acceleration (n, 3)
     [m/s²]); white noise of one-sided ASD A has per-sample deviation A·√(fs/2).
+    :meth:`attitude` returns the next attitude angles (n, 3) [rad] from a stream of its own.
     """
 
     parameters: SpacecraftParameters
@@ -131,8 +139,20 @@ class SpacecraftDisturbances:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.sample_rate) and self.sample_rate > 0):
             raise ValueError(f"sample_rate: expected > 0 Hz, got {self.sample_rate!r}")
-        children = np.random.SeedSequence(int(self.seed)).spawn(3)
+        from .noise import AttitudeJitter
+
+        children = np.random.SeedSequence(int(self.seed)).spawn(4)  # the first three as before
         self._rngs = [np.random.Generator(np.random.SFC64(c)) for c in children]
+        prm = self.parameters
+        if prm.attitude_corner >= 0.5 * self.sample_rate:
+            raise ValueError(f"spacecraft.attitude_corner: expected below Nyquist = {0.5 * self.sample_rate:g} Hz, "
+                             f"got {prm.attitude_corner!r}")
+        self._attitude = AttitudeJitter(self.sample_rate, prm.attitude_asd, corner=prm.attitude_corner,
+                                        rng=self._rngs[3])
+
+    def attitude(self, n: int) -> np.ndarray:
+        """The next ``n`` attitude samples, (n, 3) [rad]."""
+        return self._attitude.draw(n)
 
     def draw(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         prm = self.parameters

@@ -16,6 +16,13 @@ to l = 1000; :func:`attitude_sensitivity_rss` gives it, :func:`attitude_sensitiv
 the signed value for one shape realisation. Dividing the 10 pm/√Hz science requirement by
 the slope bounds the attitude jitter in the science band (paper: 30 µrad/√Hz).
 
+For a whole sensor layout, :func:`attitude_coupling` gives the same zonal (n = 0) slope for
+every sensor and every housing rotation axis, dz^k/da_j with d(cos ξ^k)/da_j = (e_j × ŝ^k)·ê,
+and :func:`attitude_mc_transfer` carries it through p̂ = S† z₀ (Eq. 25): the MC error per
+radian of attitude, the in-band systematic of a jitter a(t) (its sidebands around the spin
+harmonics are out of band when the jitter rolls off below the spin frequency).
+:func:`attitude_mc_asd` turns an attitude ASD into the MC error ASD.
+
 The rate limit: the finest harmonic the sensors resolve, l_max ≈ 1000, has an angular size
 2π/l_max ≈ 6 mrad; an angle drifting through it in 1/f_low = 1e4 s puts a signal at the
 bottom of the band, so the spacecraft angular rate and the polhode decay rate must stay
@@ -40,6 +47,9 @@ __all__ = [
     "harmonic_angular_size",
     "annual_attitude_rate",
     "slope_from_surface",
+    "attitude_coupling",
+    "attitude_mc_transfer",
+    "attitude_mc_asd",
     "systematics_report",
     "SCIENCE_REQUIREMENT",
     "SCIENCE_BAND",
@@ -122,6 +132,54 @@ def slope_from_surface(shape: TestMassShape, *, step: float = 1e-6) -> float:
         return -float(np.sum(a * c * eval_legendre(l, math.cos(xi))))
 
     return (z(math.pi / 2 + step) - z(math.pi / 2 - step)) / (2 * step)
+
+
+def _legendre_derivatives(l_max: int, x: np.ndarray) -> np.ndarray:
+    """P_l'(x) for l = 0 … l_max, (l_max + 1, len(x)), by P'_{l+1} = P'_{l−1} + (2l+1) P_l
+    (stable at x = ±1, where the quotient form divides by zero)."""
+    x = np.asarray(x, dtype=float)
+    p = np.zeros((l_max + 1,) + x.shape)
+    dp = np.zeros_like(p)
+    p[0] = 1.0
+    if l_max >= 1:
+        p[1] = x
+        dp[1] = 1.0
+    for l in range(1, l_max):
+        p[l + 1] = ((2 * l + 1) * x * p[l] - l * p[l - 1]) / (l + 1)
+        dp[l + 1] = dp[l - 1] + (2 * l + 1) * p[l]
+    return dp
+
+
+def attitude_coupling(shape: TestMassShape, directions: np.ndarray, spin_axis=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """dz^k/da_j [m/rad], (K, 3): the spin-averaged output of sensor k (Eq. 16, with the
+    minus of Eq. 15) per small housing rotation a_j about housing axis j.
+
+    ``directions`` (K, 3) and ``spin_axis`` are in the housing frame.
+    """
+    s = np.asarray(directions, dtype=float)
+    e = np.asarray(spin_axis, dtype=float)
+    e = e / np.linalg.norm(e)
+    l = np.arange(shape.l_max + 1)
+    a = shape.alm[:, 0].real.copy()
+    a[0] = 0.0
+    weights = a * np.sqrt((2 * l + 1) / (4 * np.pi))
+    dz_dcos = -weights @ _legendre_derivatives(shape.l_max, s @ e)  # (K,)
+    # Rotating the housing by a_j about e_j turns ŝ^k by a_j e_j × ŝ^k relative to the spin axis.
+    dcos = np.stack([np.cross(np.eye(3)[j], s) @ e for j in range(3)], axis=1)  # (K, 3)
+    return dz_dcos[:, None] * dcos
+
+
+def attitude_mc_transfer(shape: TestMassShape, directions: np.ndarray, spin_axis=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """dp̂_i/da_j [m/rad], (3, 3): :func:`attitude_coupling` through p̂ = S† z₀ (Eq. 25)."""
+    from .sensors import pseudo_inverse
+
+    return pseudo_inverse(directions) @ attitude_coupling(shape, directions, spin_axis)
+
+
+def attitude_mc_asd(transfer: np.ndarray, attitude_asd) -> np.ndarray:
+    """MC error ASD per axis (3,) [m/√Hz] for independent attitude ASDs per axis [rad/√Hz]."""
+    asd = np.broadcast_to(np.asarray(attitude_asd, dtype=float), (3,))
+    return np.sqrt((np.asarray(transfer) ** 2) @ asd**2)
 
 
 def systematics_report(scenario) -> dict[str, dict[str, object]]:

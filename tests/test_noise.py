@@ -172,6 +172,22 @@ def test_attitude_jitter_psd_and_sigma() -> None:
     _assert_in_band(p[bins], gen.psd(f[bins]), m)
 
 
+def test_attitude_jitter_with_a_corner_rolls_off_as_f_squared() -> None:
+    nperseg = 256
+    gen = AttitudeJitter(FS, 30e-6, corner=0.05 * FS, rng=np.random.default_rng(18))
+    x = gen.draw(nperseg * N_AVERAGES)
+    f, p, m = _welch(x, nperseg)
+    bins = slice(2, nperseg // 2, 2)
+    _assert_in_band(p[bins], gen.psd(f[bins]), m)
+    # white below the corner, (corner/f)² above it in ASD
+    slow = AttitudeJitter(FS, 30e-6, corner=0.005 * FS, rng=np.random.default_rng(0))
+    psd = slow.psd(np.array([0.0001 * FS, 0.05 * FS]))[:, 0]
+    assert math.sqrt(psd[0]) == pytest.approx(30e-6, rel=1e-3)
+    assert math.sqrt(psd[1]) == pytest.approx(30e-6 * (0.005 / 0.05) ** 2, rel=0.05)
+    with pytest.raises(ValueError, match=r"corner: expected 0 \(white\) or a frequency in \(0, 50"):
+        AttitudeJitter(FS, 1e-6, corner=0.6 * FS, rng=np.random.default_rng(0))
+
+
 # --------------------------------------------------------- seeding, chunk invariance
 def _factories():
     return {
@@ -179,6 +195,7 @@ def _factories():
         "knee": lambda rng: SensorNoise(5, FS, ASD, knee_frequency=0.5, rng=rng),
         "drag_free": lambda rng: DragFreeResidual(FS, 1e-9, 0.1, rng=rng),
         "attitude": lambda rng: AttitudeJitter(FS, 1e-6, rng=rng),
+        "attitude_corner": lambda rng: AttitudeJitter(FS, 1e-6, corner=0.02 * FS, rng=rng),
     }
 
 

@@ -9,7 +9,10 @@ from models.scenario import Scenario
 from models.systematics import (
     angular_rate_limit,
     annual_attitude_rate,
+    attitude_coupling,
     attitude_jitter_bound,
+    attitude_mc_asd,
+    attitude_mc_transfer,
     attitude_sensitivity,
     attitude_sensitivity_rss,
     harmonic_angular_size,
@@ -53,3 +56,26 @@ def test_report_has_units_and_descriptions():
         assert set(item) == {"value", "unit", "description"}
         assert math.isfinite(item["value"])
     assert report["angular_rate_limit"]["value"] == pytest.approx(2 * math.pi / 200 * 1e-4)
+
+
+def test_attitude_coupling_is_the_plants_spin_averaged_gradient():
+    # Eq. 16 for a whole layout, with the axis tilted off the housing z: the closed form
+    # (Legendre derivatives, d cos ξ = (e_j × ŝ)·ê) against the plant's n = 0 gradient
+    # terms, which come from central differences of Eq. 21 at rotated directions.
+    from models.plant import Plant
+    from models.scenario import scenario_from_dict
+
+    axis = np.array([0.3, -0.2, 1.0]) / np.linalg.norm([0.3, -0.2, 1.0])
+    sc = scenario_from_dict({"testmass": {"l_max": 60}, "spin": {"axis": axis.tolist()},
+                             "sensors": {"layout": "icosahedral", "count": 12}, "antialias": {"enabled": False}})
+    plant = Plant(sc, attitude_input=True)
+    coeff = plant._series.coefficients  # (1 + 3, K, N+1, 1): z = −Σ lines
+    from_plant = -coeff[1:, :, 0, 0].real.T  # (K, 3)
+    closed = attitude_coupling(plant.shape, plant.sensor_directions, axis)
+    np.testing.assert_allclose(closed, from_plant, rtol=1e-6, atol=1e-6 * np.abs(closed).max())
+    # rotation about the spin axis itself changes no ξ
+    np.testing.assert_allclose(closed @ axis, 0.0, atol=1e-9 * np.abs(closed).max())
+    transfer = attitude_mc_transfer(plant.shape, plant.sensor_directions, axis)
+    assert transfer.shape == (3, 3)
+    asd = attitude_mc_asd(transfer, 30e-6)
+    np.testing.assert_allclose(asd, 30e-6 * np.sqrt(np.sum(transfer**2, axis=1)))
