@@ -50,6 +50,22 @@ class DescribedSlave(Fmi2Slave):
             target[i] = float(value)
         return put
 
+    def add_axes(self, stem: str, description: str, unit: str | None, flags: dict, settable: bool = False) -> None:
+        """Register Real variables ``stem.x/y/z`` over the list attribute ``stem`` (looked up
+        at each call, so the attribute may be rebound); ``description`` gets the axis
+        appended; inputs (``settable``) write into the list in place."""
+        from pythonfmu import Real
+
+        def put(i: int):
+            def write(value) -> None:
+                getattr(self, stem)[i] = float(value)
+            return write
+
+        for i, axis in enumerate("xyz"):
+            extra = {"setter": put(i)} if settable else {}
+            self.add(Real(f"{stem}.{axis}", description=f"{description}, {axis}",
+                          getter=lambda i=i: getattr(self, stem)[i], **extra, **flags), unit)
+
     def refuse_step(self, step_size: float, period: float, what: str) -> bool:
         """True if ``step_size`` is the sample period; otherwise log why and return False
         (pythonfmu 0.7 reports that as fmi2Discard; an exception would be fmi2Fatal)."""
@@ -58,6 +74,17 @@ class DescribedSlave(Fmi2Slave):
         self.log(f"communication step {step_size!r} s refused: this {what}, 1/sample_rate = {period!r} s",
                  Fmi2Status.error)
         return True
+
+    def substeps(self, step_size: float, period: float, what: str) -> int | None:
+        """period/step_size when it is a whole number >= 1 (a step that divides the period);
+        otherwise log why and return None (the step is then refused)."""
+        ratio = period / step_size if step_size > 0 else 0.0
+        whole = round(ratio)
+        if whole >= 1 and math.isclose(ratio, whole, rel_tol=1e-9, abs_tol=0.0):
+            return int(whole)
+        self.log(f"communication step {step_size!r} s refused: this {what}, period = {period!r} s, "
+                 "and a step must divide it", Fmi2Status.error)
+        return None
 
     def to_xml(self, model_options: dict = dict()) -> Element:
         root = super().to_xml(model_options)

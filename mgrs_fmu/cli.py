@@ -197,9 +197,17 @@ def _parser() -> _Parser:
         "(inputs p and attitude, outputs z[1..K] and the true spin phase; step = 1/sample_rate); "
         "'estimator' wraps the ls or kf estimator for that scenario's sensor layout (inputs "
         "z[1..K], outputs p_hat, spin_frequency and their standard deviations); 'controller' "
-        "wraps a discrete state-space controller (models/controller.py) given as JSON.",
+        "wraps a discrete state-space controller (models/controller.py) given as JSON; "
+        "'spacecraft' wraps the spacecraft relative motion, disturbances and attitude jitter "
+        "(models/spacecraft.py; input thrust, outputs p and attitude) with the [spacecraft] "
+        "parameters of a drag-free file.",
     )
-    fmu_build.add_argument("kind", choices=["plant", "estimator", "controller"], help="the FMU to build")
+    fmu_build.add_argument("kind", choices=["plant", "estimator", "controller", "spacecraft"],
+                           help="the FMU to build")
+    fmu_build.add_argument("--dragfree", type=Path, metavar="DRAGFREE.toml",
+                           help="for 'spacecraft': the drag-free file whose [spacecraft] parameters, sample "
+                           "rate and seed (+1000) are the start values (default: the model defaults, 1 kHz, "
+                           "seed 1000)")
     fmu_build.add_argument("--controller", type=Path, metavar="CONTROLLER.json",
                            help="for 'controller': the discrete state space (keys a, b, c, d, dt; "
                            "inputs p_hat.x/y/z [m], outputs thrust.x/y/z [N])")
@@ -228,6 +236,7 @@ def _parser() -> _Parser:
     )
     cosim.add_argument("system", metavar="SYSTEM.toml", type=Path)
     cosim.add_argument("--engine", choices=["python", "libcosim"], help="instead of the file's engine")
+    cosim.add_argument("--stop-time", type=_positive_float, metavar="S", help="instead of the file's stop_time")
     cosim.add_argument("--output", type=Path, metavar="FILE.csv",
                        help="write the recorded series (Python engine) as CSV")
     cosim.add_argument("--export-ssp", type=Path, metavar="FILE.ssp",
@@ -237,16 +246,21 @@ def _parser() -> _Parser:
     cosim.set_defaults(run=_cosim)
 
     dragfree = commands.add_parser(
-        "dragfree", parents=[common], help="close the drag-free loop through the Kalman filter",
+        "dragfree", parents=[common], help="close the drag-free loop through an estimator",
         description="Run the drag-free loop of DRAGFREE.toml (see mgrs_fmu/dragfree.py): print the "
-        "margins, the residual RMS and ASD, the measurement error and the thrust statistics, and "
-        "write plots (Bode with margins, residual ASD against 3 nm/sqrt(Hz)).",
+        "margins, the residual RMS and ASD, the measurement error against the noise floor and the "
+        "attitude systematic (Eq. 16-18), the thrust statistics, and write plots (Bode with margins, "
+        "residual ASD against 3 nm/sqrt(Hz), measurement-error ASD). With --fmu the loop runs as four "
+        "FMUs (spacecraft, plant, estimator, controller; written to DIR/fmus with their system file).",
     )
     dragfree.add_argument("config", metavar="DRAGFREE.toml", type=Path)
     dragfree.add_argument("--duration", type=_positive_float, metavar="S", help="instead of the file's duration")
     dragfree.add_argument("-o", "--output", type=Path, default=Path("out/dragfree"), metavar="DIR",
                           help="directory for the plots (default out/dragfree)")
     dragfree.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    dragfree.add_argument("--fmu", action="store_true", help="run the loop as a pure FMU co-simulation")
+    dragfree.add_argument("--engine", choices=["python", "libcosim"], default="python",
+                          help="with --fmu: the co-simulation engine (default python, the harness)")
     dragfree.set_defaults(run=_dragfree)
 
     bench = commands.add_parser(
@@ -383,9 +397,18 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _fmu_build(args: argparse.Namespace) -> int:
-    from .fmu import build_controller_fmu, build_estimator_fmu, build_plant_fmu
+    from .fmu import build_controller_fmu, build_estimator_fmu, build_plant_fmu, build_spacecraft_fmu
 
-    if args.kind == "plant":
+    if args.kind == "spacecraft":
+        if args.dragfree is not None:
+            from .dragfree import load_dragfree
+
+            cfg = load_dragfree(args.dragfree)
+            path = build_spacecraft_fmu(args.output, cfg.spacecraft, sample_rate=cfg.scenario.sensors.sample_rate,
+                                        seed=cfg.scenario.simulation.seed + 1000)
+        else:
+            path = build_spacecraft_fmu(args.output, seed=1000)
+    elif args.kind == "plant":
         path = build_plant_fmu(args.output, args.scenario)
     elif args.kind == "estimator":
         path = build_estimator_fmu(args.output, args.scenario, method=args.method)
@@ -411,6 +434,8 @@ def _cosim(args: argparse.Namespace) -> int:
     from .system import export_ssp, load_system, run_system
 
     system = load_system(args.system)
+    if args.stop_time is not None:
+        system.stop_time = args.stop_time
     if args.export_ssp is not None:
         export_ssp(system, args.export_ssp)
     result = run_system(system, args.engine)
@@ -439,12 +464,15 @@ def _cosim(args: argparse.Namespace) -> int:
 
 
 def _dragfree(args: argparse.Namespace) -> int:
-    from .dragfree import format_report, load_dragfree, run_dragfree
+    from .dragfree import format_report, load_dragfree, run_dragfree, run_dragfree_fmu
 
     cfg = load_dragfree(args.config)
     if args.duration is not None:
         cfg.duration = args.duration
-    s = run_dragfree(cfg, output=args.output)
+    if args.fmu:
+        s = run_dragfree_fmu(cfg, engine=args.engine, output=args.output)
+    else:
+        s = run_dragfree(cfg, output=args.output)
     if not args.json:
         print(format_report(s))
         print(f"plots in {args.output}")

@@ -45,6 +45,7 @@ from estimators.metrics import (
 
 from .estimate import METHODS, estimate_file
 from .io import read_estimate, read_sensor_data
+from .plots import save_figure
 
 __all__ = ["CHECKPOINTS", "compare_file", "format_table"]
 
@@ -209,13 +210,7 @@ def _plot(out_dir: Path, curves, bound, f0: float, floor: np.ndarray, duration: 
         ax.loglog(c["time"][keep], c["std"][keep], "--", color=colour, lw=0.8, label=f"{name}: stated σ/f")
     t = np.logspace(0, math.log10(max(duration, 2.0)), 200)
     ax.loglog(t, bound.bound(t) / f0, color="0.3", lw=2.5, alpha=0.5, label="Cramér–Rao bound")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("relative spin-frequency error")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out_dir / "spin_convergence.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, ax, out_dir / "spin_convergence.png", "time [s]", "relative spin-frequency error")
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for name, c in curves.items():
@@ -226,13 +221,7 @@ def _plot(out_dir: Path, curves, bound, f0: float, floor: np.ndarray, duration: 
                       label=f"{name} {_AXES[a]}")
     for a in range(3):
         ax.axhline(float(floor[a]), color="0.3", lw=2.5, alpha=0.5, label="sensor-noise floor" if a == 0 else None)
-    ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel("ASD of p̂ − p [m/√Hz]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
-    fig.tight_layout()
-    fig.savefig(out_dir / "mc_asd.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, ax, out_dir / "mc_asd.png", "frequency [Hz]", "ASD of p̂ − p [m/√Hz]", ncol=2)
 
 
 def format_table(results: dict[str, dict[str, Any]], checkpoints: Sequence[float] = CHECKPOINTS) -> str:

@@ -30,9 +30,11 @@ class LibcosimFmu:
 
 
 def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, str, str, str]], stop_time: float,
-                 step: float, *, record: Sequence[tuple[str, str]] = ()) -> dict[str, float]:
+                 step: float, *, record: Sequence[tuple[str, str]] = (), record_every: int | None = None):
     """Simulate to ``stop_time`` [s] at ``step`` [s]; return the last value of each recorded
-    ``"instance.variable"`` (Real or Integer)."""
+    ``"instance.variable"`` (Real or Integer), or, with ``record_every``, ``time`` and each
+    recorded variable at every ``record_every``-th communication point from the start
+    (numpy arrays, as :meth:`mgrs_fmu.harness.Master.run` returns them)."""
     from fmpy import read_model_description
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -72,11 +74,40 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
             raise ValueError(f"libcosim refused the connection {src}.{src_var} -> {dst}.{dst_var}")
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer=observer)
-    if not execution.simulate_until(target_time=int(round(stop_time * 1e9))):
-        raise RuntimeError("libcosim stopped before the end time")
-    out = {}
-    for instance, variable in record:
-        var = ref(instance, variable)
-        getter = observer.last_integer_values if var.type == "Integer" else observer.last_real_values
-        out[f"{instance}.{variable}"] = getter(slave_index=index[instance], variable_references=[var.valueReference])[0]
+
+    def values() -> dict[str, float]:
+        out = {}
+        for instance, variable in record:
+            var = ref(instance, variable)
+            getter = observer.last_integer_values if var.type == "Integer" else observer.last_real_values
+            out[f"{instance}.{variable}"] = getter(slave_index=index[instance],
+                                                   variable_references=[var.valueReference])[0]
+        return out
+
+    if record_every is None:
+        if not execution.simulate_until(target_time=int(round(stop_time * 1e9))):
+            raise RuntimeError("libcosim stopped before the end time")
+        return values()
+    import numpy as np
+
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise ValueError(f"record_every: expected an integer >= 1, got {record_every!r}")
+    n = int(round(stop_time / step))
+    if n < 1:
+        raise ValueError(f"stop_time: expected at least one step of {step:g} s")
+    # libcosim initialises the FMUs in its first step, and the last-value observer has values
+    # only after it: the first row is taken after that step and stamped with its end time.
+    if not execution.step(1):
+        raise RuntimeError("libcosim failed its first step")
+    rows, times, done = [], [], 1
+    rows.append(values())
+    times.append(done * step)
+    while done + record_every <= n:
+        if not execution.step(record_every):
+            raise RuntimeError(f"libcosim failed at t = {done * step:g} s")
+        done += record_every
+        rows.append(values())
+        times.append(done * step)
+    out = {key: np.array([r[key] for r in rows], dtype=float) for key in (rows[0] if rows else {})}
+    out["time"] = np.array(times)
     return out

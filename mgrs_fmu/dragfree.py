@@ -1,4 +1,4 @@
-"""The drag-free loop closed through the Kalman filter (``mgrs dragfree``).
+"""The drag-free loop closed through an estimator (``mgrs dragfree``).
 
 A drag-free file (TOML)::
 
@@ -9,19 +9,33 @@ A drag-free file (TOML)::
 
     [spacecraft]                    # models.spacecraft.SpacecraftParameters fields
     mass = 480.0
+    attitude_asd = 30e-6            # rad/√Hz, the attitude jitter fed to the plant
+    attitude_corner = 1.0           # Hz
 
     [loop]
+    estimator = "kalman"            # or "batch_ls" (the paper's Sec. VII, one row a batch)
     crossover = 0.1                 # Hz
-    block = 0.1                     # s, the Kalman filter's phase-measurement block
-    attenuation = 60.0              # dB, its output filter
-    output_rate = 10.0              # Hz, the filter's rows = the control rate
+    block = 0.1                     # s: Kalman phase-measurement block, or the LS batch
+    attenuation = 60.0              # dB, the Kalman output filter
+    output_rate = 10.0              # Hz, the Kalman rows = the control rate (LS: 1/block)
+    dropouts = [[3000.0, 60.0]]     # [start, length] s: estimator rows lost, command held
+    settle = 200.0                  # s left out of the figures (at most half the run)
 
-Each control period (1/output_rate): the spacecraft disturbances and the thrust held over
-the period move p (``models.spacecraft.RelativeMotion``, exact ZOH at the sample rate); the
-plant turns p into sensor samples; the filter returns its rows; the controller designed by
-``models.dragfree.design`` for the filter's latency (output-filter half-length plus one
-block) steps once per row and the last command, limited to ±thrust_max, is held until the
-next row. This module only wires library objects together.
+Each control period: the spacecraft disturbances and the thrust held over the period move p
+(``models.spacecraft.RelativeMotion``, exact ZOH at the sample rate); the spacecraft attitude
+jitter and p go into the plant; the estimator returns its rows; the controller designed by
+``models.dragfree.design`` for the estimator's latency (Kalman: output-filter half-length
+plus one block; batch LS: half a batch, the estimate refers to the batch middle) steps once
+per period on the latest row (as the controller FMU does on the estimator FMU's held
+output), and its command, limited to ±thrust_max, is held over the next period; before the
+first row the thrust is zero. During a dropout the rows are lost: the controller does not
+step and the command is held.
+
+The summary also carries the attitude check of Eq. 16–18: the MC error per radian predicted
+by ``models.systematics.attitude_mc_transfer`` for the plant's shape and layout, the
+measurement-error ASD in the band against the sensor-noise floor plus that prediction,
+and the attitude ASD that keeps the systematic under 10 pm/√Hz. This module only wires
+library objects together.
 """
 
 from __future__ import annotations
@@ -35,16 +49,22 @@ from typing import Any
 
 import numpy as np
 
+from estimators.batch_ls import BatchLSConfig, BatchLSEstimator
 from estimators.kalman import KalmanConfig, KalmanEstimator, output_filter_taps
 from estimators.metrics import asd_log
+from .plots import save_figure
 from models.dragfree import _loop, design
 from models.plant import Plant
 from models.scenario import Scenario, load_scenario
+from models.sensors import pseudo_inverse
 from models.spacecraft import RelativeMotion, SpacecraftDisturbances, SpacecraftParameters, linear_plant, saturate
+from models.systematics import SCIENCE_REQUIREMENT, attitude_mc_asd, attitude_mc_transfer
 
-__all__ = ["DragFreeConfig", "format_report", "load_dragfree", "run_dragfree"]
+__all__ = ["DragFreeConfig", "build_dragfree_system", "format_report", "load_dragfree", "loop_estimator",
+           "run_dragfree", "run_dragfree_fmu"]
 
-_LOOP_KEYS = {"crossover", "block", "attenuation", "output_rate"}
+_LOOP_KEYS = {"estimator", "crossover", "block", "attenuation", "output_rate", "dropouts", "settle"}
+ESTIMATORS = ("kalman", "batch_ls")
 
 
 @dataclass
@@ -54,10 +74,37 @@ class DragFreeConfig:
     scenario: Scenario
     duration: float = 10000.0
     spacecraft: SpacecraftParameters = field(default_factory=SpacecraftParameters)
+    estimator: str = "kalman"
     crossover: float = 0.1
     block: float = 0.1
     attenuation: float = 60.0
     output_rate: float = 10.0
+    dropouts: list[tuple[float, float]] = field(default_factory=list)
+    settle: float = 200.0
+
+    def __post_init__(self) -> None:
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"loop.estimator: expected one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
+        for name in ("crossover", "block", "attenuation", "output_rate", "settle"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+                raise ValueError(f"loop.{name}: expected a number > 0, got {value!r}")
+        cleaned = []
+        for item in self.dropouts:
+            if (not isinstance(item, (list, tuple)) or len(item) != 2
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                               for v in item) or item[0] < 0 or item[1] <= 0):
+                raise ValueError(f"loop.dropouts: expected a list of [start >= 0 s, length > 0 s], got {item!r}")
+            cleaned.append((float(item[0]), float(item[1])))
+        self.dropouts = cleaned
+        if self.scenario.attitude.jitter_asd > 0:
+            raise ValueError("attitude.jitter_asd: expected 0 in the plant scenario of a drag-free run; the "
+                             "spacecraft's attitude jitter is set by spacecraft.attitude_asd")
+
+    @property
+    def control_rate(self) -> float:
+        """Rows per second of the estimator = controller steps per second [Hz]."""
+        return self.output_rate if self.estimator == "kalman" else 1.0 / self.block
 
 
 def load_dragfree(path: str | Path) -> DragFreeConfig:
@@ -80,11 +127,11 @@ def load_dragfree(path: str | Path) -> DragFreeConfig:
     if "spin_frequency" in data:
         scenario = scenario.replace("spin", frequency=float(data["spin_frequency"]))
     sc_fields = {f.name for f in fields(SpacecraftParameters)}
-    sc = data.get("spacecraft", {})
+    sc = dict(data.get("spacecraft", {}))
     bad = sorted(set(sc) - sc_fields)
     if bad:
         raise ValueError(f"{path}: spacecraft.{bad[0]}: unknown key; expected one of {', '.join(sorted(sc_fields))}")
-    loop = data.get("loop", {})
+    loop = dict(data.get("loop", {}))
     bad = sorted(set(loop) - _LOOP_KEYS)
     if bad:
         raise ValueError(f"{path}: loop.{bad[0]}: unknown key; expected one of {', '.join(sorted(_LOOP_KEYS))}")
@@ -93,84 +140,295 @@ def load_dragfree(path: str | Path) -> DragFreeConfig:
         raise ValueError(f"{path}: duration: expected a number > 0 s, got {duration!r}")
     if "srp_direction" in sc:
         sc["srp_direction"] = tuple(sc["srp_direction"])
-    return DragFreeConfig(scenario, float(duration), SpacecraftParameters(**sc), **{k: float(v) for k, v in loop.items()})
+    try:
+        return DragFreeConfig(scenario, float(duration), SpacecraftParameters(**sc), **loop)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{path}: {error}") from None
 
 
-def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None) -> dict[str, Any]:
-    """Run the closed loop; return the summary; with ``output``, write ``bode.png`` (loop
-    gain and phase with the margins) and ``residual_asd.png`` (against 3 nm/√Hz)."""
+def loop_estimator(cfg: DragFreeConfig, plant: Plant):
+    """The estimator of the loop and its latency [s] (the age of a row's p when it is delivered)."""
+    fs = plant.sample_rate
+    delay_aa = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    if cfg.estimator == "kalman":
+        config = KalmanConfig(block_duration=cfg.block, acquisition_duration=3.0, attenuation=cfg.attenuation,
+                              output_rate=cfg.output_rate)
+        taps = output_filter_taps(fs, config, cfg.scenario.spin.frequency)
+        est = KalmanEstimator(fs, plant.sensor_directions, config=config, delay=delay_aa)
+        return est, 0.5 * (taps.size - 1) / fs + cfg.block
+    est = BatchLSEstimator(fs, plant.sensor_directions, config=BatchLSConfig(batch_duration=cfg.block),
+                           delay=delay_aa)
+    return est, 0.5 * cfg.block
+
+
+def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
+                 traces: bool = False) -> dict[str, Any]:
+    """Run the closed loop in Python; return the summary; with ``output``, write ``bode.png``
+    (loop gain and phase with the margins), ``residual_asd.png`` (against 3 nm/√Hz) and
+    ``measurement_error_asd.png`` (against the floor, the attitude prediction and 10 pm/√Hz).
+    With ``traces``, the summary also holds ``"traces"``: the true p at the sample rate
+    (``t_p``, ``p``), the estimator rows (``t_hat``, ``p_hat``) and the applied thrust at the
+    end of each control period (``t_control``, ``thrust``), numpy arrays."""
     scenario = cfg.scenario
-    plant = Plant(scenario)
+    plant = Plant(scenario, attitude_input=True)
     fs = plant.sample_rate
     sc = cfg.spacecraft
-    config = KalmanConfig(block_duration=cfg.block, acquisition_duration=3.0, attenuation=cfg.attenuation,
-                          output_rate=cfg.output_rate)
-    delay_aa = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
-    est = KalmanEstimator(fs, plant.sensor_directions, config=config, delay=delay_aa)
-    rate = config.output_rate
-    chunk = int(round(fs / rate))
-    taps = output_filter_taps(fs, config, scenario.spin.frequency)
-    latency = 0.5 * (taps.size - 1) / fs + cfg.block
+    est, latency = loop_estimator(cfg, plant)
+    rate = cfg.control_rate
+    chunk = _control_chunk(cfg, fs)
     loop = design(sc, control_rate=rate, delay=latency, crossover=cfg.crossover)
     ctrl = loop.to_controller()
     motion = RelativeMotion(sc, fs)
     disturbances = SpacecraftDisturbances(sc, fs, seed=scenario.simulation.seed + 1000)
     n_steps = int(round(cfg.duration * rate))
     thrust = np.zeros(3)
-    # Before the filter has rows the controller has no measurement: it holds zero thrust.
-    p_true, p_hat, t_hat, thrusts, saturated = [], [], [], [], False
+    # Before the estimator has rows the controller has no measurement: it holds zero thrust.
+    p_true, p_hat, t_hat, thrusts, clipped, lost, latest = [], [], [], [], [], 0, None
     start = time.perf_counter()
-    for _ in range(n_steps):
+    for i in range(n_steps):
         force, a_tm = disturbances.draw(chunk)
         p = motion.step(a_tm - (thrust[None, :] + force) / sc.mass)
         p_true.append(p)
-        out = est.step(plant.step(chunk, p=p).z)
+        out = est.step(plant.step(chunk, p=p, attitude=disturbances.attitude(chunk)).z)
+        now = (i + 1) / rate
         if out.time.size:
             p_hat.append(out.p)
             t_hat.append(out.time)
-            command = np.zeros(3)
-            for row in out.p:  # one controller step per row; the last command is applied
-                command = ctrl.step(row)
-            thrust, hit = saturate(command, sc.thrust_max)
-            saturated |= hit
+        if any(a <= now < a + b for a, b in cfg.dropouts):
+            lost += out.time.size  # rows lost: the controller does not step, the command is held
+        else:
+            if out.time.size:
+                latest = out.p[-1]
+            if latest is not None:  # one controller step per period on the latest row
+                thrust, hit = saturate(ctrl.step(latest), sc.thrust_max)
+                if hit:
+                    clipped.append(now)
         thrusts.append(thrust.copy())
     wall = time.perf_counter() - start
     p_true = np.concatenate(p_true)
-    p_hat, t_hat = np.concatenate(p_hat), np.concatenate(t_hat)
-    thrusts = np.array(thrusts)
-    settle = min(200.0, 0.2 * cfg.duration)
-    t = np.arange(p_true.shape[0]) / fs
-    resid = p_true[t > settle][::chunk]  # the residual at the control rate
+    t_p = np.arange(p_true.shape[0]) / fs
+    t_hat, p_hat, thrusts = np.concatenate(t_hat), np.concatenate(p_hat), np.array(thrusts)
+    summary = _summarise(cfg, plant, loop, latency, t_p, p_true, t_hat, p_hat, thrusts, np.array(clipped), lost,
+                         wall)
+    summary["engine"] = "library"
+    if traces:
+        summary["traces"] = {"t_p": t_p, "p": p_true, "t_hat": t_hat, "p_hat": p_hat,
+                             "t_control": np.arange(1, n_steps + 1) / rate, "thrust": thrusts}
+    if output is not None:
+        summary["plots"] = _plots(Path(output), loop, linear_plant(sc), summary.pop("_spectra"))
+    else:
+        summary.pop("_spectra")
+    return summary
+
+
+def _control_chunk(cfg: DragFreeConfig, fs: float) -> int:
+    chunk = int(round(fs / cfg.control_rate))
+    if chunk < 1 or abs(chunk - fs / cfg.control_rate) > 1e-9 * chunk:
+        raise ValueError(f"loop: the control period must be a whole number of samples at {fs:g} Hz, "
+                         f"got {1 / cfg.control_rate!r} s")
+    return chunk
+
+
+def _summarise(cfg: DragFreeConfig, plant: Plant, loop, latency: float, t_p: np.ndarray, p_true: np.ndarray,
+               t_hat: np.ndarray, p_hat: np.ndarray, thrusts: np.ndarray, clipped: np.ndarray, lost: int,
+               wall: float) -> dict[str, Any]:
+    """The figures of a run from its records: the true p at times ``t_p`` (the sample times
+    of the plant), the estimator rows, the thrust at the control rate and the times at
+    which a command was clipped."""
+    scenario = cfg.scenario
+    sc = cfg.spacecraft
+    rate = cfg.control_rate
+    delay_aa = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    settle = min(cfg.settle, 0.5 * cfg.duration)
+    p_step = max(1, int(round(1.0 / (rate * float(np.median(np.diff(t_p)))))))
+    resid = p_true[t_p > settle][::p_step]  # the residual at the control rate
     f, asd, _ = asd_log(resid - resid.mean(axis=0), rate, f_min=1e-3, f_max=0.5 * rate)
     band = (f >= 1e-3) & (f <= 3e-2)
-    truth_at_rows = np.stack([np.interp(t_hat, t - delay_aa, p_true[:, a]) for a in range(3)], axis=1)
+    truth_at_rows = np.stack([np.interp(t_hat, t_p - delay_aa, p_true[:, a]) for a in range(3)], axis=1)
     err = p_hat[t_hat > settle] - truth_at_rows[t_hat > settle]
+    err = err - err.mean(axis=0)
+    # Measurement error in the science band against the sensor-noise floor through S† and
+    # the attitude systematic of Eq. 16–18.
+    rows_rate = 1.0 / float(np.median(np.diff(t_hat)))
+    f_hi = min(1.0, 0.4 * rows_rate)
+    fe, asd_err, _ = asd_log(err, rows_rate, f_min=1e-3, f_max=f_hi)
+    in_band = (fe >= 1e-3) & (fe <= f_hi)
+    pinv = pseudo_inverse(plant.sensor_directions)
+    floor = scenario.sensors.noise_asd * np.sqrt(np.sum(pinv**2, axis=1))
+    transfer = attitude_mc_transfer(plant.shape, plant.sensor_directions, scenario.spin.axis)
+    predicted_att = attitude_mc_asd(transfer, np.full(3, sc.attitude_asd))
+    measured = np.median(asd_err[in_band], axis=0)
+    sensitivity = np.sqrt(np.sum(transfer**2, axis=1))  # m/rad per axis, for the same jitter on all three
+    bound_pred = SCIENCE_REQUIREMENT / float(sensitivity.max()) if sensitivity.max() > 0 else math.inf
+    excess = np.sqrt(np.maximum(measured**2 - floor**2, 0.0))
+    bound_meas = (SCIENCE_REQUIREMENT / float((excess / sc.attitude_asd).max())
+                  if sc.attitude_asd > 0 and excess.max() > 0 else math.inf)
     late = thrusts[int(settle * rate):]
-    summary = {
-        "duration_s": cfg.duration, "crossover_hz": cfg.crossover, "block_s": cfg.block, "latency_s": latency,
+    dropouts = []
+    recovery = 10.0 / cfg.crossover  # s after a dropout in which its transient is judged
+    starts = sorted(a for a, _ in cfg.dropouts)
+    for a, b in cfg.dropouts:
+        end = min([recovery + a + b] + [c for c in starts if c > a])  # the next dropout ends "after"
+        # Excursions from where the loop held p before the dropout (the loop centres p̂, so
+        # p sits at a constant offset: the spin-averaged shape's share of z₀).
+        before = (t_p >= a - recovery) & (t_p < a)
+        ref = p_true[before].mean(axis=0) if before.any() else np.zeros(3)
+        during = (t_p >= a) & (t_p < a + b)
+        after = (t_p >= a + b) & (t_p < end)
+        dropouts.append({"start_s": a, "length_s": b,
+                         "max_residual_m": float(np.abs(p_true[during] - ref).max()) if during.any() else None,
+                         "max_residual_after_m": (float(np.abs(p_true[after] - ref).max()) if after.any()
+                                                  else None),
+                         "saturated_after": bool(np.any((clipped >= a) & (clipped < end)))})
+    return {
+        "estimator": cfg.estimator, "duration_s": cfg.duration, "control_rate_hz": rate,
+        "crossover_hz": cfg.crossover, "block_s": cfg.block, "latency_s": latency, "settle_s": settle,
         "gain_margin_db": loop.margins["nominal"]["gain_margin_db"],
         "phase_margin_deg": loop.margins["nominal"]["phase_margin_deg"],
         "margins_mass_x0.5": loop.margins["mass_x0.5"], "margins_mass_x1.5": loop.margins["mass_x1.5"],
         "residual_rms_m": [float(v) for v in resid.std(axis=0)],
         "residual_asd_max_1_30mHz_m_rthz": [float(v) for v in asd[band].max(axis=0)] if band.any() else None,
-        "measurement_error_rms_m": [float(v) for v in (err - err.mean(axis=0)).std(axis=0)],
+        "measurement_error_rms_m": [float(v) for v in err.std(axis=0)],
+        "measurement_error_asd_m_rthz": [float(v) for v in measured],
+        "measurement_error_band_hz": [1e-3, f_hi],
+        "measurement_floor_m_rthz": [float(v) for v in floor],
+        "attitude_asd_rad_rthz": sc.attitude_asd, "attitude_corner_hz": sc.attitude_corner,
+        "attitude_mc_transfer_m_per_rad": [[float(v) for v in row] for row in transfer],
+        "attitude_mc_asd_predicted_m_rthz": [float(v) for v in predicted_att],
+        "measurement_error_asd_predicted_m_rthz": [float(v) for v in np.sqrt(floor**2 + predicted_att**2)],
+        "attitude_jitter_bound_rad_rthz": bound_pred,
+        "attitude_jitter_bound_measured_rad_rthz": bound_meas,
+        "dropout_s": float(sum(b for _, b in cfg.dropouts)), "rows_lost": int(lost), "dropouts": dropouts,
         "thrust_min_n": [float(v) for v in late.min(axis=0)], "thrust_max_n": [float(v) for v in late.max(axis=0)],
-        "thrust_saturated": bool(saturated), "real_time_factor": cfg.duration / wall,
+        "thrust_saturated": bool(clipped.size), "saturation_times_s": [float(v) for v in clipped[:20]],
+        "real_time_factor": cfg.duration / wall,
+        "_spectra": (f, asd, fe, asd_err, floor, predicted_att),
     }
+
+
+SYSTEM_NAMES = ("spacecraft", "plant", "estimator", "controller")
+
+
+def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path) -> Path:
+    """Build the four FMUs of the loop (spacecraft, plant, estimator, controller) into
+    ``directory`` and write ``dragfree_system.toml``, the system file for ``mgrs cosim``
+    and :func:`run_dragfree_fmu`; return its path."""
+    from .fmu import build_controller_fmu, build_estimator_fmu, build_plant_fmu, build_spacecraft_fmu
+
+    if cfg.dropouts:
+        raise ValueError("loop.dropouts: expected none for the FMU co-simulation (the FMU system has no dropouts); "
+                         "run it in Python")
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    scenario = cfg.scenario
+    plant = Plant(scenario, attitude_input=True)
+    fs = plant.sample_rate
+    _control_chunk(cfg, fs)
+    _, latency = loop_estimator(cfg, plant)
+    loop = design(cfg.spacecraft, control_rate=cfg.control_rate, delay=latency, crossover=cfg.crossover)
+    build_spacecraft_fmu(directory / "MgrsSpacecraft.fmu", cfg.spacecraft, sample_rate=fs,
+                         seed=scenario.simulation.seed + 1000)
+    build_plant_fmu(directory / "MgrsPlant.fmu", scenario)
+    build_estimator_fmu(directory / "MgrsEstimator.fmu", scenario, method="kf" if cfg.estimator == "kalman" else "ls",
+                        output_rate=cfg.output_rate, block_duration=cfg.block, attenuation=cfg.attenuation)
+    build_controller_fmu(directory / "MgrsController.fmu", loop.to_controller())
+    axes = "xyz"
+    lines = [f"# The drag-free loop as four FMUs (mgrs dragfree --fmu), stepped in this order.",
+             f"stop_time = {cfg.duration!r}", f"step = {1.0 / fs!r}",
+             "record = [" + ", ".join([f'"spacecraft.p.{a}"' for a in axes] + [f'"estimator.p_hat.{a}"' for a in axes]
+                                      + ['"estimator.estimate_time"', '"estimator.estimates"']
+                                      + [f'"controller.thrust.{a}"' for a in axes]
+                                      + ['"spacecraft.saturated_steps"']) + "]", ""]
+    for name, fmu in zip(SYSTEM_NAMES, ("MgrsSpacecraft.fmu", "MgrsPlant.fmu", "MgrsEstimator.fmu",
+                                        "MgrsController.fmu")):
+        lines += ["[[component]]", f'name = "{name}"', f'fmu = "{fmu}"', ""]
+    pairs = ([(f"spacecraft.p.{a}", f"plant.p.{a}") for a in axes]
+             + [(f"spacecraft.attitude.{a}", f"plant.attitude.{a}") for a in axes]
+             + [("plant.z[*]", "estimator.z[*]")]
+             + [(f"estimator.p_hat.{a}", f"controller.p_hat.{a}") for a in axes]
+             + [(f"controller.thrust.{a}", f"spacecraft.thrust.{a}") for a in axes])
+    for src, dst in pairs:
+        lines += ["[[connection]]", f'from = "{src}"', f'to = "{dst}"', ""]
+    path = directory / "dragfree_system.toml"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def run_dragfree_fmu(cfg: DragFreeConfig, *, engine: str = "python", output: str | Path | None = None,
+                     fmu_dir: str | Path | None = None, record_rate: float = 100.0,
+                     traces: bool = False, system: str | Path | None = None) -> dict[str, Any]:
+    """The loop as a pure FMU co-simulation: build the four FMUs (into ``fmu_dir``, default
+    ``output/fmus`` or a temporary directory), run them with ``engine`` (``python``: the
+    harness, Gauss–Seidel; ``libcosim``: one step of delay per connection; ``system``: a
+    system file written before by :func:`build_dragfree_system`, run instead) at the sample
+    rate, record at ``record_rate`` [Hz], and summarise as :func:`run_dragfree` does (with
+    ``traces``: the same arrays, p at the record rate, the thrust at the control rate)."""
+    import tempfile
+
+    from .system import load_system
+
+    if engine not in ("python", "libcosim"):
+        raise ValueError(f"engine: expected 'python' or 'libcosim', got {engine!r}")
+    with tempfile.TemporaryDirectory(prefix="mgrs_dragfree_") as tmp:
+        where = Path(fmu_dir) if fmu_dir else (Path(output) / "fmus" if output is not None else Path(tmp))
+        system = load_system(system if system is not None else build_dragfree_system(cfg, where))
+        plant = Plant(cfg.scenario, attitude_input=True)
+        fs = plant.sample_rate
+        every = max(1, int(round(fs / record_rate)))
+        if every * cfg.control_rate > fs:
+            raise ValueError(f"record_rate: expected at least the control rate {cfg.control_rate:g} Hz, got {record_rate!r}")
+        start = time.perf_counter()
+        if engine == "python":
+            from .harness import FmuComponent, Master
+
+            parts = [FmuComponent(c["fmu"], c["name"], c["parameters"]) for c in system.components]
+            series = Master(parts, system.connections).run(cfg.duration, system.step, record=system.record,
+                                                           record_every=every)
+        else:
+            from .cosim import LibcosimFmu, run_libcosim
+
+            parts = [LibcosimFmu(c["fmu"], c["name"], c["parameters"]) for c in system.components]
+            series = run_libcosim(parts, system.connections, cfg.duration, system.step, record=system.record,
+                                  record_every=every)
+        wall = time.perf_counter() - start
+    _, latency = loop_estimator(cfg, plant)
+    loop = design(cfg.spacecraft, control_rate=cfg.control_rate, delay=latency, crossover=cfg.crossover)
+    t_p = series["time"]
+    p_true = np.stack([series[f"spacecraft.p.{a}"] for a in "xyz"], axis=1)
+    count = series["estimator.estimates"]
+    new = np.flatnonzero(np.diff(count, prepend=0) > 0)  # points where a new row was out
+    t_hat = series["estimator.estimate_time"][new]
+    p_hat = np.stack([series[f"estimator.p_hat.{a}"][new] for a in "xyz"], axis=1)
+    # The thrust applied over period k: the controller output just after t_k (it updates
+    # in the step that starts on the period).
+    t_control = np.arange(1, int(round(cfg.duration * cfg.control_rate))) / cfg.control_rate
+    after = np.searchsorted(t_p, t_control + 1e-9, side="right")
+    t_control = t_control[after < t_p.size]
+    after = after[after < t_p.size]
+    thrusts = np.stack([series[f"controller.thrust.{a}"][after] for a in "xyz"], axis=1)
+    steps_clipped = series["spacecraft.saturated_steps"]
+    clipped = t_p[np.flatnonzero(np.diff(steps_clipped, prepend=0) > 0)]  # to the record interval
+    summary = _summarise(cfg, plant, loop, latency, t_p, p_true, t_hat, p_hat, thrusts, clipped, 0, wall)
+    summary["engine"] = engine
+    summary["rows_missed_by_record"] = int(count[-1] - new.size)
+    if traces:
+        summary["traces"] = {"t_p": t_p, "p": p_true, "t_hat": t_hat, "p_hat": p_hat,
+                             "t_control": t_control, "thrust": thrusts}
     if output is not None:
-        out_dir = Path(output)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        _plots(out_dir, loop, linear_plant(sc), f, asd)
-        summary["plots"] = [str(out_dir / "bode.png"), str(out_dir / "residual_asd.png")]
+        summary["plots"] = _plots(Path(output), loop, linear_plant(cfg.spacecraft), summary.pop("_spectra"))
+    else:
+        summary.pop("_spectra")
     return summary
 
 
-def _plots(out_dir: Path, loop, plant, f: np.ndarray, asd: np.ndarray) -> None:
+def _plots(out_dir: Path, loop, plant, spectra) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    f, asd, fe, asd_err, floor, predicted_att = spectra
+    out_dir.mkdir(parents=True, exist_ok=True)
     lg = _loop(loop.discrete, plant, loop.dt, loop.delay)
     freq = np.logspace(-4, math.log10(0.45 / loop.dt), 400)
     resp = np.array([complex(lg(np.exp(2j * math.pi * fr * loop.dt))) for fr in freq])
@@ -199,24 +457,39 @@ def _plots(out_dir: Path, loop, plant, f: np.ndarray, asd: np.ndarray) -> None:
         ax.loglog(f, asd[:, a], lw=0.8, label=f"residual p, {name}")
     ax.axhline(3e-9, color="0.3", lw=2.5, alpha=0.5, label="3 nm/√Hz")
     ax.axvspan(1e-3, 3e-2, color="0.9", zorder=0)
-    ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel("ASD [m/√Hz]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out_dir / "residual_asd.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, ax, out_dir / "residual_asd.png", "frequency [Hz]", "ASD [m/√Hz]")
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for a, name in enumerate("xyz"):
+        line, = ax.loglog(fe, asd_err[:, a], lw=0.8, label=f"p̂ − p, {name}")
+        ax.axhline(math.hypot(floor[a], predicted_att[a]), color=line.get_color(), ls="--", lw=0.8)
+    ax.axhline(10e-12, color="0.3", lw=2.5, alpha=0.5, label="10 pm/√Hz")
+    ax.plot([], [], color="0.4", ls="--", lw=0.8, label="noise floor ⊕ attitude (Eq. 16–18)")
+    save_figure(fig, ax, out_dir / "measurement_error_asd.png", "frequency [Hz]", "ASD [m/√Hz]")
+    return [str(out_dir / n) for n in ("bode.png", "residual_asd.png", "measurement_error_asd.png")]
 
 
 def format_report(s: dict[str, Any]) -> str:
     """The summary of :func:`run_dragfree` as text lines."""
-    lines = [f"margins: {s['gain_margin_db']:.1f} dB, {s['phase_margin_deg']:.1f} deg (latency {s['latency_s']:.2f} s; "
+    lines = [f"estimator {s['estimator']} at {s['control_rate_hz']:g} Hz ({s['engine']}); "
+             f"margins: {s['gain_margin_db']:.1f} dB, {s['phase_margin_deg']:.1f} deg (latency {s['latency_s']:.2f} s; "
              f"mass x0.5 stable: {s['margins_mass_x0.5']['stable']}, x1.5: {s['margins_mass_x1.5']['stable']})",
              "residual RMS [nm]: " + ", ".join(f"{v * 1e9:.3g}" for v in s["residual_rms_m"])]
     if s["residual_asd_max_1_30mHz_m_rthz"]:
         lines.append("residual ASD max 1-30 mHz [nm/sqrt(Hz)]: "
                      + ", ".join(f"{v * 1e9:.3g}" for v in s["residual_asd_max_1_30mHz_m_rthz"]))
     lines.append("measurement error RMS [pm]: " + ", ".join(f"{v * 1e12:.3g}" for v in s["measurement_error_rms_m"]))
+    lo, hi = s["measurement_error_band_hz"]
+    lines.append(f"measurement error ASD {lo * 1e3:g} mHz-{hi:g} Hz [pm/sqrt(Hz)]: "
+                 + ", ".join(f"{v * 1e12:.3g}" for v in s["measurement_error_asd_m_rthz"])
+                 + "; floor + attitude (Eq. 16-18): "
+                 + ", ".join(f"{v * 1e12:.3g}" for v in s["measurement_error_asd_predicted_m_rthz"]))
+    lines.append(f"attitude {s['attitude_asd_rad_rthz'] * 1e6:.3g} urad/sqrt(Hz): jitter bound for 10 pm/sqrt(Hz) "
+                 f"{s['attitude_jitter_bound_rad_rthz'] * 1e6:.3g} urad/sqrt(Hz) predicted, "
+                 f"{s['attitude_jitter_bound_measured_rad_rthz'] * 1e6:.3g} measured")
+    for d in s["dropouts"]:
+        lines.append(f"dropout {d['length_s']:g} s at {d['start_s']:g} s (command held): max |p - p before| "
+                     f"{d['max_residual_m'] * 1e9:.3g} nm in it, {d['max_residual_after_m'] * 1e9:.3g} nm after; "
+                     f"saturated after: {d['saturated_after']}")
     lines.append("thrust [uN]: " + ", ".join(f"{lo * 1e6:.3g}..{hi * 1e6:.3g}"
                                               for lo, hi in zip(s["thrust_min_n"], s["thrust_max_n"]))
                  + f"; saturated: {s['thrust_saturated']}; {s['real_time_factor']:.0f}x real time")

@@ -36,12 +36,13 @@ from pathlib import Path
 from models.plant import Plant
 from models.scenario import Scenario, load_scenario, scenario_from_dict, scenario_to_toml
 
-__all__ = ["build_controller_fmu", "build_estimator_fmu", "build_plant_fmu", "check_fmu", "CONTROLLER_MODEL",
-           "ESTIMATOR_MODEL", "PLANT_MODEL"]
+__all__ = ["build_controller_fmu", "build_estimator_fmu", "build_plant_fmu", "build_spacecraft_fmu", "check_fmu",
+           "CONTROLLER_MODEL", "ESTIMATOR_MODEL", "PLANT_MODEL", "SPACECRAFT_MODEL"]
 
 PLANT_MODEL = "MgrsPlant"
 ESTIMATOR_MODEL = "MgrsEstimator"
 CONTROLLER_MODEL = "MgrsController"
+SPACECRAFT_MODEL = "MgrsSpacecraft"
 _ROOT = Path(__file__).resolve().parents[1]
 _SLAVE_SUPPORT = Path(__file__).with_name("_slave_support.py")
 
@@ -99,12 +100,8 @@ class {model}(DescribedSlave):
         self.add(Real("noise_asd", description="sensor noise ASD", **FIXED), "m/sqrt(Hz)")
         self.add(Integer("seed", description="seed of the sensor noise and jitter draws", **FIXED))
         self.add(Real("sample_rate", description="sample rate; the communication step is its inverse", **FIXED), "Hz")
-        for i, axis in enumerate("xyz"):
-            self.add(Real(f"p.{{axis}}", description=f"MC position relative to the housing, {{axis}}",
-                          getter=lambda i=i: self.p[i], setter=self.setter(self.p, i), **IN), "m")
-        for i, axis in enumerate("xyz"):
-            self.add(Real(f"attitude.{{axis}}", description=f"housing rotation vector, {{axis}}",
-                          getter=lambda i=i: self.attitude[i], setter=self.setter(self.attitude, i), **IN), "rad")
+        self.add_axes("p", "MC position relative to the housing", "m", IN, settable=True)
+        self.add_axes("attitude", "housing rotation vector", "rad", IN, settable=True)
         for k in range(N_SENSORS):
             self.add(Real(f"z[{{k + 1}}]", description=f"output of sensor {{k + 1}}", getter=lambda k=k: self.z[k], **OUT),
                      "m")
@@ -182,7 +179,7 @@ FIXED = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixe
 class {model}(DescribedSlave):
     \"\"\"MGRS estimator: p and the spin frequency from the K sensor outputs (estimators/).\"\"\"
 
-    units = {{"m": {{"m": 1}}, "Hz": {{"s": -1}}, "s": {{"s": 1}}}}
+    units = {{"m": {{"m": 1}}, "Hz": {{"s": -1}}, "s": {{"s": 1}}, "dB": {{}}}}
     author = "mgrs-fmu"
     description = "MGRS estimator: MC position and spin frequency from K sensor outputs (ls or kf)"
 
@@ -192,6 +189,8 @@ class {model}(DescribedSlave):
         self.sample_rate = float(START["sample_rate"])
         self.output_rate = float(START["output_rate"])
         self.delay = float(START["delay"])
+        self.block_duration = float(START["block_duration"])
+        self.attenuation = float(START["attenuation"])
         self.z = [0.0] * N_SENSORS
         self.p_hat = [0.0, 0.0, 0.0]
         self.p_std = [0.0, 0.0, 0.0]
@@ -206,16 +205,14 @@ class {model}(DescribedSlave):
         self.add(Real("output_rate", description="row rate of the kf method", **FIXED), "Hz")
         self.add(Real("delay", description="readout delay of z (anti-alias group delay), taken off the times", **FIXED),
                  "s")
+        self.add(Real("block_duration", description="kf: phase-measurement block; ls: batch length", **FIXED), "s")
+        self.add(Real("attenuation", description="kf: stop-band attenuation of the output filter", **FIXED), "dB")
         for k in range(N_SENSORS):
             self.add(Real(f"z[{{k + 1}}]", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                           description=f"output of sensor {{k + 1}}", getter=lambda k=k: self.z[k],
                           setter=self.setter(self.z, k)), "m")
-        for i, axis in enumerate("xyz"):
-            self.add(Real(f"p_hat.{{axis}}", description=f"estimated MC position, {{axis}}",
-                          getter=lambda i=i: self.p_hat[i], **OUT), "m")
-        for i, axis in enumerate("xyz"):
-            self.add(Real(f"p_std.{{axis}}", description=f"stated standard deviation of p_hat.{{axis}}",
-                          getter=lambda i=i: self.p_std[i], **OUT), "m")
+        self.add_axes("p_hat", "estimated MC position", "m", OUT)
+        self.add_axes("p_std", "stated standard deviation of p_hat", "m", OUT)
         self.add(Real("spin_frequency", description="estimated spin frequency", **OUT), "Hz")
         self.add(Real("spin_frequency_std", description="its stated standard deviation", **OUT), "Hz")
         self.add(Real("estimate_time", description="time the latest estimate refers to", **OUT), "s")
@@ -237,11 +234,13 @@ class {model}(DescribedSlave):
         directions = np.array(DIRECTIONS)
         if self.method == "ls":
             batch_ls = importlib.import_module(BUNDLE + ".estimators.batch_ls")
-            self._est = batch_ls.BatchLSEstimator(self.sample_rate, directions, delay=self.delay,
+            config = batch_ls.BatchLSConfig(batch_duration=self.block_duration)
+            self._est = batch_ls.BatchLSEstimator(self.sample_rate, directions, config=config, delay=self.delay,
                                                   start_time=first_time)
         else:
             kalman = importlib.import_module(BUNDLE + ".estimators.kalman")
-            config = kalman.KalmanConfig(output_rate=self.output_rate)
+            config = kalman.KalmanConfig(output_rate=self.output_rate, block_duration=self.block_duration,
+                                         attenuation=self.attenuation)
             self._est = kalman.KalmanEstimator(self.sample_rate, directions, config=config, delay=self.delay,
                                                start_time=first_time)
 
@@ -338,18 +337,27 @@ class {model}(DescribedSlave):
         self._ctrl = controller.DiscreteController.load(Path(self.resources) / "controller.json")
         self._ctrl.reset()
         self.y = [0.0] * len(OUTPUTS)  # no command before the first step
+        self._count = 0  # communication steps since the last controller update
 
     def do_step(self, current_time, step_size):
-        if self.refuse_step(step_size, self._ctrl.dt, "controller runs at its design period"):
+        ratio = self.substeps(step_size, self._ctrl.dt, "controller runs at its design period")
+        if ratio is None:
             return False  # fmi2Discard in pythonfmu 0.7
-        self.y = self._ctrl.step(self.u).tolist()
+        # Sample and hold: the step that starts on a controller period updates the output
+        # from the input held over it; the other steps of the period hold the output. The
+        # input at the start of a period is the same in a Gauss-Seidel master and in an
+        # engine with one step of delay per connection (libcosim), so both see an estimate
+        # that arrives on the period boundary.
+        if self._count == 0:
+            self.y = self._ctrl.step(self.u).tolist()
+        self._count = (self._count + 1) % ratio
         return True
 
     def _get_fmu_state(self):
         import copy
 
         state = super()._get_fmu_state()
-        state["_internal"] = copy.deepcopy((self._ctrl, self.u, self.y))
+        state["_internal"] = copy.deepcopy((self._ctrl, self.u, self.y, self._count))
         return state
 
     def _set_fmu_state(self, state):
@@ -359,8 +367,117 @@ class {model}(DescribedSlave):
         # restore would rebind the structured variables' lists, so it is not used.
         internal = state.get("_internal")
         if internal is not None:
-            self._ctrl, u, self.y = copy.deepcopy(internal)
+            self._ctrl, u, self.y, self._count = copy.deepcopy(internal)
             self.u[:] = u  # in place: the input setters hold this list
+"""
+
+
+_SPACECRAFT_SLAVE = """\"\"\"Spacecraft relative motion and attitude as an FMI 2.0 Co-Simulation slave (generated by mgrs fmu build spacecraft).\"\"\"
+
+import copy
+import importlib
+import sys
+from pathlib import Path
+
+{preamble}
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real  # noqa: E402
+from {bundle}._slave import DescribedSlave, check_bundle  # noqa: E402
+START = {start!r}
+BLOCK = 1000  # disturbance samples drawn at once (the streams are chunk-invariant)
+OUT = dict(causality=Fmi2Causality.output, variability=Fmi2Variability.discrete, initial=Fmi2Initial.calculated)
+FIXED = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
+IN = dict(causality=Fmi2Causality.input, variability=Fmi2Variability.continuous)
+REAL_PARAMETERS = [("mass", "kg", "spacecraft mass"), ("stiffness", "1/s2", "parasitic TM-housing stiffness per unit TM mass"),
+                   ("thrust_max", "N", "thrust limit per axis"), ("srp_force", "N", "mean solar radiation pressure force"),
+                   ("srp_relative_asd", "1/sqrt(Hz)", "relative ASD of its fluctuation"),
+                   ("thruster_asd", "N/sqrt(Hz)", "thruster noise ASD per axis"),
+                   ("tm_acceleration_asd", "m/(s2.sqrt(Hz))", "TM acceleration noise ASD"),
+                   ("attitude_asd", "rad/sqrt(Hz)", "attitude jitter ASD per axis"),
+                   ("attitude_corner", "Hz", "attitude jitter roll-off frequency (0: white)")]
+
+
+class {model}(DescribedSlave):
+    \"\"\"Spacecraft: MC position p relative to the housing and the housing attitude (models.spacecraft).\"\"\"
+
+    units = {{"m": {{"m": 1}}, "N": {{"kg": 1, "m": 1, "s": -2}}, "kg": {{"kg": 1}}, "1/s2": {{"s": -2}},
+              "rad": {{"rad": 1}}, "Hz": {{"s": -1}}, "1/sqrt(Hz)": {{}}, "N/sqrt(Hz)": {{}}, "m/(s2.sqrt(Hz))": {{}},
+              "rad/sqrt(Hz)": {{}}}}
+    author = "mgrs-fmu"
+    description = "Drag-free spacecraft: TM-housing relative motion under thrust and disturbances, attitude jitter"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for name, _, _ in REAL_PARAMETERS:
+            setattr(self, name, float(START[name]))
+        self.srp_direction = [float(v) for v in START["srp_direction"]]
+        self.seed = int(START["seed"])
+        self.sample_rate = float(START["sample_rate"])
+        self.thrust = [0.0, 0.0, 0.0]
+        self.p = [0.0, 0.0, 0.0]
+        self.attitude = [0.0, 0.0, 0.0]
+        self.saturated_steps = 0
+        self._sim = None
+        for name, unit, text in REAL_PARAMETERS:
+            self.add(Real(name, description=text, **FIXED), unit)
+        self.add_axes("srp_direction", "direction of the solar pressure force", None, FIXED,
+                      settable=True)
+        self.add(Integer("seed", description="seed of the disturbance and attitude draws", **FIXED))
+        self.add(Real("sample_rate", description="sample rate; the communication step is its inverse", **FIXED), "Hz")
+        self.add_axes("thrust", "thrust command (limited to +-thrust_max)", "N", IN, settable=True)
+        self.add_axes("p", "TM mass centre relative to the housing", "m", OUT)
+        self.add_axes("attitude", "housing rotation vector", "rad", OUT)
+        self.add(Integer("saturated_steps", description="steps in which a thrust command was clipped", **OUT))
+
+    def exit_initialization_mode(self):
+        import numpy as np
+
+        check_bundle(BUNDLE, HASH)
+        sc = importlib.import_module(BUNDLE + ".spacecraft")
+        values = {{name: getattr(self, name) for name, _, _ in REAL_PARAMETERS}}
+        prm = sc.SpacecraftParameters(srp_direction=tuple(self.srp_direction), **values)
+        dist = sc.SpacecraftDisturbances(prm, self.sample_rate, seed=self.seed)
+        motion = sc.RelativeMotion(prm, self.sample_rate)
+        self._sim = {{"prm": prm, "dist": dist, "motion": motion, "force": np.zeros((0, 3)),
+                      "a_tm": np.zeros((0, 3)), "att": np.zeros((0, 3))}}
+        self.p = [0.0, 0.0, 0.0]  # at rest
+        self._refill()
+        self.attitude = [float(v) for v in self._sim["att"][0]]  # attitude sample 0
+        self.saturated_steps = 0
+
+    def _refill(self):
+        \"\"\"Draw the next BLOCK disturbance samples when the buffered ones are used up.\"\"\"
+        sim = self._sim
+        if sim["att"].shape[0] == 0:
+            sim["force"], sim["a_tm"] = sim["dist"].draw(BLOCK)
+            sim["att"] = sim["dist"].attitude(BLOCK)
+
+    def do_step(self, current_time, step_size):
+        import numpy as np
+
+        if self.refuse_step(step_size, 1.0 / self.sample_rate, "spacecraft steps one sample"):
+            return False  # fmi2Discard in pythonfmu 0.7
+        sim = self._sim
+        sc = importlib.import_module(BUNDLE + ".spacecraft")
+        thrust, hit = sc.saturate(np.array(self.thrust), sim["prm"].thrust_max)
+        self.saturated_steps += int(hit)
+        acceleration = sim["a_tm"][0] - (thrust + sim["force"][0]) / sim["prm"].mass  # sample i
+        sim["force"], sim["a_tm"], sim["att"] = sim["force"][1:], sim["a_tm"][1:], sim["att"][1:]
+        self.p = [float(v) for v in sim["motion"].step(acceleration[None, :])[0]]
+        self._refill()
+        self.attitude = [float(v) for v in sim["att"][0]]  # sample i + 1
+        return True
+
+    def _get_fmu_state(self):
+        state = super()._get_fmu_state()
+        state["_internal"] = copy.deepcopy((self._sim, list(self.thrust), list(self.p), list(self.attitude),
+                                            self.saturated_steps))
+        return state
+
+    def _set_fmu_state(self, state):
+        internal = state.get("_internal")
+        if internal is not None:
+            self._sim, thrust, self.p, self.attitude, self.saturated_steps = copy.deepcopy(internal)
+            self.thrust[:] = thrust  # in place: the input setters hold this list
 """
 
 
@@ -375,14 +492,38 @@ def _models_source() -> str:
     return "".join(p.read_text() for p in sorted((_ROOT / "models").glob("*.py"))) + _SLAVE_SUPPORT.read_text()
 
 
+def _build_models_fmu(stem: str, text: str, dest: Path, bundle: str, digest: str,
+                      resources: dict[str, str] | None = None) -> Path:
+    """Build the slave script ``text`` (module ``stem``) into ``dest`` with a
+    content-stamped copy of ``models`` named ``bundle`` and the text files ``resources``
+    (name → content); forget what the build imported."""
+    from pythonfmu.builder import FmuBuilder
+
+    with tempfile.TemporaryDirectory(prefix="mgrs_fmu_") as tmp:
+        tmp_dir = Path(tmp)
+        script = tmp_dir / f"{stem}.py"
+        script.write_text(text)
+        root = tmp_dir / bundle
+        shutil.copytree(_ROOT / "models", root, ignore=shutil.ignore_patterns("__pycache__"))
+        (root / "_bundle.py").write_text(f'"""Content stamp of this bundled copy."""\nHASH = "{digest}"\n')
+        shutil.copy2(_SLAVE_SUPPORT, root / "_slave.py")
+        files = []
+        for name, content in (resources or {}).items():
+            (tmp_dir / name).write_text(content)
+            files.append(tmp_dir / name)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        built = FmuBuilder.build_FMU(script, dest=dest, project_files=[root, *files], canGetAndSetFMUstate=True,
+                                     canHandleVariableCommunicationStepSize=False)
+        _forget(bundle, script)
+    return Path(built)
+
+
 def build_plant_fmu(output: str | Path, scenario: str | Path | Scenario | None = None) -> Path:
     """Build the plant FMU into ``output`` (a directory, or a path ending in ``.fmu``).
 
     ``scenario``: a TOML path or :class:`~models.scenario.Scenario` (default: the paper's
     configuration, ``scenarios/paper.toml`` when present). Returns the FMU's path.
     """
-    from pythonfmu.builder import FmuBuilder
-
     scenario = _scenario(scenario)
     toml = scenario_to_toml(scenario)
     plant = Plant(scenario)  # validates the scenario and gives K
@@ -393,20 +534,9 @@ def build_plant_fmu(output: str | Path, scenario: str | Path | Scenario | None =
     bundle = f"mgrs_models_{digest}"
     output = Path(output)
     dest = output if output.suffix == ".fmu" else output / f"{PLANT_MODEL}.fmu"
-    with tempfile.TemporaryDirectory(prefix="mgrs_fmu_") as tmp:
-        tmp_dir = Path(tmp)
-        script = tmp_dir / f"mgrs_plant_{digest}.py"
-        script.write_text(_PLANT_SLAVE.format(preamble=_PREAMBLE.format(bundle=bundle, digest=digest), bundle=bundle,
-                                              n_sensors=plant.n_sensors, start=start, model=PLANT_MODEL))
-        shutil.copytree(_ROOT / "models", tmp_dir / bundle, ignore=shutil.ignore_patterns("__pycache__"))
-        (tmp_dir / bundle / "_bundle.py").write_text(f'"""Content stamp of this bundled copy."""\nHASH = "{digest}"\n')
-        shutil.copy2(_SLAVE_SUPPORT, tmp_dir / bundle / "_slave.py")
-        (tmp_dir / "scenario.toml").write_text(toml)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        built = FmuBuilder.build_FMU(script, dest=dest, project_files=[tmp_dir / bundle, tmp_dir / "scenario.toml"],
-                                     canGetAndSetFMUstate=True, canHandleVariableCommunicationStepSize=False)
-    _forget(bundle, script)
-    return Path(built)
+    text = _PLANT_SLAVE.format(preamble=_PREAMBLE.format(bundle=bundle, digest=digest), bundle=bundle,
+                               n_sensors=plant.n_sensors, start=start, model=PLANT_MODEL)
+    return _build_models_fmu(f"mgrs_plant_{digest}", text, dest, bundle, digest, {"scenario.toml": toml})
 
 
 def check_fmu(path: str | Path, *, duration: float = 0.1) -> tuple[list[str], str]:
@@ -463,12 +593,14 @@ def _bundle_sources() -> str:
 
 
 def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | None = None, *,
-                        method: str = "kf", output_rate: float = 10.0) -> Path:
+                        method: str = "kf", output_rate: float = 10.0, block_duration: float = 1.0,
+                        attenuation: float = 100.0) -> Path:
     """Build the estimator FMU (``MgrsEstimator``) into ``output``.
 
     The sensor layout (K, directions) and the start values of ``sample_rate`` and ``delay``
     (the anti-alias group delay) come from ``scenario`` (default: the paper's); ``method``
-    (``ls`` or ``kf``) and ``output_rate`` are start values of its parameters. The bundle
+    (``ls`` or ``kf``), ``output_rate``, ``block_duration`` (the Kalman block or the LS
+    batch) and ``attenuation`` (the Kalman output filter) are start values of its parameters. The bundle
     holds copies of ``models`` and ``estimators`` under one content-hashed package, the
     estimators' imports of ``models`` made relative to it.
     """
@@ -482,7 +614,7 @@ def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | No
     plant = Plant(scenario)
     delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
     start = {"method": method, "sample_rate": scenario.sensors.sample_rate, "output_rate": float(output_rate),
-             "delay": delay}
+             "delay": delay, "block_duration": float(block_duration), "attenuation": float(attenuation)}
     directions = [[float(c) for c in row] for row in plant.sensor_directions]
     digest = _digest(_bundle_sources(), repr(directions), repr(start))
     bundle = f"mgrs_bundle_{digest}"
@@ -534,6 +666,9 @@ def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[s
     Default variables: inputs ``p_hat.x/y/z`` [m], outputs ``thrust.x/y/z`` [N]. The step
     that ends at t_{k+1} outputs y_k = C x_k + D u_k for the input held over it, then advances
     the state, as :meth:`DiscreteController.step` does; outputs are 0 before the first step.
+    A communication step may also divide the period (e.g. 1 ms in a 1 kHz system): the
+    output then changes only on the first step of each period (the step starting at
+    t_k = k·period, from the input held over it) and is held over the rest of the period.
     """
     from pythonfmu.builder import FmuBuilder
 
@@ -572,3 +707,33 @@ def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[s
                                      canGetAndSetFMUstate=True, canHandleVariableCommunicationStepSize=False)
     _forget(bundle, script)
     return Path(built)
+
+
+def build_spacecraft_fmu(output: str | Path, parameters=None, *, sample_rate: float = 1000.0, seed: int = 0) -> Path:
+    """Build ``MgrsSpacecraft.fmu`` (:mod:`models.spacecraft`) into ``output``.
+
+    Parameters (start values from ``parameters``, a ``SpacecraftParameters``): the
+    spacecraft and disturbance fields, ``srp_direction.x/y/z``, ``seed`` and
+    ``sample_rate``. Input ``thrust.x/y/z`` [N] (clipped to ±thrust_max; the output
+    ``saturated_steps`` counts the steps that clipped); outputs ``p.x/y/z`` [m], the TM mass
+    centre relative to the housing (at rest at 0 at the start), and ``attitude.x/y/z`` [rad].
+    The step that ends at t_{i+1} applies the command held over it with disturbance sample i
+    (``RelativeMotion``, exact ZOH) and outputs p(t_{i+1}) and attitude sample i + 1; the
+    disturbance streams are ``SpacecraftDisturbances(seed)``, the library's numbers.
+    """
+    from dataclasses import asdict
+
+    from models.spacecraft import SpacecraftParameters
+
+    prm = parameters or SpacecraftParameters()
+    if not (sample_rate > 0):
+        raise ValueError(f"sample_rate: expected > 0 Hz, got {sample_rate!r}")
+    start = {**asdict(prm), "srp_direction": [float(v) for v in prm.srp_direction], "seed": int(seed),
+             "sample_rate": float(sample_rate)}
+    digest = _digest(_models_source(), repr(sorted(start.items())))
+    bundle = f"mgrs_models_{digest}"
+    output = Path(output)
+    dest = output if output.suffix == ".fmu" else output / f"{SPACECRAFT_MODEL}.fmu"
+    text = _SPACECRAFT_SLAVE.format(preamble=_PREAMBLE.format(bundle=bundle, digest=digest), bundle=bundle,
+                                    start=start, model=SPACECRAFT_MODEL)
+    return _build_models_fmu(f"mgrs_spacecraft_{digest}", text, dest, bundle, digest)

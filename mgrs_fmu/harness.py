@@ -94,6 +94,17 @@ class FmuComponent:
             return self.fmu.getBoolean(vr)[0]
         return self.fmu.getString(vr)[0]
 
+    def real_references(self, variables: Sequence[str]) -> list[int] | None:
+        """Value references of ``variables`` when all are Real (for batched transfers), else None."""
+        vs = [self._variable(v) for v in variables]
+        return [v.valueReference for v in vs] if all(v.type == "Real" for v in vs) else None
+
+    def get_reals(self, references: list[int]) -> list[float]:
+        return self.fmu.getReal(references)
+
+    def set_reals(self, references: list[int], values: list[float]) -> None:
+        self.fmu.setReal(references, values)
+
     def enter_initialization(self, start_time: float) -> None:
         self.fmu.instantiate(loggingOn=self._logging)
         self.fmu.setupExperiment(startTime=start_time)
@@ -136,24 +147,49 @@ class Master:
                 if name not in self.components:
                     raise ValueError(f"connection {c}: no component {name!r}")
 
+        # Per source: batched Real transfers (one get and one set per target FMU) and the
+        # connections left to pass one by one.
+        self._plan: dict[str, tuple[list, list]] = {}
+        for name in self.order:
+            mine = [c for c in self.connections if c.source == name]
+            batched, single = [], []
+            for target in dict.fromkeys(c.target for c in mine):
+                group = [c for c in mine if c.target == target]
+                src, dst = self.components[name], self.components[target]
+                refs = (src.real_references([c.source_variable for c in group])
+                        if hasattr(src, "real_references") else None)
+                drefs = (dst.real_references([c.target_variable for c in group])
+                         if hasattr(dst, "real_references") else None)
+                if refs is not None and drefs is not None:
+                    batched.append((dst, refs, drefs))
+                else:
+                    single.extend(group)
+            self._plan[name] = (batched, single)
+
     def _transfer(self, source: str) -> None:
-        for c in self.connections:
-            if c.source == source:
-                self.components[c.target].set(c.target_variable, self.components[source].get(c.source_variable))
+        batched, single = self._plan[source]
+        src = self.components[source]
+        for dst, refs, drefs in batched:
+            dst.set_reals(drefs, src.get_reals(refs))
+        for c in single:
+            self.components[c.target].set(c.target_variable, src.get(c.source_variable))
 
     def run(self, stop_time: float, step: float, *, start_time: float = 0.0,
-            record: Sequence[tuple[str, str]] = ()) -> dict[str, np.ndarray]:
+            record: Sequence[tuple[str, str]] = (), record_every: int = 1) -> dict[str, np.ndarray]:
         """Simulate from ``start_time`` to ``stop_time`` [s] at communication step ``step`` [s].
 
-        Returns ``time`` and each recorded ``"component.variable"`` at every communication
-        point (start included).
+        Returns ``time`` and each recorded ``"component.variable"`` at every
+        ``record_every``-th communication point (start included).
         """
         if not (step > 0 and math.isfinite(step)):
             raise ValueError(f"step: expected a finite number > 0 s, got {step!r}")
+        if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+            raise ValueError(f"record_every: expected an integer >= 1, got {record_every!r}")
         n = int(round((stop_time - start_time) / step))
         if n < 1:
             raise ValueError(f"stop_time: expected at least one step of {step:g} s after {start_time:g} s")
-        out = {f"{c}.{v}": np.empty(n + 1) for c, v in record}
+        kept = n // record_every + 1
+        out = {f"{c}.{v}": np.empty(kept) for c, v in record}
         times = start_time + step * np.arange(n + 1)
         for name in self.order:
             self.components[name].enter_initialization(start_time)
@@ -162,8 +198,9 @@ class Master:
             self._transfer(name)
         try:
             for i in range(n + 1):
-                for c, v in record:
-                    out[f"{c}.{v}"][i] = self.components[c].get(v)
+                if i % record_every == 0:
+                    for c, v in record:
+                        out[f"{c}.{v}"][i // record_every] = self.components[c].get(v)
                 if i == n:
                     break
                 for name in self.order:
@@ -172,5 +209,5 @@ class Master:
         finally:
             for name in self.order:
                 self.components[name].terminate()
-        out["time"] = times
+        out["time"] = times[::record_every]
         return out

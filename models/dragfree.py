@@ -2,8 +2,9 @@
 
 Plant per axis (:func:`models.spacecraft.linear_plant`): thrust → p,
 G(s) = −1/(M (s² + ω_s²)). The measurement is the estimator's p̂ at the control rate,
-late by ``delay`` (the Kalman filter's output filter and block latency; a pure delay
-z^−d at the control rate in the discrete loop, a Padé approximant in the continuous one).
+late by ``delay`` (the Kalman filter's output filter and block latency, or half a batch of
+the batch estimator); in the discrete loop a delay of m + α control periods is z^−m times
+the linear interpolation (1 − α) + α z^−1.
 
 Controller (continuous design, then ``c2d`` Tustin at the control rate)::
 
@@ -65,8 +66,13 @@ def _loop(controller_d, plant, dt: float, delay: float):
     import control
 
     plant_d = control.c2d(plant, dt, method="zoh")
-    steps = int(round(delay / dt))
-    delay_tf = control.tf([1.0], [1.0] + [0.0] * steps, dt) if steps else control.tf([1.0], [1.0], dt)
+    # A delay of (m + α) periods: z^−m times the linear interpolation (1 − α) + α z^−1.
+    steps = int(math.floor(delay / dt + 1e-9))
+    frac = delay / dt - steps
+    if frac < 1e-9:
+        delay_tf = control.tf([1.0], [1.0] + [0.0] * steps, dt)
+    else:
+        delay_tf = control.tf([1.0 - frac, frac], [1.0] + [0.0] * (steps + 1), dt)
     return controller_d * plant_d * delay_tf
 
 

@@ -38,6 +38,7 @@ from estimators.kalman import KalmanEstimator  # noqa: E402
 from estimators.metrics import harmonic_information, nees_band, spin_frequency_crlb  # noqa: E402
 from models.plant import Plant  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
+from mgrs_fmu.plots import save_figure  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"
 
@@ -122,13 +123,7 @@ def run(*, seeds: int = 20, checkpoints: tuple[float, ...] = (20.0, 100.0, 1000.
     ax.loglog(tt, bound.bound(tt) / f0, "k-", lw=1.2, label="Cramér–Rao bound")
     ax.loglog([t for t in checkpoints], [r["rms_error_hz"] / f0 for r in rows], "ko", mfc="none",
               label=f"RMS over {seeds} seeds")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("relative spin-frequency error")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out_dir / "kalman_spin.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, ax, out_dir / "kalman_spin.png", "time [s]", "relative spin-frequency error")
     return summary
 
 

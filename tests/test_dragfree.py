@@ -1,6 +1,7 @@
 """models/spacecraft.py and models/dragfree.py: the drag-free plant and its controller design."""
 
 import math
+from pathlib import Path
 
 import control
 import numpy as np
@@ -108,3 +109,107 @@ def test_mgrs_dragfree_json_and_errors(tmp_path, capsys):
     assert main(["-q", "dragfree", str(cfg)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "spacecraft.mas: unknown key" in err
+
+
+def _paper_loop(duration, **loop):
+    from mgrs_fmu.dragfree import DragFreeConfig
+    from models.scenario import load_scenario
+
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    scenario = load_scenario(root / "paper.toml").replace("spin", frequency=10.0037)
+    spacecraft = loop.pop("spacecraft", SpacecraftParameters())
+    return DragFreeConfig(scenario, duration, spacecraft, **loop)
+
+
+def test_attitude_jitter_in_the_loop_agrees_with_eq_16_18():
+    # Jitter ten times the paper's bound (rolling off above 1 Hz), no solar-pressure step:
+    # the MC measurement error in the band is the noise floor through S† plus the zonal
+    # slope of Eq. 16-17 through S† (models.systematics), within the spread of the ASD.
+    from mgrs_fmu.dragfree import run_dragfree
+
+    prm = SpacecraftParameters(srp_force=0.0, attitude_asd=300e-6, attitude_corner=1.0)
+    # the Kalman filter with 0.1 s blocks takes ~80 s to reach its floor: 150 s are judged
+    s = run_dragfree(_paper_loop(250.0, spacecraft=prm, settle=100.0))
+    measured = np.array(s["measurement_error_asd_m_rthz"])
+    predicted = np.array(s["measurement_error_asd_predicted_m_rthz"])
+    # the paper's shape couples tilts about housing x and y into p_y and p_x (spin along z)
+    assert predicted[0] > 20 * s["measurement_floor_m_rthz"][0] and predicted[1] > 20 * s["measurement_floor_m_rthz"][1]
+    np.testing.assert_allclose(measured[:2], predicted[:2], rtol=0.15)
+    assert 0.7 < measured[2] / predicted[2] < 1.5  # z: the floor only
+    assert s["attitude_jitter_bound_measured_rad_rthz"] == pytest.approx(s["attitude_jitter_bound_rad_rthz"], rel=0.15)
+    # Eq. 18's order of magnitude: a few hundred nm/rad through S†
+    assert 100e-9 < np.abs(s["attitude_mc_transfer_m_per_rad"]).max() < 600e-9
+
+
+def test_batch_ls_in_the_loop_at_one_hertz():
+    from mgrs_fmu.dragfree import load_dragfree, run_dragfree
+
+    cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree_ls.toml")
+    cfg.duration = 400.0
+    s = run_dragfree(cfg)
+    assert s["estimator"] == "batch_ls" and s["control_rate_hz"] == 1.0 and s["latency_s"] == 0.5
+    assert s["gain_margin_db"] >= 6.0 and s["phase_margin_deg"] >= 35.0
+    assert s["margins_mass_x0.5"]["stable"] and s["margins_mass_x1.5"]["stable"]
+    assert not s["thrust_saturated"]
+    assert max(s["residual_rms_m"]) < 30e-9  # the paper's drag-free requirement
+
+
+def test_a_dropout_holds_the_last_command():
+    from mgrs_fmu.dragfree import run_dragfree
+
+    # after the start-up transient (solar-pressure step, filter convergence)
+    s = run_dragfree(_paper_loop(200.0, dropouts=[[150.0, 5.0]]), traces=True)
+    tr = s["traces"]
+    assert s["rows_lost"] == 50
+    t, thrust = tr["t_control"], tr["thrust"]
+    held = (t > 150.0) & (t < 155.0)
+    assert held.sum() >= 49 and np.all(thrust[held] == thrust[held][0])
+    assert np.all(np.diff(thrust[(t > 156.0) & (t < 160.0)], axis=0) != 0)  # controlling again
+    d = s["dropouts"][0]
+    assert d["length_s"] == 5.0 and d["max_residual_m"] < 30e-9 and not d["saturated_after"]
+
+
+def test_dragfree_file_errors_name_the_key(tmp_path):
+    from mgrs_fmu.dragfree import load_dragfree
+
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    base = (root / "dragfree.toml").read_text().replace('plant_scenario = "paper.toml"',
+                                                        f'plant_scenario = "{root / "paper.toml"}"')
+    for old, new, message in [
+        ('estimator = "kalman"', 'estimator = "ekf"', "loop.estimator: expected one of kalman, batch_ls"),
+        ("block = 0.1 ", "block = -1.0 ", "loop.block: expected a number > 0"),
+        ("output_rate = 10.0 ", "output_rate = 10.0\ndropouts = [[5.0]] ", "loop.dropouts: expected a list of"),
+        ("attitude_asd = 30e-6", "attitude_asd = -1.0", "spacecraft.attitude_asd: expected a number >= 0"),
+    ]:
+        assert old in base, old
+        (tmp_path / "bad.toml").write_text(base.replace(old, new))
+        with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+            load_dragfree(tmp_path / "bad.toml")
+
+
+def test_the_loop_as_four_fmus_follows_the_library_loop(tmp_path):
+    # Spacecraft, plant, estimator and controller FMUs (built here, run through fmpy in the
+    # harness and in libcosim) against the Python loop with the same seeds: the start-up
+    # transient (solar-pressure step, p̂_z pulled from the shape's offset) is followed to a
+    # fraction of a percent; the FMU timing differs by a sample (the plant sees p(t_i)
+    # rather than p(t_i+1); libcosim adds one step per connection).
+    from mgrs_fmu.dragfree import build_dragfree_system, load_dragfree, run_dragfree, run_dragfree_fmu
+    from mgrs_fmu.fmu import check_fmu
+
+    cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml")
+    cfg.duration, cfg.settle = 12.0, 4.0
+    system = build_dragfree_system(cfg, tmp_path)
+    problems, _ = check_fmu(tmp_path / "MgrsSpacecraft.fmu", duration=0.01)
+    assert problems == []
+    lib = run_dragfree(cfg, traces=True)["traces"]
+    for engine, tol in (("python", 2e-3), ("libcosim", 2e-2)):
+        s = run_dragfree_fmu(cfg, engine=engine, system=system, traces=True)
+        tr = s["traces"]
+        p_lib = np.stack([np.interp(tr["t_p"], lib["t_p"], lib["p"][:, a]) for a in range(3)], axis=1)
+        scale = np.abs(p_lib).max()
+        assert scale > 50e-9  # a transient worth following
+        assert np.abs(tr["p"] - p_lib).max() < tol * scale, engine
+        f_lib = np.stack([np.interp(tr["t_control"], lib["t_control"], lib["thrust"][:, a]) for a in range(3)], axis=1)
+        late = tr["t_control"] > 5.0
+        assert np.abs(tr["thrust"][late] - f_lib[late]).max() < 5 * tol * np.abs(f_lib).max(), engine
+        assert s["engine"] == engine and not s["thrust_saturated"]

@@ -422,11 +422,27 @@ def test_controller_fmu_runs_the_library_controller(tmp_path):
         fmu.doStep(currentCommunicationPoint=0.1 * i, communicationStepSize=0.1)
         got.append(fmu.getReal([vr[f"thrust.{a}"] for a in "xyz"]))
     with pytest.raises(FMICallException):
-        fmu.doStep(currentCommunicationPoint=4.0, communicationStepSize=0.001)
+        fmu.doStep(currentCommunicationPoint=4.0, communicationStepSize=0.03)  # does not divide 0.1 s
     fmu.terminate()
     fmu.freeInstance()
     ref = DiscreteController.from_json(ctrl.to_json())
     assert got == [list(ref.step(row)) for row in u]
+    # A step that divides the period (0.02 s, five a period): sample and hold. The output
+    # changes on the step that starts a period, from the input held over that step.
+    md, fmu, vr = _open(path, "ctrl")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fine = []
+    for i in range(40 * 5):
+        # the input changes every sub-step; only the last one of a period counts
+        fmu.setReal([vr[f"p_hat.{a}"] for a in "xyz"], list(u[i // 5] * (1.0 if i % 5 == 0 else 7.0)))
+        fmu.doStep(currentCommunicationPoint=0.02 * i, communicationStepSize=0.02)
+        fine.append(fmu.getReal([vr[f"thrust.{a}"] for a in "xyz"]))
+    fmu.terminate()
+    fmu.freeInstance()
+    assert all(fine[5 * k + j] == got[k] for k in range(40) for j in range(5))
 
 
 def test_the_plant_fmu_runs_in_a_c_host(plant_fmu, tmp_path):
@@ -456,8 +472,14 @@ def test_the_plant_fmu_runs_in_a_c_host(plant_fmu, tmp_path):
            "PYTHONPATH": os.pathsep.join([sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]])}
     run = subprocess.run([str(host), str(unzipped), md.coSimulation.modelIdentifier, md.guid, "0.001", "200", str(vr)],
                          env=env, capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    values = np.array([float(line) for line in run.stdout.split()])
+    lines = run.stdout.split()
+    assert lines and lines[-1] == "freed", (run.returncode, run.stderr)  # every FMI call returned
+    # The process exit itself: 0, or the pythonfmu 0.7 teardown race (Python finalised in its
+    # worker thread while the host exits, with scipy loaded; about 1 run in 15 on a loaded
+    # 2-core machine, after fmi2FreeInstance has returned; README, "C hosts"). Anything
+    # else, or a crash before "freed", fails.
+    assert run.returncode in (0, -11), (run.returncode, run.stderr)
+    values = np.array([float(line) for line in lines[:-1]])
     lib = Plant(scenario, attitude_input=True).step(201, p=np.zeros((201, 3)), attitude=np.zeros((201, 3)))
     np.testing.assert_array_equal(values, lib.z[:, 0])
 
@@ -492,3 +514,57 @@ def test_estimator_fmu_state_get_set(estimator_fmu, plant_fmu):
     fmu.freeFMUstate(saved)
     fmu.terminate()
     fmu.freeInstance()
+
+
+def test_spacecraft_fmu_is_the_library_spacecraft(tmp_path, capsys):
+    """mgrs fmu build spacecraft: valid, and p and attitude equal RelativeMotion and
+    SpacecraftDisturbances on the same thrust commands bit for bit (commands clipped at
+    thrust_max and counted); its state can be saved and restored."""
+    from mgrs_fmu.cli import main
+    from models.spacecraft import RelativeMotion, SpacecraftDisturbances, SpacecraftParameters
+
+    drag = tmp_path / "df.toml"
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    drag.write_text((root / "dragfree.toml").read_text().replace('plant_scenario = "paper.toml"',
+                                                                 f'plant_scenario = "{root / "paper.toml"}"'))
+    assert main(["-q", "fmu", "build", "spacecraft", "--dragfree", str(drag), "-o", str(tmp_path)]) == 0
+    path = tmp_path / "MgrsSpacecraft.fmu"
+    assert validate_fmu(str(path)) == []
+    md, fmu, vr = _open(path, "sc")
+    names = {v.name: v for v in md.modelVariables}
+    assert names["thrust.x"].causality == "input" and names["p.z"].unit == "m" and names["attitude.y"].unit == "rad"
+    assert names["seed"].start == "1001" and float(names["attitude_asd"].start) == 30e-6
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    rng = np.random.default_rng(3)
+    u = 60e-6 * rng.normal(size=(1500, 3))  # some beyond the 100 µN limit
+    att = [fmu.getReal([vr[f"attitude.{a}"] for a in "xyz"])]
+    p = []
+    for i in range(1500):
+        if i == 700:
+            saved = fmu.getFMUstate()
+        fmu.setReal([vr[f"thrust.{a}"] for a in "xyz"], list(u[i]))
+        fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+        p.append(fmu.getReal([vr[f"p.{a}"] for a in "xyz"]))
+        att.append(fmu.getReal([vr[f"attitude.{a}"] for a in "xyz"]))
+    clipped = fmu.getInteger([vr["saturated_steps"]])[0]
+    fmu.setFMUstate(saved)
+    again = []
+    for i in range(700, 1500):
+        fmu.setReal([vr[f"thrust.{a}"] for a in "xyz"], list(u[i]))
+        fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+        again.append(fmu.getReal([vr[f"p.{a}"] for a in "xyz"]))
+    fmu.freeFMUstate(saved)
+    fmu.terminate()
+    fmu.freeInstance()
+    prm = SpacecraftParameters(attitude_asd=30e-6, attitude_corner=1.0)
+    dist = SpacecraftDisturbances(prm, 1000.0, seed=1001)
+    force, a_tm = dist.draw(1500)
+    cmd = np.clip(u, -prm.thrust_max, prm.thrust_max)
+    ref = RelativeMotion(prm, 1000.0).step(a_tm - (cmd + force) / prm.mass)
+    np.testing.assert_array_equal(np.array(p), ref)
+    np.testing.assert_array_equal(np.array(att), dist.attitude(1501))
+    assert clipped == int(np.sum(np.any(cmd != u, axis=1))) > 0
+    np.testing.assert_array_equal(np.array(again), ref[700:])

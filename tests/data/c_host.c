@@ -44,7 +44,9 @@ int main(int argc, char **argv) {
         fmi2GetReal(c, &vr, 1, &value);
         printf("%.17g\n", value);
     }
-    fmi2Terminate(c);
+    if (fmi2Terminate(c) > fmi2Warning) { fprintf(stderr, "terminate failed\n"); return 1; }
     fmi2FreeInstance(c);
+    printf("freed\n");  /* every FMI call has returned */
+    fflush(stdout);
     return 0;
 }
