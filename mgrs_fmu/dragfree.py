@@ -5,7 +5,7 @@ A drag-free file (TOML)::
     plant_scenario = "paper.toml"   # the plant's scenario, relative to this file
     duration = 10000.0              # s
     seed = 1                        # plant noise; the spacecraft disturbances use seed + 1000
-    spin_frequency = 10.0037        # Hz, instead of the plant scenario's
+    spin_frequency = 10.0           # Hz, instead of the plant scenario's (optional)
 
     [spacecraft]                    # models.spacecraft.SpacecraftParameters fields
     mass = 480.0
