@@ -6,6 +6,8 @@ Commands
     Run the plant over the scenario and write a sensor-data file with ``truth/``.
 ``mgrs systematics [SCENARIO.toml] [--json]``
     Print the systematic error budget of a scenario (default: the paper's).
+``mgrs budget FILE.toml [-o DIR] [--json]``
+    Tabulate and plot the MC error budget in the science band (mgrs_fmu/budget.py).
 ``mgrs bench plant``
     Time the plant and print the figures as JSON.
 
@@ -150,6 +152,19 @@ def _parser() -> _Parser:
     )
     systematics.add_argument("--json", action="store_true", help="print the report as JSON")
     systematics.set_defaults(run=_systematics)
+
+    budget = commands.add_parser(
+        "budget", parents=[common], help="tabulate and plot the MC error budget in the science band",
+        description="The Sec. V contributions to the MC measurement in 0.1 mHz-1 Hz (sensor noise "
+        "through S†, attitude jitter through Eq. 16-18, the angular rate against the 0.6 urad/s limit, "
+        "a temperature gradient changing A_10) against 10 pm/sqrt(Hz) and the 40 pm/sqrt(Hz) "
+        "optical-path budget. FILE is a scenario or a budget file (mgrs_fmu/budget.py).",
+    )
+    budget.add_argument("file", metavar="FILE.toml", type=Path)
+    budget.add_argument("-o", "--output", type=Path, default=Path("out/budget"), metavar="DIR",
+                        help="directory for error_budget.png (default out/budget)")
+    budget.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    budget.set_defaults(run=_budget)
 
     estimate = commands.add_parser(
         "estimate", parents=[common], help="estimate p and the spin frequency from a sensor-data file",
@@ -513,6 +528,19 @@ def _systematics(args: argparse.Namespace) -> int:
 
     report = systematics_report(_load_or_paper(args.scenario))
     print(json.dumps(report, default=_json_default) if args.json else _table(report))
+    return 0
+
+
+def _budget(args: argparse.Namespace) -> int:
+    from .budget import format_budget, load_budget, run_budget
+
+    scenario, inputs = load_budget(args.file)
+    s = run_budget(scenario, inputs, output=args.output)
+    if args.json:
+        print(json.dumps(s, default=_json_default))
+    else:
+        print(format_budget(s))
+        print(f"plot: {s['plot']}")
     return 0
 
 

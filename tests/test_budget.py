@@ -1,0 +1,100 @@
+"""The MC error budget (models/budget.py, mgrs budget, scenarios/error_budget.py)."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from models.budget import BudgetInputs, error_budget
+from models.plant import Plant
+from models.scenario import load_scenario
+from models.sensors import pseudo_inverse
+from models.systematics import angular_rate_limit, attitude_mc_asd, attitude_mc_transfer
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _lines(scenario, **inputs):
+    f, contributions = error_budget(scenario, BudgetInputs(**inputs))
+    return f, {c.name: c.asd for c in contributions}
+
+
+def test_each_line_is_its_model():
+    sc = load_scenario(ROOT / "scenarios" / "paper.toml")
+    plant = Plant(sc)
+    f, lines = _lines(sc, attitude_asd=30e-6, gradient_asd=2e-5, expansion_coefficient=3e-6)
+    # sensor noise: white 3 pm/√Hz through S† (12 icosahedral sensors: √(3/12))
+    np.testing.assert_allclose(lines["sensor noise"], 3e-12 * math.sqrt(3 / 12), rtol=1e-9)
+    # attitude: the transfer the drag-free loop was measured against
+    expected = attitude_mc_asd(attitude_mc_transfer(plant.shape, plant.sensor_directions, sc.spin.axis), 30e-6)
+    np.testing.assert_allclose(lines["attitude jitter"], np.broadcast_to(expected, (f.size, 3)), rtol=1e-12)
+    # temperature gradient: α R² S_G along the spin axis (z) only
+    np.testing.assert_allclose(lines["temperature gradient"][:, 2], 3e-6 * 0.0375**2 * 2e-5, rtol=1e-12)
+    assert np.all(lines["temperature gradient"][:, :2] == 0)
+    total = np.sqrt(sum(lines[k] ** 2 for k in ("sensor noise", "attitude jitter", "angular rate",
+                                                "temperature gradient")))
+    np.testing.assert_allclose(lines["total"], total, rtol=1e-12)
+
+
+def test_angular_rate_is_out_of_band_below_the_limit_only():
+    sc = load_scenario(ROOT / "scenarios" / "paper.toml")
+    limit = angular_rate_limit(1000)
+    assert limit == pytest.approx(0.63e-6, rel=0.01)
+    _, below = _lines(sc, angular_rate=0.9 * limit)
+    assert np.all(below["angular rate"] == 0)
+    f, above = _lines(sc, angular_rate=2 * limit)
+    swept = above["angular rate"][:, 0]
+    # harmonics up to l_max = 1000 land below 2·limit·1000/2π = 2e-4 Hz; none above it
+    assert np.all(swept[f > 2.01e-4] == 0) and np.any(swept[f < 2e-4] > 10e-12)
+    # an attitude corner rolls the jitter off as f⁻² above it
+    f, rolled = _lines(sc, attitude_corner=0.01)
+    ratio = rolled["attitude jitter"][:, 0] / rolled["attitude jitter"][0, 0]
+    assert ratio[-1] == pytest.approx((0.01 / f[-1]) ** 2, rel=0.01)
+
+
+def test_mgrs_budget_json_plot_and_errors(tmp_path, capsys):
+    from mgrs_fmu.cli import main
+
+    cfg = tmp_path / "b.toml"
+    cfg.write_text((ROOT / "scenarios" / "error_budget.toml").read_text()
+                   .replace('plant_scenario = "paper.toml"', f'plant_scenario = "{ROOT / "scenarios" / "paper.toml"}"'))
+    assert main(["-q", "budget", str(cfg), "-o", str(tmp_path / "out"), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert s["meets_requirement"] is True and s["total_max_m_rthz"] < 10e-12
+    assert set(s["contributions"]) >= {"sensor noise", "attitude jitter", "angular rate", "temperature gradient",
+                                       "total"}
+    assert (tmp_path / "out" / "error_budget.png").stat().st_size > 0
+    # ten times the paper's attitude bound breaks the requirement
+    cfg.write_text(cfg.read_text().replace("attitude_asd = 30e-6", "attitude_asd = 300e-6"))
+    assert main(["-q", "budget", str(cfg), "-o", str(tmp_path / "out"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip())["meets_requirement"] is False
+    cfg.write_text(cfg.read_text().replace("gradient_asd", "gradiant_asd"))
+    assert main(["-q", "budget", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "budget.gradiant_asd: unknown key" in err and err.count("\n") == 1
+    cfg.write_text(cfg.read_text().replace("gradiant_asd = 1e-5", "gradient_asd = -1.0"))
+    assert main(["-q", "budget", str(cfg)]) == 2
+    assert "budget.gradient_asd: expected a number >= 0, got -1.0" in capsys.readouterr().err
+
+
+def test_error_budget_scenario_runs(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("error_budget", ROOT / "scenarios" / "error_budget.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    s = mod.run(output=tmp_path, show=False)
+    assert s["within_optical_path_budget"] and Path(s["plot"]).is_file()
+    pinv = pseudo_inverse(Plant(load_scenario(ROOT / "scenarios" / "paper.toml")).sensor_directions)
+    assert s["contributions"]["sensor noise"]["asd_max_m_rthz"][0] == pytest.approx(
+        3e-12 * math.sqrt(np.sum(pinv[0] ** 2)), rel=1e-9)
+    # a scenario file works too, with its own attitude jitter
+    from mgrs_fmu.budget import load_budget
+
+    sc_file = tmp_path / "sc.toml"
+    sc_file.write_text((ROOT / "scenarios" / "paper.toml").read_text()
+                       + "\n[attitude]\njitter_asd = 5e-6\njitter_corner = 0.5\n")
+    _, inputs = load_budget(sc_file)
+    assert inputs.attitude_asd == 5e-6 and inputs.attitude_corner == 0.5
