@@ -166,6 +166,29 @@ def _parser() -> _Parser:
     budget.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     budget.set_defaults(run=_budget)
 
+    sweep = commands.add_parser(
+        "sweep", parents=[common], help="Monte Carlo over seeds and scenario parameters",
+        description="Simulate the scenario at every combination of the --vary values and seed, score "
+        "the estimators on each (spin-frequency error over the Cramer-Rao bound at 20 s, MC error ASD "
+        "over the floor), and write RESULTS/results.csv, results.h5 and summary.png. Finished points "
+        "are kept in RESULTS/points/: a re-run skips them (see mgrs_fmu/sweep.py).",
+    )
+    sweep.add_argument("scenario", metavar="SCENARIO.toml", type=Path)
+    sweep.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
+                       help="a scenario key section.name (or 'estimator') and its values; repeat for a grid")
+    sweep.add_argument("--seeds", type=int, default=1, metavar="N", help="noise seeds per point (default 1)")
+    sweep.add_argument("--duration", type=_positive_float, default=100.0, metavar="S",
+                       help="simulated time per point (default 100 s; at least 25, and 75 for the batch "
+                       "estimator's MC score)")
+    sweep.add_argument("--methods", default="ls,kf", type=_methods, metavar="M[,M]",
+                       help="estimators when 'estimator' is not varied (default ls,kf)")
+    sweep.add_argument("-o", "--output", type=Path, required=True, metavar="RESULTS",
+                       help="directory of the results (and of the finished points)")
+    sweep.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask scheduler instead of a local pool")
+    sweep.add_argument("--workers", type=int, metavar="N", help="local pool size (default: the number of cores)")
+    sweep.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    sweep.set_defaults(run=_sweep)
+
     estimate = commands.add_parser(
         "estimate", parents=[common], help="estimate p and the spin frequency from a sensor-data file",
         description="Run an estimator over any sensor-data file (data-format.md) and write an "
@@ -241,6 +264,7 @@ def _parser() -> _Parser:
     fmu_check.add_argument("fmu", metavar="FILE.fmu", type=Path)
     fmu_check.add_argument("--duration", type=_positive_float, default=0.1, metavar="S",
                            help="simulated time of the check [s] (default 0.1)")
+    fmu_check.add_argument("--json", action="store_true", help="print the result as one JSON line")
     fmu_check.set_defaults(run=_fmu_check)
 
     cosim = commands.add_parser(
@@ -402,7 +426,12 @@ def _estimate(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     from .compare import compare_file, format_table
 
-    results = compare_file(args.data, methods=args.methods, output_dir=args.output)
+    from .io import read_sensor_data
+
+    total = read_sensor_data(args.data, load=False).n_samples * len(args.methods)
+    show = progress_enabled() and not args.quiet
+    with progress_bar(total, desc="compare", unit="sample", enabled=show) as bar:
+        results = compare_file(args.data, methods=args.methods, output_dir=args.output, on_progress=bar.update)
     if args.json:
         print(json.dumps(results, default=_json_default))
     else:
@@ -439,6 +468,9 @@ def _fmu_check(args: argparse.Namespace) -> int:
     from .fmu import check_fmu
 
     problems, summary = check_fmu(args.fmu, duration=args.duration)
+    if args.json:
+        print(json.dumps({"fmu": str(args.fmu), "problems": problems, "summary": summary, "valid": not problems}))
+        return 1 if problems else 0
     for problem in problems:
         print(f"problem: {problem}")
     print(summary)
@@ -453,7 +485,9 @@ def _cosim(args: argparse.Namespace) -> int:
         system.stop_time = args.stop_time
     if args.export_ssp is not None:
         export_ssp(system, args.export_ssp)
-    result = run_system(system, args.engine)
+    show = progress_enabled() and not args.quiet
+    with progress_bar(int(round(system.stop_time / system.step)), desc="cosim", unit="step", enabled=show) as bar:
+        result = run_system(system, args.engine, on_progress=bar.update)
     series = result.pop("series")
     if args.output is not None:
         if series is None:
@@ -484,10 +518,12 @@ def _dragfree(args: argparse.Namespace) -> int:
     cfg = load_dragfree(args.config)
     if args.duration is not None:
         cfg.duration = args.duration
-    if args.fmu:
-        s = run_dragfree_fmu(cfg, engine=args.engine, output=args.output)
-    else:
-        s = run_dragfree(cfg, output=args.output)
+    show = progress_enabled() and not args.quiet
+    with progress_bar(int(round(cfg.duration)), desc="dragfree", unit="s", enabled=show) as bar:
+        if args.fmu:
+            s = run_dragfree_fmu(cfg, engine=args.engine, output=args.output, on_progress=bar.update)
+        else:
+            s = run_dragfree(cfg, output=args.output, on_progress=bar.update)
     if not args.json:
         print(format_report(s))
         print(f"plots in {args.output}")
@@ -541,6 +577,34 @@ def _budget(args: argparse.Namespace) -> int:
     else:
         print(format_budget(s))
         print(f"plot: {s['plot']}")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from .sweep import SweepSpec, parse_vary, run_sweep, sweep_points
+
+    from models.scenario import load_scenario, scenario_to_toml
+
+    vary: dict[str, list[Any]] = {}
+    for item in args.vary:
+        key, values = parse_vary(item)
+        if key in vary:
+            raise ValueError(f"--vary {key}: given twice")
+        vary[key] = values
+    spec = SweepSpec(scenario_to_toml(load_scenario(args.scenario)), vary, args.seeds, tuple(args.methods),
+                     args.duration)
+    total = len(sweep_points(spec))
+    show = progress_enabled() and not args.quiet
+    with progress_bar(total, desc="sweep", unit="point", enabled=show) as bar:
+        s = run_sweep(spec, args.output, scheduler=args.scheduler, workers=args.workers,
+                      on_point=lambda _: bar.update(1))
+    rows = s.pop("rows")
+    if args.json:
+        print(json.dumps(s, default=_json_default))
+    else:
+        print(f"{s['points']} points ({s['skipped']} finished before, {s['run']} run on the {s['where']}) "
+              f"in {s['wall_time_s']:.1f} s; {len(rows)} rows")
+        print(f"table: {s['csv']}, {s['hdf5']}; plot: {s['plot']}")
     return 0
 
 

@@ -47,7 +47,7 @@ from .estimate import METHODS, estimate_file
 from .io import read_estimate, read_sensor_data
 from .plots import save_figure
 
-__all__ = ["CHECKPOINTS", "compare_file", "format_table"]
+__all__ = ["simulate_to_file", "CHECKPOINTS", "compare_file", "format_table"]
 
 CHECKPOINTS = (5.0, 20.0, 100.0)
 _AXES = "xyz"
@@ -99,6 +99,34 @@ def _row_rate(time: np.ndarray) -> float:
     return 1.0 / float(np.median(np.diff(time))) if time.size > 1 else math.nan
 
 
+_FORMAT_ATTRS = {"format", "format_version", "sample_rate"}
+
+
+def simulate_to_file(scenario, path: str | Path) -> Path:
+    """Write the scenario's run to ``path`` (the interchange format, with ``truth/``), in
+    chunks and atomically (:class:`mgrs_fmu.io.SensorDataWriter`)."""
+    from models.plant import Plant
+    from models.scenario import scenario_to_toml
+
+    from .io import SensorDataWriter
+
+    plant = Plant(scenario)
+    fs = plant.sample_rate
+    total = int(round(scenario.simulation.duration * fs))
+    step = max(1, int(round(scenario.simulation.chunk_duration * fs)))
+    attrs = {k: v for k, v in plant.metadata.items() if k not in _FORMAT_ATTRS}
+    attrs.update(scenario=scenario_to_toml(scenario), seed=scenario.simulation.seed)
+    with SensorDataWriter(path, sample_rate=fs, sensor_direction=plant.sensor_directions, truth=True,
+                          attrs=attrs) as out:
+        done = 0
+        while done < total:
+            chunk = plant.step(min(step, total - done))
+            out.append(chunk.time, chunk.z, p=chunk.p, spin_frequency=chunk.spin_frequency,
+                       spin_phase=chunk.spin_phase)
+            done += chunk.time.size
+    return Path(path)
+
+
 def compare_file(
     data_path: str | Path,
     *,
@@ -108,6 +136,7 @@ def compare_file(
     bound_span: float = 20.0,
     settle: float = 10.0,
     plots: bool = True,
+    on_progress: Callable[[int], None] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Run ``methods`` over ``data_path`` and score them (see the module notes).
 
@@ -115,7 +144,8 @@ def compare_file(
     dict per method, keyed by its name: ``spin_rel_error_<T>s``, ``crlb_ratio_<T>s`` and
     ``stated_rel_std_<T>s`` for each checkpoint T, ``asd_ratio_to_floor`` (per axis, per
     decade: band, ratio, ratio_std), ``asd_ratio_to_floor_max``, ``nees_p`` with its
-    band, ``nees_spin``, ``real_time_factor`` and the paths written.
+    band, ``nees_spin``, ``real_time_factor`` and the paths written. ``on_progress(n)`` is
+    called as each method's estimator consumes ``n`` more samples.
     """
     data_path = Path(data_path)
     for m in methods:
@@ -140,7 +170,7 @@ def compare_file(
     curves: dict[str, dict[str, np.ndarray]] = {}
     for method in methods:
         path = out_dir / f"estimate_{method}.h5"
-        summary = estimate_file(data_path, path, method=method)
+        summary = estimate_file(data_path, path, method=method, on_progress=on_progress)
         est = read_estimate(path)
         idx = np.clip(np.round((est.time - t0) * fs).astype(np.int64), 0, meta.n_samples - 1)
         if truth_freq is not None:

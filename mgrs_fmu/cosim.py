@@ -30,11 +30,13 @@ class LibcosimFmu:
 
 
 def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, str, str, str]], stop_time: float,
-                 step: float, *, record: Sequence[tuple[str, str]] = (), record_every: int | None = None):
+                 step: float, *, record: Sequence[tuple[str, str]] = (), record_every: int | None = None,
+                 on_progress=None):
     """Simulate to ``stop_time`` [s] at ``step`` [s]; return the last value of each recorded
     ``"instance.variable"`` (Real or Integer), or, with ``record_every``, ``time`` and each
     recorded variable at every ``record_every``-th communication point from the start
-    (numpy arrays, as :meth:`mgrs_fmu.harness.Master.run` returns them)."""
+    (numpy arrays, as :meth:`mgrs_fmu.harness.Master.run` returns them); then
+    ``on_progress(n)`` is called with the steps done at every recorded point."""
     from fmpy import read_model_description
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -107,6 +109,8 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
             raise RuntimeError(f"libcosim failed at t = {done * step:g} s")
         done += record_every
         rows.append(values())
+        if on_progress is not None:
+            on_progress(record_every)
         times.append(done * step)
     out = {key: np.array([r[key] for r in rows], dtype=float) for key in (rows[0] if rows else {})}
     out["time"] = np.array(times)

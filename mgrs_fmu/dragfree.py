@@ -162,13 +162,14 @@ def loop_estimator(cfg: DragFreeConfig, plant: Plant):
 
 
 def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
-                 traces: bool = False) -> dict[str, Any]:
+                 traces: bool = False, on_progress=None) -> dict[str, Any]:
     """Run the closed loop in Python; return the summary; with ``output``, write ``bode.png``
     (loop gain and phase with the margins), ``residual_asd.png`` (against 3 nm/√Hz) and
     ``measurement_error_asd.png`` (against the floor, the attitude prediction and 10 pm/√Hz).
     With ``traces``, the summary also holds ``"traces"``: the true p at the sample rate
     (``t_p``, ``p``), the estimator rows (``t_hat``, ``p_hat``) and the applied thrust at the
-    end of each control period (``t_control``, ``thrust``), numpy arrays."""
+    end of each control period (``t_control``, ``thrust``), numpy arrays. ``on_progress(s)``
+    is called with the simulated seconds done, every 10 s."""
     scenario = cfg.scenario
     plant = Plant(scenario, attitude_input=True)
     fs = plant.sample_rate
@@ -204,6 +205,8 @@ def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
                 if hit:
                     clipped.append(now)
         thrusts.append(thrust.copy())
+        if on_progress is not None and (i + 1) % max(1, int(round(10 * rate))) == 0:
+            on_progress(10)
     wall = time.perf_counter() - start
     p_true = np.concatenate(p_true)
     t_p = np.arange(p_true.shape[0]) / fs
@@ -356,13 +359,14 @@ def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path) -> Path:
 
 def run_dragfree_fmu(cfg: DragFreeConfig, *, engine: str = "python", output: str | Path | None = None,
                      fmu_dir: str | Path | None = None, record_rate: float = 100.0,
-                     traces: bool = False, system: str | Path | None = None) -> dict[str, Any]:
+                     traces: bool = False, system: str | Path | None = None, on_progress=None) -> dict[str, Any]:
     """The loop as a pure FMU co-simulation: build the four FMUs (into ``fmu_dir``, default
     ``output/fmus`` or a temporary directory), run them with ``engine`` (``python``: the
     harness, Gauss–Seidel; ``libcosim``: one step of delay per connection; ``system``: a
     system file written before by :func:`build_dragfree_system`, run instead) at the sample
     rate, record at ``record_rate`` [Hz], and summarise as :func:`run_dragfree` does (with
-    ``traces``: the same arrays, p at the record rate, the thrust at the control rate)."""
+    ``traces``: the same arrays, p at the record rate, the thrust at the control rate;
+    ``on_progress(s)`` is called with the simulated seconds done)."""
     import tempfile
 
     from .system import load_system
@@ -378,18 +382,23 @@ def run_dragfree_fmu(cfg: DragFreeConfig, *, engine: str = "python", output: str
         if every * cfg.control_rate > fs:
             raise ValueError(f"record_rate: expected at least the control rate {cfg.control_rate:g} Hz, got {record_rate!r}")
         start = time.perf_counter()
+
+        def tick(steps: int) -> None:
+            if on_progress is not None:
+                on_progress(steps * system.step)
+
         if engine == "python":
             from .harness import FmuComponent, Master
 
             parts = [FmuComponent(c["fmu"], c["name"], c["parameters"]) for c in system.components]
             series = Master(parts, system.connections).run(cfg.duration, system.step, record=system.record,
-                                                           record_every=every)
+                                                           record_every=every, on_progress=tick)
         else:
             from .cosim import LibcosimFmu, run_libcosim
 
             parts = [LibcosimFmu(c["fmu"], c["name"], c["parameters"]) for c in system.components]
             series = run_libcosim(parts, system.connections, cfg.duration, system.step, record=system.record,
-                                  record_every=every)
+                                  record_every=every, on_progress=tick)
         wall = time.perf_counter() - start
     _, latency = loop_estimator(cfg, plant)
     loop = design(cfg.spacecraft, control_rate=cfg.control_rate, delay=latency, crossover=cfg.crossover)

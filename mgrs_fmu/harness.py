@@ -15,7 +15,7 @@ initialisation mode after its inputs got the initial outputs upstream.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -175,11 +175,13 @@ class Master:
             self.components[c.target].set(c.target_variable, src.get(c.source_variable))
 
     def run(self, stop_time: float, step: float, *, start_time: float = 0.0,
-            record: Sequence[tuple[str, str]] = (), record_every: int = 1) -> dict[str, np.ndarray]:
+            record: Sequence[tuple[str, str]] = (), record_every: int = 1,
+            on_progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
         """Simulate from ``start_time`` to ``stop_time`` [s] at communication step ``step`` [s].
 
         Returns ``time`` and each recorded ``"component.variable"`` at every
-        ``record_every``-th communication point (start included).
+        ``record_every``-th communication point (start included). ``on_progress(n)`` is
+        called every 1000 steps (and at the end) with the steps done since the last call.
         """
         if not (step > 0 and math.isfinite(step)):
             raise ValueError(f"step: expected a finite number > 0 s, got {step!r}")
@@ -206,6 +208,8 @@ class Master:
                 for name in self.order:
                     self.components[name].step(times[i], step)
                     self._transfer(name)
+                if on_progress is not None and ((i + 1) % 1000 == 0 or i + 1 == n):
+                    on_progress((i + 1) - 1000 * (i // 1000))
         finally:
             for name in self.order:
                 self.components[name].terminate()

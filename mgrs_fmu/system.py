@@ -33,6 +33,7 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 __all__ = ["System", "export_ssp", "load_system", "run_ssp", "run_system"]
@@ -144,9 +145,11 @@ def load_system(path: str | Path) -> System:
     return System(path, stop_time, step, engine, components, connections, record)
 
 
-def run_system(system: System, engine: str | None = None) -> dict[str, Any]:
+def run_system(system: System, engine: str | None = None, *,
+               on_progress: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Run ``system``; return the engine, the wall time and the last value of each recorded
-    variable (and, with the Python engine, the recorded series)."""
+    variable (and, with the Python engine, the recorded series). ``on_progress(n)`` is
+    called as ``n`` more communication steps are done (Python engine)."""
     import time
 
     engine = engine or system.engine
@@ -157,7 +160,8 @@ def run_system(system: System, engine: str | None = None) -> dict[str, Any]:
         from .harness import FmuComponent, Master
 
         parts = [FmuComponent(c["fmu"], c["name"], c["parameters"]) for c in system.components]
-        series = Master(parts, system.connections).run(system.stop_time, system.step, record=system.record)
+        series = Master(parts, system.connections).run(system.stop_time, system.step, record=system.record,
+                                                       on_progress=on_progress)
         last = {key: float(values[-1]) for key, values in series.items() if key != "time"}
     else:
         from .cosim import LibcosimFmu, run_libcosim

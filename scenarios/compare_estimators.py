@@ -23,32 +23,10 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from mgrs_fmu.compare import compare_file, format_table  # noqa: E402
-from mgrs_fmu.io import SensorDataWriter  # noqa: E402
-from models.plant import Plant  # noqa: E402
-from models.scenario import load_scenario, scenario_to_toml  # noqa: E402
+from mgrs_fmu.compare import compare_file, format_table, simulate_to_file  # noqa: E402
+from models.scenario import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"
-_FORMAT_ATTRS = {"format", "format_version", "sample_rate"}
-
-
-def simulate(scenario, path: Path) -> Path:
-    """Write the scenario's run to ``path`` in chunks (with truth)."""
-    plant = Plant(scenario)
-    fs = plant.sample_rate
-    total = int(round(scenario.simulation.duration * fs))
-    step = max(1, int(round(scenario.simulation.chunk_duration * fs)))
-    attrs = {k: v for k, v in plant.metadata.items() if k not in _FORMAT_ATTRS}
-    attrs.update(scenario=scenario_to_toml(scenario), seed=scenario.simulation.seed)
-    with SensorDataWriter(path, sample_rate=fs, sensor_direction=plant.sensor_directions, truth=True,
-                          attrs=attrs) as out:
-        done = 0
-        while done < total:
-            chunk = plant.step(min(step, total - done))
-            out.append(chunk.time, chunk.z, p=chunk.p, spin_frequency=chunk.spin_frequency,
-                       spin_phase=chunk.spin_phase)
-            done += chunk.time.size
-    return path
 
 
 def run(*, scenario_path: str | Path = SCENARIO, duration: float = 120.0, seed: int | None = None,
@@ -59,7 +37,7 @@ def run(*, scenario_path: str | Path = SCENARIO, duration: float = 120.0, seed: 
         scenario = scenario.replace("simulation", seed=int(seed))
     out_dir = Path(output)
     out_dir.mkdir(parents=True, exist_ok=True)
-    data = simulate(scenario, out_dir / "data.h5")
+    data = simulate_to_file(scenario, out_dir / "data.h5")
     return compare_file(data, methods=methods, output_dir=out_dir)
 
 

@@ -130,6 +130,11 @@ def test_cli_builds_and_checks(tmp_path, capsys):
             dst.writestr(item, data)
     assert main(["fmu", "check", str(broken)]) == 1
     assert "problem:" in capsys.readouterr().out
+    import json
+
+    assert main(["fmu", "check", str(broken), "--json"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["valid"] is False and out["problems"]
 
 
 def test_cli_build_with_a_bad_scenario_is_one_line(tmp_path, capsys):

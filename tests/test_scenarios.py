@@ -89,3 +89,12 @@ def test_dragfree_loop_short(tmp_path):
     assert max(s["measurement_error_rms_m"]) < 10e-12
     assert not s["thrust_saturated"]
     json.dumps(s)
+
+
+def test_sweep_sensors_short(tmp_path):
+    """The K sweep on its shortest horizon, one seed, the local pool."""
+    r = _load("sweep_sensors").run(seeds=1, duration=30.0, counts=(6, 12), where="pool", output=tmp_path)
+    assert r["pool"]["points"] == 2 and set(r["summary"]) == {"K=6 ls", "K=6 kf", "K=12 ls", "K=12 kf"}
+    assert r["summary"]["K=12 kf"]["crlb_ratio_rms"] < r["summary"]["K=12 ls"]["crlb_ratio_rms"]
+    assert (tmp_path / "pool" / "summary.png").is_file()
+    json.dumps(r)

@@ -1,0 +1,301 @@
+"""Monte Carlo sweeps over seeds and scenario parameters (``mgrs sweep``).
+
+A sweep is the Cartesian product of the ``--vary KEY=V1,V2,…`` lists (KEY a scenario key
+``section.name``, e.g. ``sensors.count``, ``spin.frequency``, ``testmass.shape_amplitude``,
+or ``estimator`` with values ``ls``/``kf``) times ``seeds`` noise seeds (the scenario's
+``simulation.seed`` + 0 … seeds − 1). Each point simulates the scenario for ``duration``
+(:func:`mgrs_fmu.compare.simulate_to_file`) and scores the estimators on it
+(:func:`mgrs_fmu.compare.compare_file`): one table row per point and estimator with the
+spin-frequency error and its ratio to the Cramér–Rao bound at 20 s, and the largest
+per-decade ratio of the MC error ASD to the noise floor after 10 s (NaN when the estimator
+has fewer than 64 rows after that: the batch estimator at 1 Hz needs 75 s).
+
+Where the points run: a local process pool (default, ``workers`` processes), or a Dask
+cluster when ``scheduler`` is given (``dask.distributed.Client(scheduler)``; the workers
+must have this package installed).
+
+Files under ``output``:
+
+- ``points/<key>.json``: one per finished point, written atomically as soon as it is
+  done (``key`` a hash of the scenario, the point's values and seed, the duration and the
+  estimators), so an interrupted sweep loses no finished point and a re-run of the same
+  sweep skips them;
+- ``results.csv`` and ``results.h5`` (one dataset per column, root attribute ``sweep``
+  with the sweep's description): the table of every finished point of this sweep, rows
+  sorted by the varied values, seed and estimator; rebuilt atomically after every run;
+- ``summary.png``: against the first varied key, the RMS over seeds of the spin-frequency
+  error over the bound, and the mean (± standard deviation) MC floor ratio, per estimator.
+
+Timing is kept in the point files (``wall_time_s``), not in the table, so the same sweep
+gives the same table wherever it ran.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import tempfile
+import time
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["METRICS", "SweepSpec", "parse_vary", "run_point", "run_sweep", "sweep_points"]
+
+METRICS = ("spin_rel_error", "crlb_ratio", "mc_floor_ratio_max")
+TABLE_COLUMNS_FIXED = ("seed", "estimator") + METRICS
+
+
+def _value(text: str) -> Any:
+    """A --vary value: a TOML scalar (integer, float, boolean) or else the bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_vary(text: str) -> tuple[str, list[Any]]:
+    """``"sensors.count=6,12,18"`` → ``("sensors.count", [6, 12, 18])``."""
+    if "=" not in text:
+        raise ValueError(f"--vary: expected KEY=V1,V2,..., got {text!r}")
+    key, values = text.split("=", 1)
+    key = key.strip()
+    items = [_value(v.strip()) for v in values.split(",") if v.strip()]
+    if not items:
+        raise ValueError(f"--vary {key}: expected at least one value, got none")
+    if key != "estimator" and key.count(".") != 1:
+        raise ValueError(f"--vary: expected a key section.name (e.g. sensors.count) or 'estimator', got {key!r}")
+    if key == "estimator":
+        bad = [v for v in items if v not in ("ls", "kf")]
+        if bad:
+            raise ValueError(f"--vary estimator: expected ls or kf, got {bad[0]!r}")
+    return key, items
+
+
+@dataclass
+class SweepSpec:
+    """What to sweep: the scenario (TOML text), the varied keys and values, seeds,
+    estimators (used when ``estimator`` is not varied), duration [s]."""
+
+    scenario_toml: str
+    vary: dict[str, list[Any]] = field(default_factory=dict)
+    seeds: int = 1
+    methods: tuple[str, ...] = ("ls", "kf")
+    duration: float = 100.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.seeds, bool) or not isinstance(self.seeds, int) or self.seeds < 1:
+            raise ValueError(f"--seeds: expected an integer >= 1, got {self.seeds!r}")
+        if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration) and self.duration >= 25):
+            raise ValueError(f"--duration: expected at least 25 s (the bound and the 20 s checkpoint need it), "
+                             f"got {self.duration!r}")
+        for m in self.methods:
+            if m not in ("ls", "kf"):
+                raise ValueError(f"--methods: expected ls and/or kf, got {m!r}")
+        # every point's scenario must validate before anything runs
+        for point in sweep_points(self):
+            _scenario(self.scenario_toml, point["values"], point["seed"], self.duration)
+
+    def description(self) -> dict[str, Any]:
+        return {"vary": self.vary, "seeds": self.seeds, "methods": list(self.methods), "duration": self.duration,
+                "scenario_sha256": hashlib.sha256(self.scenario_toml.encode()).hexdigest()}
+
+
+def sweep_points(spec: SweepSpec) -> list[dict[str, Any]]:
+    """The points of the sweep: ``values`` (key → value), ``seed`` and ``key`` (its hash)."""
+    from models.scenario import scenario_from_dict
+
+    base_seed = scenario_from_dict(tomllib.loads(spec.scenario_toml)).simulation.seed
+    keys = list(spec.vary)
+    out = []
+    for combo in itertools.product(*(spec.vary[k] for k in keys)):
+        values = dict(zip(keys, combo))
+        for i in range(spec.seeds):
+            seed = base_seed + i
+            ident = json.dumps({"scenario": spec.scenario_toml, "values": values, "seed": seed,
+                                "duration": spec.duration, "methods": _methods(spec, values)}, sort_keys=True)
+            out.append({"values": values, "seed": seed, "key": hashlib.sha256(ident.encode()).hexdigest()[:20]})
+    return out
+
+
+def _methods(spec: SweepSpec, values: dict[str, Any]) -> list[str]:
+    return [values["estimator"]] if "estimator" in values else list(spec.methods)
+
+
+def _scenario(toml_text: str, values: dict[str, Any], seed: int, duration: float):
+    from models.scenario import scenario_from_dict
+
+    data = tomllib.loads(toml_text)
+    for key, value in values.items():
+        if key == "estimator":
+            continue
+        section, name = key.split(".")
+        data.setdefault(section, {})[name] = value
+    data.setdefault("simulation", {}).update(seed=int(seed), duration=float(duration))
+    return scenario_from_dict(data)
+
+
+def run_point(scenario_toml: str, values: dict[str, Any], seed: int, duration: float,
+              methods: Sequence[str]) -> dict[str, Any]:
+    """Simulate and score one point (runs in a worker process); returns its record."""
+    from threadpoolctl import threadpool_limits
+
+    from .compare import compare_file, simulate_to_file
+
+    start = time.perf_counter()
+    scenario = _scenario(scenario_toml, values, seed, duration)
+    checkpoint = 20.0
+    with threadpool_limits(1), tempfile.TemporaryDirectory(prefix="mgrs_sweep_") as tmp:
+        data = simulate_to_file(scenario, Path(tmp) / "data.h5")
+        scores = compare_file(data, methods=tuple(methods), output_dir=tmp, checkpoints=(checkpoint,), plots=False)
+    rows = []
+    for method in methods:
+        s = scores[method]
+        rows.append({**values, "seed": int(seed), "estimator": method,
+                     "spin_rel_error": _num(s.get(f"spin_rel_error_{checkpoint:g}s")),
+                     "crlb_ratio": _num(s.get(f"crlb_ratio_{checkpoint:g}s")),
+                     "mc_floor_ratio_max": _num(s.get("asd_ratio_to_floor_max"))})
+    return {"values": values, "seed": int(seed), "rows": rows, "checkpoint_s": checkpoint,
+            "wall_time_s": time.perf_counter() - start}
+
+
+def _num(v: Any) -> float:
+    return float(v) if isinstance(v, (int, float)) and v is not None else math.nan
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = None, workers: int | None = None,
+              on_point: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Run the points not yet finished under ``output``; rebuild the table and the plot.
+
+    Returns the summary: points total, run now, skipped (finished before), the table's
+    path, the rows (list of dicts), and where they ran.
+    """
+    out_dir = Path(output)
+    points_dir = out_dir / "points"
+    points_dir.mkdir(parents=True, exist_ok=True)
+    points = sweep_points(spec)
+    todo = [p for p in points if not (points_dir / f"{p['key']}.json").is_file()]
+    start = time.perf_counter()
+
+    def finished(point: dict[str, Any], record: dict[str, Any]) -> None:
+        record["key"] = point["key"]
+        _write_atomic(points_dir / f"{point['key']}.json", json.dumps(record, sort_keys=True))
+        if on_point is not None:
+            on_point(record)
+
+    args = [(spec.scenario_toml, p["values"], p["seed"], spec.duration, _methods(spec, p["values"])) for p in todo]
+    where = "local process pool"
+    if todo and scheduler is not None:
+        from distributed import Client, as_completed
+
+        where = f"dask scheduler {scheduler}"
+        with Client(scheduler) as client:
+            futures = {client.submit(run_point, *a, pure=False): p for a, p in zip(args, todo)}
+            for future in as_completed(futures):
+                finished(futures[future], future.result())
+    elif todo:
+        from concurrent.futures import ProcessPoolExecutor, as_completed as done
+        import multiprocessing
+
+        n = workers or os.cpu_count() or 1
+        with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(run_point, *a): p for a, p in zip(args, todo)}
+            for future in done(futures):
+                finished(futures[future], future.result())
+    rows = _table(spec, points, points_dir)
+    paths = _write_table(spec, rows, out_dir)
+    summary = {"points": len(points), "run": len(todo), "skipped": len(points) - len(todo), "where": where,
+               "wall_time_s": time.perf_counter() - start, "rows": rows, **paths}
+    summary["plot"] = str(_plot(spec, rows, out_dir / "summary.png"))
+    return summary
+
+
+def _table(spec: SweepSpec, points: list[dict[str, Any]], points_dir: Path) -> list[dict[str, Any]]:
+    rows = []
+    for p in points:
+        path = points_dir / f"{p['key']}.json"
+        if path.is_file():
+            rows.extend(json.loads(path.read_text())["rows"])
+    order = {k: {v: i for i, v in enumerate(vals)} for k, vals in spec.vary.items()}
+    rows.sort(key=lambda r: tuple(order[k][r[k]] for k in spec.vary) + (r["seed"], r["estimator"]))
+    return rows
+
+
+def _columns(spec: SweepSpec) -> list[str]:
+    return [k for k in spec.vary if k != "estimator"] + list(TABLE_COLUMNS_FIXED)
+
+
+def _write_table(spec: SweepSpec, rows: list[dict[str, Any]], out_dir: Path) -> dict[str, str]:
+    import csv
+    import io
+
+    import h5py
+
+    cols = _columns(spec)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(cols)
+    for r in rows:
+        writer.writerow([repr(r[c]) if isinstance(r[c], float) else r[c] for c in cols])
+    csv_path = out_dir / "results.csv"
+    _write_atomic(csv_path, buf.getvalue())
+    h5_path = out_dir / "results.h5"
+    tmp = h5_path.with_name(f".{h5_path.name}.{os.getpid()}.part")
+    with h5py.File(tmp, "w") as f:
+        f.attrs["sweep"] = json.dumps(spec.description(), sort_keys=True)
+        for c in cols:
+            values = [r[c] for r in rows]
+            if all(isinstance(v, str) for v in values):
+                f.create_dataset(c, data=np.array(values, dtype=h5py.string_dtype()))
+            else:
+                f.create_dataset(c, data=np.array(values, dtype=float if any(isinstance(v, float) for v in values)
+                                                  else np.int64))
+    os.replace(tmp, h5_path)
+    return {"csv": str(csv_path), "hdf5": str(h5_path)}
+
+
+def _plot(spec: SweepSpec, rows: list[dict[str, Any]], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .plots import save_figure
+
+    keys = [k for k in spec.vary if k != "estimator"]
+    key = keys[0] if keys else "estimator"
+    values = spec.vary.get(key, [None])
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    x = np.array(values, dtype=float) if numeric else np.arange(len(values), dtype=float)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for method in sorted({r["estimator"] for r in rows}):
+        rms, mean, std = [], [], []
+        for v in values:
+            sel = [r for r in rows if r["estimator"] == method and (key == "estimator" or r[key] == v)]
+            crlb = np.array([r["crlb_ratio"] for r in sel], dtype=float)
+            floor = np.array([r["mc_floor_ratio_max"] for r in sel], dtype=float)
+            rms.append(math.sqrt(np.nanmean(crlb**2)) if np.any(np.isfinite(crlb)) else math.nan)
+            mean.append(np.nanmean(floor) if np.any(np.isfinite(floor)) else math.nan)
+            std.append(np.nanstd(floor) if np.any(np.isfinite(floor)) else math.nan)
+        ax1.semilogy(x, rms, "o-", label=method)
+        ax2.errorbar(x, mean, yerr=std, fmt="o-", capsize=3, label=method)
+    ax1.set_ylabel("spin-frequency error / CRLB\n(RMS over seeds, at 20 s)")
+    ax1.grid(True, which="both", alpha=0.3)
+    ax1.legend(fontsize=8)
+    ax1.set_title(f"{len({r['seed'] for r in rows})} seeds per point")
+    if not numeric:
+        ax2.set_xticks(x, [str(v) for v in values])
+    return save_figure(fig, ax2, path, key, "MC error ASD / floor\n(largest per decade)")
