@@ -25,10 +25,17 @@ if str(ROOT) not in sys.path:
 
 from mgrs_fmu.compare import compare_file, format_table, simulate_to_file  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
+from mgrs_fmu.scripts import reporting  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"
 
 
+def _print_report(results) -> None:
+    """Print the figures of :func:`run`."""
+    print(format_table(results))
+
+
+@reporting(_print_report)
 def run(*, scenario_path: str | Path = SCENARIO, duration: float = 120.0, seed: int | None = None,
         methods: tuple[str, ...] = ("ls", "kf"), output: str | Path = "out/compare_estimators") -> dict:
     """Simulate, compare, return the per-method results."""
@@ -50,8 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", default="out/compare_estimators")
     args = parser.parse_args(argv)
     results = run(scenario_path=args.scenario, duration=args.duration, seed=args.seed,
-                  methods=tuple(m.strip() for m in args.methods.split(",") if m.strip()), output=args.output)
-    print(format_table(results))
+                  methods=tuple(m.strip() for m in args.methods.split(",") if m.strip()), output=args.output, show=True)
     print(json.dumps(results))
     return 0
 

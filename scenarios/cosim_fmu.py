@@ -31,11 +31,21 @@ from mgrs_fmu.fmu import build_estimator_fmu, build_plant_fmu  # noqa: E402
 from mgrs_fmu.harness import FmuComponent, Master  # noqa: E402
 from models.plant import Plant  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
+from mgrs_fmu.scripts import reporting  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"
 _OUTPUTS = ("p_hat.x", "p_hat.y", "p_hat.z", "spin_frequency", "spin_frequency_std", "estimate_time", "estimates")
 
 
+def _print_report(s) -> None:
+    """Print the figures of :func:`run`."""
+    print(f"{s['method']}: {s['fmu_estimates']} estimates through the FMUs, {s['library_estimates']} from the library; "
+          f"|f̂ − f|/f = {s['spin_rel_error_fmu']:.3g}; difference to the library: spin "
+          f"{s['spin_frequency_difference_hz']:.3g} Hz, p {max(abs(v) for v in s['p_difference_m']):.3g} m "
+          f"(bit-identical: {s['bit_identical']}); FMU path {s['real_time_factor_fmu_path']:.1f}x real time")
+
+
+@reporting(_print_report)
 def run(*, duration: float = 30.0, method: str = "kf", output: str | Path = "out/cosim_fmu",
         scenario_path: str | Path = SCENARIO) -> dict[str, object]:
     scenario = load_scenario(scenario_path)
@@ -83,11 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--method", choices=["ls", "kf"], default="kf")
     parser.add_argument("--output", default="out/cosim_fmu")
     args = parser.parse_args(argv)
-    s = run(duration=args.duration, method=args.method, output=args.output)
-    print(f"{s['method']}: {s['fmu_estimates']} estimates through the FMUs, {s['library_estimates']} from the library; "
-          f"|f̂ − f|/f = {s['spin_rel_error_fmu']:.3g}; difference to the library: spin "
-          f"{s['spin_frequency_difference_hz']:.3g} Hz, p {max(abs(v) for v in s['p_difference_m']):.3g} m "
-          f"(bit-identical: {s['bit_identical']}); FMU path {s['real_time_factor_fmu_path']:.1f}x real time")
+    s = run(duration=args.duration, method=args.method, output=args.output, show=True)
     print(json.dumps(s))
     return 0
 

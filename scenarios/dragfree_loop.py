@@ -29,10 +29,17 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from mgrs_fmu.dragfree import format_report, load_dragfree, run_dragfree, run_dragfree_fmu  # noqa: E402
+from mgrs_fmu.scripts import reporting  # noqa: E402
 
 CONFIG = ROOT / "scenarios" / "dragfree.toml"
 
 
+def _print_report(s) -> None:
+    """Print the figures of :func:`run`."""
+    print(format_report(s))
+
+
+@reporting(_print_report)
 def run(*, duration: float | None = None, config: str | Path = CONFIG, output: str | Path = "out/dragfree_loop",
         fmu: bool = False, engine: str = "python") -> dict[str, object]:
     cfg = load_dragfree(config)
@@ -51,8 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fmu", action="store_true", help="run the loop as four FMUs")
     parser.add_argument("--engine", choices=["python", "libcosim"], default="python")
     args = parser.parse_args(argv)
-    s = run(duration=args.duration, config=args.config, output=args.output, fmu=args.fmu, engine=args.engine)
-    print(format_report(s))
+    s = run(duration=args.duration, config=args.config, output=args.output, fmu=args.fmu, engine=args.engine, show=True)
     print(json.dumps(s))
     return 0
 

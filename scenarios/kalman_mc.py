@@ -36,10 +36,21 @@ from estimators.kalman import KalmanEstimator  # noqa: E402
 from estimators.metrics import asd_log, asd_ratio_by_decade, mc_noise_floor_asd, nees, nees_band  # noqa: E402
 from models.plant import Plant  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
+from mgrs_fmu.scripts import reporting  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper.toml"
 
 
+def _print_report(s) -> None:
+    """Print the figures of :func:`run`."""
+    for a, axis in enumerate(s["decades"]):
+        cells = ", ".join(f"{d['f_low']:.2g}-{d['f_high']:.2g} Hz {d['ratio']:.3f}±{d['ratio_std']:.3f}" for d in axis)
+        print(f"axis {'xyz'[a]}: {cells}")
+    print(f"NEES p {s['nees_p']:.2f} (95% band {s['nees_p_band'][0]:.2f}-{s['nees_p_band'][1]:.2f}, "
+          f"{s['nees_p_samples']} samples); {s['real_time_factor']:.0f}x real time")
+
+
+@reporting(_print_report)
 def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Path = "out/kalman_mc",
         scenario_path: str | Path = SCENARIO, chunk_seconds: float = 100.0, settle: float = 10.0) -> dict[str, object]:
     """Stream plant → Kalman filter; return the summary (and write the plot)."""
@@ -130,12 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int)
     parser.add_argument("--output", default="out/kalman_mc")
     args = parser.parse_args(argv)
-    s = run(duration=args.duration, seed=args.seed, output=args.output)
-    for a, axis in enumerate(s["decades"]):
-        cells = ", ".join(f"{d['f_low']:.2g}-{d['f_high']:.2g} Hz {d['ratio']:.3f}±{d['ratio_std']:.3f}" for d in axis)
-        print(f"axis {'xyz'[a]}: {cells}")
-    print(f"NEES p {s['nees_p']:.2f} (95% band {s['nees_p_band'][0]:.2f}-{s['nees_p_band'][1]:.2f}, "
-          f"{s['nees_p_samples']} samples); {s['real_time_factor']:.0f}x real time")
+    s = run(duration=args.duration, seed=args.seed, output=args.output, show=True)
     print(json.dumps(s))
     return 0
 

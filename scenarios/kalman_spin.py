@@ -39,10 +39,22 @@ from estimators.metrics import harmonic_information, nees_band, spin_frequency_c
 from models.plant import Plant  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
 from mgrs_fmu.plots import save_figure  # noqa: E402
+from mgrs_fmu.scripts import reporting  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"
 
 
+def _print_report(s) -> None:
+    """Print the figures of :func:`run`."""
+    for r in s["checkpoints"]:
+        print(f"T = {r['time_s']:g} s: RMS {r['rms_error_hz']:.3g} Hz = {r['crlb_ratio']:.2f} x bound "
+              f"{r['crlb_hz']:.3g} Hz; NEES {r['nees_spin']:.2f} (band {r['nees_band'][0]:.2f}-{r['nees_band'][1]:.2f}); "
+              f"mean error/σ {r['mean_error_over_std']:+.2f}; P(drift) {r['drift_probability_mean']:.2f}; "
+              f"{r['crlb_white_ratio']:.2f} x the white-noise bound")
+    print(f"batch LS at 20 s: RMS {s['ls_rms_error_20s_hz']:.3g} Hz = {s['ls_crlb_ratio_20s']:.0f} x bound")
+
+
+@reporting(_print_report)
 def run(*, seeds: int = 20, checkpoints: tuple[float, ...] = (20.0, 100.0, 1000.0), spin_down: float = 0.0,
         output: str | Path = "out/kalman_spin", scenario_path: str | Path = SCENARIO,
         first_seed: int = 1000) -> dict[str, object]:
@@ -135,13 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", default="out/kalman_spin")
     args = parser.parse_args(argv)
     checkpoints = tuple(float(x) for x in args.checkpoints.split(","))
-    s = run(seeds=args.seeds, checkpoints=checkpoints, spin_down=args.spin_down, output=args.output)
-    for r in s["checkpoints"]:
-        print(f"T = {r['time_s']:g} s: RMS {r['rms_error_hz']:.3g} Hz = {r['crlb_ratio']:.2f} x bound "
-              f"{r['crlb_hz']:.3g} Hz; NEES {r['nees_spin']:.2f} (band {r['nees_band'][0]:.2f}-{r['nees_band'][1]:.2f}); "
-              f"mean error/σ {r['mean_error_over_std']:+.2f}; P(drift) {r['drift_probability_mean']:.2f}; "
-              f"{r['crlb_white_ratio']:.2f} x the white-noise bound")
-    print(f"batch LS at 20 s: RMS {s['ls_rms_error_20s_hz']:.3g} Hz = {s['ls_crlb_ratio_20s']:.0f} x bound")
+    s = run(seeds=args.seeds, checkpoints=checkpoints, spin_down=args.spin_down, output=args.output, show=True)
     print(json.dumps(s))
     return 0
 

@@ -35,8 +35,26 @@ from models.sensors import geometry_matrix, mc_noise_floor  # noqa: E402
 from models.systematics import systematics_report  # noqa: E402
 from models.testmass import degree_rms  # noqa: E402
 from mgrs_fmu.io import SensorDataWriter  # noqa: E402
+from mgrs_fmu.scripts import reporting  # noqa: E402
 
 
+def _print_report(summary) -> None:
+    """Print the figures of :func:`run`."""
+    print(f"simulated {summary['duration_s']:g} s of {summary['sensors']} sensors "
+          f"({summary['sensor_model']} model, {summary['harmonics_kept']} spin harmonics) "
+          f"at {summary['real_time_factor']:.0f}x real time -> {summary['data_file']}")
+    print(f"sensor noise: measured {summary['measured_noise_asd_m_rthz'] * 1e12:.3f} pm/√Hz "
+          f"(configured {summary['configured_noise_asd_m_rthz'] * 1e12:g})")
+    print("MC noise floor per axis: " + ", ".join(f"{x * 1e12:.3f}" for x in summary["mc_noise_floor_m_rthz"])
+          + " pm/√Hz")
+    print(f"attitude sensitivity (Eq. 17-18, RSS): {summary['attitude_sensitivity_rss_m_per_rad'] * 1e9:.0f} nm/rad"
+          f" -> attitude bound {summary['attitude_jitter_bound_rad_rthz'] * 1e6:.0f} µrad/√Hz"
+          f"; angular-rate limit {summary['angular_rate_limit_rad_s'] * 1e6:.2f} µrad/s")
+    out = Path(summary["data_file"]).parent
+    print(f"plots: {out}/shape_spectrum.png, sensor_output.png, sensor_asd.png")
+
+
+@reporting(_print_report)
 def run(
     scenario_path: str | Path = ROOT / "scenarios" / "paper.toml",
     *,
@@ -156,21 +174,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", default="out/paper_plant")
     args = parser.parse_args(argv)
     try:
-        summary = run(args.scenario, output=args.output, duration=args.duration, seed=args.seed)
+        summary = run(args.scenario, output=args.output, duration=args.duration, seed=args.seed, show=True)
     except ValueError as exc:
         print(f"paper_plant: error: {exc}", file=sys.stderr)
         return 2
-    print(f"simulated {summary['duration_s']:g} s of {summary['sensors']} sensors "
-          f"({summary['sensor_model']} model, {summary['harmonics_kept']} spin harmonics) "
-          f"at {summary['real_time_factor']:.0f}x real time -> {summary['data_file']}")
-    print(f"sensor noise: measured {summary['measured_noise_asd_m_rthz'] * 1e12:.3f} pm/√Hz "
-          f"(configured {summary['configured_noise_asd_m_rthz'] * 1e12:g})")
-    print("MC noise floor per axis: " + ", ".join(f"{x * 1e12:.3f}" for x in summary["mc_noise_floor_m_rthz"])
-          + " pm/√Hz")
-    print(f"attitude sensitivity (Eq. 17-18, RSS): {summary['attitude_sensitivity_rss_m_per_rad'] * 1e9:.0f} nm/rad"
-          f" -> attitude bound {summary['attitude_jitter_bound_rad_rthz'] * 1e6:.0f} µrad/√Hz"
-          f"; angular-rate limit {summary['angular_rate_limit_rad_s'] * 1e6:.2f} µrad/s")
-    print(f"plots: {args.output}/shape_spectrum.png, sensor_output.png, sensor_asd.png")
     print(json.dumps(summary))
     return 0
 

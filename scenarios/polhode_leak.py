@@ -35,6 +35,7 @@ from estimators.kalman import KalmanEstimator  # noqa: E402
 from estimators.metrics import asd_log, asd_ratio_by_decade, filtered_truth, mc_noise_floor_asd  # noqa: E402
 from models.plant import Plant  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
+from mgrs_fmu.scripts import reporting  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper.toml"
 
@@ -54,6 +55,18 @@ def _in_band_lines(plant: Plant, f_max: float, floor_amplitude: float) -> list[d
     return sorted(rows, key=lambda r: -r["amplitude_m"])
 
 
+def _print_report(s) -> None:
+    """Print the figures of :func:`run`."""
+    print(f"polhode frequency {s['polhode_frequency_hz']:.6f} Hz, spin {s['spin_frequency_hz']:g} Hz")
+    for line in s["in_band_lines"][:6]:
+        print(f"  line n={line['n']} j={line['j']:+d} at {line['frequency_hz']:.5f} Hz: {line['amplitude_m']:.3g} m")
+    for name in ("ls", "kf"):
+        r = s[name]
+        print(f"{name}: largest MC ASD/floor per decade {r['asd_ratio_to_floor_max']:.3g}; "
+              f"spin error at the end {r['spin_error_end_hz']:.3g} Hz (stated {r['spin_std_end_hz']:.3g})")
+
+
+@reporting(_print_report)
 def run(*, duration: float = 2000.0, polhode_angle: float = 0.01, seed: int | None = None,
         output: str | Path = "out/polhode_leak", scenario_path: str | Path = SCENARIO) -> dict[str, object]:
     scenario = load_scenario(scenario_path).replace("sensors", model="full")
@@ -121,14 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int)
     parser.add_argument("--output", default="out/polhode_leak")
     args = parser.parse_args(argv)
-    s = run(duration=args.duration, polhode_angle=args.polhode_angle, seed=args.seed, output=args.output)
-    print(f"polhode frequency {s['polhode_frequency_hz']:.6f} Hz, spin {s['spin_frequency_hz']:g} Hz")
-    for line in s["in_band_lines"][:6]:
-        print(f"  line n={line['n']} j={line['j']:+d} at {line['frequency_hz']:.5f} Hz: {line['amplitude_m']:.3g} m")
-    for name in ("ls", "kf"):
-        r = s[name]
-        print(f"{name}: largest MC ASD/floor per decade {r['asd_ratio_to_floor_max']:.3g}; "
-              f"spin error at the end {r['spin_error_end_hz']:.3g} Hz (stated {r['spin_std_end_hz']:.3g})")
+    s = run(duration=args.duration, polhode_angle=args.polhode_angle, seed=args.seed, output=args.output, show=True)
     print(json.dumps(s))
     return 0
 

@@ -98,3 +98,12 @@ def test_sweep_sensors_short(tmp_path):
     assert r["summary"]["K=12 kf"]["crlb_ratio_rms"] < r["summary"]["K=12 ls"]["crlb_ratio_rms"]
     assert (tmp_path / "pool" / "summary.png").is_file()
     json.dumps(r)
+
+
+def test_polhode_leak_short(tmp_path, capsys):
+    """The undamped-polhode scenario on a short horizon, with its printed report."""
+    s = _load("polhode_leak").run(duration=60.0, output=tmp_path, show=True)
+    out = capsys.readouterr().out
+    assert "polhode frequency" in out and "largest MC ASD/floor" in out
+    assert s["polhode_frequency_hz"] > 0 and s["in_band_lines"]
+    json.dumps(s)
