@@ -61,6 +61,11 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
         except KeyError:
             raise ValueError(f"{instance}: no variable {variable!r}") from None
 
+    def _connect_integer(*args):
+        # libcosimpy 0.0.6's connect_integer_variables calls a wrapper by a name it never
+        # defined (it stored the C function as __connect_int_variables): call that one.
+        return execution._CosimExecution__connect_int_variables(execution._CosimExecution__ptr, *args)
+
     manipulator = CosimManipulator.create_override()
     execution.add_manipulator(manipulator=manipulator)
     for fmu in fmus:
@@ -72,7 +77,9 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
                 raise ValueError(f"{fmu.name}.{name}: libcosim refused the start value {value!r}")
     for src, src_var, dst, dst_var in connections:
         a, b = ref(src, src_var), ref(dst, dst_var)
-        if execution.connect_real_variables(index[src], a.valueReference, index[dst], b.valueReference) is False:
+        connect = {"Integer": _connect_integer, "Boolean": execution.connect_boolean_variables}.get(
+            a.type, execution.connect_real_variables)
+        if connect(index[src], a.valueReference, index[dst], b.valueReference) != 0:  # libcosim's status: 0 is success
             raise ValueError(f"libcosim refused the connection {src}.{src_var} -> {dst}.{dst_var}")
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer=observer)

@@ -318,9 +318,6 @@ def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path) -> Path:
     and :func:`run_dragfree_fmu`; return its path."""
     from .fmu import build_controller_fmu, build_estimator_fmu, build_plant_fmu, build_spacecraft_fmu
 
-    if cfg.dropouts:
-        raise ValueError("loop.dropouts: expected none for the FMU co-simulation (the FMU system has no dropouts); "
-                         "run it in Python")
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     scenario = cfg.scenario
@@ -333,8 +330,10 @@ def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path) -> Path:
                          seed=scenario.simulation.seed + 1000)
     build_plant_fmu(directory / "MgrsPlant.fmu", scenario)
     build_estimator_fmu(directory / "MgrsEstimator.fmu", scenario, method="kf" if cfg.estimator == "kalman" else "ls",
-                        output_rate=cfg.output_rate, block_duration=cfg.block, attenuation=cfg.attenuation)
-    build_controller_fmu(directory / "MgrsController.fmu", loop.to_controller())
+                        output_rate=cfg.output_rate, block_duration=cfg.block, attenuation=cfg.attenuation,
+                        dropouts=",".join(f"{a!r}:{b!r}" for a, b in cfg.dropouts))
+    # the controller steps on new estimates only: through a dropout it holds its command
+    build_controller_fmu(directory / "MgrsController.fmu", loop.to_controller(), hold_without_new_input=True)
     axes = "xyz"
     lines = [f"# The drag-free loop as four FMUs (mgrs dragfree --fmu), stepped in this order.",
              f"stop_time = {cfg.duration!r}", f"step = {1.0 / fs!r}",
@@ -349,6 +348,7 @@ def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path) -> Path:
              + [(f"spacecraft.attitude.{a}", f"plant.attitude.{a}") for a in axes]
              + [("plant.z[*]", "estimator.z[*]")]
              + [(f"estimator.p_hat.{a}", f"controller.p_hat.{a}") for a in axes]
+             + [("estimator.estimates", "controller.input_count")]
              + [(f"controller.thrust.{a}", f"spacecraft.thrust.{a}") for a in axes])
     for src, dst in pairs:
         lines += ["[[connection]]", f'from = "{src}"', f'to = "{dst}"', ""]

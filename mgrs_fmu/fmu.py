@@ -191,6 +191,7 @@ class {model}(DescribedSlave):
         self.delay = float(START["delay"])
         self.block_duration = float(START["block_duration"])
         self.attenuation = float(START["attenuation"])
+        self.dropouts = str(START.get("dropouts", ""))
         self.z = [0.0] * N_SENSORS
         self.p_hat = [0.0, 0.0, 0.0]
         self.p_std = [0.0, 0.0, 0.0]
@@ -207,6 +208,8 @@ class {model}(DescribedSlave):
                  "s")
         self.add(Real("block_duration", description="kf: phase-measurement block; ls: batch length", **FIXED), "s")
         self.add(Real("attenuation", description="kf: stop-band attenuation of the output filter", **FIXED), "dB")
+        self.add(String("dropouts", description="estimator dropouts 'start:length,...' [s]: the estimates of "
+                        "those times are not published (outputs and estimates held)", **FIXED))
         for k in range(N_SENSORS):
             self.add(Real(f"z[{{k + 1}}]", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                           description=f"output of sensor {{k + 1}}", getter=lambda k=k: self.z[k],
@@ -221,6 +224,13 @@ class {model}(DescribedSlave):
     def exit_initialization_mode(self):
         if self.method not in ("ls", "kf"):
             raise ValueError(f"method: expected 'ls' or 'kf', got {{self.method!r}}")
+        self._dropouts = []
+        for item in filter(None, (x.strip() for x in self.dropouts.split(","))):
+            try:
+                start, length = (float(v) for v in item.split(":"))
+            except ValueError:
+                raise ValueError(f"dropouts: expected 'start:length,...' in seconds, got {{self.dropouts!r}}") from None
+            self._dropouts.append((start, length))
         check_bundle(BUNDLE, HASH)
         self._est = None
         self._buffer = []
@@ -251,15 +261,15 @@ class {model}(DescribedSlave):
             self._start(current_time + step_size)
         self._buffer.append(list(self.z))
         if len(self._buffer) >= CHUNK:
-            self._flush()
+            self._flush(current_time + step_size)
         return True
 
-    def _flush(self):
+    def _flush(self, now):
         import numpy as np
 
         out = self._est.step(np.array(self._buffer))
         self._buffer = []
-        if out.time.size:
+        if out.time.size and not any(a <= now < a + b for a, b in self._dropouts):
             cov = out.p_covariance[-1]
             self.p_hat = [float(v) for v in out.p[-1]]
             self.p_std = [float(math.sqrt(max(cov[i, i], 0.0))) for i in range(3)]
@@ -299,12 +309,13 @@ import sys
 from pathlib import Path
 
 {preamble}
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Real  # noqa: E402
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real  # noqa: E402
 from {bundle}._slave import DescribedSlave, check_bundle  # noqa: E402
 
 INPUTS = {inputs!r}
 OUTPUTS = {outputs!r}
 PERIOD = {period!r}
+HOLD = {hold!r}
 
 
 class {model}(DescribedSlave):
@@ -319,9 +330,17 @@ class {model}(DescribedSlave):
         self.u = [0.0] * len(INPUTS)
         self.y = [0.0] * len(OUTPUTS)
         self.period = float(PERIOD)
+        self.hold_without_new_input = bool(HOLD)
+        self.input_count = 0
         self._ctrl = None
         self.add(Real("period", description="controller period; the communication step",
                       causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed), "s")
+        self.add(Boolean("hold_without_new_input", causality=Fmi2Causality.parameter,
+                         variability=Fmi2Variability.fixed,
+                         description="hold the output and the state through a period whose input_count has not "
+                         "changed since the last update (an estimator dropout)"))
+        self.add(Integer("input_count", causality=Fmi2Causality.input, variability=Fmi2Variability.discrete,
+                         description="number of estimates produced so far by the source of the inputs"))
         for i, (name, unit) in enumerate(INPUTS):
             self.add(Real(name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                           description=f"controller input {{name}}", getter=lambda i=i: self.u[i],
@@ -338,6 +357,7 @@ class {model}(DescribedSlave):
         self._ctrl.reset()
         self.y = [0.0] * len(OUTPUTS)  # no command before the first step
         self._count = 0  # communication steps since the last controller update
+        self._last_input_count = 0
 
     def do_step(self, current_time, step_size):
         ratio = self.substeps(step_size, self._ctrl.dt, "controller runs at its design period")
@@ -349,7 +369,9 @@ class {model}(DescribedSlave):
         # engine with one step of delay per connection (libcosim), so both see an estimate
         # that arrives on the period boundary.
         if self._count == 0:
-            self.y = self._ctrl.step(self.u).tolist()
+            if not self.hold_without_new_input or self.input_count != self._last_input_count:
+                self.y = self._ctrl.step(self.u).tolist()
+                self._last_input_count = self.input_count
         self._count = (self._count + 1) % ratio
         return True
 
@@ -357,7 +379,8 @@ class {model}(DescribedSlave):
         import copy
 
         state = super()._get_fmu_state()
-        state["_internal"] = copy.deepcopy((self._ctrl, self.u, self.y, self._count))
+        state["_internal"] = copy.deepcopy((self._ctrl, self.u, self.y, self._count, self._last_input_count,
+                                            self.input_count))
         return state
 
     def _set_fmu_state(self, state):
@@ -367,7 +390,7 @@ class {model}(DescribedSlave):
         # restore would rebind the structured variables' lists, so it is not used.
         internal = state.get("_internal")
         if internal is not None:
-            self._ctrl, u, self.y, self._count = copy.deepcopy(internal)
+            self._ctrl, u, self.y, self._count, self._last_input_count, self.input_count = copy.deepcopy(internal)
             self.u[:] = u  # in place: the input setters hold this list
 """
 
@@ -594,13 +617,14 @@ def _bundle_sources() -> str:
 
 def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | None = None, *,
                         method: str = "kf", output_rate: float = 10.0, block_duration: float = 1.0,
-                        attenuation: float = 100.0) -> Path:
+                        attenuation: float = 100.0, dropouts: str = "") -> Path:
     """Build the estimator FMU (``MgrsEstimator``) into ``output``.
 
     The sensor layout (K, directions) and the start values of ``sample_rate`` and ``delay``
     (the anti-alias group delay) come from ``scenario`` (default: the paper's); ``method``
     (``ls`` or ``kf``), ``output_rate``, ``block_duration`` (the Kalman block or the LS
-    batch) and ``attenuation`` (the Kalman output filter) are start values of its parameters. The bundle
+    batch), ``attenuation`` (the Kalman output filter) and ``dropouts`` ("start:length,…" in
+    seconds: estimates not published then) are start values of its parameters. The bundle
     holds copies of ``models`` and ``estimators`` under one content-hashed package, the
     estimators' imports of ``models`` made relative to it.
     """
@@ -614,7 +638,8 @@ def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | No
     plant = Plant(scenario)
     delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
     start = {"method": method, "sample_rate": scenario.sensors.sample_rate, "output_rate": float(output_rate),
-             "delay": delay, "block_duration": float(block_duration), "attenuation": float(attenuation)}
+             "delay": delay, "block_duration": float(block_duration), "attenuation": float(attenuation),
+             "dropouts": str(dropouts)}
     directions = [[float(c) for c in row] for row in plant.sensor_directions]
     digest = _digest(_bundle_sources(), repr(directions), repr(start))
     bundle = f"mgrs_bundle_{digest}"
@@ -659,7 +684,7 @@ def _scenario(scenario: str | Path | Scenario | None) -> Scenario:
 
 
 def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[str, str]] | None = None,
-                         outputs: list[tuple[str, str]] | None = None) -> Path:
+                         outputs: list[tuple[str, str]] | None = None, hold_without_new_input: bool = False) -> Path:
     """Build ``MgrsController.fmu`` around a :class:`models.controller.DiscreteController`
     (or a JSON file of one, or a discrete python-control ``StateSpace``).
 
@@ -669,6 +694,9 @@ def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[s
     A communication step may also divide the period (e.g. 1 ms in a 1 kHz system): the
     output then changes only on the first step of each period (the step starting at
     t_k = k·period, from the input held over it) and is held over the rest of the period.
+    With ``hold_without_new_input`` (start value of that parameter), a period whose Integer
+    input ``input_count`` (e.g. the estimator's ``estimates``) has not changed since the
+    last update holds the output and the state: an estimator dropout holds the command.
     """
     from pythonfmu.builder import FmuBuilder
 
@@ -685,7 +713,7 @@ def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[s
                          f"got {controller.n_inputs} and {controller.n_outputs}")
     text = controller.to_json()
     support = (_ROOT / "models" / "controller.py").read_text() + _SLAVE_SUPPORT.read_text()
-    digest = _digest(support, text, repr(inputs), repr(outputs))
+    digest = _digest(support, text, repr(inputs), repr(outputs), repr(bool(hold_without_new_input)))
     bundle = f"mgrs_ctrl_{digest}"
     output = Path(output)
     dest = output if output.suffix == ".fmu" else output / f"{CONTROLLER_MODEL}.fmu"
@@ -694,7 +722,7 @@ def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[s
         script = tmp_dir / f"mgrs_controller_{digest}.py"
         script.write_text(_CONTROLLER_SLAVE.format(preamble=_PREAMBLE.format(bundle=bundle, digest=digest), bundle=bundle,
                                                    inputs=inputs, outputs=outputs, period=controller.dt,
-                                                   model=CONTROLLER_MODEL))
+                                                   hold=bool(hold_without_new_input), model=CONTROLLER_MODEL))
         root = tmp_dir / bundle
         root.mkdir()
         (root / "__init__.py").write_text('"""Bundled copy of the mgrs-fmu controller."""\n')

@@ -198,6 +198,7 @@ def test_the_loop_as_four_fmus_follows_the_library_loop(tmp_path):
 
     cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml")
     cfg.duration, cfg.settle = 12.0, 4.0
+    cfg.dropouts = [(8.0, 1.5)]  # the estimator FMU publishes nothing then; the controller FMU holds
     system = build_dragfree_system(cfg, tmp_path)
     problems, _ = check_fmu(tmp_path / "MgrsSpacecraft.fmu", duration=0.01)
     assert problems == []
@@ -213,3 +214,5 @@ def test_the_loop_as_four_fmus_follows_the_library_loop(tmp_path):
         late = tr["t_control"] > 5.0
         assert np.abs(tr["thrust"][late] - f_lib[late]).max() < 5 * tol * np.abs(f_lib).max(), engine
         assert s["engine"] == engine and not s["thrust_saturated"]
+        held = (tr["t_control"] > 8.05) & (tr["t_control"] < 9.45)
+        assert held.sum() >= 13 and np.all(tr["thrust"][held] == tr["thrust"][held][0]), engine
