@@ -277,6 +277,8 @@ class BatchLSEstimator:
         self._first_time: float | None = None
         self._prev_time: float | None = None
         self._fit_frequency: float | None = self._frequency
+        self._offset_mean = np.zeros(self.n_sensors)
+        self._offset_count = 0
         self.refits = 0
 
     # ------------------------------------------------------------------ helpers
@@ -346,12 +348,22 @@ class BatchLSEstimator:
         n = fit.n_harmonics
         z0 = np.where(good, coef[0], np.nan)
         var_z0 = resid * fit.c00
-        # MC estimate from the sensors with data in this batch.
+        # MC estimate from the sensors with data in this batch. With all of them, the
+        # cross-sensor residual z0 − S p̂ (the sensors' static offsets, which S† ignores) is
+        # averaged; without some, that average is taken off the others first, so losing a
+        # sensor does not step p̂.
         if good.all():
             s_pinv = self.s_pinv
+            p = s_pinv @ coef[0]
+            resid0 = coef[0] - self.directions @ p
+            self._offset_count += 1
+            self._offset_mean += (resid0 - self._offset_mean) / self._offset_count
         else:
+            if good.sum() < 3 or np.linalg.matrix_rank(self.directions[good]) < 3:
+                raise ValueError(f"batch at {t0:g} s: the sensors with data ({int(good.sum())} of "
+                                 f"{self.n_sensors}) do not span 3-D; expected at least 3 independent directions")
             s_pinv = pseudo_inverse(self.directions[good])
-        p = s_pinv @ coef[0, good]
+            p = s_pinv @ (coef[0, good] - self._offset_mean[good])
         p_cov = (s_pinv * var_z0[good][None, :]) @ s_pinv.T
         # Spin phase per sensor from the first harmonic (Eq. 28), at t_ref.
         a1, b1 = coef[1], coef[1 + n]
@@ -392,12 +404,17 @@ class BatchLSEstimator:
         step = phase - self._phase_prev
         cycles = np.round((predicted - step) / (2.0 * np.pi))
         advance = step + 2.0 * np.pi * cycles  # Eq. 26 with the integer count n
-        self._unwrapped = self._unwrapped + advance
-        self._phase_prev = phase
-        self._prev_time = t_ref
         omega = advance[use] / dt  # Eq. 27 per sensor [rad/s]
         w = snr[use] ** 2  # inverse phase variance
         mean = float(np.sum(w * omega) / np.sum(w))
+        # A sensor without a phase in this batch (missing samples, or too weak) is carried
+        # at the consensus advance, so its unwrapped phase and the long-baseline fit stay
+        # consistent and its cycle count is right when its data return.
+        advance = np.where(use, advance, mean * dt)
+        self._unwrapped = self._unwrapped + advance
+        carried = np.mod(self._phase_prev + mean * dt + np.pi, 2.0 * np.pi) - np.pi
+        self._phase_prev = np.where(use, phase, carried)
+        self._prev_time = t_ref
         f_batch = mean / (2.0 * np.pi)
         if use.sum() > 1:
             # Standard error of an inverse-variance weighted mean, the common scale of

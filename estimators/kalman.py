@@ -811,12 +811,16 @@ class KalmanEstimator:
             p_hat[full] = z0[full] @ self.s_pinv.T
             unit = (self.s_pinv * self._band_var[None, :]) @ self.s_pinv.T
             p_cov[full] = scale[full, None, None] * unit[None]
+        # A row without some sensors: their static offsets (the mean cross-sensor residual,
+        # which S† of all sensors ignores) are taken off the others first, so losing a
+        # sensor does not step p̂.
+        offsets = np.zeros(self.n_sensors) if self._mc_first else self._mc_mean
         for r in np.flatnonzero(~full):
             use = good[r]
-            if use.sum() < 3:
-                continue
+            if use.sum() < 3 or np.linalg.matrix_rank(self.directions[use]) < 3:
+                continue  # no 3-D solution from these sensors: the row stays NaN
             pinv = pseudo_inverse(self.directions[use])
-            p_hat[r] = pinv @ z0[r, use]
+            p_hat[r] = pinv @ (z0[r, use] - offsets[use])
             p_cov[r] = (pinv * (scale[r] * self._band_var[use])[None, :]) @ pinv.T
         science = science_mode(z0, self.pairs) if self.pairs.size else np.zeros((rows, 0))
         calibration = calibration_mode(z0, self.pairs) if self.pairs.size else np.zeros((rows, 0))

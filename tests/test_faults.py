@@ -1,0 +1,69 @@
+"""Faults the estimators survive (issue 8, first part): a sensor without data for a while,
+and a sensor that dies. Both estimators go on with the others, with no step in p̂ (the lost
+sensor's static offset is taken off the rest) and no loss of the spin phase."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from estimators.batch_ls import BatchLSEstimator
+from estimators.kalman import KalmanEstimator
+from models.plant import Plant
+from models.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def data():
+    sc = (load_scenario(ROOT / "scenarios" / "paper.toml").replace("testmass", l_max=200)
+          .replace("spin", frequency=9.9173).replace("simulation", seed=7))
+    plant = Plant(sc)
+    chunk = plant.step(int(50 * plant.sample_rate))
+    return plant, chunk
+
+
+def _run(kind, plant, z):
+    fs = plant.sample_rate
+    make = KalmanEstimator if kind == "kf" else BatchLSEstimator
+    est = make(fs, plant.sensor_directions, delay=plant.antialias.group_delay_at_dc())
+    outs = [est.step(z[i:i + 4000]) for i in range(0, z.shape[0], 4000)]
+    return (np.concatenate([o.time for o in outs]), np.concatenate([o.p for o in outs]),
+            np.concatenate([o.spin_frequency for o in outs]), np.concatenate([o.spin_frequency_std for o in outs]))
+
+
+@pytest.mark.parametrize("kind", ["ls", "kf"])
+@pytest.mark.parametrize("fault", ["gap_10s", "dead"])
+def test_a_lost_sensor_neither_steps_p_nor_loses_the_spin(data, kind, fault):
+    plant, chunk = data
+    fs = plant.sample_rate
+    z = chunk.z.copy()
+    if fault == "gap_10s":
+        z[int(20 * fs):int(30 * fs), 5] = np.nan
+    else:
+        z[int(25 * fs):, 7] = np.nan
+    t, p, f, f_std = _run(kind, plant, z)
+    t0, p0, f0, _ = _run(kind, plant, chunk.z)
+    late = t > 10.0
+    assert not np.isnan(p[late]).any() and not np.isnan(f[late]).any()
+    # Without the offset correction the change of sensor set stepped p̂ by ~760 pm here;
+    # what remains is the noise of one sensor fewer (the floor is 1.5 pm/√Hz per axis).
+    assert np.max(np.abs(p[late] - p0[late])) < 15e-12
+    # the spin frequency goes on as without the fault, within its stated uncertainty
+    # (the batch estimator lost its fit frequency by 0.045 Hz before it carried the phase)
+    assert np.all(np.abs(f[late] - f0[late]) < 3 * f_std[late] + 1e-12)
+    assert np.all(np.abs(f[late] - 9.9173) < 1e-4)
+
+
+def test_a_layout_that_no_longer_spans_3d_is_reported(data):
+    plant, chunk = data
+    z = chunk.z[: int(5 * plant.sample_rate)].copy()
+    # keep only two opposing pairs: their directions span a plane
+    d = plant.sensor_directions
+    partner = int(np.argmin(d @ d[0]))
+    keep = sorted({0, partner})
+    z[int(2 * plant.sample_rate):, [k for k in range(d.shape[0]) if k not in keep]] = np.nan
+    est = BatchLSEstimator(plant.sample_rate, d)
+    with pytest.raises(ValueError, match="do not span 3-D"):
+        est.step(z)
