@@ -51,6 +51,7 @@ import scipy.linalg
 
 from models.sensors import calibration_mode, opposing_pairs, pseudo_inverse, science_mode
 
+from ._robust import mark_spikes
 from .spectral import initial_spin_frequency
 
 
@@ -279,6 +280,7 @@ class BatchLSEstimator:
         self._fit_frequency: float | None = self._frequency
         self._offset_mean = np.zeros(self.n_sensors)
         self._offset_count = 0
+        self._last_row: np.ndarray | None = None
         self.refits = 0
 
     # ------------------------------------------------------------------ helpers
@@ -323,6 +325,8 @@ class BatchLSEstimator:
         return BatchEstimates.concatenate(out, self.n_sensors, self.pairs.shape[0])
 
     def _batch(self, batch: np.ndarray) -> list[BatchEstimates]:
+        # Single-sample glitches become missing samples: that sensor sits out the batch.
+        batch, self._last_row = mark_spikes(batch, self._last_row), batch[-1].copy()
         if self._frequency is None:
             self._pending.append(batch)
             if len(self._pending) < self.config.acquisition_batches:

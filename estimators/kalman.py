@@ -103,6 +103,7 @@ from models.phase import wrapped_phase
 from models.sensors import calibration_mode, opposing_pairs, pseudo_inverse, science_mode
 
 from ._fir import Decimator as _Decimator
+from ._robust import mark_spikes
 from ._fir import lowpass as _lowpass
 from .spectral import initial_spin_frequency
 
@@ -484,6 +485,7 @@ class KalmanEstimator:
         self._collected: list[tuple] = []
         self._started = False
         self._next_index = 0  # global index of the next block's first sample
+        self._last_row: np.ndarray | None = None  # last sample of the previous block (glitch test)
         self.frequency0: float | None = None
         self.n_harmonics = 0
         self.template_solves = 0
@@ -712,6 +714,9 @@ class KalmanEstimator:
         return self._emit()
 
     def _block(self, zb: np.ndarray) -> None:
+        # Single-sample glitches become missing samples: that sensor sits out the block's
+        # phase measurement, and its z0 rows around the glitch (offset-corrected S†).
+        zb, self._last_row = mark_spikes(zb, self._last_row), zb[-1].copy()
         fs = self.sample_rate
         m = self.block_samples
         n = self.n_harmonics

@@ -67,3 +67,38 @@ def test_a_layout_that_no_longer_spans_3d_is_reported(data):
     est = BatchLSEstimator(plant.sample_rate, d)
     with pytest.raises(ValueError, match="do not span 3-D"):
         est.step(z)
+
+
+@pytest.mark.parametrize("kind", ["ls", "kf"])
+def test_single_sample_glitches_of_1um_do_not_bias_p(data, kind):
+    plant, chunk = data
+    fs = plant.sample_rate
+    z = chunk.z.copy()
+    rng = np.random.default_rng(3)
+    where = rng.choice(np.arange(int(12 * fs), int(48 * fs)), size=6, replace=False)
+    for i, k in zip(where, rng.integers(0, z.shape[1], size=6)):
+        z[i, k] += rng.choice([-1.0, 1.0]) * 1e-6
+    t, p, f, f_std = _run(kind, plant, z)
+    t0, p0, f0, _ = _run(kind, plant, chunk.z)
+    late = t > 10.0
+    assert not np.isnan(p[late]).any()
+    # unhandled, one glitch moved p̂ by 0.2 nm (batch LS) and 2.1 nm (Kalman filter)
+    assert np.max(np.abs(p[late] - p0[late])) < 15e-12
+    assert np.all(np.abs(f[late] - f0[late]) < 3 * f_std[late] + 1e-12)
+
+
+def test_no_glitch_is_found_in_clean_data(data):
+    from estimators._robust import mark_spikes
+
+    plant, chunk = data
+    m = 1000
+    previous = None
+    for i in range(0, chunk.z.shape[0], m):
+        block = chunk.z[i:i + m]
+        assert np.isfinite(mark_spikes(block, previous)).all()
+        previous = block[-1]
+    # a step or a fast ramp is not a spike
+    step = np.zeros((100, 2))
+    step[50:, 0] = 1e-6
+    step[:, 1] = np.linspace(0, 1e-6, 100)
+    assert np.isfinite(mark_spikes(step + 1e-12 * np.random.default_rng(0).normal(size=step.shape))).all()
