@@ -337,6 +337,9 @@ class BatchLSEstimator:
             self._fit_frequency = guess.frequency
             pending, self._pending = self._pending, []
             return [self._process(b) for b in pending]
+        if not np.isfinite(batch).any(axis=0).any():
+            self._batch_index += 1  # a gap in the data: no estimate; the phase is carried on
+            return []
         return [self._process(batch)]
 
     def _process(self, batch: np.ndarray) -> BatchEstimates:

@@ -102,3 +102,27 @@ def test_no_glitch_is_found_in_clean_data(data):
     step[50:, 0] = 1e-6
     step[:, 1] = np.linspace(0, 1e-6, 100)
     assert np.isfinite(mark_spikes(step + 1e-12 * np.random.default_rng(0).normal(size=step.shape))).all()
+
+
+@pytest.mark.parametrize("kind", ["ls", "kf"])
+@pytest.mark.parametrize("gap", [10.0, 100.0])
+def test_a_data_gap_keeps_the_cycle_count(kind, gap):
+    # All sensors without data for 10 s and 100 s: no estimate (batch LS) or NaN rows
+    # (Kalman filter) in the gap; after it the spin frequency goes on at its accuracy:
+    # a wrong cycle count would put it off by ~1/gap = 0.01-0.1 Hz.
+    sc = (load_scenario(ROOT / "scenarios" / "paper.toml").replace("testmass", l_max=200)
+          .replace("spin", frequency=9.9173).replace("simulation", seed=11))
+    plant = Plant(sc)
+    fs = plant.sample_rate
+    n = int((80 + gap) * fs)
+    z = plant.step(n).z
+    z[int(40 * fs):int((40 + gap) * fs)] = np.nan
+    t, p, f, f_std = _run(kind, plant, z)
+    before, after = (t > 20) & (t < 39), t > 40 + gap + 2
+    assert after.sum() > 10 and not np.isnan(f).any()
+    assert np.isnan(p[(t > 41) & (t < 39 + gap)]).all() if kind == "kf" else not ((t > 41) & (t < 39 + gap)).any()
+    err_before = np.abs(f[before] - 9.9173)
+    err_after = np.abs(f[after] - 9.9173)
+    assert err_after.max() < 3 * err_before.max() and err_after.max() < 1e-4
+    assert np.abs(f[after][0] - 9.9173) < 5 * f_std[after][0]
+    assert not np.isnan(p[after]).any()
