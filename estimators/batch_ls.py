@@ -394,7 +394,10 @@ class BatchLSEstimator:
         use = snr >= self.config.min_snr
         if not use.any():
             raise ValueError("no sensor has a first spin harmonic strong enough for a phase "
-                             f"(largest SNR {snr.max():.3g}, min_snr {self.config.min_snr:g})")
+                             f"(largest SNR {snr.max():.3g}, min_snr {self.config.min_snr:g}) at the fit "
+                             f"frequency {self._fit_frequency:.6g} Hz: the spin is not there (an initial_frequency "
+                             f"off by more than ~0.4/batch_duration = {0.4 / self.batch_duration:g} Hz, or no spin "
+                             "signal)")
         f_prev = self._frequency
         if self._phase_prev is None:
             self._phase_prev = phase

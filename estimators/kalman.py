@@ -499,8 +499,18 @@ class KalmanEstimator:
         fs = self.sample_rate
         m = self.block_samples
         if cfg.initial_frequency is not None:
+            # A guess, checked against the data: the spectrum's line within one block
+            # resolution of it (a guess off by ±0.4/T_block still converges); if the
+            # acquisition finds no line there, the guess is used as given.
             f0 = float(cfg.initial_frequency)
             f0_std = 1.0 / (acquisition.shape[0] / fs)
+            width = 1.0 / cfg.block_duration
+            try:
+                found = initial_spin_frequency(acquisition, fs, f_min=max(f0 - width, 5.0 * fs / acquisition.shape[0]),
+                                               f_max=f0 + width)
+                f0, f0_std = found.frequency, max(found.uncertainty, 1e-9 * found.frequency)
+            except ValueError:
+                pass
         else:
             guess = initial_spin_frequency(acquisition, fs)
             f0 = guess.frequency

@@ -126,3 +126,24 @@ def test_a_data_gap_keeps_the_cycle_count(kind, gap):
     assert err_after.max() < 3 * err_before.max() and err_after.max() < 1e-4
     assert np.abs(f[after][0] - 9.9173) < 5 * f_std[after][0]
     assert not np.isnan(p[after]).any()
+
+
+@pytest.mark.parametrize("offset", [-0.4, 0.4])
+def test_a_wrong_start_converges_or_is_reported(data, offset):
+    # An initial spin frequency off by 0.4/T_batch (T = 1 s): both estimators converge;
+    # the Kalman filter checks a guess against the acquisition's spectrum (before, it kept
+    # the guess and stayed ~0.47 Hz off), the batch estimator's cycle count absorbs it.
+    from estimators.batch_ls import BatchLSConfig
+    from estimators.kalman import KalmanConfig
+
+    plant, chunk = data
+    fs, z = plant.sample_rate, chunk.z[: int(30 * plant.sample_rate)]
+    f_true = 9.9173
+    for est in (BatchLSEstimator(fs, plant.sensor_directions, config=BatchLSConfig(initial_frequency=f_true + offset)),
+                KalmanEstimator(fs, plant.sensor_directions, config=KalmanConfig(initial_frequency=f_true + offset))):
+        f = np.concatenate([est.step(z[i:i + 5000]).spin_frequency for i in range(0, z.shape[0], 5000)])
+        assert abs(f[-1] - f_true) < 2e-5, type(est).__name__
+    # 1.5 times farther the batch estimator cannot lock, and says why
+    est = BatchLSEstimator(fs, plant.sensor_directions, config=BatchLSConfig(initial_frequency=f_true + 1.5 * offset))
+    with pytest.raises(ValueError, match="the spin is not there"):
+        est.step(z)
