@@ -38,17 +38,38 @@ class DescribedSlave(Fmi2Slave):
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self._variable_units: dict[str, str] = {}
+        self._bad_inputs: list[str] = []  # inputs set to a non-finite value since the last step
 
     def add(self, var, unit: str | None = None) -> None:
         self.register_variable(var)
         if unit is not None:
             self._variable_units[var.name] = unit
 
-    @staticmethod
-    def setter(target: list, i: int):
+    def setter(self, target: list, i: int, name: str | None = None, *, allow_nan: bool = False):
+        """A setter of ``target[i]`` that refuses a non-finite value: it keeps the last
+        value, logs the reason at error level, and the next step is refused (pythonfmu 0.7
+        turns an exception in a setter into fmi2Fatal, so the refusal comes at the step,
+        as fmi2Discard, and the instance can go on once the input is valid again). With
+        ``allow_nan``, NaN is taken (a missing sample) and only ±inf refused."""
         def put(value) -> None:
-            target[i] = float(value)
+            value = float(value)
+            if not (math.isfinite(value) or (allow_nan and math.isnan(value))):
+                label = name or f"input {i}"
+                self.log(f"{label}: expected a finite value, got {value!r}; it is ignored and the next "
+                         "step is refused", Fmi2Status.error)
+                self._bad_inputs.append(label)
+                return
+            target[i] = value
         return put
+
+    def refuse_bad_input(self) -> bool:
+        """True (and the reason logged) if an input was set to a non-finite value since the
+        last step; the step is then refused (fmi2Discard) and the record cleared."""
+        if not self._bad_inputs:
+            return False
+        names, self._bad_inputs = ", ".join(dict.fromkeys(self._bad_inputs)), []
+        self.log(f"step refused: non-finite value set on {names}", Fmi2Status.error)
+        return True
 
     def add_axes(self, stem: str, description: str, unit: str | None, flags: dict, settable: bool = False) -> None:
         """Register Real variables ``stem.x/y/z`` over the list attribute ``stem`` (looked up
@@ -56,19 +77,22 @@ class DescribedSlave(Fmi2Slave):
         appended; inputs (``settable``) write into the list in place."""
         from pythonfmu import Real
 
-        def put(i: int):
-            def write(value) -> None:
-                getattr(self, stem)[i] = float(value)
-            return write
-
         for i, axis in enumerate("xyz"):
-            extra = {"setter": put(i)} if settable else {}
+            extra = {"setter": self._attribute_setter(stem, i, f"{stem}.{axis}")} if settable else {}
             self.add(Real(f"{stem}.{axis}", description=f"{description}, {axis}",
                           getter=lambda i=i: getattr(self, stem)[i], **extra, **flags), unit)
 
+    def _attribute_setter(self, stem: str, i: int, name: str):
+        def write(value) -> None:
+            self.setter(getattr(self, stem), i, name)(value)
+        return write
+
     def refuse_step(self, step_size: float, period: float, what: str) -> bool:
-        """True if ``step_size`` is the sample period; otherwise log why and return False
-        (pythonfmu 0.7 reports that as fmi2Discard; an exception would be fmi2Fatal)."""
+        """True if ``step_size`` is not the sample period (logged), or if an input was set to
+        a non-finite value since the last step; False otherwise (pythonfmu 0.7 reports a
+        refused step as fmi2Discard; an exception would be fmi2Fatal)."""
+        if self.refuse_bad_input():
+            return True
         if math.isclose(step_size, period, rel_tol=1e-9, abs_tol=0.0):
             return False
         self.log(f"communication step {step_size!r} s refused: this {what}, 1/sample_rate = {period!r} s",
@@ -78,6 +102,8 @@ class DescribedSlave(Fmi2Slave):
     def substeps(self, step_size: float, period: float, what: str) -> int | None:
         """period/step_size when it is a whole number >= 1 (a step that divides the period);
         otherwise log why and return None (the step is then refused)."""
+        if self.refuse_bad_input():
+            return None
         ratio = period / step_size if step_size > 0 else 0.0
         whole = round(ratio)
         if whole >= 1 and math.isclose(ratio, whole, rel_tol=1e-9, abs_tol=0.0):

@@ -213,7 +213,7 @@ class {model}(DescribedSlave):
         for k in range(N_SENSORS):
             self.add(Real(f"z[{{k + 1}}]", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                           description=f"output of sensor {{k + 1}}", getter=lambda k=k: self.z[k],
-                          setter=self.setter(self.z, k)), "m")
+                          setter=self.setter(self.z, k, f"z[{{k + 1}}]", allow_nan=True)), "m")
         self.add_axes("p_hat", "estimated MC position", "m", OUT)
         self.add_axes("p_std", "stated standard deviation of p_hat", "m", OUT)
         self.add(Real("spin_frequency", description="estimated spin frequency", **OUT), "Hz")
@@ -344,7 +344,7 @@ class {model}(DescribedSlave):
         for i, (name, unit) in enumerate(INPUTS):
             self.add(Real(name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                           description=f"controller input {{name}}", getter=lambda i=i: self.u[i],
-                          setter=self.setter(self.u, i)), unit)
+                          setter=self.setter(self.u, i, name)), unit)
         for i, (name, unit) in enumerate(OUTPUTS):
             self.add(Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
                           initial=Fmi2Initial.calculated, description=f"controller output {{name}}",

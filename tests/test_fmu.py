@@ -573,3 +573,47 @@ def test_spacecraft_fmu_is_the_library_spacecraft(tmp_path, capsys):
     np.testing.assert_array_equal(np.array(att), dist.attitude(1501))
     assert clipped == int(np.sum(np.any(cmd != u, axis=1))) > 0
     np.testing.assert_array_equal(np.array(again), ref[700:])
+
+
+def test_a_non_finite_input_refuses_the_step_and_the_instance_goes_on(plant_fmu):
+    """NaN on an input of the plant FMU: setReal keeps the last value and logs why; the
+    next step is refused (fmi2Discard: pythonfmu 0.7 turns a raising setter into fmi2Fatal
+    and cannot return fmi2Error from a step); with a finite value again the instance goes
+    on, with the library's samples."""
+    path, scenario = plant_fmu
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+    messages = []
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, category, message:
+                                              messages.append((status, message.decode())))
+    callbacks.allocateMemory = defaultCallbacks.allocateMemory
+    callbacks.freeMemory = defaultCallbacks.freeMemory
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="nan")
+    fmu.instantiate(loggingOn=True, callbacks=callbacks)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    z_index = vr["z[1]"]
+    first = []
+    for i in range(3):
+        fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+        first.append(fmu.getReal([z_index])[0])
+    fmu.setReal([vr["p.x"]], [float("nan")])
+    with pytest.raises(FMICallException) as err:
+        fmu.doStep(currentCommunicationPoint=3e-3, communicationStepSize=1e-3)
+    assert err.value.status == 2  # fmi2Discard
+    fmu.setReal([vr["p.x"]], [0.0])
+    for i in range(3, 6):
+        fmu.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+        first.append(fmu.getReal([z_index])[0])
+    fmu.terminate()
+    fmu.freeInstance()
+    lib = Plant(scenario, attitude_input=True).step(7, p=np.zeros((7, 3)), attitude=np.zeros((7, 3)))
+    assert first == list(lib.z[1:7, 0])
+    errors = [m for status, m in messages if status == 3]  # fmi2Error, the log level
+    assert any("p.x: expected a finite value, got nan" in m for m in errors)
+    assert any("step refused: non-finite value set on p.x" in m for m in errors)
