@@ -168,7 +168,12 @@ def test_same_seed_same_data(scenario_file, tmp_path):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
-def test_interrupt_exits_130_and_leaves_previous_output(signum, steps, scenario_file, tmp_path, capsys):
+def test_interrupt_exits_130_and_leaves_previous_output(signum, steps, scenario_file, tmp_path, capsys, request):
+    if signum == signal.SIGINT and signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        # Started as a background job without job control, this process inherited SIGINT
+        # ignored (as POSIX shells do): Ctrl-C at a terminal means Python's default handler.
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+        request.addfinalizer(lambda: signal.signal(signal.SIGINT, previous))
     out = tmp_path / "data.h5"
     out.write_bytes(b"previous run")
     steps.signal_after = (3, signum)  # a real signal to this process after the third chunk
