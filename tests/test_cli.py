@@ -167,6 +167,16 @@ def test_same_seed_same_data(scenario_file, tmp_path):
     assert not np.any(a.z == c.z)
 
 
+def test_the_cli_writes_the_librarys_samples(scenario_file, tmp_path):
+    """mgrs simulate --seed 4 and Plant(scenario, seed=4) one step at once: the same bits."""
+    assert cli.main(["-q", "simulate", str(scenario_file), "-o", str(tmp_path / "a.h5"), "--seed", "4"]) == 0
+    data = read_sensor_data(tmp_path / "a.h5")
+    scenario = load_scenario(scenario_file)
+    lib = Plant(scenario, seed=4).step(data.z.shape[0])
+    assert data.z.tobytes() == lib.z.tobytes()
+    assert data.truth["p"].tobytes() == lib.p.tobytes()
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_interrupt_exits_130_and_leaves_previous_output(signum, steps, scenario_file, tmp_path, capsys, request):
     if signum == signal.SIGINT and signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
