@@ -16,7 +16,6 @@ FILE is a scenario TOML (then the budget's environment figures are the defaults 
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from models.budget import BudgetInputs, budget_requirements, error_budget
 from models.scenario import Scenario, load_scenario
 
 from .plots import save_figure
+from .tomlfiles import named_scenario, read_toml, refuse_unknown
 
 __all__ = ["load_budget", "run_budget", "format_budget"]
 
@@ -34,28 +34,17 @@ __all__ = ["load_budget", "run_budget", "format_budget"]
 def load_budget(path: str | Path) -> tuple[Scenario, BudgetInputs]:
     """The scenario and the environment figures of a budget or scenario file."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as error:
-        raise ValueError(f"{path}: not valid TOML: {error}") from None
+    data = read_toml(path)
     if "plant_scenario" not in data:
         scenario = load_scenario(path)
         att = scenario.attitude
         if att.jitter_asd > 0:
             return scenario, BudgetInputs(attitude_asd=att.jitter_asd, attitude_corner=att.jitter_corner)
         return scenario, BudgetInputs()
-    unknown = sorted(set(data) - {"plant_scenario", "budget"})
-    if unknown:
-        raise ValueError(f"{path}: unknown key {unknown[0]!r}; expected plant_scenario, budget")
-    plant_file = data["plant_scenario"]
-    if not isinstance(plant_file, str):
-        raise ValueError(f"{path}: plant_scenario: expected the path of a scenario TOML, got {plant_file!r}")
-    scenario = load_scenario((path.parent / plant_file).resolve())
+    refuse_unknown(data, {"plant_scenario", "budget"}, path)
+    scenario = named_scenario(data, path)
     section = data.get("budget", {})
-    names = {f.name for f in fields(BudgetInputs)}
-    bad = sorted(set(section) - names)
-    if bad:
-        raise ValueError(f"{path}: budget.{bad[0]}: unknown key; expected one of {', '.join(sorted(names))}")
+    refuse_unknown(section, (f.name for f in fields(BudgetInputs)), path, "budget")
     return scenario, BudgetInputs(**section)
 
 

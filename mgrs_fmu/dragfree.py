@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -53,15 +52,16 @@ from estimators.batch_ls import BatchLSConfig, BatchLSEstimator
 from estimators.kalman import KalmanConfig, KalmanEstimator, output_filter_taps
 from estimators.metrics import asd_log
 from .plots import save_figure
+from .tomlfiles import named_scenario, read_toml, refuse_unknown
 from models.dragfree import _loop, design
 from models.plant import Plant
-from models.scenario import Scenario, load_scenario
+from models.scenario import Scenario
 from models.sensors import pseudo_inverse
 from models.spacecraft import RelativeMotion, SpacecraftDisturbances, SpacecraftParameters, linear_plant, saturate
 from models.systematics import SCIENCE_REQUIREMENT, attitude_mc_asd, attitude_mc_transfer
 
-__all__ = ["DragFreeConfig", "build_dragfree_system", "format_report", "load_dragfree", "loop_estimator",
-           "run_dragfree", "run_dragfree_fmu"]
+__all__ = ["DragFreeConfig", "build_dragfree_system", "format_report", "load_dragfree", "loop_design",
+           "loop_estimator", "run_dragfree", "run_dragfree_fmu"]
 
 _LOOP_KEYS = {"estimator", "crossover", "block", "attenuation", "output_rate", "dropouts", "settle"}
 ESTIMATORS = ("kalman", "batch_ls")
@@ -110,31 +110,17 @@ class DragFreeConfig:
 def load_dragfree(path: str | Path) -> DragFreeConfig:
     """Read a drag-free file; unknown keys and bad values name the key and what is expected."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as error:
-        raise ValueError(f"{path}: not valid TOML: {error}") from None
-    top = {"plant_scenario", "duration", "seed", "spin_frequency", "spacecraft", "loop"}
-    unknown = sorted(set(data) - top)
-    if unknown:
-        raise ValueError(f"{path}: unknown key {unknown[0]!r}; expected one of {', '.join(sorted(top))}")
-    plant_file = data.get("plant_scenario")
-    if not isinstance(plant_file, str):
-        raise ValueError(f"{path}: plant_scenario: expected the path of a scenario TOML, got {plant_file!r}")
-    scenario = load_scenario((path.parent / plant_file).resolve())
+    data = read_toml(path)
+    refuse_unknown(data, {"plant_scenario", "duration", "seed", "spin_frequency", "spacecraft", "loop"}, path)
+    scenario = named_scenario(data, path)
     if "seed" in data:
         scenario = scenario.replace("simulation", seed=int(data["seed"]))
     if "spin_frequency" in data:
         scenario = scenario.replace("spin", frequency=float(data["spin_frequency"]))
-    sc_fields = {f.name for f in fields(SpacecraftParameters)}
     sc = dict(data.get("spacecraft", {}))
-    bad = sorted(set(sc) - sc_fields)
-    if bad:
-        raise ValueError(f"{path}: spacecraft.{bad[0]}: unknown key; expected one of {', '.join(sorted(sc_fields))}")
+    refuse_unknown(sc, (f.name for f in fields(SpacecraftParameters)), path, "spacecraft")
     loop = dict(data.get("loop", {}))
-    bad = sorted(set(loop) - _LOOP_KEYS)
-    if bad:
-        raise ValueError(f"{path}: loop.{bad[0]}: unknown key; expected one of {', '.join(sorted(_LOOP_KEYS))}")
+    refuse_unknown(loop, _LOOP_KEYS, path, "loop")
     duration = data.get("duration", 10000.0)
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not duration > 0:
         raise ValueError(f"{path}: duration: expected a number > 0 s, got {duration!r}")
@@ -146,19 +132,33 @@ def load_dragfree(path: str | Path) -> DragFreeConfig:
         raise ValueError(f"{path}: {error}") from None
 
 
+def _kalman_config(cfg: DragFreeConfig) -> KalmanConfig:
+    return KalmanConfig(block_duration=cfg.block, acquisition_duration=3.0, attenuation=cfg.attenuation,
+                        output_rate=cfg.output_rate)
+
+
+def loop_design(cfg: DragFreeConfig):
+    """The estimator's latency [s] (the age of a row's p when it is delivered: Kalman, half
+    the output filter plus a block; batch LS, half a batch) and the controller designed for
+    it (:func:`models.dragfree.design`)."""
+    fs = cfg.scenario.sensors.sample_rate
+    _control_chunk(cfg, fs)
+    if cfg.estimator == "kalman":
+        taps = output_filter_taps(fs, _kalman_config(cfg), cfg.scenario.spin.frequency)
+        latency = 0.5 * (taps.size - 1) / fs + cfg.block
+    else:
+        latency = 0.5 * cfg.block
+    return latency, design(cfg.spacecraft, control_rate=cfg.control_rate, delay=latency, crossover=cfg.crossover)
+
+
 def loop_estimator(cfg: DragFreeConfig, plant: Plant):
-    """The estimator of the loop and its latency [s] (the age of a row's p when it is delivered)."""
+    """The estimator of the loop for ``plant``'s layout and readout delay."""
     fs = plant.sample_rate
     delay_aa = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
     if cfg.estimator == "kalman":
-        config = KalmanConfig(block_duration=cfg.block, acquisition_duration=3.0, attenuation=cfg.attenuation,
-                              output_rate=cfg.output_rate)
-        taps = output_filter_taps(fs, config, cfg.scenario.spin.frequency)
-        est = KalmanEstimator(fs, plant.sensor_directions, config=config, delay=delay_aa)
-        return est, 0.5 * (taps.size - 1) / fs + cfg.block
-    est = BatchLSEstimator(fs, plant.sensor_directions, config=BatchLSConfig(batch_duration=cfg.block),
-                           delay=delay_aa)
-    return est, 0.5 * cfg.block
+        return KalmanEstimator(fs, plant.sensor_directions, config=_kalman_config(cfg), delay=delay_aa)
+    return BatchLSEstimator(fs, plant.sensor_directions, config=BatchLSConfig(batch_duration=cfg.block),
+                            delay=delay_aa)
 
 
 def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
@@ -174,10 +174,10 @@ def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
     plant = Plant(scenario, attitude_input=True)
     fs = plant.sample_rate
     sc = cfg.spacecraft
-    est, latency = loop_estimator(cfg, plant)
+    est = loop_estimator(cfg, plant)
     rate = cfg.control_rate
     chunk = _control_chunk(cfg, fs)
-    loop = design(sc, control_rate=rate, delay=latency, crossover=cfg.crossover)
+    latency, loop = loop_design(cfg)
     ctrl = loop.to_controller()
     motion = RelativeMotion(sc, fs)
     disturbances = SpacecraftDisturbances(sc, fs, seed=scenario.simulation.seed + 1000)
@@ -321,11 +321,8 @@ def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path) -> Path:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     scenario = cfg.scenario
-    plant = Plant(scenario, attitude_input=True)
-    fs = plant.sample_rate
-    _control_chunk(cfg, fs)
-    _, latency = loop_estimator(cfg, plant)
-    loop = design(cfg.spacecraft, control_rate=cfg.control_rate, delay=latency, crossover=cfg.crossover)
+    fs = scenario.sensors.sample_rate
+    _, loop = loop_design(cfg)
     build_spacecraft_fmu(directory / "MgrsSpacecraft.fmu", cfg.spacecraft, sample_rate=fs,
                          seed=scenario.simulation.seed + 1000)
     build_plant_fmu(directory / "MgrsPlant.fmu", scenario)
@@ -400,8 +397,7 @@ def run_dragfree_fmu(cfg: DragFreeConfig, *, engine: str = "python", output: str
             series = run_libcosim(parts, system.connections, cfg.duration, system.step, record=system.record,
                                   record_every=every, on_progress=tick)
         wall = time.perf_counter() - start
-    _, latency = loop_estimator(cfg, plant)
-    loop = design(cfg.spacecraft, control_rate=cfg.control_rate, delay=latency, crossover=cfg.crossover)
+    latency, loop = loop_design(cfg)
     t_p = series["time"]
     p_true = np.stack([series[f"spacecraft.p.{a}"] for a in "xyz"], axis=1)
     count = series["estimator.estimates"]

@@ -460,8 +460,8 @@ class {model}(DescribedSlave):
         prm = sc.SpacecraftParameters(srp_direction=tuple(self.srp_direction), **values)
         dist = sc.SpacecraftDisturbances(prm, self.sample_rate, seed=self.seed)
         motion = sc.RelativeMotion(prm, self.sample_rate)
-        self._sim = {{"prm": prm, "dist": dist, "motion": motion, "force": np.zeros((0, 3)),
-                      "a_tm": np.zeros((0, 3)), "att": np.zeros((0, 3))}}
+        self._sim = {{"prm": prm, "dist": dist, "motion": motion, "saturate": sc.saturate,
+                      "force": np.zeros((0, 3)), "a_tm": np.zeros((0, 3)), "att": np.zeros((0, 3))}}
         self.p = [0.0, 0.0, 0.0]  # at rest
         self._refill()
         self.attitude = [float(v) for v in self._sim["att"][0]]  # attitude sample 0
@@ -480,8 +480,7 @@ class {model}(DescribedSlave):
         if self.refuse_step(step_size, 1.0 / self.sample_rate, "spacecraft steps one sample"):
             return False  # fmi2Discard in pythonfmu 0.7
         sim = self._sim
-        sc = importlib.import_module(BUNDLE + ".spacecraft")
-        thrust, hit = sc.saturate(np.array(self.thrust), sim["prm"].thrust_max)
+        thrust, hit = sim["saturate"](np.array(self.thrust), sim["prm"].thrust_max)
         self.saturated_steps += int(hit)
         acceleration = sim["a_tm"][0] - (thrust + sim["force"][0]) / sim["prm"].mass  # sample i
         sim["force"], sim["a_tm"], sim["att"] = sim["force"][1:], sim["a_tm"][1:], sim["att"][1:]

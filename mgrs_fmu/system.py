@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from collections.abc import Callable
@@ -73,14 +72,11 @@ def load_system(path: str | Path) -> System:
     """Read and check a system file; FMU paths are resolved against its directory."""
     from fmpy import read_model_description
 
+    from .tomlfiles import read_toml, refuse_unknown
+
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as error:
-        raise ValueError(f"{path}: not valid TOML: {error}") from None
-    unknown = sorted(set(data) - _TOP)
-    if unknown:
-        raise ValueError(f"{path}: unknown key {unknown[0]!r}; expected one of {', '.join(sorted(_TOP))}")
+    data = read_toml(path)
+    refuse_unknown(data, _TOP, path)
     stop_time = _positive(data, "stop_time", path)
     step = _positive(data, "step", path)
     engine = data.get("engine", "python")

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .noise import sensor_noise_psd
+from .noise import AttitudeJitter, sensor_noise_psd
 from .sensors import pseudo_inverse
 from .systematics import (
     SCIENCE_BAND,
@@ -89,13 +89,6 @@ class Contribution:
         return float(np.max(self.asd)) if self.asd.size else 0.0
 
 
-def _attitude_gain(f: np.ndarray, corner: float) -> np.ndarray:
-    """Amplitude shape of the attitude ASD: 1 (white) or a 2nd-order roll-off above ``corner``."""
-    if corner <= 0:
-        return np.ones_like(f)
-    return 1.0 / np.sqrt(1.0 + (f / corner) ** 4)
-
-
 def error_budget(scenario, inputs: BudgetInputs | None = None,
                  frequencies: np.ndarray | None = None) -> tuple[np.ndarray, list[Contribution]]:
     """The budget of ``scenario`` (a :class:`models.scenario.Scenario`: its shape
@@ -119,7 +112,10 @@ def error_budget(scenario, inputs: BudgetInputs | None = None,
     out.append(Contribution("sensor noise", "sensor ASD through S† (Eq. 25)", sensor[:, None] * gain[None, :]))
     transfer = pinv @ attitude_coupling(shape, s, e)  # (3, 3) m/rad
     per_axis = np.sqrt(np.sum(transfer**2, axis=1))
-    att = inp.attitude_asd * _attitude_gain(f, inp.attitude_corner)
+    # the ASD of the plant's own jitter model (white, or its roll-off above the corner)
+    jitter = AttitudeJitter(sn.sample_rate, inp.attitude_asd, corner=inp.attitude_corner,
+                            rng=np.random.default_rng(0))
+    att = np.sqrt(jitter.psd(f)[:, 0])
     out.append(Contribution("attitude jitter", "zonal slope of Eq. 16-17 through S†, this shape and layout",
                             att[:, None] * per_axis[None, :]))
     rss = attitude_sensitivity_rss(mc_offset_rms=tm.mc_offset_rms, shape_amplitude=tm.shape_amplitude,
