@@ -30,7 +30,21 @@ def check_bundle(bundle: str, digest: str) -> None:
 
 class DescribedSlave(Fmi2Slave):
     """A pythonfmu slave whose model description carries units, exact start values,
-    output dependencies and InitialUnknowns, and whose steps must be one sample period."""
+    output dependencies and InitialUnknowns, and whose steps must be one sample period.
+
+    Subclasses build their model in ``initialise()`` and advance it in ``step(t, h)``
+    (True: done, False: refused). No exception leaves this class towards pythonfmu: its
+    0.7 export library turns one into fmi2Fatal and then releases the Python slave a second
+    time when the instance is freed, which crashes the host later (in its garbage collector,
+    seen with fmpy). Instead the reason is logged at error level and the step is refused
+    (fmi2Discard, the only failure status pythonfmu 0.7 returns from a step):
+
+    - a step before exitInitializationMode is refused, and says so;
+    - an initialisation that failed (an invalid parameter value, say) is logged with its
+      reason, and every step after it is refused with that reason;
+    - a step that raised is logged and it and every later step are refused (the model's
+      state is then unknown).
+    """
 
     #: unit name → SI base-unit exponents (empty: named only, e.g. m/sqrt(Hz))
     units: dict[str, dict[str, int]] = {}
@@ -39,6 +53,39 @@ class DescribedSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._variable_units: dict[str, str] = {}
         self._bad_inputs: list[str] = []  # inputs set to a non-finite value since the last step
+        self._initialised = False
+        self._failure: str | None = None  # why the instance can no longer step
+
+    def initialise(self) -> None:
+        """Build the model from the parameters (called by exitInitializationMode)."""
+
+    def step(self, current_time: float, step_size: float) -> bool:
+        """Advance one communication step; False refuses it (the reason logged)."""
+        return True
+
+    def exit_initialization_mode(self) -> None:
+        try:
+            self.initialise()
+        except Exception as error:  # noqa: BLE001 - reported through the FMI logger, see the class
+            self._failure = f"initialisation failed: {error}"
+            self.log(f"{self._failure}; every step will be refused", Fmi2Status.error)
+            return
+        self._initialised = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._failure is not None:
+            self.log(f"doStep at t = {current_time!r} s refused: {self._failure}", Fmi2Status.error)
+            return False
+        if not self._initialised:
+            self.log(f"doStep at t = {current_time!r} s refused: the instance is not initialised "
+                     "(expected fmi2ExitInitializationMode before the first step)", Fmi2Status.error)
+            return False
+        try:
+            return bool(self.step(current_time, step_size))
+        except Exception as error:  # noqa: BLE001 - reported through the FMI logger, see the class
+            self._failure = f"the step at t = {current_time!r} s failed: {type(error).__name__}: {error}"
+            self.log(f"{self._failure}; this and every later step are refused", Fmi2Status.error)
+            return False
 
     def add(self, var, unit: str | None = None) -> None:
         self.register_variable(var)

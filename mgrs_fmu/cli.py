@@ -31,6 +31,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Final, NoReturn
 
+from mgrs_fmu.harness import FmuError
 from mgrs_fmu.io import SensorDataWriter
 from mgrs_fmu.progress import progress_bar, progress_enabled
 
@@ -677,7 +678,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         except KeyboardInterrupt:
             print("mgrs: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED
-        except (ValueError, OSError) as error:
+        except (ValueError, OSError, FmuError) as error:
             log.debug("traceback of the error below", exc_info=True)
             print(f"mgrs: error: {_one_line(error)}", file=sys.stderr)
             return EXIT_USAGE

@@ -15,9 +15,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
+
+from mgrs_fmu.harness import FmuError
 
 __all__ = ["LibcosimFmu", "run_libcosim"]
+
+
+def _failed(what: str) -> NoReturn:
+    """Raise :class:`FmuError` with libcosim's own account of the failure (the reason the
+    FMU logged is in libcosim's log, printed at warning level and above)."""
+    from libcosimpy._internal import get_last_error_message
+
+    raise FmuError(f"libcosim {what}: {get_last_error_message().strip() or 'no reason given'} "
+                   "(the FMU's own reason is in libcosim's log above)")
 
 
 @dataclass
@@ -95,7 +106,7 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
 
     if record_every is None:
         if not execution.simulate_until(target_time=int(round(stop_time * 1e9))):
-            raise RuntimeError("libcosim stopped before the end time")
+            _failed("stopped before the end time")
         return values()
     import numpy as np
 
@@ -107,13 +118,13 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
     # libcosim initialises the FMUs in its first step, and the last-value observer has values
     # only after it: the first row is taken after that step and stamped with its end time.
     if not execution.step(1):
-        raise RuntimeError("libcosim failed its first step")
+        _failed("failed its first step (the FMUs' initialisation and the step to t = {step:g} s)".format(step=step))
     rows, times, done = [], [], 1
     rows.append(values())
     times.append(done * step)
     while done + record_every <= n:
         if not execution.step(record_every):
-            raise RuntimeError(f"libcosim failed at t = {done * step:g} s")
+            _failed(f"failed in the steps after t = {done * step:g} s")
         done += record_every
         rows.append(values())
         if on_progress is not None:

@@ -15,7 +15,10 @@
 - The communication step must be the sample period 1/``sample_rate``: any other step is
   refused with a message logged at error level that says why, and the step does nothing.
   The status is fmi2Discard: pythonfmu 0.7 returns fmi2Discard for a refused step and
-  fmi2Fatal for an exception, and has no way to return fmi2Error from doStep.
+  fmi2Fatal for an exception, and has no way to return fmi2Error from doStep. A step
+  before initialisation, and every step after an initialisation that failed on a parameter
+  value, are refused the same way (``_slave_support.DescribedSlave``: no exception reaches
+  pythonfmu, whose 0.7 library crashes the host after one).
 - Sample i (time i/fs) is computed in the step that ends at i/fs from the inputs held over
   that step (sample 0 at initialisation from the initial inputs), so with the same inputs
   the outputs equal the library's ``Plant.step`` bit for bit.
@@ -108,7 +111,7 @@ class {model}(DescribedSlave):
         self.add(Real("spin_phase", description="true spin phase, wrapped to [-pi, pi)", **OUT), "rad")
         self.add(Real("spin_frequency_true", description="true spin frequency", **OUT), "Hz")
 
-    def exit_initialization_mode(self):
+    def initialise(self):
         check_bundle(BUNDLE, HASH)
         plant_mod = importlib.import_module(BUNDLE + ".plant")
         scenario_mod = importlib.import_module(BUNDLE + ".scenario")
@@ -127,7 +130,7 @@ class {model}(DescribedSlave):
         z, self.spin_phase, self.spin_frequency_true = self._stepper.step(self.p, self.attitude)
         self.z = z.tolist()
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         if self.refuse_step(step_size, 1.0 / self.sample_rate, "plant steps one sample"):
             return False  # fmi2Discard in pythonfmu 0.7
         self._sample()
@@ -221,7 +224,7 @@ class {model}(DescribedSlave):
         self.add(Real("estimate_time", description="time the latest estimate refers to", **OUT), "s")
         self.add(Integer("estimates", description="number of estimates so far (0: none yet)", **OUT))
 
-    def exit_initialization_mode(self):
+    def initialise(self):
         if self.method not in ("ls", "kf"):
             raise ValueError(f"method: expected 'ls' or 'kf', got {{self.method!r}}")
         self._dropouts = []
@@ -254,7 +257,7 @@ class {model}(DescribedSlave):
             self._est = kalman.KalmanEstimator(self.sample_rate, directions, config=config, delay=self.delay,
                                                start_time=first_time)
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         if self.refuse_step(step_size, 1.0 / self.sample_rate, "estimator takes one sample per step"):
             return False  # fmi2Discard in pythonfmu 0.7
         if self._est is None:
@@ -350,7 +353,7 @@ class {model}(DescribedSlave):
                           initial=Fmi2Initial.calculated, description=f"controller output {{name}}",
                           getter=lambda i=i: self.y[i]), unit)
 
-    def exit_initialization_mode(self):
+    def initialise(self):
         check_bundle(BUNDLE, HASH)
         controller = importlib.import_module(BUNDLE + ".controller")
         self._ctrl = controller.DiscreteController.load(Path(self.resources) / "controller.json")
@@ -359,7 +362,7 @@ class {model}(DescribedSlave):
         self._count = 0  # communication steps since the last controller update
         self._last_input_count = 0
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         ratio = self.substeps(step_size, self._ctrl.dt, "controller runs at its design period")
         if ratio is None:
             return False  # fmi2Discard in pythonfmu 0.7
@@ -451,7 +454,7 @@ class {model}(DescribedSlave):
         self.add_axes("attitude", "housing rotation vector", "rad", OUT)
         self.add(Integer("saturated_steps", description="steps in which a thrust command was clipped", **OUT))
 
-    def exit_initialization_mode(self):
+    def initialise(self):
         import numpy as np
 
         check_bundle(BUNDLE, HASH)
@@ -474,7 +477,7 @@ class {model}(DescribedSlave):
             sim["force"], sim["a_tm"] = sim["dist"].draw(BLOCK)
             sim["att"] = sim["dist"].attitude(BLOCK)
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         import numpy as np
 
         if self.refuse_step(step_size, 1.0 / self.sample_rate, "spacecraft steps one sample"):

@@ -10,11 +10,19 @@ plant → estimator runs without delay: the estimator's step that ends at t_{i+1
 plant's sample at t_{i+1}, exactly as the library does when it hands the estimator the
 plant's samples in order. Initialisation runs in the same order: a component leaves
 initialisation mode after its inputs got the initial outputs upstream.
+
+A failed FMI call (a refused step, an initialisation that failed) raises :class:`FmuError`,
+which names the component, the call, the time and the reason the FMU logged: an
+:class:`FmuComponent` always turns the FMU's logging on and keeps its warning and error
+messages for that purpose (``logging=True`` forwards every message to the
+``mgrs_fmu.harness`` logger as well).
 """
 
 from __future__ import annotations
 
+import logging
 import math
+from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +30,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["Connection", "FmuComponent", "Master", "PythonComponent"]
+__all__ = ["Connection", "FmuComponent", "FmuError", "Master", "PythonComponent"]
+
+log = logging.getLogger(__name__)
+
+_STATUS = {0: "fmi2OK", 1: "fmi2Warning", 2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal", 5: "fmi2Pending"}
+
+
+class FmuError(RuntimeError):
+    """An FMI call that did not succeed, with the reason the FMU logged for it."""
 
 
 class PythonComponent(Protocol):
@@ -62,8 +78,33 @@ class FmuComponent:
                              instanceName=name)
         self.parameters = dict(parameters or {})
         self._logging = logging
+        self._messages: deque[tuple[int, str]] = deque(maxlen=20)  # (sequence number, warning or error)
+        self._logged = 0
+        self._callbacks = None  # kept alive while the instance is
         for key in self.parameters:
             self._variable(key)
+
+    def _log(self, env, instance, status, category, message) -> None:
+        text = message.decode(errors="replace") if message else ""
+        self._logged += 1
+        if status >= 1:
+            self._messages.append((self._logged, f"[{_STATUS.get(status, status)}] {text}"))
+        if self._logging:
+            log.info("%s: %s", self.name, text)
+
+    def _call(self, what: str, function: Callable[..., Any], *args: Any, time: float | None = None) -> Any:
+        """``function(*args)``; an FMI status worse than fmi2Warning becomes :class:`FmuError`
+        with the messages the FMU logged during the call."""
+        from fmpy.fmi1 import FMICallException
+
+        mark = self._logged
+        try:
+            return function(*args)
+        except FMICallException as error:
+            reasons = [text for seq, text in self._messages if seq > mark] or ["the FMU logged no reason"]
+            at = "" if time is None else f" at t = {time:g} s"
+            raise FmuError(f"{self.name} ({self.path.name}): {what}{at} returned "
+                           f"{_STATUS.get(error.status, error.status)}: {'; '.join(reasons)}") from None
 
     def _variable(self, name: str):
         try:
@@ -100,23 +141,41 @@ class FmuComponent:
         return [v.valueReference for v in vs] if all(v.type == "Real" for v in vs) else None
 
     def get_reals(self, references: list[int]) -> list[float]:
-        return self.fmu.getReal(references)
+        return self._call("fmi2GetReal", self.fmu.getReal, references)
 
     def set_reals(self, references: list[int], values: list[float]) -> None:
-        self.fmu.setReal(references, values)
+        self._call("fmi2SetReal", self.fmu.setReal, references, values)
 
     def enter_initialization(self, start_time: float) -> None:
-        self.fmu.instantiate(loggingOn=self._logging)
-        self.fmu.setupExperiment(startTime=start_time)
+        from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        callbacks.freeMemory = defaultCallbacks.freeMemory
+        self._callbacks = callbacks
+        mark = self._logged
+        try:
+            self.fmu.instantiate(loggingOn=True, callbacks=callbacks)
+        except Exception as error:  # fmpy raises a plain Exception when fmi2Instantiate returns NULL
+            reasons = [text for seq, text in self._messages if seq > mark] or [str(error)]
+            raise FmuError(f"{self.name} ({self.path.name}): fmi2Instantiate failed: {'; '.join(reasons)}") from None
+        self._call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=start_time), time=start_time)
         for key, value in self.parameters.items():
-            self.set(key, value)
-        self.fmu.enterInitializationMode()
+            self._call(f"setting parameter {key} = {value!r}", self.set, key, value)
+        self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
 
     def exit_initialization(self) -> None:
-        self.fmu.exitInitializationMode()
+        mark = self._logged
+        self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+        # An FMU that cannot return an error status there (pythonfmu's) logs it instead.
+        errors = [text for seq, text in self._messages if seq > mark and text.startswith(("[fmi2Error]", "[fmi2Fatal]"))]
+        if errors:
+            raise FmuError(f"{self.name} ({self.path.name}): fmi2ExitInitializationMode logged an error: "
+                           f"{'; '.join(errors)}")
 
     def step(self, time: float, step: float) -> None:
-        self.fmu.doStep(currentCommunicationPoint=time, communicationStepSize=step)
+        self._call(f"fmi2DoStep (step {step:g} s)", self.fmu.doStep, time, step, time=time)
 
     def terminate(self) -> None:
         self.fmu.terminate()

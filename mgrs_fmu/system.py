@@ -251,7 +251,9 @@ def run_ssp(path: str | Path, stop_time: float, step: float, *, engine: str = "l
         index = {s.name.decode() if isinstance(s.name, bytes) else s.name: s.index
                  for s in execution.slave_infos()}
         if not execution.simulate_until(target_time=int(round(stop_time * 1e9))):
-            raise RuntimeError("libcosim stopped before the end time")
+            from mgrs_fmu.cosim import _failed
+
+            _failed("stopped before the end time")
         out = {}
         for name, variable in record or []:
             md = read_model_description(str(Path(tmp) / "resources" / f"{name}.fmu"))

@@ -617,3 +617,138 @@ def test_a_non_finite_input_refuses_the_step_and_the_instance_goes_on(plant_fmu)
     errors = [m for status, m in messages if status == 3]  # fmi2Error, the log level
     assert any("p.x: expected a finite value, got nan" in m for m in errors)
     assert any("step refused: non-finite value set on p.x" in m for m in errors)
+
+
+# A Python host of its own (fmpy), so that a crash shows as its exit status and not as a
+# crash of the test run: instances stepped before initialisation and instances whose
+# initialisation failed on a parameter value, then collected, then a good instance.
+_HOST = r'''
+import gc, json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+path = sys.argv[1]
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+unzipped = extract(path)
+messages = {}
+
+def instance(name):
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(
+        lambda env, inst, status, category, message: messages.setdefault(inst.decode(), []).append([status, message.decode()]))
+    callbacks.allocateMemory = defaultCallbacks.allocateMemory
+    callbacks.freeMemory = defaultCallbacks.freeMemory
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName=name)
+    fmu.instantiate(loggingOn=True, callbacks=callbacks)
+    fmu._keep = callbacks
+    fmu.setupExperiment(startTime=0.0)
+    return fmu
+
+def status(call):
+    try:
+        call()
+        return 0
+    except FMICallException as error:
+        return error.status
+
+result = {}
+for rep in range(2):
+    early = instance(f"early{rep}")
+    result[f"early{rep}"] = [status(lambda: early.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3))]
+    early.enterInitializationMode()
+    early.exitInitializationMode()
+    result[f"early{rep}"].append(status(lambda: early.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)))
+    early.terminate()
+    early.freeInstance()
+    for name, value in (("noise_asd", -1.0), ("sample_rate", 0.0)):
+        bad = instance(f"{name}{rep}")
+        bad.enterInitializationMode()
+        bad.setReal([vr[name]], [value])
+        result[f"{name}{rep}"] = [status(bad.exitInitializationMode),
+                                  status(lambda: bad.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3))]
+        bad.terminate()
+        bad.freeInstance()
+    del early, bad
+    gc.collect()
+good = instance("good")
+good.enterInitializationMode()
+good.exitInitializationMode()
+z = [good.getReal([vr["z[1]"]])[0]]
+for i in range(5):
+    good.doStep(currentCommunicationPoint=i * 1e-3, communicationStepSize=1e-3)
+    z.append(good.getReal([vr["z[1]"]])[0])
+good.terminate()
+good.freeInstance()
+gc.collect()
+print(json.dumps({"status": result, "messages": messages, "z": z}))
+'''
+
+
+def test_a_step_before_initialisation_and_bad_parameters_are_refused_and_the_host_lives(plant_fmu, tmp_path):
+    """doStep before exitInitializationMode, and an initialisation that fails on a parameter
+    value: each refused with a logged reason that names the parameter, the expected and the
+    received value, and the host goes on (and exits cleanly) with a good instance giving the
+    library's samples. pythonfmu 0.7 has no fmi2Error from a step (it returns fmi2Discard),
+    and an exception raised into it would be fmi2Fatal and crash the host later, in its
+    garbage collector: the slaves raise none."""
+    import json
+    import subprocess
+
+    path, scenario = plant_fmu
+    script = tmp_path / "host.py"
+    script.write_text(_HOST)
+    run = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    for rep in range(2):
+        assert out["status"][f"early{rep}"] == [2, 0]  # refused (fmi2Discard), then fine once initialised
+        assert out["status"][f"noise_asd{rep}"] == [0, 2] and out["status"][f"sample_rate{rep}"] == [0, 2]
+        errors = {name: [m for status, m in out["messages"][f"{name}{rep}"] if status == 3]  # fmi2Error level
+                  for name in ("early", "noise_asd", "sample_rate")}
+        assert any("refused: the instance is not initialised" in m for m in errors["early"])
+        assert any("initialisation failed: sensors.noise_asd: expected an ASD >= 0 m/√Hz, got -1.0" in m
+                   for m in errors["noise_asd"])
+        assert any("doStep at t = 0.0 s refused: initialisation failed: sensors.noise_asd" in m
+                   for m in errors["noise_asd"])
+        assert any("sensors.sample_rate" in m and "got 0.0" in m for m in errors["sample_rate"])
+    lib = Plant(scenario, attitude_input=True).step(6, p=np.zeros((6, 3)), attitude=np.zeros((6, 3)))
+    assert out["z"] == list(lib.z[:, 0])
+
+
+def test_harness_and_libcosim_report_the_fmus_reason(plant_fmu, capfd):
+    """A failed FMI call in the harness is an FmuError naming the component, the call and the
+    reason the FMU logged; libcosim's failure is an FmuError too (its log has the reason)."""
+    from mgrs_fmu.cosim import LibcosimFmu, run_libcosim
+    from mgrs_fmu.harness import FmuComponent, FmuError, Master
+
+    path, _ = plant_fmu
+    with pytest.raises(FmuError, match=r"plant \(.*\): fmi2ExitInitializationMode logged an error: .*"
+                                       r"sensors\.noise_asd: expected an ASD >= 0 m/√Hz, got -1\.0"):
+        Master([FmuComponent(path, "plant", {"noise_asd": -1.0})], []).run(0.01, 1e-3)
+    with pytest.raises(FmuError, match=r"fmi2DoStep \(step 0\.002 s\) at t = 0 s returned fmi2Discard: "
+                                       r"\[fmi2Error\] communication step 0\.002 s refused"):
+        Master([FmuComponent(path, "plant")], []).run(0.01, 2e-3)
+    capfd.readouterr()
+    with pytest.raises(FmuError, match="libcosim failed its first step"):
+        run_libcosim([LibcosimFmu(path, "plant", {"noise_asd": -1.0})], [], 0.01, 1e-3,
+                     record=[("plant", "z[1]")], record_every=1)
+    assert "sensors.noise_asd: expected an ASD >= 0 m/√Hz, got -1.0" in capfd.readouterr().out
+
+
+@pytest.mark.parametrize("engine", ["python", "libcosim"])
+@pytest.mark.parametrize("edit, reason", [
+    (lambda t: t.replace('{ method = "kf" }', '{ method = "xx" }'), "method: expected 'ls' or 'kf', got 'xx'"),
+    (lambda t: t.replace("step = 0.001", "step = 0.002"), "communication step 0.002 s refused"),
+])
+def test_cosim_cli_fmu_failure_is_one_line(plant_fmu, estimator_fmu, tmp_path, capfd, engine, edit, reason):
+    from mgrs_fmu.cli import main
+
+    system = _system(tmp_path, plant_fmu[0], estimator_fmu)
+    system.write_text(edit(system.read_text()))
+    assert main(["-q", "cosim", str(system), "--engine", engine]) == 2
+    captured = capfd.readouterr()
+    assert captured.err.count("\n") == 1 and "Traceback" not in captured.err
+    assert reason in (captured.err if engine == "python" else captured.out)
