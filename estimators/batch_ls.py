@@ -51,6 +51,8 @@ import scipy.linalg
 
 from models.sensors import calibration_mode, opposing_pairs, pseudo_inverse, science_mode
 
+from ._inputs import check_directions, check_sample_rate, check_samples, check_time
+from ._threads import one_blas_thread
 from ._robust import mark_spikes
 from .spectral import initial_spin_frequency
 
@@ -243,25 +245,28 @@ class BatchLSEstimator:
     start_time : float
         Time of the first sample that will be passed [s].
 
+    Raises
+    ------
+    ValueError
+        ``sample_rate`` not a finite number > 0; ``sensor_direction`` not a finite
+        (K >= 3, 3) array spanning 3-D; ``delay`` or ``start_time`` not finite; a batch
+        shorter than 16 samples.
+
     Use :meth:`step` with consecutive samples (any chunking); each completed batch yields
     one estimate.
     """
 
     def __init__(self, sample_rate: float, sensor_direction: np.ndarray, *, config: BatchLSConfig | None = None,
                  delay: float = 0.0, start_time: float = 0.0) -> None:
-        if not (math.isfinite(sample_rate) and sample_rate > 0):
-            raise ValueError(f"sample_rate must be > 0 Hz, got {sample_rate!r}")
         self.config = config or BatchLSConfig()
-        self.sample_rate = float(sample_rate)
-        self.directions = np.asarray(sensor_direction, dtype=float)
-        if self.directions.ndim != 2 or self.directions.shape[1] != 3:
-            raise ValueError(f"sensor_direction must have shape (K, 3), got {self.directions.shape}")
+        self.sample_rate = check_sample_rate(sample_rate)
+        self.directions = check_directions(sensor_direction)
         self.n_sensors = self.directions.shape[0]
         self.batch_samples = int(round(self.config.batch_duration * self.sample_rate))
         if self.batch_samples < 16:
             raise ValueError(f"batch_duration gives {self.batch_samples} samples per batch; at least 16 are needed")
-        self.delay = float(delay)
-        self.start_time = float(start_time)
+        self.delay = check_time("delay", delay)
+        self.start_time = check_time("start_time", start_time)
         self.s_pinv = pseudo_inverse(self.directions)
         try:
             self.pairs = opposing_pairs(self.directions)
@@ -311,11 +316,17 @@ class BatchLSEstimator:
         return fit
 
     # ------------------------------------------------------------------ streaming
+    @one_blas_thread
     def step(self, z: np.ndarray) -> BatchEstimates:
-        """Feed the next samples (n, K); return the estimates of the batches completed."""
-        z = np.asarray(z, dtype=float)
-        if z.ndim != 2 or z.shape[1] != self.n_sensors:
-            raise ValueError(f"z must have shape (n, {self.n_sensors}), got {z.shape}")
+        """Feed the next samples (n, K) [m], NaN for a missing sample; return the estimates
+        of the batches completed.
+
+        Raises
+        ------
+        ValueError
+            ``z`` is not an (n, K) array of real numbers, or holds ±inf.
+        """
+        z = check_samples(z, self.n_sensors)
         self._buffer = np.concatenate([self._buffer, z]) if self._buffer.size else z.copy()
         out = []
         m = self.batch_samples

@@ -103,6 +103,8 @@ from models.phase import wrapped_phase
 from models.sensors import calibration_mode, opposing_pairs, pseudo_inverse, science_mode
 
 from ._fir import Decimator as _Decimator
+from ._inputs import check_directions, check_sample_rate, check_samples, check_time
+from ._threads import one_blas_thread
 from ._robust import mark_spikes
 from ._fir import lowpass as _lowpass
 from .spectral import initial_spin_frequency
@@ -448,22 +450,25 @@ class KalmanEstimator:
     start_time : float
         Time of the first sample that will be passed [s].
 
+    Raises
+    ------
+    ValueError
+        ``sample_rate`` not a finite number > 0; ``sensor_direction`` not a finite
+        (K >= 3, 3) array spanning 3-D; ``delay`` or ``start_time`` not finite; a block
+        shorter than 16 samples, an output_rate not dividing the sample rate.
+
     :meth:`step` takes consecutive samples (any chunking) and returns the output rows
     completed by them.
     """
 
     def __init__(self, sample_rate: float, sensor_direction: np.ndarray, *, config: KalmanConfig | None = None,
                  delay: float = 0.0, start_time: float = 0.0) -> None:
-        if not (math.isfinite(sample_rate) and sample_rate > 0):
-            raise ValueError(f"sample_rate must be > 0 Hz, got {sample_rate!r}")
         self.config = config or KalmanConfig()
-        self.sample_rate = float(sample_rate)
-        self.directions = np.asarray(sensor_direction, dtype=float)
-        if self.directions.ndim != 2 or self.directions.shape[1] != 3 or self.directions.shape[0] < 3:
-            raise ValueError(f"sensor_direction must have shape (K, 3) with K >= 3, got {self.directions.shape}")
+        self.sample_rate = check_sample_rate(sample_rate)
+        self.directions = check_directions(sensor_direction)
         self.n_sensors = self.directions.shape[0]
-        self.delay = float(delay)
-        self.start_time = float(start_time)
+        self.delay = check_time("delay", delay)
+        self.start_time = check_time("start_time", start_time)
         fs = self.sample_rate
         self.block_samples = int(round(self.config.block_duration * fs))
         if self.block_samples < 16:
@@ -705,11 +710,17 @@ class KalmanEstimator:
         self._coef = old + change
 
     # ------------------------------------------------------------------ streaming
+    @one_blas_thread
     def step(self, z: np.ndarray) -> KalmanEstimates:
-        """Feed the next samples (n, K); return the output rows they complete."""
-        z = np.asarray(z, dtype=float)
-        if z.ndim != 2 or z.shape[1] != self.n_sensors:
-            raise ValueError(f"z must have shape (n, {self.n_sensors}), got {z.shape}")
+        """Feed the next samples (n, K) [m], NaN for a missing sample; return the output
+        rows they complete.
+
+        Raises
+        ------
+        ValueError
+            ``z`` is not an (n, K) array of real numbers, or holds ±inf.
+        """
+        z = check_samples(z, self.n_sensors)
         self._buffer = np.concatenate([self._buffer, z]) if self._buffer.size else z.copy()
         m = self.block_samples
         if not self._started:
@@ -791,7 +802,11 @@ class KalmanEstimator:
         if full.any():
             self._learn_mc_noise(z0[full] - (z0[full] @ self.s_pinv.T) @ self.directions.T)
         x, p, drift_prob = self._bank.combined()
-        self._collected.append((centres, z0, t_block, x, p, drift_prob, self._mc_scale))
+        # The sensor offsets (for rows without some sensor) and noise levels as learnt up to
+        # this block: taken at the block, not at the emit, so no row depends on the chunking.
+        offsets = np.zeros(self.n_sensors) if self._mc_first else self._mc_mean.copy()
+        self._collected.append((centres, z0, t_block, x, p, drift_prob, self._mc_scale, offsets,
+                                self._band_var.copy()))
 
     def _emit(self) -> KalmanEstimates:
         """Output rows of everything collected since the last call (vectorised)."""
@@ -806,6 +821,8 @@ class KalmanEstimator:
         p = np.repeat(np.array([c[4] for c in parts]), counts, axis=0)
         drift_prob = np.repeat([c[5] for c in parts], counts)
         scale = np.repeat([c[6] for c in parts], counts)
+        offsets = np.repeat(np.array([c[7] for c in parts]), counts, axis=0)
+        band_var = np.repeat(np.array([c[8] for c in parts]), counts, axis=0)
         fs = self.sample_rate
         rows = centres.size
         t_data = centres / fs
@@ -823,20 +840,22 @@ class KalmanEstimator:
         p_hat = np.full((rows, 3), np.nan)
         p_cov = np.full((rows, 3, 3), np.nan)
         if full.any():
-            p_hat[full] = z0[full] @ self.s_pinv.T
-            unit = (self.s_pinv * self._band_var[None, :]) @ self.s_pinv.T
-            p_cov[full] = scale[full, None, None] * unit[None]
+            # Row by row in a fixed order (a matrix product's rounding depends on how many
+            # rows it is given at once, and so would p̂ on the chunking).
+            p_hat[full] = np.sum(z0[full][:, None, :] * self.s_pinv[None, :, :], axis=2)
+            unit = np.sum(self.s_pinv[None, :, None, :] * band_var[full, None, None, :] * self.s_pinv[None, None, :, :],
+                          axis=3)
+            p_cov[full] = scale[full, None, None] * unit
         # A row without some sensors: their static offsets (the mean cross-sensor residual,
         # which S† of all sensors ignores) are taken off the others first, so losing a
         # sensor does not step p̂.
-        offsets = np.zeros(self.n_sensors) if self._mc_first else self._mc_mean
         for r in np.flatnonzero(~full):
             use = good[r]
             if use.sum() < 3 or np.linalg.matrix_rank(self.directions[use]) < 3:
                 continue  # no 3-D solution from these sensors: the row stays NaN
             pinv = pseudo_inverse(self.directions[use])
-            p_hat[r] = pinv @ (z0[r, use] - offsets[use])
-            p_cov[r] = (pinv * (scale[r] * self._band_var[use])[None, :]) @ pinv.T
+            p_hat[r] = pinv @ (z0[r, use] - offsets[r, use])
+            p_cov[r] = (pinv * (scale[r] * band_var[r, use])[None, :]) @ pinv.T
         science = science_mode(z0, self.pairs) if self.pairs.size else np.zeros((rows, 0))
         calibration = calibration_mode(z0, self.pairs) if self.pairs.size else np.zeros((rows, 0))
         return KalmanEstimates(

@@ -29,6 +29,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from .sensors import MAX_CONDITION_NUMBER
+
 __all__ = [
     "ScenarioError",
     "TestMassConfig",
@@ -169,6 +173,14 @@ class SensorConfig:
                 norm = math.sqrt(sum(x * x for x in d))
                 _require(abs(norm - 1) <= 1e-9, f"{p}directions[{i}]", "a unit vector (norm 1 within 1e-9)",
                          f"norm {norm:.12g}")
+            # As models.sensors.custom_layout checks them for the plant, but at load time.
+            s = np.array(self.directions, dtype=float)
+            rank = int(np.linalg.matrix_rank(s))
+            _require(rank == 3, p + "directions", "directions spanning 3-D (rank 3)", f"rank {rank}")
+            cond = float(np.linalg.cond(s))
+            _require(cond <= MAX_CONDITION_NUMBER, p + "directions",
+                     f"directions spanning 3-D (condition number of S <= {MAX_CONDITION_NUMBER:g})",
+                     f"condition number {cond:.3g}")
         else:
             _require(not self.directions, p + "directions", "no directions unless layout = 'custom'",
                      [list(d) for d in self.directions])
@@ -363,7 +375,10 @@ def _convert(value: Any, hint: Any, key: str) -> Any:
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             _fail(key, "a number", value)
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an integer beyond the float range (TOML integers are unbounded here)
+            _fail(key, "a number within the float range (|x| < 1.8e308)", value)
     if hint is str:
         if not isinstance(value, str):
             _fail(key, "a string", value)

@@ -1,16 +1,19 @@
 """Faults the estimators survive (issue 8, first part): a sensor without data for a while,
 and a sensor that dies. Both estimators go on with the others, with no step in p̂ (the lost
-sensor's static offset is taken off the rest) and no loss of the spin phase."""
+sensor's static offset is taken off the rest), no loss of the spin phase, and a stated
+covariance of p̂ that grows by what the remaining layout gives (S† of the others)."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from estimators.batch_ls import BatchLSEstimator
 from estimators.kalman import KalmanEstimator
 from models.plant import Plant
 from models.scenario import load_scenario
+from models.sensors import pseudo_inverse
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,6 +57,70 @@ def test_a_lost_sensor_neither_steps_p_nor_loses_the_spin(data, kind, fault):
     # (the batch estimator lost its fit frequency by 0.045 Hz before it carried the phase)
     assert np.all(np.abs(f[late] - f0[late]) < 3 * f_std[late] + 1e-12)
     assert np.all(np.abs(f[late] - 9.9173) < 1e-4)
+
+
+def _rows(kind, plant, z):
+    """time, p_covariance and z0 of every output row over ``z`` (4 s chunks)."""
+    make = KalmanEstimator if kind == "kf" else BatchLSEstimator
+    est = make(plant.sample_rate, plant.sensor_directions, delay=plant.antialias.group_delay_at_dc())
+    with threadpool_limits(limits=1):  # blocks of 1000 x 100: BLAS threads only contend
+        outs = [est.step(z[i:i + 4000]) for i in range(0, z.shape[0], 4000)]
+    return {name: np.concatenate([getattr(o, name) for o in outs]) for name in ("time", "p_covariance", "z0")}
+
+
+@pytest.mark.parametrize("kind", ["ls", "kf"])
+def test_a_lost_sensor_grows_the_stated_covariance_by_the_layout_factor(data, kind):
+    # Sensor 5 without data from 15 to 25 s, sensor 7 dead from 35 s. For sensors of equal
+    # noise Cov p̂ ∝ S†S†ᵀ = (SᵀS)⁻¹ (Eq. 25), so without sensor k its trace grows by
+    # ‖S†_rest‖²/‖S†‖² (Frobenius): 10/9 for any one of the 12 icosahedral sensors.
+    plant, chunk = data
+    fs, s = plant.sample_rate, plant.sensor_directions
+    z = chunk.z.copy()
+    z[int(15 * fs):int(25 * fs), 5] = np.nan
+    z[int(35 * fs):, 7] = np.nan
+    fault, clean = _rows(kind, plant, z), _rows(kind, plant, chunk.z)
+    factor = {k: np.sum(pseudo_inverse(np.delete(s, k, axis=0)) ** 2) / np.sum(pseudo_inverse(s) ** 2) for k in (5, 7)}
+    assert factor[5] == pytest.approx(10 / 9) and factor[7] == pytest.approx(10 / 9)
+    t = fault["time"]
+    assert np.array_equal(t, clean["time"]) and np.isfinite(fault["p_covariance"]).all()
+    trace = np.trace(fault["p_covariance"], axis1=1, axis2=2)
+    growth = trace / np.trace(clean["p_covariance"], axis1=1, axis2=2)
+    # The rows without a sensor (its z0 NaN) are those of the outages, give or take one
+    # batch (ls) or the output filter's half length (kf, 0.4 s).
+    gap, dead = np.isnan(fault["z0"][:, 5]), np.isnan(fault["z0"][:, 7])
+    assert gap[(t > 16) & (t < 24)].all() and not gap[(t < 14) | (t > 26)].any()
+    assert dead[t > 36].all() and not dead[t < 34].any() and not (gap & dead).any()
+    full = ~gap & ~dead
+    # Each row without a sensor states a larger covariance than the same row of the
+    # clean run (by 8-18 % here).
+    assert np.all(growth[gap | dead] > 1.05)
+    if kind == "ls":
+        # The batch estimator takes each sensor's variance of z0 from the batch's own
+        # residuals, the same ones in both runs: the rows with all sensors are those of
+        # the clean run (to 4e-6: the fit frequency moved a little during the gap), and
+        # a row without sensor k grows by its factor, within the scatter of the estimated
+        # variances over the sensors (single batches 3 % off here, the mean 1 %).
+        assert np.all(np.abs(growth[full] - 1) < 1e-4)
+        for rows, k in ((gap, 5), (dead, 7)):
+            assert np.all(np.abs(growth[rows] / factor[k] - 1) < 0.08)
+            assert abs(np.mean(growth[rows]) / factor[k] - 1) < 0.03
+    else:
+        # The Kalman filter scales its in-band noise by a factor it learns from rows with
+        # all sensors only, so that factor stands still during an outage: against its own
+        # last row with all sensors, a row without sensor k grows by its factor (within
+        # 3 %: the relative noise levels of the sensors, 6-13 % above their mean for
+        # sensors 5 and 7, are refreshed every 10 s), and the first second after the gap
+        # is back at the level before it (within 2 %). Against the clean run, whose
+        # factor went on learning meanwhile, it stays within 10 % (7 % here).
+        for rows, k, end in ((gap, 5, 15.0), (dead, 7, 35.0)):
+            before = np.flatnonzero(full & (t < end))[-1]
+            assert np.all(np.abs(trace[rows] / trace[before] / factor[k] - 1) < 0.03)
+        before = np.flatnonzero(full & (t < 15))[-1]
+        after = np.flatnonzero(full & (t > 25))[:10]
+        assert t[after[-1]] < 27.5
+        assert np.all(np.abs(trace[after] / trace[before] - 1) < 0.02)
+        assert np.all(np.abs(growth[full & (t > 25) & (t < 35)] - 1) < 0.10)
+        assert np.all(growth[gap | dead] < 1.10 * max(factor.values()))
 
 
 def test_a_layout_that_no_longer_spans_3d_is_reported(data):
