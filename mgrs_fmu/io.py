@@ -226,7 +226,8 @@ class Estimate:
 # ----------------------------------------------------------------------------- checks
 def _direction_problem(direction: np.ndarray) -> tuple[str, str] | None:
     """``(expected, got)`` if ``direction`` ``(K, 3)`` has a row that is not a unit vector."""
-    norm = np.linalg.norm(direction, axis=1)
+    with np.errstate(over="ignore"):  # a huge component: norm inf, rejected below
+        norm = np.linalg.norm(direction, axis=1)
     bad = ~(np.abs(norm - 1.0) <= DIRECTION_NORM_TOLERANCE)
     if not bad.any():
         return None
@@ -261,10 +262,12 @@ class _SampleCheck:
             self.t0 = float(time[0])
             if not np.isfinite(self.t0):
                 raise self.fail("time", "finite values [s]", f"time[0] = {self.t0!r}")
-        grid = self.t0 + (self.n_seen + np.arange(n)) / self.sample_rate
-        scale = max(abs(self.t0), abs(float(grid[-1])))
-        tolerance = TIME_TOLERANCE / self.sample_rate + 16 * np.finfo(float).eps * scale
-        off = ~(np.abs(time - grid) <= tolerance)
+        # A sample_rate so small that the grid overflows has no finite instants to match.
+        with np.errstate(over="ignore", invalid="ignore"):
+            grid = self.t0 + (self.n_seen + np.arange(n)) / self.sample_rate
+            scale = max(abs(self.t0), abs(float(grid[-1])))
+            tolerance = TIME_TOLERANCE / self.sample_rate + 16 * np.finfo(float).eps * scale
+            off = ~(np.abs(time - grid) <= tolerance) | ~np.isfinite(grid)
         if off.any():
             i = int(np.argmax(off))
             raise self.fail(
@@ -337,7 +340,7 @@ def _root_attr(f: h5py.File, name: str, fail: _Fail) -> Any:
 def _check_format(f: h5py.File, expected: str, fail: _Fail) -> None:
     """Check the root attributes ``format`` and ``format_version``."""
     fmt = _root_attr(f, "format", fail)
-    if fmt != expected:
+    if not isinstance(fmt, str) or fmt != expected:  # an array would compare elementwise
         raise fail("format", repr(expected), repr(fmt))
     version = _root_attr(f, "format_version", fail)
     # MATLAB and others store every number as a double: 1.0 is version 1.
@@ -350,12 +353,23 @@ def _shape_text(rows: str, rest: tuple[int, ...]) -> str:
     return "(" + ", ".join([rows, *map(str, rest)]) + (",)" if not rest else ")")
 
 
+def _member(group: h5py.Group, name: str, item: str, expected: str, fail: _Fail) -> Any:
+    """The object at ``name`` in ``group``, None if absent; ``item`` and ``expected`` (what
+    should be there) spell the failure of a link to nothing."""
+    if name not in group:
+        return None
+    try:
+        return group[name]
+    except KeyError as error:  # a soft or external link to nothing
+        raise fail(item, expected, f"a link that cannot be resolved ({error.args[0]})") from None
+
+
 def _float_dataset(group: h5py.Group, name: str, fail: _Fail) -> h5py.Dataset:
     """The floating-point dataset ``name`` of ``group``."""
     item = name if group.name == "/" else f"{group.name.lstrip('/')}/{name}"
-    if name not in group:
+    ds = _member(group, name, item, "a dataset", fail)
+    if ds is None:
         raise fail(item, "a dataset", "nothing")
-    ds = group[name]
     if not isinstance(ds, h5py.Dataset):
         raise fail(item, "a dataset", f"a {type(ds).__name__}")
     if ds.dtype.kind != "f":
@@ -366,6 +380,8 @@ def _float_dataset(group: h5py.Group, name: str, fail: _Fail) -> h5py.Dataset:
 def _check_shape(ds: h5py.Dataset, want: tuple[int | None, ...], meaning: str, fail: _Fail) -> None:
     """Check ``ds`` has shape ``want`` (None: any length), spelled ``meaning``."""
     got = ds.shape
+    if got is None:
+        raise fail(ds.name.lstrip("/"), f"shape {meaning}", "a null dataspace (h5py.Empty)")
     if len(got) == len(want) and all(w is None or g == w for g, w in zip(got, want)):
         return
     hint = ""
@@ -413,8 +429,8 @@ def _sensor_layout(f: h5py.File, fail: _Fail) -> _SensorLayout:
         raise fail("sensor_direction", *problem)
 
     truth = None
-    if "truth" in f:
-        group = f["truth"]
+    group = _member(f, "truth", "truth", "a group", fail)
+    if group is not None:
         if not isinstance(group, h5py.Group):
             raise fail("truth", "a group", f"a {type(group).__name__}")
         truth = {}
@@ -577,14 +593,16 @@ def _restore_handler(signum: int, previous: Any) -> None:
         signal.signal(signum, previous)
 
 
-_terminated: list[int] = []  # SIGTERMs seen while a writer is open (see _sigterm_interrupts)
+_terminated: list[int] = []  # SIGINTs and SIGTERMs seen while a writer is open (see _signal_interrupts)
 
 
-def _sigterm_interrupts(signum: int, frame: FrameType | None) -> None:
-    # Only a flag: raising from the handler is lost when it happens to run inside a
-    # callback whose exceptions Python ignores (an h5py weakref clean-up) and prints a
-    # traceback. The writer's next call (append, or the commit) raises KeyboardInterrupt,
-    # so a terminated run stops within one chunk.
+def _signal_interrupts(signum: int, frame: FrameType | None) -> None:
+    # Only a flag, for SIGINT as for SIGTERM: raising from the handler (Python's own
+    # KeyboardInterrupt for SIGINT) is lost when it happens to run inside a callback whose
+    # exceptions Python ignores (an h5py weakref clean-up), which prints a traceback and
+    # goes on: a Ctrl-C during `mgrs simulate` was lost that way and the run completed.
+    # The writer's next call (append, or the commit) raises KeyboardInterrupt, so an
+    # interrupted run stops within one chunk.
     _terminated.append(signum)
 
 
@@ -654,6 +672,7 @@ class _AtomicH5Writer:
         self._tmp: Path | None = None
         self._entered = False
         self._previous_sigterm: Any = _NOT_MAIN_THREAD
+        self._previous_sigint: Any = _NOT_MAIN_THREAD
 
     def _create(self, f: h5py.File) -> None:
         raise NotImplementedError
@@ -685,7 +704,9 @@ class _AtomicH5Writer:
         if not self.path.parent.is_dir():
             raise FileNotFoundError(f"output directory {self.path.parent} does not exist")
         _terminated.clear()
-        self._previous_sigterm = _set_handler(signal.SIGTERM, _sigterm_interrupts)
+        self._previous_sigterm = _set_handler(signal.SIGTERM, _signal_interrupts)
+        if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # started with it ignored: leave it so
+            self._previous_sigint = _set_handler(signal.SIGINT, _signal_interrupts)
         try:
             self._tmp = self.path.parent / f".{self.path.name}.{secrets.token_hex(4)}.part"
             self._file = h5py.File(self._tmp, "x")
@@ -712,13 +733,13 @@ class _AtomicH5Writer:
 
     def _close(self, *, commit: bool) -> None:
         """Commit (run :meth:`_finish`, move the file onto ``path``) or discard the file,
-        then give SIGTERM its handler back."""
+        then give SIGINT and SIGTERM their handlers back."""
         held: list[int] = []
 
         def hold(signum: int, frame: FrameType | None) -> None:
             held.append(signum)
 
-        previous_sigint = _set_handler(signal.SIGINT, hold)
+        during = _set_handler(signal.SIGINT, hold)  # the writer's, or what was there before it
         _set_handler(signal.SIGTERM, hold)
         try:
             if commit:
@@ -734,7 +755,8 @@ class _AtomicH5Writer:
             if self._tmp is not None:
                 self._tmp.unlink(missing_ok=True)
                 self._tmp = None
-            _restore_handler(signal.SIGINT, previous_sigint)
+            _restore_handler(signal.SIGINT, during if self._previous_sigint is _NOT_MAIN_THREAD
+                             else self._previous_sigint)
             _restore_handler(signal.SIGTERM, self._previous_sigterm)
             if held:
                 signal.raise_signal(held[0])

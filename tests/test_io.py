@@ -276,6 +276,42 @@ def test_sigterm_in_block_interrupts_and_handler_is_restored(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
+def test_sigint_in_block_is_a_flag_acted_on_at_the_next_append(tmp_path):
+    """Python's own SIGINT handler raises wherever the interpreter is; inside a callback
+    whose exceptions Python ignores (an h5py weakref clean-up) the KeyboardInterrupt was
+    printed and lost, and `mgrs simulate` ran on to the end. In a writer's block SIGINT
+    sets a flag that the next append raises, and the handler is restored after."""
+    path = tmp_path / "data.h5"
+    # As in a terminal: a run started in the background may have inherited SIGINT ignored.
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt, match="SIGINT"):
+            with SensorDataWriter(path, sample_rate=FS, sensor_direction=DIRS) as out:
+                out.append(**_samples(10))
+                os.kill(os.getpid(), signal.SIGINT)
+                for _ in range(1000):  # the handler runs between bytecodes: no exception here
+                    pass
+                reached = True
+                out.append(**_samples(10, start=10))
+        assert reached
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, outer)
+    assert os.listdir(tmp_path) == []
+
+
+def test_sigint_ignored_stays_ignored(tmp_path):
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with SensorDataWriter(tmp_path / "data.h5", sample_rate=FS, sensor_direction=DIRS) as out:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            out.append(**_samples(10))
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert (tmp_path / "data.h5").is_file()
+
+
 _WRITE_FOREVER = textwrap.dedent(
     """
     import signal, sys, time
