@@ -12,7 +12,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["check_sample_rate", "check_directions", "check_time", "check_samples"]
+__all__ = ["check_sample_rate", "check_directions", "check_time", "check_samples", "DIRECTION_NORM_TOLERANCE"]
+
+#: how far from 1 the norm of a sensor direction may be (the sensor-data reader's tolerance)
+DIRECTION_NORM_TOLERANCE = 1e-6
 
 
 def _is_real(value: Any) -> bool:
@@ -45,7 +48,7 @@ def _real_array(name: str, value: Any) -> np.ndarray:
 
 
 def check_directions(value: Any) -> np.ndarray:
-    """``value`` as sensor directions ``(K, 3)`` [1]: finite, K >= 3, spanning 3-D."""
+    """``value`` as sensor directions ``(K, 3)`` [1]: finite unit vectors, K >= 3, spanning 3-D."""
     directions = _real_array("sensor_direction", value).astype(float)
     if directions.ndim != 2 or directions.shape[1] != 3 or directions.shape[0] < 3:
         raise ValueError(f"sensor_direction must have shape (K, 3) with K >= 3, got {directions.shape}")
@@ -53,6 +56,12 @@ def check_directions(value: Any) -> np.ndarray:
     if not finite.all():
         row = int(np.argmin(finite))
         raise ValueError(f"sensor_direction must be finite, got {directions[row].tolist()} in row {row}")
+    norm = np.linalg.norm(directions, axis=1)
+    off = np.abs(norm - 1.0) > DIRECTION_NORM_TOLERANCE
+    if off.any():
+        row = int(np.argmax(off))
+        raise ValueError(f"sensor_direction must hold unit vectors (|norm - 1| <= {DIRECTION_NORM_TOLERANCE:g}), "
+                         f"got norm {norm[row]:.12g} in row {row}")
     rank = int(np.linalg.matrix_rank(directions))
     if rank < 3:
         raise ValueError(f"sensor_direction must span 3-D (rank 3), got rank {rank}")

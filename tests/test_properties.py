@@ -758,13 +758,19 @@ def _shapes_but(good: Callable[[tuple], bool]) -> st.SearchStrategy:
 def bad_directions(draw) -> Any:
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     k = draw(st.integers(3, 8))
-    kind = draw(st.sampled_from(["shape", "non-finite", "plane", "line", "not numbers"]))
+    kind = draw(st.sampled_from(["shape", "non-finite", "not unit", "plane", "line", "not numbers"]))
     if kind == "shape":
         return draw(hnp.arrays(np.float64, _shapes_but(lambda s: len(s) == 2 and s[1] == 3 and s[0] >= 3),
                                elements=st.floats(-1, 1)))
     if kind == "non-finite":
         d = _unit_rows(rng, k)
         d[draw(st.integers(0, k - 1)), draw(st.integers(0, 2))] = draw(st.sampled_from([np.nan, np.inf, -np.inf]))
+        return d
+    if kind == "not unit":  # a spanning layout with one row scaled (or zero)
+        d = _unit_rows(rng, max(k, 4))
+        while np.linalg.matrix_rank(d) < 3:
+            d = _unit_rows(rng, max(k, 4))
+        d[draw(st.integers(0, d.shape[0] - 1))] *= draw(st.sampled_from([0.0, 0.5, 1.0 + 1e-5, 2.0, -3.0]))
         return d
     if kind == "plane":  # unit vectors, all perpendicular to one normal: rank 2
         normal = _unit_rows(rng, 1)[0]
