@@ -592,6 +592,7 @@ class KalmanEstimator:
         self._mc_count = 10.0
         self._mc_mean = np.zeros(k)
         self._mc_first = True
+        self._partial_hat: dict[bytes, np.ndarray] = {}  # H_U of each set U of sensors with data
         self._mc_trace = float(np.trace(self._hat_residual @ np.diag(self._band_var) @ self._hat_residual.T
                                         @ np.diag(1.0 / self._band_var)))
         # Filters.
@@ -799,8 +800,9 @@ class KalmanEstimator:
         if centres.size == 0:
             return
         full = np.all(np.isfinite(z0), axis=1)
-        if full.any():
-            self._learn_mc_noise(z0[full] - (z0[full] @ self.s_pinv.T) @ self.directions.T)
+        partial = self._partial_energies(z0[~full]) if not full.all() else None
+        if full.any() or (partial is not None and partial.size):
+            self._learn_mc_noise(z0[full] - (z0[full] @ self.s_pinv.T) @ self.directions.T, partial)
         x, p, drift_prob = self._bank.combined()
         # The sensor offsets (for rows without some sensor) and noise levels as learnt up to
         # this block: taken at the block, not at the emit, so no row depends on the chunking.
@@ -866,24 +868,64 @@ class KalmanEstimator:
             science=science, calibration=calibration,
         )
 
-    def _learn_mc_noise(self, e: np.ndarray) -> None:
+    def _learn_mc_noise(self, e: np.ndarray, partial: np.ndarray | None = None) -> None:
         """Scale of the in-band noise of z_0 from the cross-sensor residuals e = z_0 − S p̂
-        (the rows of one block, taken as one step of the exponential average)."""
-        if self.n_sensors <= 3 or self._mc_trace <= 0 or e.shape[0] == 0:
+        (the rows of one block with all sensors, taken as one step of the exponential
+        average), and from ``partial``: the normalised residual energies of the block's rows
+        without some sensor (:meth:`_partial_energies`), so that the scale goes on learning
+        while a sensor is out or after it died. The sensor offsets learn from full rows only."""
+        if self.n_sensors <= 3 or self._mc_trace <= 0:
             return
-        if self._mc_first:
+        if self._mc_first and e.shape[0]:
             self._mc_mean = e[0].copy()  # sensor offsets (shape terms) are constant
             self._mc_first = False
             e = e[1:]
-            if e.shape[0] == 0:
-                return
-        rows = e.shape[0]
+        extra = partial if partial is not None and partial.size else None
+        rows = e.shape[0] + (extra.size if extra is not None else 0)
+        if rows == 0:
+            return
         gain = rows / min(self._mc_count + rows, self._mc_outputs)
-        dev = e - self._mc_mean
-        sample = float(np.mean(np.einsum("ij,ij->i", dev, dev / self._band_var))) / self._mc_trace
-        self._mc_mean = self._mc_mean + gain * dev.mean(axis=0)
+        if e.shape[0]:
+            dev = e - self._mc_mean
+            energy = np.einsum("ij,ij->i", dev, dev / self._band_var)
+            self._mc_mean = self._mc_mean + e.shape[0] / min(self._mc_count + e.shape[0], self._mc_outputs) \
+                * dev.mean(axis=0)
+        if extra is None:
+            sample = float(np.mean(energy)) / self._mc_trace
+        elif e.shape[0]:
+            sample = float(np.mean(np.concatenate([energy / self._mc_trace, extra])))
+        else:
+            sample = float(np.mean(extra))
         self._mc_scale += gain * (sample - self._mc_scale)
         self._mc_count += rows
+
+    def _partial_energies(self, z0: np.ndarray) -> np.ndarray:
+        """For rows without some sensor: the residual energy of the sensors with data after
+        their offsets and their own least-squares p̂, Σ_U e²/band, over its expectation for
+        unit scale, trace(H_U diag(band_U) H_Uᵀ diag(1/band_U)) with H_U = I − S_U S_U†.
+        Rows with fewer than 4 sensors, or not spanning 3-D, have no residual and are left out."""
+        if self._mc_first or z0.shape[0] == 0:
+            return np.zeros(0)
+        good = np.isfinite(z0)
+        out = []
+        for pattern in np.unique(good, axis=0):
+            use = pattern
+            if use.sum() < 4:
+                continue
+            key = use.tobytes()
+            hat = self._partial_hat.get(key)
+            if hat is None:
+                s_use = self.directions[use]
+                if np.linalg.matrix_rank(s_use) < 3:
+                    continue
+                hat = np.eye(int(use.sum())) - s_use @ pseudo_inverse(s_use)
+                self._partial_hat[key] = hat
+            band = self._band_var[use]
+            trace = float(np.trace(hat @ np.diag(band) @ hat.T @ np.diag(1.0 / band)))
+            rows = np.all(good == pattern, axis=1)
+            res = (z0[rows][:, use] - self._mc_mean[use]) @ hat.T
+            out.append(np.einsum("ij,ij->i", res, res / band) / trace)
+        return np.concatenate(out) if out else np.zeros(0)
 
     # ------------------------------------------------------------------ info
     @property

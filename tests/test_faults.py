@@ -105,22 +105,16 @@ def test_a_lost_sensor_grows_the_stated_covariance_by_the_layout_factor(data, ki
             assert np.all(np.abs(growth[rows] / factor[k] - 1) < 0.08)
             assert abs(np.mean(growth[rows]) / factor[k] - 1) < 0.03
     else:
-        # The Kalman filter scales its in-band noise by a factor it learns from rows with
-        # all sensors only, so that factor stands still during an outage: against its own
-        # last row with all sensors, a row without sensor k grows by its factor (within
-        # 3 %: the relative noise levels of the sensors, 6-13 % above their mean for
-        # sensors 5 and 7, are refreshed every 10 s), and the first second after the gap
-        # is back at the level before it (within 2 %). Against the clean run, whose
-        # factor went on learning meanwhile, it stays within 10 % (7 % here).
-        for rows, k, end in ((gap, 5, 15.0), (dead, 7, 35.0)):
-            before = np.flatnonzero(full & (t < end))[-1]
-            assert np.all(np.abs(trace[rows] / trace[before] / factor[k] - 1) < 0.03)
-        before = np.flatnonzero(full & (t < 15))[-1]
-        after = np.flatnonzero(full & (t > 25))[:10]
-        assert t[after[-1]] < 27.5
-        assert np.all(np.abs(trace[after] / trace[before] - 1) < 0.02)
-        assert np.all(np.abs(growth[full & (t > 25) & (t < 35)] - 1) < 0.10)
-        assert np.all(growth[gap | dead] < 1.10 * max(factor.values()))
+        # The Kalman filter learns the scale of its in-band noise from the cross-sensor
+        # residuals of every row, those without a sensor through the residual of the
+        # sensors with data (their offsets taken off), so the scale goes on during an
+        # outage and after a sensor died: each row without sensor k states its factor over
+        # the clean run's (within 0.9 % here; 7 % off before, when the scale stood still),
+        # and the rows with all sensors after the gap are the clean run's within 0.9 %.
+        assert np.all(growth[full & (t < 15)] == 1.0)
+        for rows, k in ((gap, 5), (dead, 7)):
+            assert np.all(np.abs(growth[rows] / factor[k] - 1) < 0.02)
+        assert np.all(np.abs(growth[full & (t > 25)] - 1) < 0.02)
 
 
 def test_a_layout_that_no_longer_spans_3d_is_reported(data):
