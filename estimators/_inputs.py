@@ -12,10 +12,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["check_sample_rate", "check_directions", "check_time", "check_samples", "DIRECTION_NORM_TOLERANCE"]
+from models.sensors import DIRECTION_NORM_TOLERANCE
 
-#: how far from 1 the norm of a sensor direction may be (the sensor-data reader's tolerance)
-DIRECTION_NORM_TOLERANCE = 1e-6
+__all__ = ["check_sample_rate", "check_directions", "check_time", "check_samples"]
 
 
 def _is_real(value: Any) -> bool:

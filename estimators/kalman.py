@@ -908,8 +908,7 @@ class KalmanEstimator:
             return np.zeros(0)
         good = np.isfinite(z0)
         out = []
-        for pattern in np.unique(good, axis=0):
-            use = pattern
+        for use in np.unique(good, axis=0):
             if use.sum() < 4:
                 continue
             key = use.tobytes()
@@ -922,7 +921,7 @@ class KalmanEstimator:
                 self._partial_hat[key] = hat
             band = self._band_var[use]
             trace = float(np.trace(hat @ np.diag(band) @ hat.T @ np.diag(1.0 / band)))
-            rows = np.all(good == pattern, axis=1)
+            rows = np.all(good == use, axis=1)
             res = (z0[rows][:, use] - self._mc_mean[use]) @ hat.T
             out.append(np.einsum("ij,ij->i", res, res / band) / trace)
         return np.concatenate(out) if out else np.zeros(0)

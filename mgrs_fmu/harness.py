@@ -78,7 +78,7 @@ class FmuComponent:
                              instanceName=name)
         self.parameters = dict(parameters or {})
         self._logging = logging
-        self._messages: deque[tuple[int, str]] = deque(maxlen=20)  # (sequence number, warning or error)
+        self._messages: deque[tuple[int, int, str]] = deque(maxlen=20)  # (number, status, text), warnings up
         self._logged = 0
         self._callbacks = None  # kept alive while the instance is
         for key in self.parameters:
@@ -88,22 +88,29 @@ class FmuComponent:
         text = message.decode(errors="replace") if message else ""
         self._logged += 1
         if status >= 1:
-            self._messages.append((self._logged, f"[{_STATUS.get(status, status)}] {text}"))
+            self._messages.append((self._logged, status, text))
         if self._logging:
             log.info("%s: %s", self.name, text)
 
-    def _call(self, what: str, function: Callable[..., Any], *args: Any, time: float | None = None) -> Any:
+    def _logged_since(self, mark: int, *, worst: int = 1) -> list[str]:
+        """The messages of status ``worst`` or worse logged after message number ``mark``."""
+        return [f"[{_STATUS.get(status, status)}] {text}" for seq, status, text in self._messages
+                if seq > mark and status >= worst]
+
+    def _call(self, what: str, function: Callable[..., Any], *args: Any, time: float | None = None,
+              step: float | None = None) -> Any:
         """``function(*args)``; an FMI status worse than fmi2Warning becomes :class:`FmuError`
-        with the messages the FMU logged during the call."""
+        with the messages the FMU logged during the call (nothing is formatted otherwise)."""
         from fmpy.fmi1 import FMICallException
 
         mark = self._logged
         try:
             return function(*args)
         except FMICallException as error:
-            reasons = [text for seq, text in self._messages if seq > mark] or ["the FMU logged no reason"]
+            reasons = self._logged_since(mark) or ["the FMU logged no reason"]
+            size = "" if step is None else f" (step {step:g} s)"
             at = "" if time is None else f" at t = {time:g} s"
-            raise FmuError(f"{self.name} ({self.path.name}): {what}{at} returned "
+            raise FmuError(f"{self.name} ({self.path.name}): {what}{size}{at} returned "
                            f"{_STATUS.get(error.status, error.status)}: {'; '.join(reasons)}") from None
 
     def _variable(self, name: str):
@@ -158,7 +165,7 @@ class FmuComponent:
         try:
             self.fmu.instantiate(loggingOn=True, callbacks=callbacks)
         except Exception as error:  # fmpy raises a plain Exception when fmi2Instantiate returns NULL
-            reasons = [text for seq, text in self._messages if seq > mark] or [str(error)]
+            reasons = self._logged_since(mark) or [str(error)]
             raise FmuError(f"{self.name} ({self.path.name}): fmi2Instantiate failed: {'; '.join(reasons)}") from None
         self._call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=start_time), time=start_time)
         for key, value in self.parameters.items():
@@ -169,13 +176,13 @@ class FmuComponent:
         mark = self._logged
         self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
         # An FMU that cannot return an error status there (pythonfmu's) logs it instead.
-        errors = [text for seq, text in self._messages if seq > mark and text.startswith(("[fmi2Error]", "[fmi2Fatal]"))]
+        errors = self._logged_since(mark, worst=3)  # fmi2Error or worse
         if errors:
             raise FmuError(f"{self.name} ({self.path.name}): fmi2ExitInitializationMode logged an error: "
                            f"{'; '.join(errors)}")
 
     def step(self, time: float, step: float) -> None:
-        self._call(f"fmi2DoStep (step {step:g} s)", self.fmu.doStep, time, step, time=time)
+        self._call("fmi2DoStep", self.fmu.doStep, time, step, time=time, step=step)
 
     def terminate(self) -> None:
         self.fmu.terminate()

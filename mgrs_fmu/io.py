@@ -42,6 +42,8 @@ from typing import Any, Final
 import h5py
 import numpy as np
 
+from models.sensors import DIRECTION_NORM_TOLERANCE
+
 __all__ = [
     "SENSOR_DATA_FORMAT",
     "ESTIMATE_FORMAT",
@@ -67,14 +69,6 @@ ESTIMATE_FORMAT: Final[str] = "mgrs-estimate"
 
 FORMAT_VERSION: Final[int] = 1
 """The ``format_version`` this module reads and writes."""
-
-DIRECTION_NORM_TOLERANCE: Final[float] = 1e-6
-"""Largest accepted deviation of a ``sensor_direction`` row's norm from 1 [1].
-
-A norm off by ε scales the projection ``p · ŝ^k`` by ε: at |p| ≈ 300 nm (paper §III) 1e-6
-gives 0.3 pm, a tenth of the 3 pm/√Hz sensor noise, and it admits directions written with
-six decimals.  Looser than ``models.sensors.UNIT_NORM_TOLERANCE``, which is for layouts
-computed here, not typed in a lab."""
 
 TIME_TOLERANCE: Final[float] = 1e-3
 """Largest accepted deviation of ``time`` from the uniform grid, in sample periods [1].

@@ -32,6 +32,7 @@ from scipy import optimize
 from ._format import show_value as _show
 
 __all__ = [
+    "DIRECTION_NORM_TOLERANCE",
     "MAX_CONDITION_NUMBER",
     "UNIT_NORM_TOLERANCE",
     "octahedral_layout",
@@ -51,6 +52,15 @@ __all__ = [
 
 UNIT_NORM_TOLERANCE: Final[float] = 1e-9
 """Largest accepted deviation of a sensor direction's norm from 1 [1]."""
+
+DIRECTION_NORM_TOLERANCE: Final[float] = 1e-6
+"""Largest accepted deviation from 1 of the norm of a sensor direction that comes from
+outside (a data file's ``sensor_direction``, a caller of the estimators) [1].
+
+A norm off by ε scales the projection ``p · ŝ^k`` by ε: at |p| ≈ 300 nm (paper §III) 1e-6
+gives 0.3 pm, a tenth of the 3 pm/√Hz sensor noise, and it admits directions written with
+six decimals.  Looser than ``UNIT_NORM_TOLERANCE``, which is for layouts
+computed here, not typed in a lab."""
 
 MAX_CONDITION_NUMBER: Final[float] = 1e6
 """Default largest accepted condition number of ``S`` [1]: beyond it the mass-centre
