@@ -1,7 +1,7 @@
 """Estimator dropouts: the intervals in which an estimator's rows are lost.
 
 A schedule is a list of intervals [start, start + length) in seconds. In the drag-free
-loop (``mgrs_fmu.dragfree.run_dragfree``) the rows of a control period that ends inside
+loop (``mgrs_fmu.runs.loop.run_dragfree``) the rows of a control period that ends inside
 one are lost and the controller holds its command; the estimator FMU (``MgrsEstimator``)
 does not publish the estimates of a communication point inside one. Both ask
 :meth:`DropoutSchedule.covers` of the same schedule.

@@ -34,7 +34,7 @@ Thrust commands are limited per axis to ``[−thrust_max, thrust_max]`` (default
 
 :class:`SpacecraftStepper` puts these together as a sampled system — the spacecraft FMU
 (``MgrsSpacecraft``) steps it one sample at a time, the library drag-free loop
-(``mgrs_fmu.dragfree.run_dragfree``) one control period at a time. Sample i (time
+(``mgrs_fmu.runs.loop.run_dragfree``) one control period at a time. Sample i (time
 t_i = i/fs) applies the limited command held over [t_i, t_{i+1}) with disturbance sample i
 and ends at p(t_{i+1}); the attitude advances to sample i + 1. Both forms give the same
 numbers bit for bit (the disturbance streams and ``RelativeMotion`` are chunk-invariant).

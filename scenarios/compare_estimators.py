@@ -5,7 +5,7 @@
                                            [--output out/compare_estimators]
 
 Simulates the scenario into ``OUTPUT/data.h5`` (the interchange format, with truth), runs
-:func:`mgrs_fmu.compare.compare_file` on it — the same as ``mgrs compare`` — and prints the
+:func:`mgrs_fmu.runs.compare.compare_file` on it — the same as ``mgrs compare`` — and prints the
 table: spin-frequency error at 5/20/100 s and its ratio to the Cramér–Rao bound, MC error
 ASD over the floor per decade, NEES and real-time factor per method. Plots
 ``spin_convergence.png`` and ``mc_asd.png`` beside the data; the JSON object (one entry
@@ -23,9 +23,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from mgrs_fmu.compare import compare_file, format_table, simulate_to_file  # noqa: E402
+from mgrs_fmu.runs.compare import compare_file, format_table, simulate_to_file  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
-from mgrs_fmu.scripts import reporting  # noqa: E402
+from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"
 

@@ -31,7 +31,7 @@ from mgrs_fmu.fmi.export.builder import build_estimator_fmu, build_plant_fmu  # 
 from mgrs_fmu.fmi.host.master import FmuComponent, Master  # noqa: E402
 from models.plant import Plant  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
-from mgrs_fmu.scripts import reporting  # noqa: E402
+from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"
 _OUTPUTS = ("p_hat.x", "p_hat.y", "p_hat.z", "spin_frequency", "spin_frequency_std", "estimate_time", "estimates")

@@ -32,7 +32,7 @@ if str(ROOT) not in sys.path:
 from mgrs_fmu.fmi.export.builder import (build_controller_fmu, build_estimator_fmu,  # noqa: E402
                                          build_plant_fmu, build_spacecraft_fmu)
 from mgrs_fmu.fmi.host.c_host import compile_c_host, run_c_host, unzip_fmu  # noqa: E402
-from mgrs_fmu.scripts import reporting  # noqa: E402
+from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
 
 KINDS = ("plant", "estimator", "controller", "spacecraft")
@@ -52,7 +52,7 @@ def _build(kind: str, version: int, out: Path) -> Path:
         return build_estimator_fmu(out, scenario, method="ls", block_duration=2.0, fmi_version=version)
     if kind == "spacecraft":
         return build_spacecraft_fmu(out, seed=1000, fmi_version=version)
-    from mgrs_fmu.dragfree import load_dragfree, loop_design
+    from mgrs_fmu.runs.loop import load_dragfree, loop_design
 
     controller = loop_design(load_dragfree(ROOT / "scenarios" / "dragfree.toml"))[1].to_controller()
     return build_controller_fmu(out, controller, fmi_version=version)

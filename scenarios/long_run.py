@@ -46,8 +46,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from mgrs_fmu.plots import save_figure  # noqa: E402
-from mgrs_fmu.scripts import reporting  # noqa: E402
+from mgrs_fmu.runs.plots import save_figure  # noqa: E402
+from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper.toml"

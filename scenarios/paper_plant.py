@@ -35,7 +35,7 @@ from models.sensors import geometry_matrix, mc_noise_floor  # noqa: E402
 from models.systematics import systematics_report  # noqa: E402
 from models.testmass import degree_rms  # noqa: E402
 from mgrs_fmu.io import SensorDataWriter  # noqa: E402
-from mgrs_fmu.scripts import reporting  # noqa: E402
+from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 
 
 def _print_report(summary) -> None:

@@ -3,7 +3,7 @@
     python scenarios/sweep_sensors.py [--seeds 10] [--duration 100] [--output out/sweep_sensors]
                                       [--where pool|cluster|both]
 
-Runs :func:`mgrs_fmu.sweep.run_sweep` over ``scenarios/sweep_sensors.toml`` (the paper's
+Runs :func:`mgrs_fmu.runs.sweep.run_sweep` over ``scenarios/sweep_sensors.toml`` (the paper's
 plant with K sensors in opposing pairs) for K ∈ {6, 12, 18}: both estimators at every
 point; the table (``results.csv``, ``results.h5``) and ``summary.png`` (spin-frequency
 error over the Cramér–Rao bound and MC floor ratio against K) under OUTPUT/pool and/or
@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from mgrs_fmu.sweep import SweepSpec, run_sweep  # noqa: E402
+from mgrs_fmu.runs.sweep import SweepSpec, run_sweep  # noqa: E402
 from models.scenario import load_scenario, scenario_to_toml  # noqa: E402
 
 CONFIG = ROOT / "scenarios" / "sweep_sensors.toml"

@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mgrs_fmu import cli
+from mgrs_fmu.cli import commands as cli
 from mgrs_fmu.io import read_sensor_data
-from mgrs_fmu.progress import progress_enabled
+from mgrs_fmu.cli.progress import progress_enabled
 from models.plant import Plant
 from models.scenario import load_scenario, scenario_from_dict
 from models.sensors import layout

@@ -112,7 +112,7 @@ def test_mgrs_dragfree_json_and_errors(tmp_path, capsys):
 
 
 def _paper_loop(duration, **loop):
-    from mgrs_fmu.dragfree import DragFreeConfig
+    from mgrs_fmu.runs.loop import DragFreeConfig
     from models.scenario import load_scenario
 
     root = Path(__file__).resolve().parents[1] / "scenarios"
@@ -125,7 +125,7 @@ def test_attitude_jitter_in_the_loop_agrees_with_eq_16_18():
     # Jitter ten times the paper's bound (rolling off above 1 Hz), no solar-pressure step:
     # the MC measurement error in the band is the noise floor through S† plus the zonal
     # slope of Eq. 16-17 through S† (models.systematics), within the spread of the ASD.
-    from mgrs_fmu.dragfree import run_dragfree
+    from mgrs_fmu.runs.loop import run_dragfree
 
     prm = SpacecraftParameters(srp_force=0.0, attitude_asd=300e-6, attitude_corner=1.0)
     # the Kalman filter with 0.1 s blocks takes ~80 s to reach its floor: 150 s are judged
@@ -142,7 +142,7 @@ def test_attitude_jitter_in_the_loop_agrees_with_eq_16_18():
 
 
 def test_batch_ls_in_the_loop_at_one_hertz():
-    from mgrs_fmu.dragfree import load_dragfree, run_dragfree
+    from mgrs_fmu.runs.loop import load_dragfree, run_dragfree
 
     cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree_ls.toml")
     cfg.duration = 400.0
@@ -155,7 +155,7 @@ def test_batch_ls_in_the_loop_at_one_hertz():
 
 
 def test_a_dropout_holds_the_last_command():
-    from mgrs_fmu.dragfree import run_dragfree
+    from mgrs_fmu.runs.loop import run_dragfree
 
     # after the start-up transient (solar-pressure step, filter convergence)
     s = run_dragfree(_paper_loop(200.0, dropouts=[[150.0, 5.0]]), traces=True)
@@ -170,7 +170,7 @@ def test_a_dropout_holds_the_last_command():
 
 
 def test_dragfree_file_errors_name_the_key(tmp_path):
-    from mgrs_fmu.dragfree import load_dragfree
+    from mgrs_fmu.runs.loop import load_dragfree
 
     root = Path(__file__).resolve().parents[1] / "scenarios"
     base = (root / "dragfree.toml").read_text().replace('plant_scenario = "paper.toml"',
@@ -193,7 +193,7 @@ def test_the_loop_as_four_fmus_follows_the_library_loop(tmp_path):
     # transient (solar-pressure step, p̂_z pulled from the shape's offset) is followed to a
     # fraction of a percent; the FMU timing differs by a sample (the plant sees p(t_i)
     # rather than p(t_i+1); libcosim adds one step per connection).
-    from mgrs_fmu.dragfree import build_dragfree_system, load_dragfree, run_dragfree, run_dragfree_fmu
+    from mgrs_fmu.runs.loop import build_dragfree_system, load_dragfree, run_dragfree, run_dragfree_fmu
     from mgrs_fmu.fmi.export.builder import check_fmu
 
     cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml")

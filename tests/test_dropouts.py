@@ -77,7 +77,7 @@ def test_a_string_is_pointed_to_parse():
 def test_the_drag_free_configuration_holds_a_schedule():
     from pathlib import Path
 
-    from mgrs_fmu.dragfree import DragFreeConfig
+    from mgrs_fmu.runs.loop import DragFreeConfig
     from models.scenario import load_scenario
 
     scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml")

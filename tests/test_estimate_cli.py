@@ -1,4 +1,4 @@
-"""`mgrs estimate` on our files and on a foreign minimal file (mgrs_fmu.estimate, cli)."""
+"""`mgrs estimate` on our files and on a foreign minimal file (mgrs_fmu.runs.estimate, cli)."""
 
 import subprocess
 import sys

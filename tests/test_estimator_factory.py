@@ -61,8 +61,8 @@ def test_bad_arguments_are_named(kwargs, match):
 
 
 def test_the_callers_use_this_factory():
-    import mgrs_fmu.dragfree as dragfree
-    import mgrs_fmu.estimate as estimate
+    import mgrs_fmu.runs.loop as dragfree
+    import mgrs_fmu.runs.estimate as estimate
 
     assert METHODS == ("ls", "kf")
     assert estimate.make_estimator is make_estimator and estimate.METHODS is METHODS  # re-exported

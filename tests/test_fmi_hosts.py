@@ -113,7 +113,7 @@ def test_a_python_that_is_gone_fails_at_instantiation_and_others_run(built):
 def test_a_missing_package_a_wrong_python_and_a_wrong_token_fail_at_instantiation(built):
     missing, _ = _hosted(built, "controller", 2, tag="_missing")
     bundle = next(p for p in (missing.directory / "resources").iterdir() if p.name.startswith("mgrs_controller_"))
-    slave = bundle / "slaves" / "controller.py"
+    slave = bundle / "slaves" / "controller_slave.py"
     slave.write_text(slave.read_text() + "\nimport mgrs_no_such_package  # noqa\n")
     other, _ = _hosted(built, "controller", 3, tag="_version")
     record = other.directory / "resources" / "mgrs_python.txt"

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from mgrs_fmu.compare import simulate_to_file
-from mgrs_fmu.estimate import estimate_file
+from mgrs_fmu.runs.compare import simulate_to_file
+from mgrs_fmu.runs.estimate import estimate_file
 from models.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

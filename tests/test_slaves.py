@@ -11,10 +11,10 @@ import pytest
 from mgrs_fmu.fmi.export.description import model_description
 from mgrs_fmu.fmi.export.runtime import DISCARD, ERROR, LOG_PENDING, OK, WARNING, Instance
 from mgrs_fmu.fmi.export.slave import StepRefused
-from mgrs_fmu.fmi.export.slaves.controller import ControllerSlave
-from mgrs_fmu.fmi.export.slaves.estimator import EstimatorSlave
-from mgrs_fmu.fmi.export.slaves.plant import PlantSlave
-from mgrs_fmu.fmi.export.slaves.spacecraft import SpacecraftSlave
+from mgrs_fmu.fmi.export.slaves.controller_slave import ControllerSlave
+from mgrs_fmu.fmi.export.slaves.estimator_slave import EstimatorSlave
+from mgrs_fmu.fmi.export.slaves.plant_slave import PlantSlave
+from mgrs_fmu.fmi.export.slaves.spacecraft_slave import SpacecraftSlave
 from models.plant import Plant
 from models.scenario import scenario_from_dict, scenario_to_toml
 

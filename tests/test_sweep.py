@@ -7,7 +7,7 @@ import h5py
 import numpy as np
 import pytest
 
-from mgrs_fmu.sweep import SweepSpec, parse_vary, run_sweep, sweep_points
+from mgrs_fmu.runs.sweep import SweepSpec, parse_vary, run_sweep, sweep_points
 from models.scenario import load_scenario, scenario_to_toml
 
 ROOT = Path(__file__).resolve().parents[1]

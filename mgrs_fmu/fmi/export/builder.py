@@ -158,7 +158,7 @@ def _scenario(scenario: str | Path | Scenario | None) -> Scenario:
 
 def build_plant_fmu(output: str | Path, scenario: str | Path | Scenario | None = None, *,
                     fmi_version: int = 2) -> Path:
-    """Build ``MgrsPlant.fmu`` (:mod:`.slaves.plant`) into ``output``.
+    """Build ``MgrsPlant.fmu`` (:mod:`.slaves.plant_slave`) into ``output``.
 
     ``scenario``: a TOML path or :class:`~models.scenario.Scenario` (default: the paper's
     configuration, ``scenarios/paper.toml`` when present). Returns the FMU's path.
@@ -176,7 +176,7 @@ def build_plant_fmu(output: str | Path, scenario: str | Path | Scenario | None =
 def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | None = None, *,
                         method: str = "kf", output_rate: float = 10.0, block_duration: float = 1.0,
                         attenuation: float = 100.0, dropouts: str = "", fmi_version: int = 2) -> Path:
-    """Build ``MgrsEstimator.fmu`` (:mod:`.slaves.estimator`) into ``output``.
+    """Build ``MgrsEstimator.fmu`` (:mod:`.slaves.estimator_slave`) into ``output``.
 
     The sensor layout (K, directions) and the start values of ``sample_rate`` and ``delay``
     (the anti-alias group delay) come from ``scenario`` (default: the paper's); ``method``
@@ -204,7 +204,7 @@ def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | No
 def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[str, str]] | None = None,
                          outputs: list[tuple[str, str]] | None = None, hold_without_new_input: bool = False,
                          fmi_version: int = 2) -> Path:
-    """Build ``MgrsController.fmu`` (:mod:`.slaves.controller`) around a
+    """Build ``MgrsController.fmu`` (:mod:`.slaves.controller_slave`) around a
     :class:`models.controller.DiscreteController` (or a JSON file of one, or a discrete
     python-control ``StateSpace``).
 
@@ -229,7 +229,7 @@ def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[s
 
 def build_spacecraft_fmu(output: str | Path, parameters=None, *, sample_rate: float = 1000.0, seed: int = 0,
                          fmi_version: int = 2) -> Path:
-    """Build ``MgrsSpacecraft.fmu`` (:mod:`.slaves.spacecraft`) into ``output``; start values
+    """Build ``MgrsSpacecraft.fmu`` (:mod:`.slaves.spacecraft_slave`) into ``output``; start values
     from ``parameters`` (a ``SpacecraftParameters``), ``sample_rate`` [Hz] and ``seed``."""
     from models.spacecraft import SpacecraftParameters
 

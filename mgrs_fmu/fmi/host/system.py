@@ -101,7 +101,7 @@ def load_system(path: str | Path) -> System:
     """Read and check a system file; FMU paths are resolved against its directory."""
     from fmpy import read_model_description
 
-    from ...tomlfiles import read_toml, refuse_unknown
+    from ...io.tomlfiles import read_toml, refuse_unknown
 
     path = Path(path)
     data = read_toml(path)

@@ -1,12 +1,12 @@
 """The project's FMU slaves, one module a kind, each a thin adapter over an object of
-``models/`` or ``estimators/`` (no physics here): :mod:`.plant`, :mod:`.estimator`,
-:mod:`.controller`, :mod:`.spacecraft`. ``SLAVES`` maps a kind to (module, class, model name)."""
+``models/`` or ``estimators/`` (no physics here): :mod:`.plant_slave`, :mod:`.estimator_slave`,
+:mod:`.controller_slave`, :mod:`.spacecraft_slave`. ``SLAVES`` maps a kind to (module, class, model name)."""
 
 SLAVES = {
-    "plant": ("plant", "PlantSlave", "MgrsPlant"),
-    "estimator": ("estimator", "EstimatorSlave", "MgrsEstimator"),
-    "controller": ("controller", "ControllerSlave", "MgrsController"),
-    "spacecraft": ("spacecraft", "SpacecraftSlave", "MgrsSpacecraft"),
+    "plant": ("plant_slave", "PlantSlave", "MgrsPlant"),
+    "estimator": ("estimator_slave", "EstimatorSlave", "MgrsEstimator"),
+    "controller": ("controller_slave", "ControllerSlave", "MgrsController"),
+    "spacecraft": ("spacecraft_slave", "SpacecraftSlave", "MgrsSpacecraft"),
 }
 
 __all__ = ["SLAVES"]

@@ -57,7 +57,7 @@ from estimators.factory import estimator_config, make_estimator
 from estimators.kalman import output_filter_taps
 from estimators.metrics import asd_log
 from .plots import save_figure
-from .tomlfiles import named_scenario, read_toml, refuse_unknown
+from ..io.tomlfiles import named_scenario, read_toml, refuse_unknown
 from models.dragfree import _loop, design
 from models.plant import Plant
 from models.scenario import Scenario
@@ -332,7 +332,7 @@ def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path) -> Path:
     """Build the four FMUs of the loop (spacecraft, plant, estimator, controller) into
     ``directory`` and write ``dragfree_system.toml``, the system file for ``mgrs cosim``
     and :func:`run_dragfree_fmu`; return its path."""
-    from .fmi.export.builder import build_controller_fmu, build_estimator_fmu, build_plant_fmu, build_spacecraft_fmu
+    from ..fmi.export.builder import build_controller_fmu, build_estimator_fmu, build_plant_fmu, build_spacecraft_fmu
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -382,7 +382,7 @@ def run_dragfree_fmu(cfg: DragFreeConfig, *, engine: str = "python", output: str
     ``on_progress(s)`` is called with the simulated seconds done)."""
     import tempfile
 
-    from .fmi.host.system import load_system
+    from ..fmi.host.system import load_system
 
     if engine not in ("python", "libcosim"):
         raise ValueError(f"engine: expected 'python' or 'libcosim', got {engine!r}")
@@ -401,13 +401,13 @@ def run_dragfree_fmu(cfg: DragFreeConfig, *, engine: str = "python", output: str
                 on_progress(steps * system.step)
 
         if engine == "python":
-            from .fmi.host.master import FmuComponent, Master
+            from ..fmi.host.master import FmuComponent, Master
 
             parts = [FmuComponent(c["fmu"], c["name"], c["parameters"]) for c in system.components]
             series = Master(parts, system.connections).run(cfg.duration, system.step, record=system.record,
                                                            record_every=every, on_progress=tick)
         else:
-            from .fmi.host.libcosim import LibcosimFmu, run_libcosim
+            from ..fmi.host.libcosim import LibcosimFmu, run_libcosim
 
             parts = [LibcosimFmu(c["fmu"], c["name"], c["parameters"]) for c in system.components]
             series = run_libcosim(parts, system.connections, cfg.duration, system.step, record=system.record,

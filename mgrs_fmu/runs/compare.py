@@ -1,6 +1,6 @@
 """Compare estimators on one sensor-data file with truth (``mgrs compare``).
 
-Each method runs over the file (:func:`mgrs_fmu.estimate.estimate_file`) and is scored
+Each method runs over the file (:func:`mgrs_fmu.runs.estimate.estimate_file`) and is scored
 against the file's ``truth/`` group:
 
 - spin frequency: |f̂ − f|/f at the checkpoints (the estimate nearest each time), and its
@@ -44,7 +44,7 @@ from estimators.metrics import (
 )
 
 from .estimate import METHODS, estimate_file
-from .io import read_estimate, read_sensor_data
+from ..io import read_estimate, read_sensor_data
 from .plots import save_figure
 
 __all__ = ["simulate_to_file", "CHECKPOINTS", "compare_file", "format_table"]
@@ -108,7 +108,7 @@ def simulate_to_file(scenario, path: str | Path) -> Path:
     from models.plant import Plant
     from models.scenario import scenario_to_toml
 
-    from .io import SensorDataWriter
+    from ..io import SensorDataWriter
 
     plant = Plant(scenario)
     fs = plant.sample_rate

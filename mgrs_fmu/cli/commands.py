@@ -33,11 +33,11 @@ from typing import Any, Final, NoReturn
 
 from mgrs_fmu.fmi.host.master import FmuError
 from mgrs_fmu.io import SensorDataWriter
-from mgrs_fmu.progress import progress_bar, progress_enabled
+from mgrs_fmu.cli.progress import progress_bar, progress_enabled
 
 __all__ = ["main", "PAPER_SCENARIO"]
 
-PAPER_SCENARIO: Final[Path] = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+PAPER_SCENARIO: Final[Path] = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
 """Default scenario of ``mgrs systematics``; the built-in paper configuration stands in
 where the file is not installed."""
 
@@ -406,8 +406,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _estimate(args: argparse.Namespace) -> int:
-    from .estimate import estimate_file
-    from .io import read_sensor_data
+    from ..runs.estimate import estimate_file
+    from ..io import read_sensor_data
 
     meta = read_sensor_data(args.data, load=False)
     total = meta.n_samples
@@ -428,9 +428,9 @@ def _estimate(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from .compare import compare_file, format_table
+    from ..runs.compare import compare_file, format_table
 
-    from .io import read_sensor_data
+    from ..io import read_sensor_data
 
     total = read_sensor_data(args.data, load=False).n_samples * len(args.methods)
     show = progress_enabled() and not args.quiet
@@ -445,12 +445,12 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _fmu_build(args: argparse.Namespace) -> int:
-    from .fmi.export.builder import build_controller_fmu, build_estimator_fmu, build_plant_fmu, build_spacecraft_fmu
+    from ..fmi.export.builder import build_controller_fmu, build_estimator_fmu, build_plant_fmu, build_spacecraft_fmu
 
     version = args.fmi_version
     if args.kind == "spacecraft":
         if args.dragfree is not None:
-            from .dragfree import load_dragfree
+            from ..runs.loop import load_dragfree
 
             cfg = load_dragfree(args.dragfree)
             path = build_spacecraft_fmu(args.output, cfg.spacecraft, sample_rate=cfg.scenario.sensors.sample_rate,
@@ -470,7 +470,7 @@ def _fmu_build(args: argparse.Namespace) -> int:
 
 
 def _fmu_check(args: argparse.Namespace) -> int:
-    from .fmi.export.builder import check_fmu
+    from ..fmi.export.builder import check_fmu
 
     problems, summary = check_fmu(args.fmu, duration=args.duration)
     if args.json:
@@ -483,7 +483,7 @@ def _fmu_check(args: argparse.Namespace) -> int:
 
 
 def _cosim(args: argparse.Namespace) -> int:
-    from .fmi.host.system import export_ssp, load_system, run_system
+    from ..fmi.host.system import export_ssp, load_system, run_system
 
     system = load_system(args.system)
     if args.stop_time is not None:
@@ -518,7 +518,7 @@ def _cosim(args: argparse.Namespace) -> int:
 
 
 def _dragfree(args: argparse.Namespace) -> int:
-    from .dragfree import format_report, load_dragfree, run_dragfree, run_dragfree_fmu
+    from ..runs.loop import format_report, load_dragfree, run_dragfree, run_dragfree_fmu
 
     cfg = load_dragfree(args.config)
     if args.duration is not None:
@@ -573,7 +573,7 @@ def _systematics(args: argparse.Namespace) -> int:
 
 
 def _budget(args: argparse.Namespace) -> int:
-    from .budget import format_budget, load_budget, run_budget
+    from ..runs.error_budget import format_budget, load_budget, run_budget
 
     scenario, inputs = load_budget(args.file)
     s = run_budget(scenario, inputs, output=args.output)
@@ -586,7 +586,7 @@ def _budget(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from .sweep import SweepSpec, parse_vary, run_sweep, sweep_points
+    from ..runs.sweep import SweepSpec, parse_vary, run_sweep, sweep_points
 
     from models.scenario import load_scenario, scenario_to_toml
 
@@ -614,7 +614,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from mgrs_fmu.bench import bench_estimate, bench_fmu, bench_plant
+    from mgrs_fmu.runs.bench import bench_estimate, bench_fmu, bench_plant
 
     if args.target == "plant":
         result = bench_plant()

@@ -4,8 +4,8 @@ A sweep is the Cartesian product of the ``--vary KEY=V1,V2,…`` lists (KEY a sc
 ``section.name``, e.g. ``sensors.count``, ``spin.frequency``, ``testmass.shape_amplitude``,
 or ``estimator`` with values ``ls``/``kf``) times ``seeds`` noise seeds (the scenario's
 ``simulation.seed`` + 0 … seeds − 1). Each point simulates the scenario for ``duration``
-(:func:`mgrs_fmu.compare.simulate_to_file`) and scores the estimators on it
-(:func:`mgrs_fmu.compare.compare_file`): one table row per point and estimator with the
+(:func:`mgrs_fmu.runs.compare.simulate_to_file`) and scores the estimators on it
+(:func:`mgrs_fmu.runs.compare.compare_file`): one table row per point and estimator with the
 spin-frequency error and its ratio to the Cramér–Rao bound at 20 s, and the largest
 per-decade ratio of the MC error ASD to the noise floor after 10 s (NaN when the estimator
 has fewer than 64 rows after that: the batch estimator at 1 Hz needs 75 s).

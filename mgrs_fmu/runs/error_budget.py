@@ -26,7 +26,7 @@ from models.budget import BudgetInputs, budget_requirements, error_budget
 from models.scenario import Scenario, load_scenario
 
 from .plots import save_figure
-from .tomlfiles import named_scenario, read_toml, refuse_unknown
+from ..io.tomlfiles import named_scenario, read_toml, refuse_unknown
 
 __all__ = ["load_budget", "run_budget", "format_budget"]
 

@@ -172,9 +172,9 @@ def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
 
     from models.scenario import load_scenario
 
-    from .fmi.export.builder import build_plant_fmu
+    from ..fmi.export.builder import build_plant_fmu
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     paper = root / "scenarios" / "paper.toml"
     scenario = load_scenario(paper) if paper.is_file() else scenario_from_dict({})
     with tempfile.TemporaryDirectory(prefix="mgrs_bench_fmu_") as tmp, threadpool_limits(limits=1):
@@ -237,7 +237,7 @@ def _c_host_wall(path: str, tmp: Path, step: float, n: int, k: int) -> float | N
     outputs read after every step, the inputs held), or None without a C compiler."""
     import shutil
 
-    from .fmi.host.c_host import compile_c_host, run_c_host, unzip_fmu
+    from ..fmi.host.c_host import compile_c_host, run_c_host, unzip_fmu
 
     if shutil.which("cc") is None and shutil.which("gcc") is None:
         return None

@@ -33,9 +33,9 @@ from estimators.batch_ls import BatchLSEstimator
 from estimators.factory import METHODS, make_estimator
 from estimators.kalman import KalmanEstimator
 
-from .io import EstimateWriter, iter_sensor_chunks, read_sensor_data
+from ..io import EstimateWriter, iter_sensor_chunks, read_sensor_data
 
-# METHODS and make_estimator are estimators.factory's, re-exported (mgrs_fmu.compare uses METHODS).
+# METHODS and make_estimator are estimators.factory's, re-exported (mgrs_fmu.runs.compare uses METHODS).
 __all__ = ["METHODS", "estimate_file", "make_estimator"]
 
 def _extras(out) -> dict[str, np.ndarray]:
