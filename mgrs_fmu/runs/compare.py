@@ -46,6 +46,7 @@ from estimators.metrics import (
 from .estimate import METHODS, estimate_file
 from ..io import read_estimate, read_sensor_data
 from .plots import save_figure
+from .simulate import simulate_to_file
 
 __all__ = ["simulate_to_file", "CHECKPOINTS", "compare_file", "format_table"]
 
@@ -97,34 +98,6 @@ def _spin_scores(est, truth_f: np.ndarray, bound, checkpoints: Sequence[float]) 
 
 def _row_rate(time: np.ndarray) -> float:
     return 1.0 / float(np.median(np.diff(time))) if time.size > 1 else math.nan
-
-
-_FORMAT_ATTRS = {"format", "format_version", "sample_rate"}
-
-
-def simulate_to_file(scenario, path: str | Path) -> Path:
-    """Write the scenario's run to ``path`` (the interchange format, with ``truth/``), in
-    chunks and atomically (:class:`mgrs_fmu.io.SensorDataWriter`)."""
-    from models.plant import Plant
-    from models.scenario import scenario_to_toml
-
-    from ..io import SensorDataWriter
-
-    plant = Plant(scenario)
-    fs = plant.sample_rate
-    total = int(round(scenario.simulation.duration * fs))
-    step = max(1, int(round(scenario.simulation.chunk_duration * fs)))
-    attrs = {k: v for k, v in plant.metadata.items() if k not in _FORMAT_ATTRS}
-    attrs.update(scenario=scenario_to_toml(scenario), seed=scenario.simulation.seed)
-    with SensorDataWriter(path, sample_rate=fs, sensor_direction=plant.sensor_directions, truth=True,
-                          attrs=attrs) as out:
-        done = 0
-        while done < total:
-            chunk = plant.step(min(step, total - done))
-            out.append(chunk.time, chunk.z, p=chunk.p, spin_frequency=chunk.spin_frequency,
-                       spin_phase=chunk.spin_phase)
-            done += chunk.time.size
-    return Path(path)
 
 
 def compare_file(

@@ -1,0 +1,166 @@
+"""Simulate a scenario into a sensor-data file (``mgrs simulate``, the sweeps, the scenarios).
+
+The one path from a scenario to a file: the plant (:class:`models.plant.Plant`) is stepped
+in chunks of ``simulation.chunk_duration`` and each chunk is appended to a
+:class:`mgrs_fmu.io.SensorDataWriter` with its ``truth/`` rows, so a run of any length never
+sits in memory and the file appears at its path only when the run completes. The plant
+gives the same samples whatever the chunking, so a seed fixes the file's data.
+
+Root attributes besides the format's own: the plant's metadata (scenario as TOML, seed,
+noise ASD, harmonic counts, anti-alias filter, ...) and ``software`` (this package's name
+and version).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+__all__ = ["SimulationSummary", "simulate_to_file", "software_version"]
+
+_FORMAT_ATTRS = frozenset({"format", "format_version", "sample_rate"})
+"""Root attributes the sensor-data writer sets itself."""
+
+
+def software_version() -> str:
+    """``"mgrs-fmu <version>"`` of the installed package (``unknown`` when not installed)."""
+    try:
+        return f"mgrs-fmu {metadata.version('mgrs-fmu')}"
+    except metadata.PackageNotFoundError:
+        return "mgrs-fmu unknown"
+
+
+@dataclass(frozen=True)
+class SimulationSummary:
+    """What :func:`simulate_to_file` wrote; usable as the file's path (``os.PathLike``).
+
+    Attributes
+    ----------
+    output : pathlib.Path
+        The sensor-data file written.
+    samples : int
+        Samples per sensor N [1].
+    sensors : int
+        Sensors K [1].
+    sample_rate : float
+        Samples per second [Hz].
+    duration : float
+        Simulated time N / sample_rate [s].
+    seed : int
+        The scenario's ``simulation.seed`` used.
+    setup_time : float
+        Wall time to set the plant up [s].
+    wall_time : float
+        Wall time of the whole call [s].
+    """
+
+    output: Path
+    samples: int
+    sensors: int
+    sample_rate: float
+    duration: float
+    seed: int
+    setup_time: float
+    wall_time: float
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated time over wall time [1]."""
+        return self.duration / self.wall_time
+
+    def __fspath__(self) -> str:
+        return os.fspath(self.output)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields and ``real_time_factor`` as a JSON-ready dict (``output`` as str)."""
+        out = asdict(self)
+        out.update(output=str(self.output), real_time_factor=self.real_time_factor)
+        return out
+
+
+def simulate_to_file(
+    scenario: Any,
+    output: str | os.PathLike[str],
+    *,
+    duration: float | None = None,
+    seed: int | None = None,
+    chunk_duration: float | None = None,
+    on_progress: Callable[[int], None] | None = None,
+) -> SimulationSummary:
+    """Run the plant over ``scenario`` and write the sensor-data file ``output`` with truth.
+
+    Parameters
+    ----------
+    scenario : models.scenario.Scenario or path-like
+        The scenario, or the path of its TOML file.
+    output : str or path-like
+        The sensor-data file to write; replaced only when the run completes (an error or an
+        interruption leaves whatever was there untouched).
+    duration : float, optional
+        Simulated time [s] instead of the scenario's ``simulation.duration``.
+    seed : int, optional
+        Random seed instead of the scenario's ``simulation.seed``.
+    chunk_duration : float, optional
+        Samples stepped and written at a time [s] instead of ``simulation.chunk_duration``;
+        it changes memory use and speed, not the numbers.
+    on_progress : callable, optional
+        Called as ``on_progress(n)`` after each chunk of ``n`` samples is written.
+
+    Returns
+    -------
+    SimulationSummary
+        The file, sample counts, seed and timings.
+
+    Raises
+    ------
+    models.validation.InputError
+        A bad override (through the scenario's own checks), or a duration shorter than one
+        sample period.
+    OSError
+        ``output``'s directory is missing, or ``output`` is a directory.
+    """
+    from models.plant import Plant
+    from models.scenario import load_scenario
+    from models.validation import fail
+
+    from ..io import SensorDataWriter
+
+    start = time.perf_counter()
+    if isinstance(scenario, (str, os.PathLike)):
+        scenario = load_scenario(scenario)
+    overrides = {key: value for key, value in
+                 {"duration": duration, "seed": seed, "chunk_duration": chunk_duration}.items() if value is not None}
+    if overrides:
+        scenario = scenario.replace("simulation", **overrides)
+    sim = scenario.simulation
+    plant = Plant(scenario)
+    rate = plant.sample_rate
+    n_total = round(sim.duration * rate)
+    if n_total < 1:
+        fail("simulation.duration", f"at least one sample period 1/sample_rate = {1 / rate:g} s",
+             f"{sim.duration!r} s", shown=True)
+    n_chunk = max(1, round(sim.chunk_duration * rate))
+    attrs = {key: value for key, value in plant.metadata.items() if key not in _FORMAT_ATTRS}
+    attrs.update(seed=sim.seed, software=software_version())
+    setup = time.perf_counter() - start
+
+    with SensorDataWriter(output, sample_rate=rate, sensor_direction=plant.sensor_directions, truth=True,
+                          attrs=attrs) as out:
+        done = 0
+        while done < n_total:
+            n = min(n_chunk, n_total - done)
+            chunk = plant.step(n)
+            if chunk.time.shape[0] != n:
+                raise RuntimeError(f"Plant.step({n}) returned {chunk.time.shape[0]} samples")
+            out.append(chunk.time, chunk.z, p=chunk.p, spin_frequency=chunk.spin_frequency,
+                       spin_phase=chunk.spin_phase)
+            done += n
+            if on_progress is not None:
+                on_progress(n)
+    return SimulationSummary(Path(output), n_total, plant.n_sensors, rate, n_total / rate, sim.seed, setup,
+                             time.perf_counter() - start)
