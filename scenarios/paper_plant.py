@@ -15,27 +15,27 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from scipy.signal import welch  # noqa: E402
+import h5py
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy.signal import welch
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
-from models.plant import Plant  # noqa: E402
-from models.scenario import load_scenario  # noqa: E402
-from models.sensors import geometry_matrix, mc_noise_floor  # noqa: E402
-from models.systematics import systematics_report  # noqa: E402
-from models.testmass import degree_rms  # noqa: E402
-from mgrs_fmu.io import SensorDataWriter  # noqa: E402
-from mgrs_fmu.cli.scripts import reporting  # noqa: E402
+from mgrs_fmu.cli.scripts import reporting
+from mgrs_fmu.runs.simulate import simulate_to_file
+from models.plant import Plant
+from models.scenario import load_scenario
+from models.sensors import geometry_matrix, mc_noise_floor
+from models.systematics import systematics_report
+from models.testmass import degree_rms
 
 
 def _print_report(summary) -> None:
@@ -71,33 +71,21 @@ def run(
         scenario = scenario.replace("simulation", seed=int(seed))
     out = Path(output)
     out.mkdir(parents=True, exist_ok=True)
-    fs = scenario.sensors.sample_rate
-    n_total = int(round(scenario.simulation.duration * fs))
-    n_chunk = int(round(scenario.simulation.chunk_duration * fs))
-
-    t0 = time.perf_counter()
-    plant = Plant(scenario)
-    quiet = Plant(scenario.replace("sensors", noise_asd=0.0))  # same draws, no sensor noise
-    setup = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    z_keep, noise_keep = [], []
-    keep = int(min(n_total, 200 * fs))  # spectra from the first 200 s at most
     data_path = out / "sensor_data.h5"
-    with SensorDataWriter(data_path, sample_rate=fs, sensor_direction=plant.sensor_directions,
-                          attrs=plant.metadata) as writer:
-        done = 0
-        while done < n_total:
-            n = min(n_chunk, n_total - done)
-            chunk = plant.step(n)
-            writer.append(chunk.time, chunk.z, p=chunk.p, spin_frequency=chunk.spin_frequency,
-                          spin_phase=chunk.spin_phase)
-            if done < keep:
-                z_keep.append(chunk.z)
-                noise_keep.append(chunk.z - quiet.step(n).z)
-            done += n
-    wall = time.perf_counter() - t0
-    z = np.concatenate(z_keep)[:keep]
-    noise = np.concatenate(noise_keep)[:keep]
+    written = simulate_to_file(scenario, data_path)
+    fs = written.sample_rate
+    n_total = written.samples
+
+    # Spectra from the first 200 s at most: the samples read back, and the noise as their
+    # difference to a plant with the same draws and no sensor noise.
+    keep = int(min(n_total, 200 * fs))
+    with h5py.File(data_path, "r") as f:
+        z = np.asarray(f["z"][:keep], dtype=float)
+    plant = Plant(scenario)
+    quiet = Plant(scenario.replace("sensors", noise_asd=0.0))
+    n_chunk = max(1, round(scenario.simulation.chunk_duration * fs))
+    clean = [quiet.step(min(n_chunk, keep - done)).z for done in range(0, keep, n_chunk)]
+    noise = z - np.concatenate(clean)
 
     f, psd_noise = welch(noise, fs=fs, nperseg=min(keep, int(10 * fs)), axis=0)
     band = (f > 1.0) & (f < 0.25 * fs)
@@ -110,8 +98,8 @@ def run(
         "sensors": plant.n_sensors,
         "sensor_model": scenario.sensors.model,
         "harmonics_kept": plant.n_harmonics,
-        "real_time_factor": (n_total / fs) / wall,
-        "setup_s": setup,
+        "real_time_factor": written.duration / (written.wall_time - written.setup_time),
+        "setup_s": written.setup_time,
         "sensor_output_rms_m": float(np.sqrt(np.mean(z**2))),
         "measured_noise_asd_m_rthz": noise_asd,
         "configured_noise_asd_m_rthz": scenario.sensors.noise_asd,

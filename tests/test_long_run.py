@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from mgrs_fmu.runs.compare import simulate_to_file
+from mgrs_fmu.runs.simulate import simulate_to_file
 from mgrs_fmu.runs.estimate import estimate_file
 from models.scenario import load_scenario
 

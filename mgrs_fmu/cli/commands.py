@@ -25,17 +25,15 @@ import json
 import logging
 import math
 import sys
-import time
 from collections.abc import Iterator, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Final, NoReturn
 
-from mgrs_fmu.fmi.host.master import FmuError
-from mgrs_fmu.io import SensorDataWriter
 from mgrs_fmu.cli.progress import progress_bar, progress_enabled
+from mgrs_fmu.fmi.host.master import FmuError
 
-__all__ = ["main", "PAPER_SCENARIO"]
+__all__ = ["PAPER_SCENARIO", "main"]
 
 PAPER_SCENARIO: Final[Path] = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
 """Default scenario of ``mgrs systematics``; the built-in paper configuration stands in
@@ -46,9 +44,6 @@ EXIT_INTERRUPTED: Final[int] = 130  # 128 + SIGINT, as shells report Ctrl-C
 
 _LOGGERS: Final[tuple[str, ...]] = ("mgrs_fmu", "models", "estimators")
 """The project's loggers, which ``-q``/``-v`` set; third-party loggers keep theirs."""
-
-_FORMAT_ATTRS: Final[frozenset[str]] = frozenset({"format", "format_version", "sample_rate"})
-"""Root attributes the sensor-data writer sets itself."""
 
 log = logging.getLogger(__name__)
 
@@ -334,80 +329,32 @@ def _with_simulation(scenario: Any, **overrides: Any) -> Any:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from models.plant import Plant
-    from models.scenario import load_scenario, scenario_to_toml
+    from models.scenario import load_scenario
 
-    start = time.perf_counter()
+    from ..runs.simulate import simulate_to_file
+
     scenario = _with_simulation(load_scenario(args.scenario), duration=args.duration, seed=args.seed)
-    sim = scenario.simulation
-    plant = Plant(scenario)
-    rate = plant.sample_rate
-    n_total = round(sim.duration * rate)
-    if n_total < 1:
-        raise ValueError(
-            f"simulation.duration: expected at least one sample period 1/sample_rate = {1 / rate:g} s, "
-            f"got {sim.duration!r} s"
-        )
-    n_chunk = max(1, round(sim.chunk_duration * rate))
-    attrs = {key: value for key, value in plant.metadata.items() if key not in _FORMAT_ATTRS}
-    attrs.update(
-        scenario=scenario_to_toml(scenario),
-        seed=sim.seed,
-        software=f"mgrs-fmu {_version()}",
-    )
-    log.info("simulating %d samples x %d sensors in chunks of %d", n_total, plant.n_sensors, n_chunk)
-    setup = time.perf_counter() - start
-
+    rate = scenario.sensors.sample_rate
     show = progress_enabled() and not args.quiet
-    with (
-        SensorDataWriter(
-            args.output, sample_rate=rate, sensor_direction=plant.sensor_directions,
-            truth=True, attrs=attrs,
-        ) as out,
-        progress_bar(n_total, desc="simulate", unit="sample", enabled=show) as bar,
-    ):
-        done = 0
-        while done < n_total:
-            n = min(n_chunk, n_total - done)
-            chunk = plant.step(n)
-            if chunk.time.shape[0] != n:
-                raise RuntimeError(f"Plant.step({n}) returned {chunk.time.shape[0]} samples")
-            out.append(
-                chunk.time, chunk.z, p=chunk.p,
-                spin_frequency=chunk.spin_frequency, spin_phase=chunk.spin_phase,
-            )
-            done += n
-            bar.update(n)
-    wall = time.perf_counter() - start
-
-    duration = n_total / rate
-    summary = {
-        "output": str(args.output),
-        "samples": n_total,
-        "sensors": plant.n_sensors,
-        "sample_rate": rate,
-        "duration": duration,
-        "seed": sim.seed,
-        "setup_time": setup,
-        "wall_time": wall,
-        "real_time_factor": duration / wall,
-    }
+    with progress_bar(round(scenario.simulation.duration * rate), desc="simulate", unit="sample",
+                      enabled=show) as bar:
+        summary = simulate_to_file(scenario, args.output, on_progress=bar.update)
     if args.json:
-        print(json.dumps(summary, default=_json_default))
+        print(json.dumps(summary.to_dict(), default=_json_default))
     else:
         print(
-            f"wrote {summary['output']}\n"
-            f"  samples     {n_total} x {plant.n_sensors} sensors at {rate:g} Hz\n"
-            f"  duration    {duration:g} s simulated, seed {sim.seed}\n"
-            f"  wall time   {wall:.3g} s ({setup:.3g} s setup), "
-            f"{summary['real_time_factor']:.3g}x real time"
+            f"wrote {summary.output}\n"
+            f"  samples     {summary.samples} x {summary.sensors} sensors at {summary.sample_rate:g} Hz\n"
+            f"  duration    {summary.duration:g} s simulated, seed {summary.seed}\n"
+            f"  wall time   {summary.wall_time:.3g} s ({summary.setup_time:.3g} s setup), "
+            f"{summary.real_time_factor:.3g}x real time"
         )
     return 0
 
 
 def _estimate(args: argparse.Namespace) -> int:
-    from ..runs.estimate import estimate_file
     from ..io import read_sensor_data
+    from ..runs.estimate import estimate_file
 
     meta = read_sensor_data(args.data, load=False)
     total = meta.n_samples
@@ -428,9 +375,8 @@ def _estimate(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from ..runs.compare import compare_file, format_table
-
     from ..io import read_sensor_data
+    from ..runs.compare import compare_file, format_table
 
     total = read_sensor_data(args.data, load=False).n_samples * len(args.methods)
     show = progress_enabled() and not args.quiet
@@ -445,7 +391,12 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _fmu_build(args: argparse.Namespace) -> int:
-    from ..fmi.export.builder import build_controller_fmu, build_estimator_fmu, build_plant_fmu, build_spacecraft_fmu
+    from ..fmi.export.builder import (
+        build_controller_fmu,
+        build_estimator_fmu,
+        build_plant_fmu,
+        build_spacecraft_fmu,
+    )
 
     version = args.fmi_version
     if args.kind == "spacecraft":
@@ -586,9 +537,9 @@ def _budget(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from ..runs.sweep import SweepSpec, parse_vary, run_sweep, sweep_points
-
     from models.scenario import load_scenario, scenario_to_toml
+
+    from ..runs.sweep import SweepSpec, parse_vary, run_sweep, sweep_points
 
     vary: dict[str, list[Any]] = {}
     for item in args.vary:

@@ -4,7 +4,7 @@ A sweep is the Cartesian product of the ``--vary KEY=V1,V2,…`` lists (KEY a sc
 ``section.name``, e.g. ``sensors.count``, ``spin.frequency``, ``testmass.shape_amplitude``,
 or ``estimator`` with values ``ls``/``kf``) times ``seeds`` noise seeds (the scenario's
 ``simulation.seed`` + 0 … seeds − 1). Each point simulates the scenario for ``duration``
-(:func:`mgrs_fmu.runs.compare.simulate_to_file`) and scores the estimators on it
+(:func:`mgrs_fmu.runs.simulate.simulate_to_file`) and scores the estimators on it
 (:func:`mgrs_fmu.runs.compare.compare_file`): one table row per point and estimator with the
 spin-frequency error and its ratio to the Cramér–Rao bound at 20 s, and the largest
 per-decade ratio of the MC error ASD to the noise floor after 10 s (NaN when the estimator
@@ -147,7 +147,8 @@ def run_point(scenario_toml: str, values: dict[str, Any], seed: int, duration: f
     """Simulate and score one point (runs in a worker process); returns its record."""
     from threadpoolctl import threadpool_limits
 
-    from .compare import compare_file, simulate_to_file
+    from .compare import compare_file
+    from .simulate import simulate_to_file
 
     start = time.perf_counter()
     scenario = _scenario(scenario_toml, values, seed, duration)
@@ -207,8 +208,9 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
             for future in as_completed(futures):
                 finished(futures[future], future.result())
     elif todo:
-        from concurrent.futures import ProcessPoolExecutor, as_completed as done
         import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import as_completed as done
 
         n = workers or os.cpu_count() or 1
         with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as pool:
