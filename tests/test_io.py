@@ -23,6 +23,12 @@ from mgrs_fmu.io import (
     iter_sensor_chunks,
     read_estimate,
     read_sensor_data,
+    stale_parts,
+)
+from models.validation import (
+    InputError,
+    InputTypeError,
+    InputValueError,
 )
 
 FS = 1000.0
@@ -154,8 +160,8 @@ def test_writer_is_single_use(tmp_path):
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"sample_rate": -5.0}, r"sample_rate must be a finite number > 0 Hz, got -5.0"),
-        ({"sample_rate": True}, r"sample_rate must be .* got True"),
+        ({"sample_rate": -5.0}, r"sample_rate: expected a number > 0 \[Hz\], got -5.0"),
+        ({"sample_rate": True}, r"sample_rate: expected a real number \[Hz\], got True"),
         ({"sensor_direction": DIRS[:, :2]}, r"sensor_direction: expected shape \(K, 3\)"),
         ({"sensor_direction": 2 * DIRS}, r"sensor_direction: expected unit vectors.*row 0"),
         ({"attrs": {"sample_rate": 1.0}}, r"attrs: expected none of .* got \['sample_rate'\]"),
@@ -164,7 +170,7 @@ def test_writer_is_single_use(tmp_path):
 )
 def test_writer_rejects_bad_arguments(tmp_path, kwargs, match):
     args = {"sample_rate": FS, "sensor_direction": DIRS, **kwargs}
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(InputError, match=match):  # the models.validation family
         SensorDataWriter(tmp_path / "data.h5", **args)
 
 
@@ -185,7 +191,7 @@ def test_append_rejects_bad_arrays_and_writes_nothing_of_them(tmp_path, change, 
     with SensorDataWriter(path, sample_rate=FS, sensor_direction=DIRS) as out:
         out.append(**_samples(5))
         bad = {**_samples(5, start=5), **change}
-        with pytest.raises(ValueError, match=match):
+        with pytest.raises(InputError, match=match):
             out.append(**bad)
         assert out.n_samples == 5
         out.append(**_samples(5, start=5))
@@ -261,55 +267,15 @@ def test_error_in_block_leaves_previous_file_untouched(tmp_path, error):
     assert os.listdir(tmp_path) == ["data.h5"]
 
 
-def test_sigterm_in_block_interrupts_and_handler_is_restored(tmp_path):
-    path = tmp_path / "data.h5"
-    before = signal.getsignal(signal.SIGTERM)
-    with pytest.raises(KeyboardInterrupt):
-        with SensorDataWriter(path, sample_rate=FS, sensor_direction=DIRS) as out:
-            out.append(**_samples(10))
-            # Without the writer's handler SIGTERM would end pytest itself: check first.
-            assert signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, before)
-            os.kill(os.getpid(), signal.SIGTERM)
-            for _ in range(1000):  # the handler runs between bytecodes
-                pass
-    assert signal.getsignal(signal.SIGTERM) is before
-    assert os.listdir(tmp_path) == []
-
-
-def test_sigint_in_block_is_a_flag_acted_on_at_the_next_append(tmp_path):
-    """Python's own SIGINT handler raises wherever the interpreter is; inside a callback
-    whose exceptions Python ignores (an h5py weakref clean-up) the KeyboardInterrupt was
-    printed and lost, and `mgrs simulate` ran on to the end. In a writer's block SIGINT
-    sets a flag that the next append raises, and the handler is restored after."""
-    path = tmp_path / "data.h5"
-    # As in a terminal: a run started in the background may have inherited SIGINT ignored.
-    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        with pytest.raises(KeyboardInterrupt, match="SIGINT"):
-            with SensorDataWriter(path, sample_rate=FS, sensor_direction=DIRS) as out:
-                out.append(**_samples(10))
-                os.kill(os.getpid(), signal.SIGINT)
-                for _ in range(1000):  # the handler runs between bytecodes: no exception here
-                    pass
-                reached = True
-                out.append(**_samples(10, start=10))
-        assert reached
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    finally:
-        signal.signal(signal.SIGINT, outer)
-    assert os.listdir(tmp_path) == []
-
-
-def test_sigint_ignored_stays_ignored(tmp_path):
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        with SensorDataWriter(tmp_path / "data.h5", sample_rate=FS, sensor_direction=DIRS) as out:
-            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-            out.append(**_samples(10))
-        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    assert (tmp_path / "data.h5").is_file()
+def test_a_library_writer_leaves_the_signal_handlers_alone(tmp_path):
+    """Signal handling belongs to the program (the ``mgrs`` command), not to a library
+    call: inside and after a writer's block SIGINT and SIGTERM have the handlers they had."""
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    with SensorDataWriter(tmp_path / "data.h5", sample_rate=FS, sensor_direction=DIRS) as out:
+        out.append(**_samples(10))
+        assert {s: signal.getsignal(s) for s in before} == before
+    assert {s: signal.getsignal(s) for s in before} == before
+    assert os.listdir(tmp_path) == ["data.h5"]
 
 
 _WRITE_FOREVER = textwrap.dedent(
@@ -331,8 +297,11 @@ _WRITE_FOREVER = textwrap.dedent(
 )
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
 def test_killed_writer_process_leaves_no_partial_file(tmp_path, signum):
+    """Ctrl-C (KeyboardInterrupt) removes the temporary file; a process ended by a signal
+    it does not handle (SIGTERM in a plain Python process, SIGKILL) leaves it, never a
+    partial file at the path, and the next writer of that path removes it."""
     path = tmp_path / "data.h5"
     path.write_bytes(b"previous run")
     child = subprocess.Popen(
@@ -347,9 +316,32 @@ def test_killed_writer_process_leaves_no_partial_file(tmp_path, signum):
     finally:
         child.kill()
     assert child.returncode != 0
-    assert "KeyboardInterrupt" in stderr
     assert path.read_bytes() == b"previous run"
+    if signum == signal.SIGINT:
+        assert "KeyboardInterrupt" in stderr
+        assert os.listdir(tmp_path) == ["data.h5"]
+        return
+    assert child.returncode == -signum
+    left = [name for name in os.listdir(tmp_path) if name != "data.h5"]
+    assert len(left) == 1 and left[0].startswith(".data.h5.") and left[0].endswith(".part"), left
+    _write(path, [10])
     assert os.listdir(tmp_path) == ["data.h5"]
+    assert read_sensor_data(path).n_samples == 10
+
+
+def test_stale_part_files_are_only_those_of_dead_writers(tmp_path):
+    path = tmp_path / "data.h5"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    dead_pid = int(dead.stdout)
+    stale = tmp_path / f".data.h5.{dead_pid}.0badcafe.part"
+    mine = tmp_path / f".data.h5.{os.getpid()}.12345678.part"  # a writer that still runs
+    other = tmp_path / f".other.h5.{dead_pid}.0badcafe.part"  # another output's
+    for p in (stale, mine, other):
+        p.write_bytes(b"half")
+    assert stale_parts(path) == [stale]
+    _write(path, [5])
+    assert sorted(os.listdir(tmp_path)) == sorted(["data.h5", mine.name, other.name])
 
 
 # ----------------------------------------------------------------------------- reader checks
@@ -462,7 +454,10 @@ def test_bad_file_is_rejected_naming_the_item(tmp_path, changes, match):
     with pytest.raises(DataFileError, match=match) as caught:
         read_sensor_data(path)
     assert str(caught.value).startswith(f"{path}: ")
-    assert isinstance(caught.value, ValueError)
+    # one error family with models.validation; the file and the item are attributes too
+    assert isinstance(caught.value, InputError) and isinstance(caught.value, ValueError)
+    assert caught.value.path == str(path)
+    assert str(caught.value) == f"{path}: {caught.value.item}: expected {caught.value.expected}, got {caught.value.got}"
     with pytest.raises(DataFileError, match=match):  # the streaming reader checks as much
         for _ in iter_sensor_chunks(path, 16):
             pass
@@ -500,7 +495,7 @@ def test_missing_file_is_os_error(tmp_path):
 
 @pytest.mark.parametrize("n", [0, -1, 2.5, True])
 def test_iter_sensor_chunks_needs_a_positive_integer(tmp_path, n):
-    with pytest.raises(ValueError, match=r"n must be a positive integer"):
+    with pytest.raises(InputError, match=r"n: expected an integer( >= 1)?, got"):
         iter_sensor_chunks(tmp_path / "not-even-opened.h5", n)
 
 
@@ -585,8 +580,10 @@ def test_estimate_writer_is_atomic_and_checks_shapes(tmp_path):
         with EstimateWriter(path, method="kalman") as out:
             out.append(**{**_estimates(2), "p_covariance": np.zeros((2, 3))})
     assert os.listdir(tmp_path) == []
-    with pytest.raises(ValueError, match="method must be a non-empty string"):
+    with pytest.raises(InputValueError, match="method: expected a non-empty string, got ''"):
         EstimateWriter(path, method="")
+    with pytest.raises(InputTypeError, match="method: expected a non-empty string, got 3"):
+        EstimateWriter(path, method=3)
 
 
 @pytest.mark.parametrize(

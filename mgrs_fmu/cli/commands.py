@@ -30,6 +30,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Final, NoReturn
 
+from mgrs_fmu.cli.interrupts import checked, raise_if_signalled, signals_interrupt
 from mgrs_fmu.cli.progress import progress_bar, progress_enabled
 from mgrs_fmu.fmi.host.master import FmuError
 
@@ -338,7 +339,7 @@ def _simulate(args: argparse.Namespace) -> int:
     show = progress_enabled() and not args.quiet
     with progress_bar(round(scenario.simulation.duration * rate), desc="simulate", unit="sample",
                       enabled=show) as bar:
-        summary = simulate_to_file(scenario, args.output, on_progress=bar.update)
+        summary = simulate_to_file(scenario, args.output, on_progress=checked(bar.update))
     if args.json:
         print(json.dumps(summary.to_dict(), default=_json_default))
     else:
@@ -361,7 +362,7 @@ def _estimate(args: argparse.Namespace) -> int:
     show = progress_enabled() and not args.quiet
     with progress_bar(total, desc="estimate", unit="sample", enabled=show) as bar:
         summary = estimate_file(args.data, args.output, method=args.method, batch_duration=args.batch,
-                                output_rate=args.rate, on_progress=bar.update)
+                                output_rate=args.rate, on_progress=checked(bar.update))
     if args.json:
         print(json.dumps(summary, default=_json_default))
     else:
@@ -381,7 +382,7 @@ def _compare(args: argparse.Namespace) -> int:
     total = read_sensor_data(args.data, load=False).n_samples * len(args.methods)
     show = progress_enabled() and not args.quiet
     with progress_bar(total, desc="compare", unit="sample", enabled=show) as bar:
-        results = compare_file(args.data, methods=args.methods, output_dir=args.output, on_progress=bar.update)
+        results = compare_file(args.data, methods=args.methods, output_dir=args.output, on_progress=checked(bar.update))
     if args.json:
         print(json.dumps(results, default=_json_default))
     else:
@@ -443,7 +444,7 @@ def _cosim(args: argparse.Namespace) -> int:
         export_ssp(system, args.export_ssp)
     show = progress_enabled() and not args.quiet
     with progress_bar(int(round(system.stop_time / system.step)), desc="cosim", unit="step", enabled=show) as bar:
-        result = run_system(system, args.engine, on_progress=bar.update)
+        result = run_system(system, args.engine, on_progress=checked(bar.update))
     series = result.pop("series")
     if args.output is not None:
         if series is None:
@@ -477,9 +478,9 @@ def _dragfree(args: argparse.Namespace) -> int:
     show = progress_enabled() and not args.quiet
     with progress_bar(int(round(cfg.duration)), desc="dragfree", unit="s", enabled=show) as bar:
         if args.fmu:
-            s = run_dragfree_fmu(cfg, engine=args.engine, output=args.output, on_progress=bar.update)
+            s = run_dragfree_fmu(cfg, engine=args.engine, output=args.output, on_progress=checked(bar.update))
         else:
-            s = run_dragfree(cfg, output=args.output, on_progress=bar.update)
+            s = run_dragfree(cfg, output=args.output, on_progress=checked(bar.update))
     if not args.json:
         print(format_report(s))
         print(f"plots in {args.output}")
@@ -553,7 +554,7 @@ def _sweep(args: argparse.Namespace) -> int:
     show = progress_enabled() and not args.quiet
     with progress_bar(total, desc="sweep", unit="point", enabled=show) as bar:
         s = run_sweep(spec, args.output, scheduler=args.scheduler, workers=args.workers,
-                      on_point=lambda _: bar.update(1))
+                      on_point=lambda _: checked(bar.update)(1))
     rows = s.pop("rows")
     if args.json:
         print(json.dumps(s, default=_json_default))
@@ -629,7 +630,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.quiet = getattr(args, "quiet", False)
     with _logging(getattr(args, "verbose", 0), args.quiet):
         try:
-            return args.run(args)
+            with signals_interrupt():
+                status = args.run(args)
+                raise_if_signalled()  # a signal whose KeyboardInterrupt was lost on the way
+            return status
         except KeyboardInterrupt:
             print("mgrs: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED

@@ -8,7 +8,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["read_toml", "refuse_unknown", "named_scenario"]
+__all__ = ["named_scenario", "read_toml", "refuse_unknown"]
 
 
 def read_toml(path: Path) -> dict[str, Any]:
@@ -35,8 +35,9 @@ def refuse_unknown(given: Iterable[str], allowed: Iterable[str], path: Path, sec
 def named_scenario(data: dict[str, Any], path: Path):
     """The scenario of the file's ``plant_scenario`` key, a path relative to the file."""
     from models.scenario import load_scenario
+    from models.validation import InputTypeError
 
     plant_file = data.get("plant_scenario")
     if not isinstance(plant_file, str):
-        raise ValueError(f"{path}: plant_scenario: expected the path of a scenario TOML, got {plant_file!r}")
+        raise InputTypeError(f"{path}: plant_scenario", "the path of a scenario TOML", repr(plant_file))
     return load_scenario((Path(path).parent / plant_file).resolve())

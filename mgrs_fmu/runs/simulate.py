@@ -13,6 +13,7 @@ and version).
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 from collections.abc import Callable
@@ -25,6 +26,8 @@ __all__ = ["SimulationSummary", "simulate_to_file", "software_version"]
 
 _FORMAT_ATTRS = frozenset({"format", "format_version", "sample_rate"})
 """Root attributes the sensor-data writer sets itself."""
+
+log = logging.getLogger(__name__)
 
 
 def software_version() -> str:
@@ -147,6 +150,7 @@ def simulate_to_file(
     n_chunk = max(1, round(sim.chunk_duration * rate))
     attrs = {key: value for key, value in plant.metadata.items() if key not in _FORMAT_ATTRS}
     attrs.update(seed=sim.seed, software=software_version())
+    log.info("simulating %d samples x %d sensors in chunks of %d", n_total, plant.n_sensors, n_chunk)
     setup = time.perf_counter() - start
 
     with SensorDataWriter(output, sample_rate=rate, sensor_direction=plant.sensor_directions, truth=True,
