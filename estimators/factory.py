@@ -16,12 +16,13 @@ so a Kalman block longer than 3 s failed there.
 
 from __future__ import annotations
 
-import math
-import numbers
 from typing import Any
 
 import numpy as np
 
+from models.validation import InputError, choice, fail, positive
+
+from .base import Estimator
 from .batch_ls import BatchLSConfig, BatchLSEstimator
 from .kalman import KalmanConfig, KalmanEstimator
 
@@ -34,9 +35,10 @@ def _check_option(name: str, value: Any, unit: str) -> float | None:
     """``value`` as a finite number > 0 in ``unit``, or None."""
     if value is None:
         return None
-    if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name}: expected a number > 0 {unit} or None, got {value!r}")
-    return float(value)
+    try:
+        return positive(name, value, unit)
+    except InputError as exc:
+        fail(name, f"{exc.expected} or None", exc.got, type(exc), shown=True)
 
 
 def estimator_config(method: str, *, block_duration: float | None = None, output_rate: float | None = None,
@@ -63,38 +65,35 @@ def estimator_config(method: str, *, block_duration: float | None = None, output
 
     Raises
     ------
-    ValueError
+    InputError
         an unknown ``method``; an option that is not a number > 0; ``output_rate`` or
         ``attenuation`` given for ``ls`` (one row per batch, no output filter); a value
         the configuration refuses.
     """
+    choice("method", method, METHODS)
     block_duration = _check_option("block_duration", block_duration, "s")
     output_rate = _check_option("output_rate", output_rate, "Hz")
     attenuation = _check_option("attenuation", attenuation, "dB")
     if method == "ls":
         if output_rate is not None:
-            raise ValueError(f"output_rate: expected None for method 'ls' (one estimate per batch), "
-                             f"got {output_rate!r}")
+            fail("output_rate", "None for method 'ls' (one estimate per batch)", output_rate)
         if attenuation is not None:
-            raise ValueError(f"attenuation: expected None for method 'ls' (it has no output filter), "
-                             f"got {attenuation!r}")
-        return BatchLSConfig() if block_duration is None else BatchLSConfig(batch_duration=block_duration)
-    if method == "kf":
-        settings: dict[str, float] = {}
-        if block_duration is not None:
-            settings["block_duration"] = block_duration
-            settings["acquisition_duration"] = max(KalmanConfig.acquisition_duration, block_duration)
-        if output_rate is not None:
-            settings["output_rate"] = output_rate
-        if attenuation is not None:
-            settings["attenuation"] = attenuation
-        return KalmanConfig(**settings)
-    raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+            fail("attenuation", "None for method 'ls' (it has no output filter)", attenuation)
+        return BatchLSConfig() if block_duration is None else BatchLSConfig(block_duration=block_duration)
+    settings: dict[str, float] = {}
+    if block_duration is not None:
+        settings["block_duration"] = block_duration
+        settings["acquisition_duration"] = max(KalmanConfig.acquisition_duration, block_duration)
+    if output_rate is not None:
+        settings["output_rate"] = output_rate
+    if attenuation is not None:
+        settings["attenuation"] = attenuation
+    return KalmanConfig(**settings)
 
 
-def make_estimator(method: str, sample_rate: float, directions: np.ndarray, *, delay: float = 0.0,
+def make_estimator(method: str, sample_rate: float, sensor_direction: np.ndarray, *, delay: float = 0.0,
                    start_time: float = 0.0, block_duration: float | None = None, output_rate: float | None = None,
-                   attenuation: float | None = None) -> BatchLSEstimator | KalmanEstimator:
+                   attenuation: float | None = None) -> Estimator:
     """The estimator called ``method`` for data of this rate and sensor layout.
 
     Parameters
@@ -104,7 +103,7 @@ def make_estimator(method: str, sample_rate: float, directions: np.ndarray, *, d
         (:class:`~estimators.kalman.KalmanEstimator`).
     sample_rate : float
         Samples per second of z [Hz].
-    directions : numpy.ndarray
+    sensor_direction : numpy.ndarray
         Sensor directions (K, 3) [1], unit vectors.
     delay : float
         Readout delay of z (the anti-alias group delay) [s], taken off the estimate times.
@@ -115,14 +114,16 @@ def make_estimator(method: str, sample_rate: float, directions: np.ndarray, *, d
 
     Returns
     -------
-    BatchLSEstimator or KalmanEstimator
+    Estimator
+        A :class:`~estimators.batch_ls.BatchLSEstimator` or
+        :class:`~estimators.kalman.KalmanEstimator`.
 
     Raises
     ------
-    ValueError
+    InputError
         as :func:`estimator_config`, and for arguments the estimator refuses (naming them).
     """
     config = estimator_config(method, block_duration=block_duration, output_rate=output_rate,
                               attenuation=attenuation)
     cls = BatchLSEstimator if method == "ls" else KalmanEstimator
-    return cls(sample_rate, directions, config=config, delay=delay, start_time=start_time)
+    return cls(sample_rate, sensor_direction, config=config, delay=delay, start_time=start_time)

@@ -1,4 +1,5 @@
-"""Kalman-filter estimator of the spin phase, spin frequency and MC position (issue 4).
+"""Kalman-filter estimator of the spin phase, spin frequency and MC position (a variant of
+Sec. VII).
 
 The batch estimator (Sec. VII) differences the first-harmonic phase of consecutive batches
 (Eq. 26–27), which stops near 1e-6 relative; the information about the spin frequency is
@@ -18,7 +19,7 @@ with φ(t) = Φ_ref(t) + θ(t): Φ_ref = 2π f_0 (t − t_ref) an exact referenc
 1e5 s) and θ a small correction. The template (α, β) is the Eq. 22 fit generalised to the
 tracked phase.
 
-States and filters (filterpy ``KalmanFilter``)
+States and filters (filterpy's ``predict``/``update``, :mod:`estimators._spin_models`)
 ----------------------------------------------
 - Constant-spin model: x = [θ, δω] (rad, rad/s) about the reference, F = [[1, Δt], [0, 1]],
   process noise from ``frequency_noise`` (a random walk of the frequency, default none).
@@ -28,7 +29,8 @@ States and filters (filterpy ``KalmanFilter``)
   their likelihoods (multiple-model adaptive estimation, static models): for a constant
   spin the Occam factor of the drift prior keeps the constant model's end-point error,
   at the Cramér–Rao bound; a real spin-down takes over as soon as the data show it. The
-  stated covariance includes the spread between the models.
+  reported state and covariance are those of the more probable model alone (the spread
+  between the models is not added).
 
 Measurement (one per block, default 1 s)
 ----------------------------------------
@@ -90,26 +92,36 @@ drift model's probability, z_0 and, for paired layouts, the science and calibrat
 
 from __future__ import annotations
 
-import functools
 import math
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
+from typing import Any, NamedTuple
 
 import numpy as np
-import scipy.signal
-from filterpy.kalman import KalmanFilter
 from scipy.signal.windows import dpss
 
 from models.phase import wrapped_phase
-from models.sensors import calibration_mode, opposing_pairs, pseudo_inverse, science_mode
+from models.validation import choice, fail, in_range, integer, non_negative, positive
 
 from ._fir import Decimator as _Decimator
-from ._inputs import check_directions, check_sample_rate, check_samples, check_time
-from ._threads import one_blas_thread
-from ._robust import mark_spikes
 from ._fir import lowpass as _lowpass
+from ._inputs import check_block, check_samples
+from ._mc_noise import McNoise
+from ._robust import mark_spikes
+from ._spin_models import ModelBank
+from ._template import (
+    SLOPE_TOLERANCE,
+    BlockDesign,
+    derivative,
+    harmonic_exponentials,
+    phase_gram,
+    refine_frequency,
+)
+from ._threads import one_blas_thread
+from .base import Estimates, SensorLayout
+from .equations import sensor_pseudo_inverse
 from .spectral import initial_spin_frequency
 
-__all__ = ["KalmanConfig", "KalmanEstimates", "KalmanEstimator", "output_filter_taps"]
+__all__ = ["KalmanConfig", "KalmanEstimator", "output_filter_taps"]
 
 _TWO_PI = 2.0 * math.pi
 _MODELS = ("auto", "constant", "drift")
@@ -119,16 +131,40 @@ _MODELS = ("auto", "constant", "drift")
 class KalmanConfig:
     """Settings of the Kalman-filter estimator (see the module notes for their roles).
 
-    block_duration : phase-measurement block [s]; output_rate : rate of the output rows
-    [Hz]; acquisition_duration : data used for the initial frequency and template [s];
-    n_harmonics : harmonics of the template (None: all below Nyquist);
-    spin_model : "auto", "constant" or "drift"; drift_prior : 1σ prior of the spin-down
-    rate [Hz/s]; drift_model_probability : prior probability of the spin-down model in
-    "auto" [1]; frequency_noise : random-walk density of the spin frequency
-    [Hz/√s] (0: none); band_edge : upper edge of the MC band where the transfer is flat
-    [Hz]; attenuation : FIR stop-band attenuation and pass-band ripple [dB];
-    template_interval : time between template re-solves [s]; noise_memory : memory of the
-    noise estimates [s]; initial_frequency : skip the FFT acquisition and start here [Hz].
+    Attributes
+    ----------
+    block_duration : float
+        Phase-measurement block [s].
+    output_rate : float
+        Rate of the output rows [Hz]; must divide the sample rate.
+    acquisition_duration : float
+        Data used for the initial frequency and template [s], >= ``block_duration``.
+    n_harmonics : int or None
+        Harmonics of the template [1]; None: all below Nyquist.
+    spin_model : str
+        ``"auto"`` (both models, weighted), ``"constant"`` or ``"drift"``.
+    drift_prior : float
+        1σ prior of the spin-down rate [Hz/s].
+    drift_model_probability : float
+        Prior probability of the spin-down model in ``"auto"`` [1], in (0, 1).
+    frequency_noise : float
+        Random-walk density of the spin frequency [Hz/√s]; 0: none.
+    band_edge : float
+        Upper edge of the MC band, where the output transfer is flat [Hz].
+    attenuation : float
+        FIR stop-band attenuation and pass-band ripple [dB].
+    template_interval : float
+        Time between template re-solves [s].
+    noise_memory : float
+        Memory of the noise estimates [s].
+    initial_frequency : float or None
+        Start from this spin frequency (checked against the data) instead of the FFT
+        acquisition [Hz].
+
+    Raises
+    ------
+    InputError
+        A setting outside its domain, named with what was expected.
     """
 
     block_duration: float = 1.0
@@ -146,297 +182,66 @@ class KalmanConfig:
     initial_frequency: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("block_duration", "output_rate", "acquisition_duration", "band_edge", "attenuation",
-                     "template_interval", "noise_memory"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        if self.n_harmonics is not None and (int(self.n_harmonics) != self.n_harmonics or self.n_harmonics < 1):
-            raise ValueError(f"n_harmonics must be an integer >= 1 or None, got {self.n_harmonics!r}")
-        if self.spin_model not in _MODELS:
-            raise ValueError(f"spin_model must be one of {', '.join(_MODELS)}, got {self.spin_model!r}")
-        if not (math.isfinite(self.drift_prior) and self.drift_prior > 0):
-            raise ValueError(f"drift_prior must be > 0 Hz/s, got {self.drift_prior!r}")
-        if not 0.0 < self.drift_model_probability < 1.0:
-            raise ValueError(f"drift_model_probability must be in (0, 1), got {self.drift_model_probability!r}")
-        if not (math.isfinite(self.frequency_noise) and self.frequency_noise >= 0):
-            raise ValueError(f"frequency_noise must be >= 0 Hz/sqrt(s), got {self.frequency_noise!r}")
-        if self.initial_frequency is not None and not (self.initial_frequency > 0):
-            raise ValueError(f"initial_frequency must be > 0 Hz or None, got {self.initial_frequency!r}")
+        units = {"block_duration": "s", "output_rate": "Hz", "acquisition_duration": "s", "band_edge": "Hz",
+                 "attenuation": "dB", "template_interval": "s", "noise_memory": "s"}
+        for name, unit in units.items():
+            positive(name, getattr(self, name), unit)
+        if self.n_harmonics is not None:
+            integer("n_harmonics", self.n_harmonics, minimum=1)
+        choice("spin_model", self.spin_model, _MODELS)
+        positive("drift_prior", self.drift_prior, "Hz/s")
+        in_range("drift_model_probability", self.drift_model_probability, 0.0, 1.0, low_open=True, high_open=True)
+        non_negative("frequency_noise", self.frequency_noise, "Hz/sqrt(s)")
+        if self.initial_frequency is not None:
+            positive("initial_frequency", self.initial_frequency, "Hz")
         if self.acquisition_duration < self.block_duration:
-            raise ValueError(f"acquisition_duration must be >= block_duration ({self.block_duration:g} s), "
-                             f"got {self.acquisition_duration!r}")
+            fail("acquisition_duration", f"a duration >= block_duration ({self.block_duration:g} s)",
+                 self.acquisition_duration)
 
     @classmethod
-    def from_dict(cls, values: dict) -> "KalmanConfig":
+    def from_dict(cls, values: dict) -> KalmanConfig:
+        """The settings of ``values`` (names of the fields), the others at their defaults."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ValueError(f"unknown Kalman setting {unknown[0]!r}; expected one of {', '.join(sorted(known))}")
+            fail("KalmanConfig", f"settings among {', '.join(sorted(known))}", unknown[0])
         return cls(**values)
 
 
-@dataclass(frozen=True)
-class KalmanEstimates:
-    """Output rows (arrays along the row axis; SI units).
-
-    time (m,) [s]; p (m, 3) [m]; p_covariance (m, 3, 3) [m²]; spin_frequency (m,) [Hz];
-    spin_frequency_std (m,) [Hz]; spin_drift (m,) and spin_drift_std (m,) [Hz/s];
-    drift_probability (m,) [1]; spin_phase (m,) wrapped to [−π, π) [rad]; z0 (m, K) [m];
-    science and calibration (m, K/2) [m] (empty without opposing pairs).
-    """
-
-    time: np.ndarray
-    p: np.ndarray
-    p_covariance: np.ndarray
-    spin_frequency: np.ndarray
-    spin_frequency_std: np.ndarray
-    spin_drift: np.ndarray
-    spin_drift_std: np.ndarray
-    drift_probability: np.ndarray
-    spin_phase: np.ndarray
-    z0: np.ndarray
-    science: np.ndarray
-    calibration: np.ndarray
-
-    @staticmethod
-    def empty(n_sensors: int, n_pairs: int) -> "KalmanEstimates":
-        z = np.zeros(0)
-        return KalmanEstimates(z, np.zeros((0, 3)), np.zeros((0, 3, 3)), z, z, z, z, z, z,
-                               np.zeros((0, n_sensors)), np.zeros((0, n_pairs)), np.zeros((0, n_pairs)))
-
-    @staticmethod
-    def concatenate(parts: list["KalmanEstimates"], n_sensors: int, n_pairs: int) -> "KalmanEstimates":
-        parts = [p for p in parts if p.time.size]
-        if not parts:
-            return KalmanEstimates.empty(n_sensors, n_pairs)
-        if len(parts) == 1:
-            return parts[0]
-        return KalmanEstimates(*(np.concatenate([getattr(p, f.name) for p in parts])
-                                 for f in fields(KalmanEstimates)))
-
-    def extras(self) -> dict[str, np.ndarray]:
-        """Datasets of an estimate file beyond the interchange format's."""
-        out = {"z0": self.z0, "spin_drift": self.spin_drift, "spin_drift_std": self.spin_drift_std,
-               "drift_probability": self.drift_probability, "spin_phase": self.spin_phase}
-        if self.science.shape[1]:
-            out.update(science=self.science, calibration=self.calibration)
-        return out
-
-
-# ---------------------------------------------------------------------------- pieces
 def output_filter_taps(sample_rate: float, config: KalmanConfig, spin_frequency: float) -> np.ndarray:
-    """Taps of the MC output filter: flat to ``band_edge``, stop band from
-    min(spin frequency, output rate) − band_edge [Hz] (see the module notes)."""
+    """Taps [1] of the MC output filter: flat to ``band_edge``, stop band from
+    min(spin frequency, output rate) − band_edge [Hz] (see the module notes).
+
+    Raises
+    ------
+    InputValueError
+        No transition band is left below the spin frequency and the output rate.
+    """
     stop = min(spin_frequency, config.output_rate) - config.band_edge
     if stop <= config.band_edge:
-        raise ValueError(f"band_edge {config.band_edge:g} Hz leaves no transition band below the spin frequency "
-                         f"{spin_frequency:g} Hz and the output rate {config.output_rate:g} Hz")
+        fail("band_edge", f"a transition band below the spin frequency {spin_frequency:g} Hz and the output rate "
+             f"{config.output_rate:g} Hz", config.band_edge)
     return _lowpass(sample_rate, config.band_edge, stop, config.attenuation)
 
 
-class _Model:
-    """One filterpy KalmanFilter on [θ, δω(, ω̇)] with its accumulated log likelihood."""
+class _Row(NamedTuple):
+    """The FIR outputs of one block with the filter state they are reported with."""
 
-    def __init__(self, dim: int, p0: np.ndarray, q_frequency: float, log_prior: float) -> None:
-        kf = KalmanFilter(dim_x=dim, dim_z=1)
-        kf.x = np.zeros((dim, 1))
-        kf.P = p0[:dim, :dim].copy()
-        kf.H = np.zeros((1, dim))
-        kf.H[0, 0] = 1.0
-        self.kf = kf
-        self.dim = dim
-        self.q = q_frequency  # (rad/s)²/s
-        self.log_weight = log_prior
-
-    def predict(self, dt: float) -> None:
-        kf = self.kf
-        f = np.eye(self.dim)
-        f[0, 1] = dt
-        if self.dim == 3:
-            f[0, 2] = 0.5 * dt * dt
-            f[1, 2] = dt
-        q = np.zeros((self.dim, self.dim))
-        if self.q:
-            q[:2, :2] = self.q * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
-        kf.predict(F=f, Q=q)
-
-    def state(self) -> tuple[np.ndarray, np.ndarray]:
-        x = np.zeros(3)
-        p = np.zeros((3, 3))
-        x[: self.dim] = self.kf.x[:, 0]
-        p[: self.dim, : self.dim] = self.kf.P
-        return x, p
-
-
-class _ModelBank:
-    """The constant-spin and spin-down filters, weighted by their likelihoods."""
-
-    def __init__(self, spin_model: str, p0: np.ndarray, q_frequency: float, drift_probability: float) -> None:
-        dims = {"constant": (2,), "drift": (3,), "auto": (2, 3)}[spin_model]
-        priors = {2: math.log(1.0 - drift_probability), 3: math.log(drift_probability)} if len(dims) > 1 else {dims[0]: 0.0}
-        self.models = [_Model(d, p0, q_frequency, priors[d]) for d in dims]
-        self.time: float | None = None
-
-    def predict(self, t: float) -> None:
-        if self.time is not None:
-            for m in self.models:
-                m.predict(t - self.time)
-        self.time = t
-
-    def update(self, z: float, r: float) -> None:
-        for m in self.models:
-            m.kf.update(np.array([[z]]), R=np.array([[r]]))
-        if len(self.models) > 1:
-            for m in self.models:
-                # Scalar innovation: log N(y; 0, S), as filterpy's log_likelihood.
-                y, s = float(m.kf.y[0, 0]), float(m.kf.S[0, 0])
-                m.log_weight += -0.5 * (math.log(_TWO_PI * s) + y * y / s)
-            top = max(m.log_weight for m in self.models)
-            for m in self.models:
-                # Renormalise; a floor keeps a model able to come back.
-                m.log_weight = max(m.log_weight - top, math.log(1e-12))
-            total = math.log(sum(math.exp(m.log_weight) for m in self.models))
-            for m in self.models:
-                m.log_weight -= total
-
-    def combined(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """State and covariance of the more probable model, and the drift model's probability."""
-        if len(self.models) == 1:
-            x, p = self.models[0].state()
-            return x, p, float(self.models[0].dim == 3)
-        w = np.array([math.exp(m.log_weight) for m in self.models])
-        w /= w.sum()
-        x, p = self.models[int(np.argmax(w))].state()
-        return x, p, float(w[-1])
-
-
-@functools.lru_cache(maxsize=8)
-def _gram_indices(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    k = np.arange(1, n + 1)
-    diff = k[:, None] - k[None, :]
-    return np.abs(diff), diff < 0, k[:, None] + k[None, :]
-
-
-def _phase_gram(phi0: float, delta: float, m: int, n: int) -> np.ndarray:
-    """XᵀX of the block design X = [cos kφ_j, sin kφ_j]_{k=1..n}, φ_j = φ0 + Δ j, j < m,
-    from closed-form sums S_q = Σ_j e^{iqφ_j}, q = 0 … 2n."""
-    q = np.arange(2 * n + 1)
-    step = np.exp(1j * q * delta)
-    den = 1.0 - step
-    small = np.abs(den) < 1e-9
-    with np.errstate(divide="ignore", invalid="ignore"):
-        geo = np.where(small, m, (1.0 - np.exp(1j * q * delta * m)) / np.where(small, 1.0, den))
-    if np.any(small & (q > 0)):  # q·Δ a multiple of 2π: sum directly
-        j = np.arange(m)
-        for i in np.flatnonzero(small & (q > 0)):
-            geo[i] = np.exp(1j * q[i] * delta * j).sum()
-    s = np.exp(1j * q * phi0) * geo
-    absdiff, negative, total = _gram_indices(n)
-    d_re = s.real[absdiff]
-    d_im = s.imag[absdiff]
-    d_im[negative] *= -1.0  # S_{−q} = conj S_q
-    t_re = s.real[total]
-    t_im = s.imag[total]
-    out = np.empty((2 * n, 2 * n))
-    out[:n, :n] = 0.5 * (d_re + t_re)
-    out[n:, n:] = 0.5 * (d_re - t_re)
-    cs = 0.5 * (t_im - d_im)  # Σ cos(kφ) sin(lφ), rows k, columns l
-    out[:n, n:] = cs
-    out[n:, :n] = cs.T
-    return out
-
-
-def _refine_frequency(z: np.ndarray, fs: float, f0: float, f0_std: float, n: int,
-                      iterations: int = 3) -> tuple[float, float]:
-    """Gauss–Newton steps of the multi-harmonic fit (Eq. 22 with all N harmonics, a cubic
-    for the MC drift) on the frequency, common to all sensors with complete data.
-
-    Returns the refined frequency and its standard deviation [Hz]; the input unchanged if
-    a step is not smaller than the stated uncertainty allows.
-    """
-    good = np.all(np.isfinite(z), axis=0)
-    if not good.any():
-        return f0, f0_std
-    zg = z[:, good]
-    m = z.shape[0]
-    t = (np.arange(m) - 0.5 * (m - 1)) / fs
-    poly = np.vander(t / max(abs(t[0]), 1e-300), 4, increasing=True)
-    h = np.arange(1, n + 1)
-    f = f0
-    std = f0_std
-    for _ in range(iterations):
-        arg = _TWO_PI * np.outer(f * t, h)
-        cos, sin = np.cos(arg), np.sin(arg)
-        x = np.hstack([poly, cos, sin])
-        coef, *_ = np.linalg.lstsq(x, zg, rcond=None)
-        resid = zg - x @ coef
-        sigma2 = np.einsum("ij,ij->j", resid, resid) / (m - x.shape[1])
-        a, b = coef[4 : 4 + n], coef[4 + n :]
-        # ∂z/∂f = 2π t Σ n (−a sin + b cos), projected off the design.
-        g = _TWO_PI * t[:, None] * ((-sin * h) @ a + (cos * h) @ b)
-        q, _ = np.linalg.qr(x)
-        g_perp = g - q @ (q.T @ g)
-        r_perp = resid  # already orthogonal to the design
-        info = float(np.sum(np.einsum("ij,ij->j", g_perp, g_perp) / sigma2))
-        if not info > 0:
-            break
-        step = float(np.sum(np.einsum("ij,ij->j", g_perp, r_perp) / sigma2)) / info
-        std = 1.0 / math.sqrt(info)
-        if abs(step) > 5.0 * max(f0_std, std) + 0.5 / (m / fs):
-            return f0, f0_std  # not converging: keep the interpolated estimate
-        f += step
-        if abs(step) < 0.01 * std:
-            break
-    return f, std
-
-
-_SLOPE_TOLERANCE = 1e-6  # rad, see KalmanEstimator._design
-
-
-class _BlockDesign:
-    """X = X_b·R and G̃ = Rᵀ G̃_b R for R the per-harmonic rotation by nφ_c
-    (cos nφ_c, sin nφ_c = ``c``, ``s``), applied without forming X."""
-
-    __slots__ = ("base", "c", "s", "_gram_base", "_gram")
-
-    def __init__(self, base: np.ndarray, gram_base: np.ndarray, c: np.ndarray, s: np.ndarray) -> None:
-        self.base = base
-        self._gram_base = gram_base
-        self.c = c[:, None]
-        self.s = s[:, None]
-        self._gram: np.ndarray | None = None
-
-    def _rt(self, y: np.ndarray) -> np.ndarray:
-        """Rᵀ y for y (2N, ·): [c·a − s·b; s·a + c·b]."""
-        n = self.c.shape[0]
-        a, b = y[:n], y[n:]
-        return np.vstack([self.c * a - self.s * b, self.s * a + self.c * b])
-
-    def _r(self, y: np.ndarray) -> np.ndarray:
-        """R y: [c·a + s·b; −s·a + c·b]."""
-        n = self.c.shape[0]
-        a, b = y[:n], y[n:]
-        return np.vstack([self.c * a + self.s * b, self.c * b - self.s * a])
-
-    def rhs(self, zp: np.ndarray) -> np.ndarray:
-        """Xᵀ zp (2N, K)."""
-        return self._rt(self.base.T @ zp)
-
-    def values(self, coef: np.ndarray) -> np.ndarray:
-        """X coef (M, ·)."""
-        return self.base @ self._r(coef)
-
-    @property
-    def gram(self) -> np.ndarray:
-        if self._gram is None:
-            self._gram = self._rt(self._rt(self._gram_base).T)  # Rᵀ G_b R (G_b symmetric)
-        return self._gram
+    centres: np.ndarray  # (r,) global sample index of each output
+    z0: np.ndarray  # (r, K) z_0 [m]
+    t_block: float  # block centre, since the first sample [s]
+    x: np.ndarray  # (3,) filter state [θ, δω, ω̇] after the block
+    p: np.ndarray  # (3, 3) its covariance
+    drift_probability: float  # [1]
+    scale: float  # in-band noise scale [1]
+    offsets: np.ndarray  # (K,) static sensor offsets [m]
+    band_var: np.ndarray  # (K,) relative in-band noise [m²]
 
 
 # ---------------------------------------------------------------------------- estimator
-class KalmanEstimator:
-    """Streaming Kalman-filter estimator (see the module notes).
+class KalmanEstimator(SensorLayout):
+    """Streaming Kalman-filter estimator (see the module notes), an
+    :class:`~estimators.base.Estimator`.
 
     Parameters
     ----------
@@ -463,40 +268,92 @@ class KalmanEstimator:
 
     def __init__(self, sample_rate: float, sensor_direction: np.ndarray, *, config: KalmanConfig | None = None,
                  delay: float = 0.0, start_time: float = 0.0) -> None:
+        super().__init__(sample_rate, sensor_direction, delay, start_time)
         self.config = config or KalmanConfig()
-        self.sample_rate = check_sample_rate(sample_rate)
-        self.directions = check_directions(sensor_direction)
-        self.n_sensors = self.directions.shape[0]
-        self.delay = check_time("delay", delay)
-        self.start_time = check_time("start_time", start_time)
         fs = self.sample_rate
-        self.block_samples = int(round(self.config.block_duration * fs))
-        if self.block_samples < 16:
-            raise ValueError(f"block_duration gives {self.block_samples} samples per block; at least 16 are needed")
-        self.decimation = int(round(fs / self.config.output_rate))
+        self.block_samples = check_block(self.config.block_duration, fs)
+        self.decimation = round(fs / self.config.output_rate)
         if self.decimation < 1 or abs(fs / self.decimation - self.config.output_rate) > 1e-9 * fs:
-            raise ValueError(f"output_rate must divide the sample rate {fs:g} Hz, got {self.config.output_rate!r}")
+            fail("output_rate", f"a rate dividing the sample rate {fs:g} Hz", self.config.output_rate)
         if self.config.band_edge >= 0.5 * self.config.output_rate:
-            raise ValueError(f"band_edge must be below half the output rate ({0.5 * self.config.output_rate:g} Hz), "
-                             f"got {self.config.band_edge!r}")
-        self.acquisition_samples = self.block_samples * int(math.ceil(
-            self.config.acquisition_duration * fs / self.block_samples - 1e-9))
-        self.s_pinv = pseudo_inverse(self.directions)
-        try:
-            self.pairs = opposing_pairs(self.directions)
-        except ValueError:
-            self.pairs = np.zeros((0, 2), dtype=int)
-        self._buffer = np.zeros((0, self.n_sensors))
-        self._collected: list[tuple] = []
+            fail("band_edge", f"a frequency below half the output rate ({0.5 * self.config.output_rate:g} Hz)",
+                 self.config.band_edge)
+        self.acquisition_samples = self.block_samples * math.ceil(
+            self.config.acquisition_duration * fs / self.block_samples - 1e-9)
+        m, k = self.block_samples, self.n_sensors
+        self._buffer = np.zeros((0, k))
+        self._collected: list[_Row] = []
         self._started = False
         self._next_index = 0  # global index of the next block's first sample
         self._last_row: np.ndarray | None = None  # last sample of the previous block (glitch test)
-        self.frequency0: float | None = None
-        self.n_harmonics = 0
         self.template_solves = 0
         self.base_builds = 0
-        self._base: tuple[np.ndarray, np.ndarray] | None = None
+        self._base: tuple[np.ndarray, np.ndarray] | None = None  # cached block design and Gram
         self._base_delta = 0.0
+        self._unit_index = np.arange(m, dtype=float)
+        self._tau = (self._unit_index - 0.5 * (m - 1)) / fs  # sample times about the block centre [s]
+        # Set by the acquisition (_start), from the data:
+        self.frequency0: float | None = None  # reference spin frequency f_0 [Hz]
+        self.n_harmonics = 0  # N of the template
+        self.fir_delay = 0.0  # half-length of the output FIR [s]
+        self._harmonic = np.zeros(0)  # n = 1 … N
+        self._rate = 0.0  # f_0 in cycles per sample
+        self._ref_offset = 0.0  # reference phase at sample 0 [cycles]
+        self._basis = np.zeros((m, 0))  # (M, b) orthonormal low-frequency subspace projected out
+        self._taps = np.ones(1)  # output FIR
+        self._decimator: _Decimator | None = None
+        self._gram_sum = np.zeros((0, 0))  # template normal equations, (2N, 2N) and (2N, K)
+        self._rhs_sum = np.zeros((0, k))
+        self._gram_missing: dict[int, np.ndarray] = {}  # Gram of the blocks a sensor missed
+        self._coef = np.zeros((0, k))  # template (α, β) (2N, K)
+        self._sigma2 = np.zeros(k)  # broadband per-sample noise variance [m²]
+        self._harm_var = np.zeros((0, k))  # noise per harmonic and sensor (N, K) [m²]
+        self._harm_mean = np.zeros((0, k))  # mean residual phasor (2N, K)
+        self._harm_count = np.zeros((0, k))  # blocks learnt per harmonic and sensor
+        self._mc: McNoise | None = None  # in-band noise of z_0
+        self._bank: ModelBank | None = None  # the spin filters
+        self._blocks_since_solve = 0
+        self._solve_every = 1  # blocks between template solves
+        self._noise_blocks = 1.0  # memory of the harmonic noise [blocks]
+
+    # ------------------------------------------------------------------ contract
+    @property
+    def output_filter(self) -> np.ndarray:
+        """Taps of the MC output FIR [1] (odd length, unit sum); ``[1.0]`` before acquisition."""
+        return self._taps.copy() if self.frequency0 else np.ones(1)
+
+    @property
+    def latency(self) -> float:
+        """Half-length of the output FIR [s]; 0 before acquisition."""
+        return self.fir_delay
+
+    @property
+    def samples_needed(self) -> int:
+        """Samples of the acquisition, plus the FIR half-length once known [1]."""
+        return self.acquisition_samples + (self._taps.size - 1) // 2
+
+    @property
+    def attributes(self) -> dict[str, Any]:
+        """Settings of the run as an estimate file's root attributes."""
+        return {
+            "block_duration": self.block_samples / self.sample_rate,
+            "output_rate": self.sample_rate / self.decimation,
+            "n_harmonics": self.n_harmonics,
+            "reference_frequency": self.frequency0 or 0.0,
+            "output_filter": self.output_filter,
+            "output_filter_delay": self.fir_delay,
+            "config": str(asdict(self.config)),
+        }
+
+    def _empty(self) -> Estimates:
+        shapes = {"z0": (self.n_sensors,), "spin_drift": (), "spin_drift_std": (), "drift_probability": (),
+                  "spin_phase": (), **self.mode_shapes()}
+        return Estimates.empty(shapes, self.attributes)
+
+    def finish(self) -> Estimates:
+        """End of the record: the rows still held (none: :meth:`step` returns every row it
+        completes), with the final attributes."""
+        return self._emit()
 
     # ------------------------------------------------------------------ set-up
     def _start(self, acquisition: np.ndarray) -> None:
@@ -520,11 +377,11 @@ class KalmanEstimator:
             guess = initial_spin_frequency(acquisition, fs)
             f0 = guess.frequency
             f0_std = max(guess.uncertainty, 1e-9 * f0)
-        nyquist = int(math.floor((0.5 * fs - 1.0 / cfg.block_duration) / f0))
+        nyquist = math.floor((0.5 * fs - 1.0 / cfg.block_duration) / f0)
         n = nyquist if cfg.n_harmonics is None else min(int(cfg.n_harmonics), nyquist)
         if n < 1:
             raise ValueError(f"spin frequency {f0:g} Hz leaves no harmonic below Nyquist at {fs:g} Hz")
-        f0, f0_std = _refine_frequency(acquisition, fs, f0, f0_std, n)
+        f0, f0_std = refine_frequency(acquisition, fs, f0, f0_std, n)
         self.frequency0 = f0
         self.n_harmonics = n
         self._harmonic = np.arange(1, n + 1, dtype=float)
@@ -532,8 +389,6 @@ class KalmanEstimator:
         self._rate = f0 / fs
         i_ref = 0.5 * (acquisition.shape[0] - 1)
         self._ref_offset = -math.fmod(self._rate * i_ref, 1.0)
-        self._unit_index = np.arange(m, dtype=float)
-        self._tau = (self._unit_index - 0.5 * (m - 1)) / fs
         # Low-frequency subspace projected out of every block.
         band = min(2.0 * cfg.band_edge, 0.4 * f0)
         nw = band * cfg.block_duration
@@ -545,7 +400,7 @@ class KalmanEstimator:
             # equations singular in that direction, for ever at a whole number of periods.
             self._basis = np.full((m, 1), 1.0 / math.sqrt(m))
         else:
-            count = max(2, int(math.ceil(2.0 * nw)) + 1)
+            count = max(2, math.ceil(2.0 * nw) + 1)
             basis = dpss(m, max(nw, 0.5), Kmax=count, sym=False).T
             self._basis, _ = np.linalg.qr(np.column_stack([np.ones(m), self._tau, basis]))
         # MC low-pass and decimation.
@@ -586,45 +441,20 @@ class KalmanEstimator:
         self._harm_mean = np.zeros((2 * n, k), dtype=float)
         self._harm_count = np.full((n, k), 2.0)  # prior weight in blocks
         # MC noise scale (cross-sensor residual) with a white-noise prior.
-        self._band_var = sigma2 * float(np.sum(self._taps**2))
-        self._hat_residual = np.eye(k) - self.directions @ self.s_pinv
-        self._mc_scale = 1.0
-        self._mc_count = 10.0
-        self._mc_mean = np.zeros(k)
-        self._mc_first = True
-        self._partial_hat: dict[bytes, np.ndarray] = {}  # H_U of each set U of sensors with data
-        self._mc_trace = float(np.trace(self._hat_residual @ np.diag(self._band_var) @ self._hat_residual.T
-                                        @ np.diag(1.0 / self._band_var)))
+        self._mc = McNoise(sigma2, self._taps, self.sensor_direction, self.s_pinv,
+                           max(1.0, cfg.noise_memory * cfg.output_rate))
         # Filters.
         t_acq = acquisition.shape[0] / fs
         sw = _TWO_PI * f0_std * 3.0
         p0 = np.diag([(sw * t_acq) ** 2 + 1e-6, sw**2, (_TWO_PI * cfg.drift_prior) ** 2])
         q = (_TWO_PI * cfg.frequency_noise) ** 2
-        self._bank = _ModelBank(cfg.spin_model, p0, q, cfg.drift_model_probability)
+        self._bank = ModelBank(cfg.spin_model, p0, q, cfg.drift_model_probability)
         self._blocks_since_solve = 0
-        self._solve_every = max(1, int(round(cfg.template_interval / cfg.block_duration)))
+        self._solve_every = max(1, round(cfg.template_interval / cfg.block_duration))
         self._noise_blocks = max(1.0, cfg.noise_memory / cfg.block_duration)
-        self._mc_outputs = max(1.0, cfg.noise_memory * cfg.output_rate)
         self._started = True
 
     # ------------------------------------------------------------------ block algebra
-    def _exp(self, phi0: float, delta: float) -> np.ndarray:
-        """Real block design X = [cos nφ_j | sin nφ_j]_{n=1..N} (M, 2N), φ_j = φ0 + Δ j.
-
-        Built by doubling, e^{i(n+k)φ} = e^{inφ}·e^{ikφ}: log₂N vector products."""
-        n = self.n_harmonics
-        e = np.empty((self.block_samples, n), dtype=complex)
-        e[:, 0] = np.exp(1j * (phi0 + delta * self._unit_index))
-        k = 1
-        while k < n:
-            take = min(k, n - k)
-            np.multiply(e[:, :take], e[:, k - 1 : k], out=e[:, k : k + take])
-            k += take
-        x = np.empty((self.block_samples, 2 * n))
-        x[:, :n] = e.real
-        x[:, n:] = e.imag
-        return x
-
     def _project(self, x: np.ndarray) -> np.ndarray:
         q = self._basis
         return x - q @ (q.T @ x)
@@ -634,28 +464,28 @@ class KalmanEstimator:
         return float(wrapped_phase(np.array([i0]), self._rate, offset=self._ref_offset)[0]) \
             + _TWO_PI * self._rate * 0.5 * (self.block_samples - 1)
 
-    def _design(self, phi_c: float, delta: float) -> "_BlockDesign":
+    def _design(self, phi_c: float, delta: float) -> BlockDesign:
         """The block design for the phase φ_c + Δ·(j − (M−1)/2), j < M.
 
         X and its projected Gram G̃ = X̃ᵀX̃ are those of a cached base (centre phase 0,
         slope Δ_c) rotated per harmonic by nφ_c: X = X_b·R, G̃ = Rᵀ G̃_b R. The base is rebuilt
-        when n_max·|Δ − Δ_c|·M/2 exceeds ``_SLOPE_TOLERANCE`` rad: the slope error is odd about
+        when n_max·|Δ − Δ_c|·M/2 exceeds ``SLOPE_TOLERANCE`` rad: the slope error is odd about
         the block centre, which the centred phase measurement does not see at first order.
         """
         m = self.block_samples
         n = self.n_harmonics
-        if self._base is None or n * abs(delta - self._base_delta) * 0.5 * m > _SLOPE_TOLERANCE:
+        if self._base is None or n * abs(delta - self._base_delta) * 0.5 * m > SLOPE_TOLERANCE:
             start = -delta * 0.5 * (m - 1)
-            x = self._exp(start, delta)
+            x = harmonic_exponentials(start, delta, m, n, self._unit_index)
             xq = x.T @ self._basis
-            gram = _phase_gram(start, delta, m, n) - xq @ xq.T
+            gram = phase_gram(start, delta, m, n) - xq @ xq.T
             self._base = (x, gram)
             self._base_delta = delta
             self.base_builds += 1
         arg = phi_c * self._harmonic
-        return _BlockDesign(self._base[0], self._base[1], np.cos(arg), np.sin(arg))
+        return BlockDesign(self._base[0], self._base[1], np.cos(arg), np.sin(arg))
 
-    def _accumulate(self, design: "_BlockDesign", z: np.ndarray, good: np.ndarray) -> np.ndarray:
+    def _accumulate(self, design: BlockDesign, z: np.ndarray, good: np.ndarray) -> np.ndarray:
         """Add a block to the template's normal equations; return Xᵀz̃ (2N, K)."""
         rhs = design.rhs(self._project(z))
         gram = design.gram
@@ -677,32 +507,13 @@ class KalmanEstimator:
         self.template_solves += 1
         return coef
 
-    def _derivative(self, coef: np.ndarray) -> np.ndarray:
-        """Coefficients of ∂T/∂φ: (α, β)_n → (nβ, −nα)_n."""
-        n = self.n_harmonics
-        h = self._harmonic[:, None]
-        return np.vstack([h * coef[n:], -h * coef[:n]])
-
-    def _refresh_band_levels(self) -> None:
-        """Relative in-band noise of the sensors: the median over harmonics of the harmonic
-        noise (free of the MC motion, which the broadband residual contains)."""
-        level = np.median(self._harm_var, axis=0) * float(np.sum(self._taps**2))
-        if not np.all(level > 0):
-            return
-        # Keep the absolute in-band level: rescale the learnt factor to the new levels.
-        ratio = float(np.mean(self._band_var / level))
-        self._band_var = level
-        self._mc_scale *= ratio
-        self._mc_trace = float(np.trace(self._hat_residual @ np.diag(level) @ self._hat_residual.T
-                                        @ np.diag(1.0 / level)))
-
     def _update_template(self) -> None:
-        self._refresh_band_levels()
+        self._mc.refresh_levels(self._harm_var, self._taps)
         new = self._solve_template()
         if new is None:
             return
         old = self._coef
-        v = self._derivative(old)
+        v = derivative(old, self._harmonic)
         w = 1.0 / np.vstack([self._harm_var, self._harm_var])
         change = new - old
         vv = float(np.sum(w * v * v))
@@ -712,7 +523,7 @@ class KalmanEstimator:
 
     # ------------------------------------------------------------------ streaming
     @one_blas_thread
-    def step(self, z: np.ndarray) -> KalmanEstimates:
+    def step(self, z: np.ndarray) -> Estimates:
         """Feed the next samples (n, K) [m], NaN for a missing sample; return the output
         rows they complete.
 
@@ -726,7 +537,7 @@ class KalmanEstimator:
         m = self.block_samples
         if not self._started:
             if self._buffer.shape[0] < self.acquisition_samples:
-                return KalmanEstimates.empty(self.n_sensors, self.pairs.shape[0])
+                return self._empty()
             acq = self._buffer[: self.acquisition_samples]
             self._start(acq)
         blocks = self._buffer.shape[0] // m
@@ -741,7 +552,6 @@ class KalmanEstimator:
         zb, self._last_row = mark_spikes(zb, self._last_row), zb[-1].copy()
         fs = self.sample_rate
         m = self.block_samples
-        n = self.n_harmonics
         i0 = self._next_index
         self._next_index += m
         t_centre = (i0 + 0.5 * (m - 1)) / fs
@@ -758,7 +568,7 @@ class KalmanEstimator:
         rhs = self._accumulate(design, zg, good)
         # Residual phasors and the phase measurement (harmonic domain).
         rho = rhs - gram @ coef
-        c_d = self._derivative(coef)
+        c_d = derivative(coef, self._harmonic)
         w = 1.0 / np.vstack([self._harm_var, self._harm_var])
         g_cd = gram @ c_d
         num = np.sum(np.where(good[None, :], w * c_d * rho, 0.0))
@@ -800,31 +610,31 @@ class KalmanEstimator:
         if centres.size == 0:
             return
         full = np.all(np.isfinite(z0), axis=1)
-        partial = self._partial_energies(z0[~full]) if not full.all() else None
+        partial = self._mc.partial_energies(z0[~full]) if not full.all() else None
         if full.any() or (partial is not None and partial.size):
-            self._learn_mc_noise(z0[full] - (z0[full] @ self.s_pinv.T) @ self.directions.T, partial)
+            self._mc.learn(z0[full] - (z0[full] @ self.s_pinv.T) @ self.sensor_direction.T, partial)
         x, p, drift_prob = self._bank.combined()
         # The sensor offsets (for rows without some sensor) and noise levels as learnt up to
         # this block: taken at the block, not at the emit, so no row depends on the chunking.
-        offsets = np.zeros(self.n_sensors) if self._mc_first else self._mc_mean.copy()
-        self._collected.append((centres, z0, t_block, x, p, drift_prob, self._mc_scale, offsets,
-                                self._band_var.copy()))
+        offsets = np.zeros(self.n_sensors) if self._mc.first else self._mc.mean.copy()
+        self._collected.append(_Row(centres, z0, t_block, x, p, drift_prob, self._mc.scale, offsets,
+                                self._mc.band_var.copy()))
 
-    def _emit(self) -> KalmanEstimates:
+    def _emit(self) -> Estimates:
         """Output rows of everything collected since the last call (vectorised)."""
         if not self._collected:
-            return KalmanEstimates.empty(self.n_sensors, self.pairs.shape[0])
+            return self._empty()
         parts, self._collected = self._collected, []
-        counts = [c[0].size for c in parts]
-        centres = np.concatenate([c[0] for c in parts])
-        z0 = np.concatenate([c[1] for c in parts])
-        t_block = np.repeat([c[2] for c in parts], counts)
-        x = np.repeat(np.array([c[3] for c in parts]), counts, axis=0)
-        p = np.repeat(np.array([c[4] for c in parts]), counts, axis=0)
-        drift_prob = np.repeat([c[5] for c in parts], counts)
-        scale = np.repeat([c[6] for c in parts], counts)
-        offsets = np.repeat(np.array([c[7] for c in parts]), counts, axis=0)
-        band_var = np.repeat(np.array([c[8] for c in parts]), counts, axis=0)
+        counts = [c.centres.size for c in parts]
+        centres = np.concatenate([c.centres for c in parts])
+        z0 = np.concatenate([c.z0 for c in parts])
+        t_block = np.repeat([c.t_block for c in parts], counts)
+        x = np.repeat(np.array([c.x for c in parts]), counts, axis=0)
+        p = np.repeat(np.array([c.p for c in parts]), counts, axis=0)
+        drift_prob = np.repeat([c.drift_probability for c in parts], counts)
+        scale = np.repeat([c.scale for c in parts], counts)
+        offsets = np.repeat(np.array([c.offsets for c in parts]), counts, axis=0)
+        band_var = np.repeat(np.array([c.band_var for c in parts]), counts, axis=0)
         fs = self.sample_rate
         rows = centres.size
         t_data = centres / fs
@@ -853,81 +663,13 @@ class KalmanEstimator:
         # sensor does not step p̂.
         for r in np.flatnonzero(~full):
             use = good[r]
-            if use.sum() < 3 or np.linalg.matrix_rank(self.directions[use]) < 3:
+            if use.sum() < 3 or np.linalg.matrix_rank(self.sensor_direction[use]) < 3:
                 continue  # no 3-D solution from these sensors: the row stays NaN
-            pinv = pseudo_inverse(self.directions[use])
+            pinv = sensor_pseudo_inverse(self.sensor_direction[use])
             p_hat[r] = pinv @ (z0[r, use] - offsets[r, use])
             p_cov[r] = (pinv * (scale[r] * band_var[r, use])[None, :]) @ pinv.T
-        science = science_mode(z0, self.pairs) if self.pairs.size else np.zeros((rows, 0))
-        calibration = calibration_mode(z0, self.pairs) if self.pairs.size else np.zeros((rows, 0))
-        return KalmanEstimates(
-            time=self.start_time + t_data - self.delay, p=p_hat, p_covariance=p_cov,
-            spin_frequency=f, spin_frequency_std=np.sqrt(np.maximum(f_var, 0.0)),
-            spin_drift=x[:, 2] / _TWO_PI, spin_drift_std=np.sqrt(np.maximum(p[:, 2, 2], 0.0)) / _TWO_PI,
-            drift_probability=drift_prob, spin_phase=phase, z0=z0,
-            science=science, calibration=calibration,
-        )
-
-    def _learn_mc_noise(self, e: np.ndarray, partial: np.ndarray | None = None) -> None:
-        """Scale of the in-band noise of z_0 from the cross-sensor residuals e = z_0 − S p̂
-        (the rows of one block with all sensors, taken as one step of the exponential
-        average), and from ``partial``: the normalised residual energies of the block's rows
-        without some sensor (:meth:`_partial_energies`), so that the scale goes on learning
-        while a sensor is out or after it died. The sensor offsets learn from full rows only."""
-        if self.n_sensors <= 3 or self._mc_trace <= 0:
-            return
-        if self._mc_first and e.shape[0]:
-            self._mc_mean = e[0].copy()  # sensor offsets (shape terms) are constant
-            self._mc_first = False
-            e = e[1:]
-        extra = partial if partial is not None and partial.size else None
-        rows = e.shape[0] + (extra.size if extra is not None else 0)
-        if rows == 0:
-            return
-        gain = rows / min(self._mc_count + rows, self._mc_outputs)
-        if e.shape[0]:
-            dev = e - self._mc_mean
-            energy = np.einsum("ij,ij->i", dev, dev / self._band_var)
-            self._mc_mean = self._mc_mean + e.shape[0] / min(self._mc_count + e.shape[0], self._mc_outputs) \
-                * dev.mean(axis=0)
-        if extra is None:
-            sample = float(np.mean(energy)) / self._mc_trace
-        elif e.shape[0]:
-            sample = float(np.mean(np.concatenate([energy / self._mc_trace, extra])))
-        else:
-            sample = float(np.mean(extra))
-        self._mc_scale += gain * (sample - self._mc_scale)
-        self._mc_count += rows
-
-    def _partial_energies(self, z0: np.ndarray) -> np.ndarray:
-        """For rows without some sensor: the residual energy of the sensors with data after
-        their offsets and their own least-squares p̂, Σ_U e²/band, over its expectation for
-        unit scale, trace(H_U diag(band_U) H_Uᵀ diag(1/band_U)) with H_U = I − S_U S_U†.
-        Rows with fewer than 4 sensors, or not spanning 3-D, have no residual and are left out."""
-        if self._mc_first or z0.shape[0] == 0:
-            return np.zeros(0)
-        good = np.isfinite(z0)
-        out = []
-        for use in np.unique(good, axis=0):
-            if use.sum() < 4:
-                continue
-            key = use.tobytes()
-            hat = self._partial_hat.get(key)
-            if hat is None:
-                s_use = self.directions[use]
-                if np.linalg.matrix_rank(s_use) < 3:
-                    continue
-                hat = np.eye(int(use.sum())) - s_use @ pseudo_inverse(s_use)
-                self._partial_hat[key] = hat
-            band = self._band_var[use]
-            trace = float(np.trace(hat @ np.diag(band) @ hat.T @ np.diag(1.0 / band)))
-            rows = np.all(good == use, axis=1)
-            res = (z0[rows][:, use] - self._mc_mean[use]) @ hat.T
-            out.append(np.einsum("ij,ij->i", res, res / band) / trace)
-        return np.concatenate(out) if out else np.zeros(0)
-
-    # ------------------------------------------------------------------ info
-    @property
-    def output_delay(self) -> float:
-        """Latency of an output row behind its data (FIR half-length) [s]; 0 before acquisition."""
-        return getattr(self, "fir_delay", 0.0)
+        extras = {"z0": z0, "spin_drift": x[:, 2] / _TWO_PI,
+                  "spin_drift_std": np.sqrt(np.maximum(p[:, 2, 2], 0.0)) / _TWO_PI,
+                  "drift_probability": drift_prob, "spin_phase": phase, **self.mode_extras(z0)}
+        return Estimates(self.start_time + t_data - self.delay, p_hat, p_cov, f, np.sqrt(np.maximum(f_var, 0.0)),
+                         extras, self.attributes)

@@ -25,8 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from estimators.batch_ls import BatchLSEstimator  # noqa: E402
-from estimators.kalman import KalmanEstimator  # noqa: E402
+from estimators.factory import make_estimator  # noqa: E402
 from mgrs_fmu.fmi.export.builder import build_estimator_fmu, build_plant_fmu  # noqa: E402
 from mgrs_fmu.fmi.host.master import FmuComponent, Master  # noqa: E402
 from models.plant import Plant  # noqa: E402
@@ -67,9 +66,9 @@ def run(*, duration: float = 30.0, method: str = "kf", output: str | Path = "out
     lib_plant = Plant(scenario, attitude_input=True)
     chunk = lib_plant.step(n + 1, p=np.zeros((n + 1, 3)), attitude=np.zeros((n + 1, 3)))
     delay = lib_plant.antialias.group_delay_at_dc() if lib_plant.antialias else 0.0
-    cls = KalmanEstimator if method == "kf" else BatchLSEstimator
     # The estimator FMU takes the samples of its steps, z(t_1) … z(t_n), stamped from t_1.
-    lib = cls(lib_plant.sample_rate, lib_plant.sensor_directions, delay=delay, start_time=step).step(chunk.z[1 : n + 1])
+    lib = make_estimator(method, lib_plant.sample_rate, lib_plant.sensor_directions, delay=delay,
+                         start_time=step).step(chunk.z[1 : n + 1])
     last = {name: float(cosim[f"estimator.{name}"][-1]) for name in _OUTPUTS}
     truth = float(chunk.spin_frequency[0])
     summary = {

@@ -75,8 +75,8 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
         start = time.perf_counter()
         out = est.step(chunk.z)
         wall += time.perf_counter() - start
-        if truth is None and est.frequency0 is not None:
-            truth = DelayedDecimator(est._taps, est.decimation, 3, delay * fs)
+        if truth is None and est.output_filter.size > 1:  # the output filter is known after acquisition
+            truth = DelayedDecimator(est.output_filter, est.decimation, 3, delay * fs)
             for p in pending_p:
                 refs.append(truth.push(p)[1])
             pending_p = []
@@ -100,7 +100,7 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
     f, asd, n_avg = asd_log(err, rate, f_min=f_lo, f_max=0.5 * rate)
     per_axis = [asd_ratio_by_decade(f, asd[:, a], floor[a], n_avg, f_min=f[0], f_max=1.0) for a in range(3)]
     ratios = [d["ratio"] for axis in per_axis for d in axis]
-    stride = int(math.ceil(est._taps.size / est.decimation))
+    stride = int(math.ceil(est.output_filter.size / est.decimation))
     sel = np.flatnonzero(use)[::stride]
     e = nees(err_all[sel] - err_all[use].mean(axis=0), cov[:m][sel])
     band = nees_band(3, e.size)

@@ -86,9 +86,9 @@ def run(*, seeds: int = 20, checkpoints: tuple[float, ...] = (20.0, 100.0, 1000.
             i = int(np.argmin(np.abs(out.time - t)))
             err[s, c] = out.spin_frequency[i] - f_true[i]
             std[s, c] = out.spin_frequency_std[i]
-            drift[s, c] = out.spin_drift[i]
-            drift_std[s, c] = out.spin_drift_std[i]
-            prob[s, c] = out.drift_probability[i]
+            drift[s, c] = out.extras["spin_drift"][i]
+            drift_std[s, c] = out.extras["spin_drift_std"][i]
+            prob[s, c] = out.extras["drift_probability"][i]
         ls = BatchLSEstimator(fs, plant.sensor_directions, delay=delay).step(chunk.z[: int(20 * fs)])
         ls_err[s] = ls.spin_frequency[-1] - chunk.spin_frequency[int(19.5 * fs)]
         if bound is None:

@@ -105,7 +105,7 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
         done += n
     truth_mean = np.concatenate(p_true)
     floor = mc_noise_floor_asd(plant.sensor_directions, scenario.sensors.noise_asd)
-    batch_rate = 1.0 / first.batch_duration
+    batch_rate = 1.0 / first.block_duration
     results = {}
     spectra = {}
     for name in estimators:

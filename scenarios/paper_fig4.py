@@ -45,7 +45,7 @@ def _convergence(plant_z, truth_f, fs, directions, delay, reference, fit="long_b
     truth = truth_f[: out.time.size * m].reshape(-1, m).mean(axis=1)
     rel = (out.spin_frequency - truth) / truth
     rel_std = out.spin_frequency_std / truth
-    end = (np.arange(out.time.size) + 1) * est.batch_duration  # batch end times
+    end = (np.arange(out.time.size) + 1) * est.block_duration  # batch end times
     i20 = int(np.argmin(np.abs(end - t_at)))
     window = end > min(5.0, end[-1] / 2)
     ratio = float(np.sqrt(np.mean(rel[window] ** 2)) / np.sqrt(np.mean(rel_std[window] ** 2)))

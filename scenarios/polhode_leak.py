@@ -30,8 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from estimators.batch_ls import BatchLSEstimator  # noqa: E402
-from estimators.kalman import KalmanEstimator  # noqa: E402
+from estimators.factory import make_estimator  # noqa: E402
 from estimators.metrics import asd_log, asd_ratio_by_decade, filtered_truth, mc_noise_floor_asd  # noqa: E402
 from models.plant import Plant  # noqa: E402
 from models.scenario import load_scenario  # noqa: E402
@@ -82,15 +81,9 @@ def run(*, duration: float = 2000.0, polhode_angle: float = 0.01, seed: int | No
     results: dict[str, object] = {}
     spectra = {}
     for name in ("ls", "kf"):
-        if name == "ls":
-            est = BatchLSEstimator(fs, plant.sensor_directions, delay=delay)
-            taps = np.full(est.batch_samples, 1.0 / est.batch_samples)
-        else:
-            est = KalmanEstimator(fs, plant.sensor_directions, delay=delay)
+        est = make_estimator(name, fs, plant.sensor_directions, delay=delay)
         out = est.step(chunk.z)
-        if name == "kf":
-            taps = est._taps
-        ref = filtered_truth(lambda a, b: chunk.p[a:b], chunk.p.shape[0], fs, taps, out.time)
+        ref = filtered_truth(lambda a, b: chunk.p[a:b], chunk.p.shape[0], fs, est.output_filter, out.time)
         use = np.all(np.isfinite(ref), axis=1) & (out.time > 10.0)
         err = out.p[use] - ref[use]
         err -= err.mean(axis=0)

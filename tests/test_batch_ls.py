@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from estimators.batch_ls import BatchLSConfig, BatchLSEstimator, HarmonicFit, harmonic_design
+from estimators.batch_ls import BatchLSConfig, BatchLSEstimator, HarmonicFit
+from estimators.equations import harmonic_design
 from models.plant import Plant
 from models.readout import simplified_harmonics
 from models.scenario import scenario_from_dict
@@ -48,7 +49,7 @@ def test_spin_frequency_converges_like_fig4_with_six_sensors():
     late = slice(5, None)
     ratio = np.sqrt(np.mean(rel[late] ** 2)) / np.sqrt(np.mean((out.spin_frequency_std[late] / 10.0037) ** 2))
     assert 0.1 <= ratio <= 10.0
-    assert abs(out.fit_frequency[-1] - 10.0037) / 10.0037 < 1e-7  # long-baseline fit frequency
+    assert abs(out.extras["fit_frequency"][-1] - 10.0037) / 10.0037 < 1e-7  # long-baseline fit frequency
 
 
 def test_mc_estimate_and_its_covariance_are_consistent():
@@ -92,7 +93,7 @@ def test_sensors_on_the_spin_axis_give_no_phase_but_still_measure_p():
     # Octahedral layout with the spin along z: sensors 5 and 6 see no spin harmonics.
     sc = _scenario(sensors={"layout": "octahedral", "count": 6}, spin={"axis": [0.0, 0.0, 1.0]})
     plant, chunk, est, out = _run(sc, 10.0)
-    assert np.all(out.first_harmonic[:, 4:] < 1e-10)
+    assert np.all(out.extras["first_harmonic"][:, 4:] < 1e-10)
     assert np.all(np.isfinite(out.p))
     assert abs(out.spin_frequency[-1] - 10.0037) / 10.0037 < 2e-6
 
@@ -104,7 +105,7 @@ def test_a_sensor_with_missing_samples_is_left_out_of_that_batch():
     z[2100:2200, 3] = np.nan
     out = BatchLSEstimator(1000.0, plant.sensor_directions).step(z)
     assert np.all(np.isfinite(out.p)) and np.all(np.isfinite(out.spin_frequency))
-    assert np.isnan(out.z0[2, 3]) and np.isfinite(out.z0[1, 3])
+    assert np.isnan(out.extras["z0"][2, 3]) and np.isfinite(out.extras["z0"][1, 3])
     # the covariance of that batch grows (11 sensors instead of 12)
     assert np.trace(out.p_covariance[2]) > np.trace(out.p_covariance[1])
 
@@ -119,19 +120,19 @@ def test_science_and_calibration_modes():
     out = BatchLSEstimator(1000.0, plant.sensor_directions, delay=0.0).step(plant.step(4000, p=p).z[1000:])
     pairs = BatchLSEstimator(1000.0, plant.sensor_directions).pairs
     pa = plant.sensor_directions[pairs[:, 0]] @ p[0]
-    shape_odd = out.science[-1] - pa
-    shape_even = out.calibration[-1]
+    shape_odd = out.extras["science"][-1] - pa
+    shape_even = out.extras["calibration"][-1]
     # Without p the same quantities are the odd and even static shape parts: compare runs.
     out0 = BatchLSEstimator(1000.0, plant.sensor_directions, delay=0.0).step(Plant(sc).step(4000, p=0 * p).z[1000:])
-    np.testing.assert_allclose(shape_odd, out0.science[-1], rtol=0, atol=1e-14)
-    np.testing.assert_allclose(shape_even, out0.calibration[-1], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(shape_odd, out0.extras["science"][-1], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(shape_even, out0.extras["calibration"][-1], rtol=0, atol=1e-14)
 
 
 def test_bad_configuration_is_reported():
-    with pytest.raises(ValueError, match="phase_reference must be 'middle' or 'start', got 'end'"):
+    with pytest.raises(ValueError, match="phase_reference: expected 'middle' or 'start', got 'end'"):
         BatchLSConfig(phase_reference="end")
-    with pytest.raises(ValueError, match="batch_duration must be > 0 s"):
-        BatchLSConfig(batch_duration=0.0)
+    with pytest.raises(ValueError, match=r"block_duration: expected a number > 0 \[s\], got 0.0"):
+        BatchLSConfig(block_duration=0.0)
     est = BatchLSEstimator(1000.0, np.eye(3))
-    with pytest.raises(ValueError, match=r"z must have shape \(n, 3\)"):
+    with pytest.raises(ValueError, match=r"z: expected shape \(n, 3\), got shape \(10, 4\)"):
         est.step(np.zeros((10, 4)))

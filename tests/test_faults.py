@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
+from estimators.base import Estimates
 from estimators.batch_ls import BatchLSEstimator
+from estimators.factory import make_estimator
 from estimators.kalman import KalmanEstimator
 from models.plant import Plant
 from models.scenario import load_scenario
@@ -29,11 +31,9 @@ def data():
 
 def _run(kind, plant, z):
     fs = plant.sample_rate
-    make = KalmanEstimator if kind == "kf" else BatchLSEstimator
-    est = make(fs, plant.sensor_directions, delay=plant.antialias.group_delay_at_dc())
-    outs = [est.step(z[i:i + 4000]) for i in range(0, z.shape[0], 4000)]
-    return (np.concatenate([o.time for o in outs]), np.concatenate([o.p for o in outs]),
-            np.concatenate([o.spin_frequency for o in outs]), np.concatenate([o.spin_frequency_std for o in outs]))
+    est = make_estimator(kind, fs, plant.sensor_directions, delay=plant.antialias.group_delay_at_dc())
+    out = Estimates.concatenate([est.step(z[i:i + 4000]) for i in range(0, z.shape[0], 4000)], est.finish())
+    return out.time, out.p, out.spin_frequency, out.spin_frequency_std
 
 
 @pytest.mark.parametrize("kind", ["ls", "kf"])
@@ -61,11 +61,10 @@ def test_a_lost_sensor_neither_steps_p_nor_loses_the_spin(data, kind, fault):
 
 def _rows(kind, plant, z):
     """time, p_covariance and z0 of every output row over ``z`` (4 s chunks)."""
-    make = KalmanEstimator if kind == "kf" else BatchLSEstimator
-    est = make(plant.sample_rate, plant.sensor_directions, delay=plant.antialias.group_delay_at_dc())
+    est = make_estimator(kind, plant.sample_rate, plant.sensor_directions, delay=plant.antialias.group_delay_at_dc())
     with threadpool_limits(limits=1):  # blocks of 1000 x 100: BLAS threads only contend
-        outs = [est.step(z[i:i + 4000]) for i in range(0, z.shape[0], 4000)]
-    return {name: np.concatenate([getattr(o, name) for o in outs]) for name in ("time", "p_covariance", "z0")}
+        out = Estimates.concatenate([est.step(z[i:i + 4000]) for i in range(0, z.shape[0], 4000)], est.finish())
+    return {"time": out.time, "p_covariance": out.p_covariance, "z0": out.extras["z0"]}
 
 
 @pytest.mark.parametrize("kind", ["ls", "kf"])

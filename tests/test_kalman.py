@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from estimators.base import Estimates
 from estimators.batch_ls import BatchLSEstimator
-from estimators.kalman import KalmanConfig, KalmanEstimates, KalmanEstimator
+from estimators.kalman import KalmanConfig, KalmanEstimator
 from estimators.metrics import (
     asd_log,
     asd_ratio_by_decade,
@@ -58,7 +59,7 @@ def _run(scenario, config: KalmanConfig | None = None, *, chunk: float = 50.0, p
         truth_p.append(ch.p)
         truth_f.append(ch.spin_frequency)
         phases.append(ch.spin_phase)
-    out = KalmanEstimates.concatenate(outs, plant.n_sensors, est.pairs.shape[0])
+    out = Estimates.concatenate(outs, est.finish())
     return plant, est, out, np.concatenate(zs), np.concatenate(truth_p), np.concatenate(truth_f), np.concatenate(phases)
 
 
@@ -72,9 +73,9 @@ def test_config_rejects_bad_values() -> None:
         KalmanConfig(block_duration=0.0)
     with pytest.raises(ValueError, match="spin_model"):
         KalmanConfig(spin_model="quadratic")
-    with pytest.raises(ValueError, match="unknown Kalman setting 'blok'"):
+    with pytest.raises(ValueError, match="KalmanConfig: expected settings among .*, got 'blok'"):
         KalmanConfig.from_dict({"blok": 1.0})
-    with pytest.raises(ValueError, match="output_rate must divide"):
+    with pytest.raises(ValueError, match="output_rate: expected a rate dividing the sample rate 1000 Hz, got 7.0"):
         KalmanEstimator(1000.0, np.eye(3), config=KalmanConfig(output_rate=7.0))
 
 
@@ -110,7 +111,7 @@ def test_spin_frequency_keeps_to_the_bound_over_300s() -> None:
         errors.append(out.spin_frequency[i] - f[0])
         if bound is None:
             bound = _bound(z, phase, f[0], plant.sample_rate, 300.0)
-        assert out.drift_probability[i] < 0.5  # constant spin: the constant model is chosen
+        assert out.extras["drift_probability"][i] < 0.5  # constant spin: the constant model is chosen
     assert math.sqrt(np.mean(np.square(errors))) < 2.0 * bound
 
 
@@ -119,7 +120,7 @@ def test_mc_error_at_the_noise_floor_with_consistent_covariance() -> None:
     floor in 0.1-1 Hz and 0.01-0.1 Hz, and the NEES of p is in its band."""
     plant, est, out, z, p, _, _ = _run(_twelve(7, 600.0))
     fs = plant.sample_rate
-    ref = filtered_truth(lambda a, b: p[a:b], p.shape[0], fs, est._taps, out.time)
+    ref = filtered_truth(lambda a, b: p[a:b], p.shape[0], fs, est.output_filter, out.time)
     use = np.all(np.isfinite(ref), axis=1) & (out.time > 10.0)
     err = out.p[use] - ref[use]
     err -= err.mean(axis=0)
@@ -128,7 +129,7 @@ def test_mc_error_at_the_noise_floor_with_consistent_covariance() -> None:
     for axis in range(3):
         for band in asd_ratio_by_decade(f, asd[:, axis], floor[axis], n_avg, f_min=f[0], f_max=1.0):
             assert abs(band["ratio"] - 1.0) < 0.05 + 3.0 * band["ratio_std"], (axis, band)
-    rows = np.flatnonzero(use)[:: int(math.ceil(est._taps.size / fs * 10.0))]
+    rows = np.flatnonzero(use)[:: int(math.ceil(est.output_filter.size / fs * 10.0))]
     e = nees(out.p[rows] - ref[rows] - (out.p[use] - ref[use]).mean(axis=0), out.p_covariance[rows])
     lo, hi = nees_band(3, e.size)
     assert lo < e.mean() < hi, (e.mean(), lo, hi)
@@ -160,11 +161,12 @@ def test_spin_down_tracked_without_bias() -> None:
     fs = plant.sample_rate
     idx = np.clip(np.round((out.time + est.delay) * fs).astype(int), 0, f.size - 1)
     late = out.time > 600.0
-    assert np.all(out.drift_probability[late] > 0.99)
+    assert np.all(out.extras["drift_probability"][late] > 0.99)
     err = out.spin_frequency[late] - f[idx[late]]
     assert np.all(np.abs(err) < 4.0 * out.spin_frequency_std[late])
-    assert abs(out.spin_drift[-1] + 1e-10) < 5.0 * out.spin_drift_std[-1]
-    assert out.spin_drift_std[-1] < 1e-11
+    drift, drift_std = out.extras["spin_drift"], out.extras["spin_drift_std"]
+    assert abs(drift[-1] + 1e-10) < 5.0 * drift_std[-1]
+    assert drift_std[-1] < 1e-11
 
 
 def test_chunking_does_not_change_the_numbers() -> None:
@@ -173,10 +175,13 @@ def test_chunking_does_not_change_the_numbers() -> None:
     one = KalmanEstimator(1000.0, plant.sensor_directions).step(z)
     est = KalmanEstimator(1000.0, plant.sensor_directions)
     parts = [est.step(z[i : i + 777]) for i in range(0, 12000, 777)]
-    many = KalmanEstimates.concatenate(parts, 6, 3)
-    for name in ("time", "p", "spin_frequency", "spin_frequency_std", "z0"):
+    many = Estimates.concatenate(parts, est.finish())
+    for name in ("time", "p", "p_covariance", "spin_frequency", "spin_frequency_std"):
         np.testing.assert_array_equal(getattr(one, name), getattr(many, name))
-    half = (est._taps.size - 1) // 2  # 10 Hz rows whose FIR window lies in the 12 s
+    assert one.extras.keys() == many.extras.keys()
+    for name in one.extras:
+        np.testing.assert_array_equal(one.extras[name], many.extras[name])
+    half = (est.output_filter.size - 1) // 2  # 10 Hz rows whose FIR window lies in the 12 s
     assert one.time.size == (12000 - 1 - half) // 100 - math.ceil(half / 100) + 1
 
 
@@ -191,7 +196,7 @@ def test_missing_samples_of_one_sensor() -> None:
     assert np.all(np.isfinite(out.spin_frequency))
     gap = (out.time > 9.0) & (out.time < 13.0)
     assert np.all(np.isfinite(out.p[gap]))
-    assert np.all(np.isnan(out.z0[gap & (out.time > 10.5) & (out.time < 11.5), 2]))
+    assert np.all(np.isnan(out.extras["z0"][gap & (out.time > 10.5) & (out.time < 11.5), 2]))
     assert abs(out.spin_frequency[-1] - ch.spin_frequency[0]) < 5.0 * out.spin_frequency_std[-1]
 
 

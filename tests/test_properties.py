@@ -472,7 +472,7 @@ def _estimate_item(f: _File) -> set[str]:
     cannot be estimated: directions not spanning 3-D, a rate giving fewer than 16 samples
     per 1 s batch, or fewer samples than one batch (every file here has at most 40)."""
     flat = f.k < 3 or np.linalg.matrix_rank(f.direction) < 3
-    why = {"sensor_direction"} if flat else {"batch_duration"} if f.fs < 16 else {"z"}
+    why = {"sensor_direction"} if flat else {"block_duration"} if f.fs < 16 else {"z"}
     if f.bad:  # the estimator is made at the first chunk, before the checks at the end
         return f.bad | (why - {"z"})
     return why

@@ -8,7 +8,8 @@ Besides the format's datasets the file holds ``z0`` (M, K) [m] and, for paired l
 ``science`` and ``calibration`` (M, K/2) [m] (Sec. V.A); ``ls`` adds ``fit_frequency``
 (M,) [Hz] and ``first_harmonic`` (M, K) [m]; ``kf`` adds ``spin_drift`` and
 ``spin_drift_std`` (M,) [Hz/s], ``drift_probability`` (M,) [1] and ``spin_phase`` (M,)
-[rad]. The attribute ``output_filter`` holds the taps [1] of the filter through which the
+[rad] (the estimates' ``extras``). The attributes are the estimates' ``attributes``: the method's
+settings and ``output_filter``, the taps [1] of the filter through which the
 estimate sees p (the batch's boxcar for ``ls``, the FIR low-pass for ``kf``), centred on
 the estimate time: the reference against which ``mgrs compare`` measures p̂ − p.
 
@@ -23,51 +24,24 @@ from __future__ import annotations
 import math
 import time as _time
 from collections.abc import Callable
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from estimators.batch_ls import BatchLSEstimator
+from estimators.base import Estimates
 from estimators.factory import METHODS, make_estimator
-from estimators.kalman import KalmanEstimator
 
 from ..io import EstimateWriter, iter_sensor_chunks, read_sensor_data
 
 # METHODS and make_estimator are estimators.factory's, re-exported (mgrs_fmu.runs.compare uses METHODS).
 __all__ = ["METHODS", "estimate_file", "make_estimator"]
 
-def _extras(out) -> dict[str, np.ndarray]:
-    """Per-estimate datasets beyond the format's (see the module notes)."""
-    if hasattr(out, "extras"):
-        return out.extras()
-    extra = {"z0": out.z0, "fit_frequency": out.fit_frequency, "first_harmonic": out.first_harmonic}
-    if out.science.shape[1]:
-        extra.update(science=out.science, calibration=out.calibration)
-    return extra
 
-
-def _method_attrs(estimator: BatchLSEstimator | KalmanEstimator) -> dict[str, Any]:
-    """Settings of the run, and the taps through which the estimate sees p."""
-    if isinstance(estimator, KalmanEstimator):
-        return {
-            "block_duration": estimator.block_samples / estimator.sample_rate,
-            "output_rate": estimator.sample_rate / estimator.decimation,
-            "n_harmonics": estimator.n_harmonics,
-            "reference_frequency": estimator.frequency0 or 0.0,
-            "output_filter": np.asarray(estimator._taps if estimator.frequency0 else [1.0]),
-            "output_filter_delay": estimator.output_delay,
-            "config": str(asdict(estimator.config)),
-        }
-    m = estimator.batch_samples
-    return {
-        "batch_duration": estimator.batch_duration,
-        "phase_reference": estimator.config.phase_reference,
-        "n_harmonics": estimator._fit.n_harmonics if estimator._fit else 0,
-        "output_filter": np.full(m, 1.0 / m),
-        "config": str(asdict(estimator.config)),
-    }
+def _append(writer: EstimateWriter, out: Estimates) -> int:
+    """Write the rows of ``out`` with its extras; return how many."""
+    if len(out):
+        writer.append(out.time, out.p, out.p_covariance, out.spin_frequency, out.spin_frequency_std,
+                      extra=out.extras)
+    return len(out)
 
 
 def estimate_file(
@@ -99,22 +73,20 @@ def estimate_file(
                 estimator = make_estimator(method, meta.sample_rate, meta.sensor_direction, delay=delay,
                                            start_time=t0, block_duration=batch_duration,
                                            output_rate=output_rate)
-            out = estimator.step(chunk.z)
-            if out.time.size:
-                writer.append(out.time, out.p, out.p_covariance, out.spin_frequency, out.spin_frequency_std,
-                              extra=_extras(out))
-                n_out += out.time.size
+            n_out += _append(writer, estimator.step(chunk.z))
             total += chunk.z.shape[0]
             if on_progress is not None:
                 on_progress(chunk.z.shape[0])
+        final = estimator.finish() if estimator is not None else None
+        if final is not None:
+            n_out += _append(writer, final)
         if n_out == 0:
-            need = (estimator.acquisition_samples + estimator.output_delay * meta.sample_rate
-                    if isinstance(estimator, KalmanEstimator) else estimator.batch_samples) if estimator else "?"
+            need = estimator.samples_needed if estimator is not None else "?"
             raise ValueError(
                 f"{data_path}: z: expected at least {need} samples for one estimate "
                 f"with method {method!r}, got {total}"
             )
-        writer.set_attrs(delay_applied=delay, **_method_attrs(estimator))
+        writer.set_attrs(delay_applied=delay, **final.attributes)
     wall = _time.perf_counter() - start
     duration = total / meta.sample_rate
     return {

@@ -6,7 +6,7 @@ outputs, by either estimator of :func:`estimators.factory.make_estimator` (the f
   ``output_rate`` [Hz] (kf rows), ``delay`` [s] (readout delay taken off the times),
   ``block_duration`` [s] (kf block, ls batch), ``attenuation`` [dB] (kf output filter),
   ``dropouts`` ("start:length,…" [s]: the estimates of those times are not published).
-  The layout (K, directions) is the build's.
+  The layout (K, sensor directions) is the build's.
 - **Inputs** ``z[1]`` … ``z[K]`` [m]; NaN is a missing sample.
 - **Outputs**: ``p_hat.x/y/z`` and ``p_std.x/y/z`` [m], ``spin_frequency`` and
   ``spin_frequency_std`` [Hz], ``estimate_time`` [s] (the time the latest estimate refers
@@ -24,6 +24,7 @@ import numpy as np
 
 from estimators.dropouts import DropoutSchedule
 from estimators.factory import METHODS, make_estimator
+from models.validation import choice, positive
 
 from ..slave import Slave
 
@@ -41,7 +42,7 @@ class EstimatorSlave(Slave):
     def __init__(self, config, resources) -> None:
         super().__init__(config, resources)
         start = config["start"]
-        self.directions = [list(map(float, row)) for row in config["directions"]]
+        self.sensor_direction = [list(map(float, row)) for row in config["directions"]]  # the build's layout
         self.method = str(start["method"])
         self.sample_rate = float(start["sample_rate"])
         self.output_rate = float(start["output_rate"])
@@ -49,7 +50,7 @@ class EstimatorSlave(Slave):
         self.block_duration = float(start["block_duration"])
         self.attenuation = float(start["attenuation"])
         self.dropouts = str(start.get("dropouts", ""))
-        self.z = [0.0] * len(self.directions)
+        self.z = [0.0] * len(self.sensor_direction)
         self.p_hat = [0.0, 0.0, 0.0]
         self.p_std = [0.0, 0.0, 0.0]
         self.spin_frequency = 0.0
@@ -69,7 +70,7 @@ class EstimatorSlave(Slave):
         self.declare("attenuation", "Real", *fixed, "kf: stop-band attenuation of the output filter", "dB")
         self.declare("dropouts", "String", *fixed, "estimator dropouts 'start:length,...' [s]: the estimates of "
                      "those times are not published (outputs and estimates held)")
-        for k in range(len(self.directions)):
+        for k in range(len(self.sensor_direction)):
             self.declare(f"z[{k + 1}]", "Real", "input", "continuous", f"output of sensor {k + 1}", "m",
                          attribute="z", index=k, allow_nan=True)
         self.declare_axes("p_hat", "output", "discrete", "estimated MC position", "m")
@@ -80,10 +81,8 @@ class EstimatorSlave(Slave):
         self.declare("estimates", "Integer", "output", "discrete", "number of estimates so far (0: none yet)")
 
     def initialise(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method: expected {' or '.join(map(repr, METHODS))}, got {self.method!r}")
-        if not (math.isfinite(self.sample_rate) and self.sample_rate > 0):
-            raise ValueError(f"sample_rate: expected > 0 Hz, got {self.sample_rate!r}")
+        choice("method", self.method, METHODS)
+        positive("sample_rate", self.sample_rate, "Hz")
         self._schedule = DropoutSchedule.parse(self.dropouts)
         self.period = 1.0 / self.sample_rate
         self._estimator = None
@@ -94,7 +93,7 @@ class EstimatorSlave(Slave):
         now = time + step
         if self._estimator is None:
             self._estimator = make_estimator(
-                self.method, self.sample_rate, np.array(self.directions), delay=self.delay, start_time=now,
+                self.method, self.sample_rate, np.array(self.sensor_direction), delay=self.delay, start_time=now,
                 block_duration=self.block_duration,
                 output_rate=self.output_rate if self.method == "kf" else None,
                 attenuation=self.attenuation if self.method == "kf" else None)
