@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 
 from mgrs_fmu.cli import commands as cli
-from mgrs_fmu.io import read_sensor_data
 from mgrs_fmu.cli.progress import progress_enabled
+from mgrs_fmu.io import read_sensor_data
 from models.plant import Plant
 from models.scenario import load_scenario, scenario_from_dict
 from models.sensors import layout
@@ -446,3 +446,104 @@ def test_bad_scenario_path_in_a_subprocess(tmp_path):
     assert done.returncode == 2 and done.stdout == ""
     assert _error_line(done.stderr) == f"mgrs: error: scenario file not found: {missing}"
     assert os.listdir(tmp_path) == []
+
+
+# ----------------------------------------------------------------------------- habits
+_HEAVY = ("scipy.signal", "h5py", "matplotlib", "control", "fmpy", "dask", "filterpy")
+
+_IMPORTS_AFTER_HELP = """
+import contextlib, io, json, sys
+import mgrs_fmu.cli.commands as commands
+parser = commands.build_parser()
+for argv in (["--help"], ["simulate", "--help"]):
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+        parser.parse_args(argv)
+print(json.dumps(sorted(sys.modules)))
+"""
+
+
+def test_help_imports_no_heavy_module():
+    """``mgrs --help`` answers at once: building the parser and parsing --help import none
+    of the slow packages (scipy.signal alone takes about a second)."""
+    done = subprocess.run([sys.executable, "-c", _IMPORTS_AFTER_HELP], capture_output=True, text=True,
+                          timeout=60, check=True)
+    loaded = set(json.loads(done.stdout))
+    assert "mgrs_fmu.cli.parser" in loaded  # the parser was built
+    assert not [name for name in _HEAVY if name in loaded], sorted(set(_HEAVY) & loaded)
+
+
+def test_every_command_that_prints_figures_takes_json():
+    parser = cli.build_parser()
+    for argv in (["simulate", "s.toml", "-o", "d.h5"], ["estimate", "d.h5", "-o", "e.h5"], ["compare", "d.h5"],
+                 ["systematics"], ["budget", "b.toml"], ["sweep", "s.toml", "-o", "r"], ["dragfree", "d.toml"],
+                 ["cosim", "s.toml"], ["fmu", "check", "x.fmu"], ["fmu", "build", "plant", "-o", "x"],
+                 ["bench", "plant"], ["bench", "estimate"], ["bench", "fmu"]):
+        assert parser.parse_args([*argv, "--json"]).json is True, argv
+        assert parser.parse_args(argv).json is False, argv
+
+
+@pytest.fixture
+def data_file(scenario_file, tmp_path) -> Path:
+    out = tmp_path / "data.h5"
+    assert cli.main(["-q", "simulate", str(scenario_file), "-o", str(out)]) == 0
+    return out
+
+
+@pytest.mark.parametrize("spelling", ["same", "dot", "symlink", "parent"])
+@pytest.mark.parametrize("command", ["estimate", "compare", "simulate"])
+def test_an_output_that_would_overwrite_the_input_is_refused(command, spelling, data_file, scenario_file,
+                                                             tmp_path, capsys, monkeypatch):
+    capsys.readouterr()
+    monkeypatch.chdir(tmp_path)
+    victim = scenario_file if command == "simulate" else data_file
+    before = victim.read_bytes()
+    target = {"same": victim, "dot": Path(".") / victim.name, "parent": Path("sub") / ".." / victim.name,
+              "symlink": tmp_path / "link"}[spelling]
+    if spelling == "symlink":
+        target.symlink_to(victim)
+    if spelling == "parent":
+        (tmp_path / "sub").mkdir()
+    if command == "simulate":
+        argv = ["simulate", str(victim), "-o", str(target)]
+    elif command == "estimate":
+        argv = ["estimate", str(victim), "-o", str(target), "--method", "ls"]
+    else:
+        # compare writes DIR/estimate_<method>.h5: the input must not be one of those
+        victim = data_file.rename(tmp_path / "estimate_ls.h5")
+        target = {"same": tmp_path, "dot": Path("."), "parent": Path("sub") / "..", "symlink": tmp_path / "link"}[
+            spelling]
+        if spelling == "symlink":
+            target.unlink()
+            target.symlink_to(tmp_path, target_is_directory=True)
+        argv = ["compare", str(victim), "-o", str(target), "--methods", "ls"]
+    assert cli.main(argv) == 2
+    stdout, stderr = capsys.readouterr()
+    line = _error_line(stderr)
+    assert line.startswith("mgrs: error: --output: expected a file other than the input ") and "the same file" in line
+    assert stdout == ""
+    assert victim.read_bytes() == before
+
+
+def test_a_killed_writers_part_file_is_removed_by_the_next_run(scenario_file, tmp_path, capsys):
+    """A SIGKILLed run leaves its hidden ``.NAME.PID.TOKEN.part``; the next run writing the
+    same output removes it (its writer no longer runs) and writes the output whole."""
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    out = tmp_path / "data.h5"
+    part = tmp_path / f".data.h5.{int(dead.stdout)}.5eed0123.part"
+    part.write_bytes(b"half a run")
+    assert cli.main(["-q", "simulate", str(scenario_file), "-o", str(out)]) == 0
+    assert not part.exists()
+    assert sorted(os.listdir(tmp_path)) == ["data.h5", "run.toml"]
+    whole = _REAL_STEP(Plant(load_scenario(scenario_file)), 350)
+    assert read_sensor_data(out).z.tobytes() == whole.z.tobytes()
+
+
+def test_batch_is_a_deprecated_spelling_of_block_duration(capsys):
+    parser = cli.build_parser()
+    new = parser.parse_args(["estimate", "d.h5", "-o", "e.h5", "--block-duration", "0.5"])
+    assert new.block_duration == 0.5 and capsys.readouterr().err == ""
+    old = parser.parse_args(["estimate", "d.h5", "-o", "e.h5", "--batch", "0.5"])
+    assert old.block_duration == 0.5
+    assert capsys.readouterr().err == "mgrs: warning: --batch is deprecated and will be removed; use --block-duration\n"
+    assert "--batch" not in parser._subparsers._group_actions[0].choices["estimate"].format_help()

@@ -8,7 +8,7 @@ from typing import TextIO
 
 from tqdm import tqdm
 
-__all__ = ["progress_enabled", "progress_bar"]
+__all__ = ["progress_bar", "progress_enabled"]
 
 
 def progress_enabled(stream: TextIO | None = None) -> bool:

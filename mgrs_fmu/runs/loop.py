@@ -67,7 +67,7 @@ from models.spacecraft import SpacecraftParameters, SpacecraftStepper, linear_pl
 from models.systematics import SCIENCE_REQUIREMENT, attitude_mc_asd, attitude_mc_transfer
 
 __all__ = ["DragFreeConfig", "build_dragfree_system", "format_report", "load_dragfree", "loop_design",
-           "loop_estimator", "run_dragfree", "run_dragfree_fmu"]
+           "loop_controller", "loop_estimator", "run_dragfree", "run_dragfree_fmu"]
 
 _LOOP_KEYS = {"estimator", "crossover", "block", "attenuation", "output_rate", "dropouts", "settle"}
 ESTIMATORS = ("kalman", "batch_ls")
@@ -162,6 +162,12 @@ def loop_design(cfg: DragFreeConfig):
     else:
         latency = 0.5 * cfg.block
     return latency, design(cfg.spacecraft, control_rate=cfg.control_rate, delay=latency, crossover=cfg.crossover)
+
+
+def loop_controller(cfg: DragFreeConfig):
+    """The discrete controller of the loop (:func:`loop_design`), as the controller FMU of
+    ``mgrs fmu build controller --dragfree`` and :func:`build_dragfree_system` carry it."""
+    return loop_design(cfg)[1].to_controller()
 
 
 def loop_estimator(cfg: DragFreeConfig, plant: Plant):
