@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from models.dragfree import _loop, design
-from models.spacecraft import SpacecraftDisturbances, SpacecraftParameters, linear_plant, saturate, spacecraft_nlsys
+from models.spacecraft import (
+    SpacecraftDisturbances,
+    SpacecraftParameters,
+    linear_plant,
+    saturate,
+    spacecraft_nlsys,
+)
 
 
 def test_nlsys_linearises_to_the_transfer_function():
@@ -147,7 +153,7 @@ def test_batch_ls_in_the_loop_at_one_hertz():
     cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree_ls.toml")
     cfg.duration = 400.0
     s = run_dragfree(cfg)
-    assert s["estimator"] == "batch_ls" and s["control_rate_hz"] == 1.0 and s["latency_s"] == 0.5
+    assert s["estimator"] == "ls" and s["control_rate_hz"] == 1.0 and s["latency_s"] == 0.5
     assert s["gain_margin_db"] >= 6.0 and s["phase_margin_deg"] >= 35.0
     assert s["margins_mass_x0.5"]["stable"] and s["margins_mass_x1.5"]["stable"]
     assert not s["thrust_saturated"]
@@ -176,8 +182,8 @@ def test_dragfree_file_errors_name_the_key(tmp_path):
     base = (root / "dragfree.toml").read_text().replace('plant_scenario = "paper.toml"',
                                                         f'plant_scenario = "{root / "paper.toml"}"')
     for old, new, message in [
-        ('estimator = "kalman"', 'estimator = "ekf"', "loop.estimator: expected one of kalman, batch_ls"),
-        ("block = 0.1 ", "block = -1.0 ", "loop.block: expected a number > 0"),
+        ('estimator = "kf"', 'estimator = "ekf"', "loop.estimator: expected one of kf, ls"),
+        ("block_duration = 0.1 ", "block_duration = -1.0 ", "loop.block_duration: expected a number > 0"),
         ("output_rate = 10.0 ", "output_rate = 10.0\ndropouts = [[5.0]] ", "loop.dropouts: expected a list of"),
         ("attitude_asd = 30e-6", "attitude_asd = -1.0", "spacecraft.attitude_asd: expected a number >= 0"),
     ]:
@@ -193,8 +199,13 @@ def test_the_loop_as_four_fmus_follows_the_library_loop(tmp_path):
     # transient (solar-pressure step, p̂_z pulled from the shape's offset) is followed to a
     # fraction of a percent; the FMU timing differs by a sample (the plant sees p(t_i)
     # rather than p(t_i+1); libcosim adds one step per connection).
-    from mgrs_fmu.runs.loop import build_dragfree_system, load_dragfree, run_dragfree, run_dragfree_fmu
     from mgrs_fmu.fmi.export.builder import check_fmu
+    from mgrs_fmu.runs.loop import (
+        build_dragfree_system,
+        load_dragfree,
+        run_dragfree,
+        run_dragfree_fmu,
+    )
 
     cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml")
     cfg.duration, cfg.settle = 12.0, 4.0
@@ -216,3 +227,74 @@ def test_the_loop_as_four_fmus_follows_the_library_loop(tmp_path):
         assert s["engine"] == engine and not s["thrust_saturated"]
         held = (tr["t_control"] > 8.05) & (tr["t_control"] < 9.45)
         assert held.sum() >= 13 and np.all(tr["thrust"][held] == tr["thrust"][held][0]), engine
+
+
+def _paper_dragfree_text() -> str:
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    return (root / "dragfree.toml").read_text().replace('plant_scenario = "paper.toml"',
+                                                        f'plant_scenario = "{root / "paper.toml"}"')
+
+
+@pytest.mark.parametrize(("old", "new"), [('estimator = "kf"', 'estimator = "kalman"'),
+                                          ("block_duration = 0.1 ", "block = 0.1 "),
+                                          ("block_duration = 0.1 ", "batch_duration = 0.1 ")])
+def test_old_spellings_of_the_loop_are_read_with_a_deprecation_warning(tmp_path, capsys, old, new):
+    from mgrs_fmu.cli import main
+    from mgrs_fmu.runs.loop import load_dragfree
+
+    base = _paper_dragfree_text()
+    assert old in base
+    (tmp_path / "new.toml").write_text(base)
+    (tmp_path / "old.toml").write_text(base.replace(old, new))
+    with pytest.warns(DeprecationWarning, match=r"old\.toml: loop\.\w+.* is deprecated .*; use "):
+        cfg = load_dragfree(tmp_path / "old.toml")
+    assert cfg == load_dragfree(tmp_path / "new.toml")
+    assert cfg.estimator == "kf" and cfg.block_duration == 0.1
+    # the command line says so in one line and runs on
+    bad = tmp_path / "out"
+    assert main(["-q", "fmu", "build", "controller", "--dragfree", str(tmp_path / "old.toml"), "-o",
+                 str(bad / "c.fmu")]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("mgrs: warning: ") and err.count("\n") == 1 and "is deprecated" in err, err
+
+
+def test_old_and_new_spelling_together_are_refused(tmp_path):
+    from mgrs_fmu.runs.loop import load_dragfree
+
+    (tmp_path / "both.toml").write_text(_paper_dragfree_text().replace("block_duration = 0.1 ",
+                                                                       "block_duration = 0.1\nblock = 0.2 "))
+    with pytest.raises(ValueError, match=r"loop\.block: expected no block beside block_duration"):
+        load_dragfree(tmp_path / "both.toml")
+
+
+def test_the_config_takes_the_old_estimator_names_with_a_warning():
+    with pytest.warns(DeprecationWarning, match="loop.estimator = 'batch_ls' is deprecated"):
+        cfg = _paper_loop(10.0, estimator="batch_ls", block_duration=1.0)
+    assert cfg.estimator == "ls" and cfg.control_rate == 1.0
+
+
+def test_fmu_build_controller_designs_the_dragfree_files_loop(tmp_path, capsys):
+    """``mgrs fmu build controller --dragfree FILE``: the FMU carries the controller the
+    library designs for that file's loop (the same computation: equal to the last bit)."""
+    import json
+    import zipfile
+
+    from mgrs_fmu.cli import main
+    from mgrs_fmu.runs.loop import load_dragfree, loop_controller
+    from models.controller import DiscreteController
+
+    (tmp_path / "df.toml").write_text(_paper_dragfree_text())
+    out = tmp_path / "controller.fmu"
+    assert main(["-q", "fmu", "build", "controller", "--dragfree", str(tmp_path / "df.toml"), "-o", str(out),
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["kind"] == "controller"
+    with zipfile.ZipFile(out) as fmu:
+        built = DiscreteController.from_json(fmu.read("resources/controller.json").decode())
+    design = loop_controller(load_dragfree(tmp_path / "df.toml"))
+    assert design.a.size > 0  # a real controller was compared
+    for name in ("a", "b", "c", "d"):
+        np.testing.assert_array_equal(getattr(built, name), getattr(design, name), err_msg=name)
+    assert built.dt == design.dt == 0.1  # the file's 10 Hz control rate
+    # and both sources at once, or none, are refused naming the options
+    assert main(["-q", "fmu", "build", "controller", "-o", str(tmp_path / "x.fmu")]) == 2
+    assert "--controller/--dragfree: expected one of them" in capsys.readouterr().err

@@ -564,12 +564,12 @@ def _estimates(m: int, start: int = 0) -> dict[str, np.ndarray]:
 def test_estimate_round_trip(tmp_path):
     path = tmp_path / "est.h5"
     parts = [_estimates(3), _estimates(4, start=3)]
-    with EstimateWriter(path, method="batch_ls", attrs={"batch_duration": 1.0}) as out:
+    with EstimateWriter(path, method="ls", attrs={"block_duration": 1.0}) as out:
         for part in parts:
             out.append(**part)
         assert out.n_estimates == 7
     est = read_estimate(path)
-    assert est.method == "batch_ls" and est.attrs["batch_duration"] == 1.0
+    assert est.method == "ls" and est.attrs["block_duration"] == 1.0
     for name in parts[0]:
         assert _same_bits(getattr(est, name), np.concatenate([p[name] for p in parts]))
 
@@ -577,7 +577,7 @@ def test_estimate_round_trip(tmp_path):
 def test_estimate_writer_is_atomic_and_checks_shapes(tmp_path):
     path = tmp_path / "est.h5"
     with pytest.raises(ValueError, match=r"p_covariance: expected shape \(n = 2, 3, 3\)"):
-        with EstimateWriter(path, method="kalman") as out:
+        with EstimateWriter(path, method="kf") as out:
             out.append(**{**_estimates(2), "p_covariance": np.zeros((2, 3))})
     assert os.listdir(tmp_path) == []
     with pytest.raises(InputValueError, match="method: expected a non-empty string, got ''"):
@@ -598,7 +598,7 @@ def test_estimate_writer_is_atomic_and_checks_shapes(tmp_path):
 )
 def test_bad_estimate_file_is_rejected(tmp_path, change, match):
     path = tmp_path / "est.h5"
-    items = {"@format": "mgrs-estimate", "@format_version": 1, "@method": "batch_ls",
+    items = {"@format": "mgrs-estimate", "@format_version": 1, "@method": "ls",
              **_estimates(4), **change}
     with h5py.File(path, "w") as f:
         for name, value in items.items():

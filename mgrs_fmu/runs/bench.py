@@ -7,8 +7,8 @@ Timed figures belong here, not in the test suite. Each benchmark builds its plan
 from __future__ import annotations
 
 import platform
-from pathlib import Path
 import time
+from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -16,7 +16,7 @@ from threadpoolctl import threadpool_limits
 from models.plant import Plant
 from models.scenario import Scenario, scenario_from_dict
 
-__all__ = ["bench_plant", "bench_estimate"]
+__all__ = ["bench_estimate", "bench_plant"]
 
 
 def _plant_scenario(model: str) -> Scenario:
@@ -108,7 +108,7 @@ def bench_estimate(*, method: str = "ls", duration: float = 300.0, n_harmonics: 
         "method": "ls",
         "sensors": 12,
         "sample_rate_hz": plant.sample_rate,
-        "batch_s": 1.0,
+        "block_duration_s": 1.0,
         "n_harmonics": n_harmonics,
         "real_time_factor": timed / wall,
         "timed_seconds_of_data": timed,
@@ -145,7 +145,7 @@ def _bench_kalman(duration: float) -> dict[str, object]:
         "method": "kf",
         "sensors": 12,
         "sample_rate_hz": plant.sample_rate,
-        "block_s": est.block_samples / plant.sample_rate,
+        "block_duration_s": est.block_samples / plant.sample_rate,
         "output_rate_hz": plant.sample_rate / est.decimation,
         "n_harmonics": est.n_harmonics,
         "real_time_factor": timed / wall,

@@ -13,9 +13,9 @@ A drag-free file (TOML)::
     attitude_corner = 1.0           # Hz
 
     [loop]
-    estimator = "kalman"            # or "batch_ls" (the paper's Sec. VII, one row a batch)
+    estimator = "kf"                # or "ls" (the paper's Sec. VII batch LS, one row a batch)
     crossover = 0.1                 # Hz
-    block = 0.1                     # s: Kalman phase-measurement block, or the LS batch
+    block_duration = 0.1            # s: Kalman phase-measurement block, or the LS batch
     attenuation = 60.0              # dB, the Kalman output filter
     output_rate = 10.0              # Hz, the Kalman rows = the control rate (LS: 1/block)
     dropouts = [[3000.0, 60.0]]     # [start, length] s: estimator rows lost, command held
@@ -35,6 +35,11 @@ the controller FMU's hold, fed a count that advances every period outside a drop
 there is a row). The controller FMU steps on new estimates only; the two agree when every
 control period delivers a row (batch LS; Kalman blocks that divide the control period).
 
+The estimator names are those of ``mgrs estimate`` and the estimate files' ``method``:
+``kf`` and ``ls``. The spellings of earlier files, ``estimator = "kalman"`` / ``"batch_ls"``
+and the key ``block`` (or ``batch_duration``), are still read, with a DeprecationWarning, and
+will be refused in the next release.
+
 The summary also carries the attitude check of Eq. 16–18: the MC error per radian predicted
 by ``models.systematics.attitude_mc_transfer`` for the plant's shape and layout, the
 measurement-error ASD in the band against the sensor-noise floor plus that prediction,
@@ -46,6 +51,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -56,46 +62,104 @@ from estimators.dropouts import DropoutSchedule
 from estimators.factory import estimator_config, make_estimator
 from estimators.kalman import output_filter_taps
 from estimators.metrics import asd_log
-from .plots import save_figure
-from ..io.tomlfiles import named_scenario, read_toml, refuse_unknown
+from models.controller import HeldController
 from models.dragfree import _loop, design
 from models.plant import Plant
 from models.scenario import Scenario
 from models.sensors import pseudo_inverse
-from models.controller import HeldController
-from models.spacecraft import SpacecraftParameters, SpacecraftStepper, linear_plant, saturate
-from models.systematics import SCIENCE_REQUIREMENT, attitude_mc_asd, attitude_mc_transfer
+from models.spacecraft import (
+    SpacecraftParameters,
+    SpacecraftStepper,
+    linear_plant,
+    saturate,
+)
+from models.systematics import (
+    SCIENCE_REQUIREMENT,
+    attitude_mc_asd,
+    attitude_mc_transfer,
+)
+from models.validation import InputValueError
 
-__all__ = ["DragFreeConfig", "build_dragfree_system", "format_report", "load_dragfree", "loop_design",
-           "loop_controller", "loop_estimator", "run_dragfree", "run_dragfree_fmu"]
+from ..io.tomlfiles import named_scenario, read_toml, refuse_unknown
+from .plots import save_figure
 
-_LOOP_KEYS = {"estimator", "crossover", "block", "attenuation", "output_rate", "dropouts", "settle"}
-ESTIMATORS = ("kalman", "batch_ls")
+__all__ = [
+    "DragFreeConfig",
+    "build_dragfree_system",
+    "format_report",
+    "load_dragfree",
+    "loop_controller",
+    "loop_design",
+    "loop_estimator",
+    "run_dragfree",
+    "run_dragfree_fmu",
+]
+
+_LOOP_KEYS = {"estimator", "crossover", "block_duration", "attenuation", "output_rate", "dropouts", "settle"}
+ESTIMATORS = ("kf", "ls")
+"""The loop's estimators: the Kalman filter and the paper's batch least squares."""
+
+_OLD_ESTIMATORS = {"kalman": "kf", "batch_ls": "ls"}
+"""Deprecated spellings of :data:`ESTIMATORS`, read for one release."""
+
+_OLD_LOOP_KEYS = {"block": "block_duration", "batch_duration": "block_duration"}
+"""Deprecated keys of the ``[loop]`` table, read for one release."""
+
+
+def _deprecated(old: str, new: str, where: str = "") -> None:
+    warnings.warn(f"{where}{old} is deprecated and will be refused in the next release; use {new}",
+                  DeprecationWarning, stacklevel=3)
 
 
 @dataclass
 class DragFreeConfig:
     """What :func:`run_dragfree` runs (see the module notes).
 
-    ``dropouts`` takes [start, length] pairs [s] (or a :class:`~estimators.dropouts.DropoutSchedule`)
-    and holds them as a schedule.
+    Attributes
+    ----------
+    scenario : models.scenario.Scenario
+        The plant's scenario (its attitude jitter must be 0: the spacecraft's is used).
+    duration : float
+        Simulated time [s].
+    spacecraft : models.spacecraft.SpacecraftParameters
+        The spacecraft: mass, disturbances, thrust limit, attitude jitter.
+    estimator : str
+        ``"kf"`` (Kalman filter) or ``"ls"`` (batch least squares); ``"kalman"`` and
+        ``"batch_ls"`` are deprecated spellings, converted with a DeprecationWarning.
+    crossover : float
+        Unity-gain frequency of the loop [Hz].
+    block_duration : float
+        Kalman phase-measurement block, or the LS batch [s].
+    attenuation : float
+        Stop-band attenuation of the Kalman output filter [dB].
+    output_rate : float
+        Kalman rows per second = control rate [Hz] (LS: 1/block_duration).
+    dropouts : estimators.dropouts.DropoutSchedule
+        Stretches in which the estimator's rows are lost and the command is held; given as
+        [start, length] pairs [s] or a schedule.
+    settle : float
+        Time left out of the figures [s] (at most half the run).
     """
 
     scenario: Scenario
     duration: float = 10000.0
     spacecraft: SpacecraftParameters = field(default_factory=SpacecraftParameters)
-    estimator: str = "kalman"
+    estimator: str = "kf"
     crossover: float = 0.1
-    block: float = 0.1
+    block_duration: float = 0.1
     attenuation: float = 60.0
     output_rate: float = 10.0
     dropouts: DropoutSchedule = field(default_factory=DropoutSchedule)
     settle: float = 200.0
 
     def __post_init__(self) -> None:
+        if self.estimator in _OLD_ESTIMATORS:
+            new = _OLD_ESTIMATORS[self.estimator]
+            _deprecated(f"loop.estimator = {self.estimator!r}", repr(new))
+            self.estimator = new
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"loop.estimator: expected one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
-        for name in ("crossover", "block", "attenuation", "output_rate", "settle"):
+        for name in ("crossover", "block_duration", "attenuation", "output_rate", "settle"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
                 raise ValueError(f"loop.{name}: expected a number > 0, got {value!r}")
@@ -114,7 +178,7 @@ class DragFreeConfig:
     @property
     def control_rate(self) -> float:
         """Rows per second of the estimator = controller steps per second [Hz]."""
-        return self.output_rate if self.estimator == "kalman" else 1.0 / self.block
+        return self.output_rate if self.estimator == "kf" else 1.0 / self.block_duration
 
 
 def load_dragfree(path: str | Path) -> DragFreeConfig:
@@ -130,6 +194,17 @@ def load_dragfree(path: str | Path) -> DragFreeConfig:
     sc = dict(data.get("spacecraft", {}))
     refuse_unknown(sc, (f.name for f in fields(SpacecraftParameters)), path, "spacecraft")
     loop = dict(data.get("loop", {}))
+    for old, new in _OLD_LOOP_KEYS.items():
+        if old in loop:
+            if new in loop:
+                raise InputValueError(f"{path}: loop.{old}", f"no {old} beside {new} (its deprecated spelling)",
+                                      repr(loop[old]))
+            _deprecated(f"loop.{old}", f"loop.{new}", f"{path}: ")
+            loop[new] = loop.pop(old)
+    if loop.get("estimator") in _OLD_ESTIMATORS:
+        new = _OLD_ESTIMATORS[loop["estimator"]]
+        _deprecated(f"loop.estimator = {loop['estimator']!r}", repr(new), f"{path}: ")
+        loop["estimator"] = new
     refuse_unknown(loop, _LOOP_KEYS, path, "loop")
     duration = data.get("duration", 10000.0)
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not duration > 0:
@@ -144,9 +219,10 @@ def load_dragfree(path: str | Path) -> DragFreeConfig:
 
 def _estimator_options(cfg: DragFreeConfig) -> tuple[str, dict[str, float]]:
     """The factory's method name and options for the loop's estimator."""
-    if cfg.estimator == "kalman":
-        return "kf", {"block_duration": cfg.block, "output_rate": cfg.output_rate, "attenuation": cfg.attenuation}
-    return "ls", {"block_duration": cfg.block}
+    if cfg.estimator == "kf":
+        return "kf", {"block_duration": cfg.block_duration, "output_rate": cfg.output_rate,
+                      "attenuation": cfg.attenuation}
+    return "ls", {"block_duration": cfg.block_duration}
 
 
 def loop_design(cfg: DragFreeConfig):
@@ -158,9 +234,9 @@ def loop_design(cfg: DragFreeConfig):
     method, options = _estimator_options(cfg)
     if method == "kf":
         taps = output_filter_taps(fs, estimator_config(method, **options), cfg.scenario.spin.frequency)
-        latency = 0.5 * (taps.size - 1) / fs + cfg.block
+        latency = 0.5 * (taps.size - 1) / fs + cfg.block_duration
     else:
-        latency = 0.5 * cfg.block
+        latency = 0.5 * cfg.block_duration
     return latency, design(cfg.spacecraft, control_rate=cfg.control_rate, delay=latency, crossover=cfg.crossover)
 
 
@@ -307,7 +383,7 @@ def _summarise(cfg: DragFreeConfig, plant: Plant, loop, latency: float, t_p: np.
                          "saturated_after": bool(np.any((clipped >= a) & (clipped < end)))})
     return {
         "estimator": cfg.estimator, "duration_s": cfg.duration, "control_rate_hz": rate,
-        "crossover_hz": cfg.crossover, "block_s": cfg.block, "latency_s": latency, "settle_s": settle,
+        "crossover_hz": cfg.crossover, "block_s": cfg.block_duration, "latency_s": latency, "settle_s": settle,
         "gain_margin_db": loop.margins["nominal"]["gain_margin_db"],
         "phase_margin_deg": loop.margins["nominal"]["phase_margin_deg"],
         "margins_mass_x0.5": loop.margins["mass_x0.5"], "margins_mass_x1.5": loop.margins["mass_x1.5"],
@@ -338,7 +414,12 @@ def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path) -> Path:
     """Build the four FMUs of the loop (spacecraft, plant, estimator, controller) into
     ``directory`` and write ``dragfree_system.toml``, the system file for ``mgrs cosim``
     and :func:`run_dragfree_fmu`; return its path."""
-    from ..fmi.export.builder import build_controller_fmu, build_estimator_fmu, build_plant_fmu, build_spacecraft_fmu
+    from ..fmi.export.builder import (
+        build_controller_fmu,
+        build_estimator_fmu,
+        build_plant_fmu,
+        build_spacecraft_fmu,
+    )
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -349,12 +430,12 @@ def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path) -> Path:
                          seed=scenario.simulation.seed + 1000)
     build_plant_fmu(directory / "MgrsPlant.fmu", scenario)
     build_estimator_fmu(directory / "MgrsEstimator.fmu", scenario, method=_estimator_options(cfg)[0],
-                        output_rate=cfg.output_rate, block_duration=cfg.block, attenuation=cfg.attenuation,
+                        output_rate=cfg.output_rate, block_duration=cfg.block_duration, attenuation=cfg.attenuation,
                         dropouts=str(DropoutSchedule(cfg.dropouts)))
     # the controller steps on new estimates only: through a dropout it holds its command
     build_controller_fmu(directory / "MgrsController.fmu", loop.to_controller(), hold_without_new_input=True)
     axes = "xyz"
-    lines = [f"# The drag-free loop as four FMUs (mgrs dragfree --fmu), stepped in this order.",
+    lines = ["# The drag-free loop as four FMUs (mgrs dragfree --fmu), stepped in this order.",
              f"stop_time = {cfg.duration!r}", f"step = {1.0 / fs!r}",
              "record = [" + ", ".join([f'"spacecraft.p.{a}"' for a in axes] + [f'"estimator.p_hat.{a}"' for a in axes]
                                       + ['"estimator.estimate_time"', '"estimator.estimates"']
