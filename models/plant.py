@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .antialias import AntiAliasFilter
+from .euler import STEPS_PER_SPIN_PERIOD, initial_state, integrate_euler
 from .noise import AttitudeJitter, DragFreeResidual, ScienceSignal, SensorNoise
 from .phase import wrapped_phase
 from .readout import (
@@ -41,16 +42,8 @@ from .readout import (
     rotate_about,
     simplified_harmonics,
 )
-from .rigidbody import (
-    STEPS_PER_SPIN_PERIOD,
-    SymmetricMotion,
-    euler_from_rotation,
-    initial_state,
-    integrate_euler,
-    principal_moments,
-    quaternion_to_rotation,
-    rotation_from_euler,
-)
+from .rigidbody import SymmetricMotion, principal_moments
+from .rotations import euler_from_rotation, quaternion_to_rotation, rotation_from_euler
 from .scenario import Scenario, ScenarioError, scenario_to_toml
 from .sensors import custom_layout, layout
 from .testmass import TestMassShape, degree_norm, rough_shape, shape_from_table
@@ -401,7 +394,7 @@ class Plant:
             freq = sp.frequency + sp.frequency_drift * t
         return PlantChunk(time=t, z=z, p=motion, attitude=att, spin_frequency=freq, spin_phase=spin)
 
-    def sample_stepper(self, block: int = 1000) -> "SampleStepper":
+    def sample_stepper(self, block: int = 1000) -> SampleStepper:
         """A one-sample-at-a-time view of :meth:`step` with p and attitude given per sample
         (see :class:`SampleStepper`)."""
         return SampleStepper(self, block)

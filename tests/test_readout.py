@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from models.euler import initial_state, integrate_euler
 from models.plant import Plant
 from models.readout import (
     LineSeries,
@@ -15,7 +16,7 @@ from models.readout import (
     polhode_band,
     simplified_harmonics,
 )
-from models.rigidbody import initial_state, integrate_euler, quaternion_to_rotation
+from models.rotations import quaternion_to_rotation
 from models.scenario import scenario_from_dict
 from models.sensors import icosahedral_layout
 from models.testmass import rough_shape

@@ -1,4 +1,4 @@
-"""Tests of models.rigidbody: Eq. 1-4, damped symmetric motion, rotations, Euler equations.
+"""Tests of models.rigidbody (Eq. 1-4, damped symmetric motion), models.rotations and models.euler.
 
 Tolerances are stated next to each assert.  "Rounding" means a few units of double
 precision (eps = 2.2e-16) times the number of operations that feed the compared value.
@@ -15,21 +15,27 @@ from hypothesis import strategies as st
 from scipy.integrate import quad, solve_ivp
 from scipy.special import sici
 
-from models.rigidbody import (
+from models.euler import (
     STEPS_PER_SPIN_PERIOD,
     EulerSolution,
-    SymmetricMotion,
-    euler_from_rotation,
     initial_state,
     integrate_euler,
-    principal_moments,
-    quaternion_to_rotation,
-    ratio_k2,
-    rotation_from_euler,
-    rotation_to_quaternion,
-    symmetric_rates,
     torque_free_rhs,
 )
+from models.rigidbody import (
+    SymmetricMotion,
+    approximate_polhode_rate,
+    principal_moments,
+    ratio_k2,
+    symmetric_rates,
+)
+from models.rotations import (
+    euler_from_rotation,
+    quaternion_to_rotation,
+    rotation_from_euler,
+    rotation_to_quaternion,
+)
+from models.validation import InputShapeError, InputTypeError, InputValueError
 
 SPIN = 2.0 * math.pi * 10.0  # 10 Hz, the LISA-band MGRS spin (paper Sec. I) [rad/s]
 PERIOD = 2.0 * math.pi / SPIN  # spin period [s]
@@ -87,19 +93,35 @@ def test_principal_moments_example():
      (0.1, -1e-3, "k3"), (0.1, 1.0, "k3")],
 )  # fmt: skip
 def test_ratio_validation(k1, k3, match):
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(InputValueError, match=rf"^{match}: expected a (finite number|number in)"):
         principal_moments(k1, k3)
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(InputValueError, match=rf"^{match}: expected a (finite number|number in)"):
         ratio_k2(k1, k3)
 
 
+def test_eq2_is_eq3_4_at_theta_zero():
+    # Eq. 2, Omega_p ~ k1 omega_s, is exact for a symmetric body at theta_p = 0, where Eq. 3-4
+    # give (I3 - I1)/I1 omega_s: the same number by another route, to a few ulp.
+    i1, _, i3 = principal_moments(0.1, 0.0)
+    _, big_omega_p = symmetric_rates(SPIN, 0.0, i1, i3)
+    assert approximate_polhode_rate(SPIN, 0.1) == pytest.approx(float(big_omega_p), rel=4e-16)
+    assert approximate_polhode_rate(SPIN, 0.1) == pytest.approx(0.1 * SPIN, rel=0.0)
+    # Away from the axis the rule is approximate: 10 % off at theta_p = 0.5 rad for k1 = 0.1.
+    _, tilted = symmetric_rates(SPIN, 0.5, i1, i3)
+    assert abs(float(tilted) / approximate_polhode_rate(SPIN, 0.1) - 1.0) < 0.2
+    with pytest.raises(InputValueError, match=r"^k1: expected a number in \(0, 1\] \[1\], got 0\.0$"):
+        approximate_polhode_rate(SPIN, 0.0)
+
+
 def test_moment_validation():
-    with pytest.raises(ValueError, match="i1 must be > 0"):
+    with pytest.raises(ValueError, match=r"^i1: expected a number > 0 \[kg m\^2\], got 0\.0$"):
         principal_moments(0.1, 0.0, i1=0.0)
-    with pytest.raises(ValueError, match="i3 must lie in"):
+    with pytest.raises(InputValueError, match=r"^i3: expected a number in \[1, 2\] \[kg m\^2\], got 0\.9$"):
         symmetric_rates(SPIN, 0.1, 1.0, 0.9)
-    with pytest.raises(ValueError, match="spin_rate"):
+    with pytest.raises(InputValueError, match=r"^spin_rate: expected values >= 0 \[rad/s\], got -1\.0$"):
         symmetric_rates(-1.0, 0.1, 1.0, 1.1)
+    with pytest.raises(InputTypeError, match=r"^i1: expected a real number \[kg m\^2\], got '1'$"):
+        symmetric_rates(SPIN, 0.1, "1", 1.1)
 
 
 # --- Eq. 3-4 -----------------------------------------------------------------------------
@@ -227,13 +249,15 @@ def test_integrate_euler_sampling_and_validation():
     assert isinstance(sol, EulerSolution) and sol.step == 0.25
     assert np.array_equal(sol.times, [0.0, 0.5, 1.0])
     assert np.array_equal(sol.omega_body[0], omega0) and np.array_equal(sol.q[0], q0)
-    with pytest.raises(ValueError, match="duration must be > 0"):
+    with pytest.raises(ValueError, match=r"^duration: expected a number > 0 \[s\], got 0\.0$"):
         integrate_euler((1.0, 1.2, 1.5), omega0, q0, duration=0.0, step=0.1)
-    with pytest.raises(ValueError, match="output_every must be >= 1"):
+    with pytest.raises(InputValueError, match=r"^output_every: expected an integer >= 1, got 0$"):
         integrate_euler((1.0, 1.2, 1.5), omega0, q0, duration=1.0, step=0.1, output_every=0)
-    with pytest.raises(ValueError, match="moments must be finite and > 0"):
+    with pytest.raises(InputTypeError, match=r"^output_every: expected an integer, got 2\.0$"):
+        integrate_euler((1.0, 1.2, 1.5), omega0, q0, duration=1.0, step=0.1, output_every=2.0)
+    with pytest.raises(InputValueError, match=r"^moments: expected moments > 0 \[kg m\^2\], got \[1\.0, -1\.2, 1\.5\]$"):
         integrate_euler((1.0, -1.2, 1.5), omega0, q0, duration=1.0, step=0.1)
-    with pytest.raises(ValueError, match="q0 must have shape"):
+    with pytest.raises(InputShapeError, match=r"^q0: expected shape \(4,\), got shape \(3,\)$"):
         integrate_euler((1.0, 1.2, 1.5), omega0, q0[:3], duration=1.0, step=0.1)
     with pytest.raises(RuntimeError, match="reduce step"):
         integrate_euler((1.0, 1.5, 2.0), 100.0 * omega0, q0, duration=10.0, step=10.0)
@@ -247,7 +271,7 @@ def test_torque_free_rhs_conserves_invariants_pointwise():
     assert abs(np.dot(moments * omega0, dx[:3])) <= 1e-14 * SPIN**3
     assert abs(np.dot(moments**2 * omega0, dx[:3])) <= 1e-14 * SPIN**3 * 4
     assert abs(np.dot(q0, dx[3:])) <= 1e-15 * SPIN
-    with pytest.raises(ValueError, match="moments"):
+    with pytest.raises(InputValueError, match=r"^params: expected a mapping with key 'moments', got \{\}$"):
         torque_free_rhs(0.0, np.concatenate([omega0, q0]), None, {})
 
 
@@ -262,7 +286,7 @@ def test_initial_state_geometry():
     assert math.acos(rot[2, 2]) == pytest.approx(0.3, rel=1e-13)
     assert np.linalg.norm(omega) == pytest.approx(SPIN, rel=1e-15)
     assert np.allclose(euler_from_rotation(rot), (0.4, 0.3, 0.2), atol=1e-14)
-    with pytest.raises(ValueError, match="theta_p must be in"):
+    with pytest.raises(ValueError, match=r"^theta_p: expected a number in \[0, 3\.14159\] \[rad\], got -0\.1$"):
         initial_state(moments, SPIN, -0.1)
 
 
@@ -355,13 +379,13 @@ def test_undamped_motion_is_linear_in_time():
 
 def test_symmetric_motion_validation():
     i1, _, i3 = principal_moments(0.1, 0.0)
-    with pytest.raises(ValueError, match="theta0 must be in"):
+    with pytest.raises(ValueError, match=r"^theta0: expected a number in \[0, 1\.5708\] \[rad\], got 2\.0$"):
         SymmetricMotion(i1, i3, SPIN, 2.0, damping_rate=0.1)  # damping drives to theta = pi
-    with pytest.raises(ValueError, match="damping_rate must be >= 0"):
+    with pytest.raises(InputValueError, match=r"^damping_rate: expected a number >= 0 \[1/s\], got -1\.0$"):
         SymmetricMotion(i1, i3, SPIN, 0.3, damping_rate=-1.0)
-    with pytest.raises(ValueError, match="spin_rate must be > 0"):
+    with pytest.raises(InputValueError, match=r"^spin_rate: expected a number > 0 \[rad/s\], got 0\.0$"):
         SymmetricMotion(i1, i3, 0.0, 0.3)
-    with pytest.raises(ValueError, match="t must be >= 0"):
+    with pytest.raises(InputValueError, match=r"^t: expected times >= 0 \[s\] for a damped polhode, got min -1\.0$"):
         damped().angles(-1.0)
 
 
@@ -442,9 +466,9 @@ def test_rotations_are_vectorised_and_validate():
     assert q.shape == (2, 5, 4)
     assert np.abs(quaternion_to_rotation(q) - r).max() <= 1e-14  # rounding
     assert all(a.shape == (2, 5) for a in euler_from_rotation(r))
-    with pytest.raises(ValueError, match="orthonormal"):
+    with pytest.raises(InputValueError, match=r"^rotation: expected orthonormal matrices \(\|R R\^T - 1\| <= 1e-6\), got 3$"):
         euler_from_rotation(2.0 * np.eye(3))
-    with pytest.raises(ValueError, match=r"shape \(\.\.\., 4\)"):
+    with pytest.raises(InputShapeError, match=r"^q: expected shape \(\.\.\., 4\), got shape \(3,\)$"):
         quaternion_to_rotation(np.ones(3))
-    with pytest.raises(ValueError, match="non-zero"):
+    with pytest.raises(InputValueError, match=r"^q: expected non-zero quaternions"):
         quaternion_to_rotation(np.zeros(4))
