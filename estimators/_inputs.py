@@ -13,7 +13,9 @@ import numpy as np
 
 from models.sensors import DIRECTION_NORM_TOLERANCE
 from models.validation import (
+    InputShapeError,
     InputValueError,
+    choice,
     fail,
     positive,
     real,
@@ -21,7 +23,8 @@ from models.validation import (
     unit_vectors,
 )
 
-__all__ = ["check_block", "check_sample_rate", "check_samples", "check_sensor_direction", "check_time"]
+__all__ = ["check_block", "check_sample_rate", "check_samples", "check_sensor_direction", "check_time", "check_window",
+           "per_channel"]
 
 MIN_BLOCK_SAMPLES = 16  # fewest samples in a block or batch: a fit of a few harmonics needs more
 
@@ -56,3 +59,18 @@ def check_block(duration: float, sample_rate: float) -> int:
         fail("block_duration", f"at least {MIN_BLOCK_SAMPLES} samples per block at {sample_rate:g} Hz",
              f"{samples} samples ({duration:g} s)", InputValueError, shown=True)
     return samples
+
+
+def check_window(window: Any) -> str:
+    """``window`` as a spectral window name: ``"hann"`` or ``"kaiser"``."""
+    return choice("window", window, ("hann", "kaiser"))
+
+
+def per_channel(name: str, value: Any, channels: int, unit: str) -> np.ndarray:
+    """``value`` as ``(channels,)`` finite values > 0 [``unit``]: a scalar or one per channel."""
+    arr = real_array(name, value, finite=False)
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != channels):
+        fail(name, f"a scalar or shape ({channels},)", f"shape {arr.shape}", InputShapeError, shown=True)
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0.0):
+        fail(name, f"finite values > 0 {unit}", value)
+    return np.broadcast_to(arr, (channels,)).astype(float)

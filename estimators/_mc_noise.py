@@ -16,7 +16,7 @@ import numpy as np
 
 from .equations import sensor_pseudo_inverse
 
-__all__ = ["McNoise"]
+__all__ = ["McNoise", "mc_positions"]
 
 
 class McNoise:
@@ -134,3 +134,52 @@ class McNoise:
             res = (z0[rows][:, use] - self.mean[use]) @ hat.T
             out.append(np.einsum("ij,ij->i", res, res / band) / trace)
         return np.concatenate(out) if out else np.zeros(0)
+
+
+def mc_positions(z0: np.ndarray, s_pinv: np.ndarray, sensor_direction: np.ndarray, scale: np.ndarray,
+                 band_var: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """p̂ = S† z_0 (Eq. 25) and its covariance S† Σ S†ᵀ for output rows, from the sensors
+    with data in each row.
+
+    Parameters
+    ----------
+    z0 : numpy.ndarray
+        ``(r, K)`` z_0 [m], NaN for a sensor without data.
+    s_pinv : numpy.ndarray
+        ``(3, K)`` S† of all sensors.
+    sensor_direction : numpy.ndarray
+        ``(K, 3)`` ŝ^k [1].
+    scale, band_var, offsets : numpy.ndarray
+        ``(r,)`` noise scale [1], ``(r, K)`` relative in-band noise [m²] and static sensor
+        offsets [m] of each row (as learnt at its block).
+
+    Returns
+    -------
+    p_hat : numpy.ndarray
+        ``(r, 3)`` [m]; NaN where the sensors with data do not span 3-D.
+    p_cov : numpy.ndarray
+        ``(r, 3, 3)`` [m²].
+    """
+    rows = z0.shape[0]
+    good = np.isfinite(z0)
+    full = good.all(axis=1)
+    p_hat = np.full((rows, 3), np.nan)
+    p_cov = np.full((rows, 3, 3), np.nan)
+    if full.any():
+        # Row by row in a fixed order (a matrix product's rounding depends on how many
+        # rows it is given at once, and so would p̂ on the chunking).
+        p_hat[full] = np.sum(z0[full][:, None, :] * s_pinv[None, :, :], axis=2)
+        unit = np.sum(s_pinv[None, :, None, :] * band_var[full, None, None, :] * s_pinv[None, None, :, :],
+                      axis=3)
+        p_cov[full] = scale[full, None, None] * unit
+    # A row without some sensors: their static offsets (the mean cross-sensor residual,
+    # which S† of all sensors ignores) are taken off the others first, so losing a
+    # sensor does not step p̂.
+    for r in np.flatnonzero(~full):
+        use = good[r]
+        if use.sum() < 3 or np.linalg.matrix_rank(sensor_direction[use]) < 3:
+            continue  # no 3-D solution from these sensors: the row stays NaN
+        pinv = sensor_pseudo_inverse(sensor_direction[use])
+        p_hat[r] = pinv @ (z0[r, use] - offsets[r, use])
+        p_cov[r] = (pinv * (scale[r] * band_var[r, use])[None, :]) @ pinv.T
+    return p_hat, p_cov

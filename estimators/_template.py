@@ -12,12 +12,17 @@ import functools
 import math
 
 import numpy as np
+from scipy.signal.windows import dpss
+
+from .spectral import initial_spin_frequency
 
 __all__ = [
     "SLOPE_TOLERANCE",
     "BlockDesign",
+    "acquisition_frequency",
     "derivative",
     "harmonic_exponentials",
+    "low_frequency_basis",
     "phase_gram",
     "refine_frequency",
 ]
@@ -183,3 +188,48 @@ class BlockDesign:
         if self._gram is None:
             self._gram = self._rt(self._rt(self._gram_base).T)  # Rᵀ G_b R (G_b symmetric)
         return self._gram
+
+
+def acquisition_frequency(acquisition: np.ndarray, fs: float, initial: float | None,
+                          block_duration: float) -> tuple[float, float]:
+    """The spin frequency of the acquisition data and its standard deviation [Hz].
+
+    Without ``initial``: :func:`estimators.spectral.initial_spin_frequency` over all lines.
+    With it, a guess checked against the data: the spectrum's line within one block
+    resolution 1/``block_duration`` of it (a guess off by ±0.4/T_block still converges); if
+    the acquisition finds no line there, the guess is used as given.
+    """
+    if initial is not None:
+        f0 = float(initial)
+        f0_std = 1.0 / (acquisition.shape[0] / fs)
+        width = 1.0 / block_duration
+        try:
+            found = initial_spin_frequency(acquisition, fs, f_min=max(f0 - width, 5.0 * fs / acquisition.shape[0]),
+                                           f_max=f0 + width)
+            f0, f0_std = found.frequency, max(found.uncertainty, 1e-9 * found.frequency)
+        except ValueError:
+            pass
+    else:
+        guess = initial_spin_frequency(acquisition, fs)
+        f0 = guess.frequency
+        f0_std = max(guess.uncertainty, 1e-9 * f0)
+    return f0, f0_std
+
+
+def low_frequency_basis(m: int, nw: float, tau: np.ndarray) -> np.ndarray:
+    """Orthonormal basis ``(M, b)`` of the low-frequency subspace projected out of every block:
+    the constant, the slope ``tau`` (M,) [s] and discrete prolate spheroidal sequences of
+    time-half-bandwidth ``nw`` = W·T [1].
+
+    A block shorter than 1/(2W) holds less than one degree of freedom of the band (Shannon
+    number 2WT < 1): the constant alone. A slope or a taper would lie almost inside the span
+    of the harmonics of a block a few spin periods long (a ramp over one period is a
+    sawtooth) and leave the template's normal equations singular in that direction, for
+    ever at a whole number of periods.
+    """
+    if 2.0 * nw < 1.0:
+        return np.full((m, 1), 1.0 / math.sqrt(m))
+    count = max(2, math.ceil(2.0 * nw) + 1)
+    basis = dpss(m, max(nw, 0.5), Kmax=count, sym=False).T
+    q, _ = np.linalg.qr(np.column_stack([np.ones(m), tau, basis]))
+    return q

@@ -97,7 +97,6 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.signal.windows import dpss
 
 from models.phase import wrapped_phase
 from models.validation import choice, fail, in_range, integer, non_negative, positive
@@ -105,21 +104,21 @@ from models.validation import choice, fail, in_range, integer, non_negative, pos
 from ._fir import Decimator as _Decimator
 from ._fir import lowpass as _lowpass
 from ._inputs import check_block, check_samples
-from ._mc_noise import McNoise
+from ._mc_noise import McNoise, mc_positions
 from ._robust import mark_spikes
 from ._spin_models import ModelBank
 from ._template import (
     SLOPE_TOLERANCE,
     BlockDesign,
+    acquisition_frequency,
     derivative,
     harmonic_exponentials,
+    low_frequency_basis,
     phase_gram,
     refine_frequency,
 )
 from ._threads import one_blas_thread
 from .base import Estimates, SensorLayout
-from .equations import sensor_pseudo_inverse
-from .spectral import initial_spin_frequency
 
 __all__ = ["KalmanConfig", "KalmanEstimator", "output_filter_taps"]
 
@@ -360,23 +359,7 @@ class KalmanEstimator(SensorLayout):
         cfg = self.config
         fs = self.sample_rate
         m = self.block_samples
-        if cfg.initial_frequency is not None:
-            # A guess, checked against the data: the spectrum's line within one block
-            # resolution of it (a guess off by ±0.4/T_block still converges); if the
-            # acquisition finds no line there, the guess is used as given.
-            f0 = float(cfg.initial_frequency)
-            f0_std = 1.0 / (acquisition.shape[0] / fs)
-            width = 1.0 / cfg.block_duration
-            try:
-                found = initial_spin_frequency(acquisition, fs, f_min=max(f0 - width, 5.0 * fs / acquisition.shape[0]),
-                                               f_max=f0 + width)
-                f0, f0_std = found.frequency, max(found.uncertainty, 1e-9 * found.frequency)
-            except ValueError:
-                pass
-        else:
-            guess = initial_spin_frequency(acquisition, fs)
-            f0 = guess.frequency
-            f0_std = max(guess.uncertainty, 1e-9 * f0)
+        f0, f0_std = acquisition_frequency(acquisition, fs, cfg.initial_frequency, cfg.block_duration)
         nyquist = math.floor((0.5 * fs - 1.0 / cfg.block_duration) / f0)
         n = nyquist if cfg.n_harmonics is None else min(int(cfg.n_harmonics), nyquist)
         if n < 1:
@@ -390,19 +373,7 @@ class KalmanEstimator(SensorLayout):
         i_ref = 0.5 * (acquisition.shape[0] - 1)
         self._ref_offset = -math.fmod(self._rate * i_ref, 1.0)
         # Low-frequency subspace projected out of every block.
-        band = min(2.0 * cfg.band_edge, 0.4 * f0)
-        nw = band * cfg.block_duration
-        if 2.0 * nw < 1.0:
-            # A block shorter than 1/(2W) holds less than one degree of freedom of the band
-            # (Shannon number 2WT < 1): the constant alone. A slope or a taper would lie
-            # almost inside the span of the harmonics of a block a few spin periods long
-            # (a ramp over one period is a sawtooth) and leave the template's normal
-            # equations singular in that direction, for ever at a whole number of periods.
-            self._basis = np.full((m, 1), 1.0 / math.sqrt(m))
-        else:
-            count = max(2, math.ceil(2.0 * nw) + 1)
-            basis = dpss(m, max(nw, 0.5), Kmax=count, sym=False).T
-            self._basis, _ = np.linalg.qr(np.column_stack([np.ones(m), self._tau, basis]))
+        self._basis = low_frequency_basis(m, min(2.0 * cfg.band_edge, 0.4 * f0) * cfg.block_duration, self._tau)
         # MC low-pass and decimation.
         self._taps = output_filter_taps(fs, cfg, f0)
         self._decimator = _Decimator(self._taps, self.decimation, self.n_sensors)
@@ -647,27 +618,7 @@ class KalmanEstimator(SensorLayout):
             + (x[:, 0] + x[:, 1] * dt + 0.5 * x[:, 2] * dt * dt)
         phase = np.mod(phase + math.pi, _TWO_PI) - math.pi
         # MC position (Eq. 24-25) from the sensors with data.
-        good = np.isfinite(z0)
-        full = good.all(axis=1)
-        p_hat = np.full((rows, 3), np.nan)
-        p_cov = np.full((rows, 3, 3), np.nan)
-        if full.any():
-            # Row by row in a fixed order (a matrix product's rounding depends on how many
-            # rows it is given at once, and so would p̂ on the chunking).
-            p_hat[full] = np.sum(z0[full][:, None, :] * self.s_pinv[None, :, :], axis=2)
-            unit = np.sum(self.s_pinv[None, :, None, :] * band_var[full, None, None, :] * self.s_pinv[None, None, :, :],
-                          axis=3)
-            p_cov[full] = scale[full, None, None] * unit
-        # A row without some sensors: their static offsets (the mean cross-sensor residual,
-        # which S† of all sensors ignores) are taken off the others first, so losing a
-        # sensor does not step p̂.
-        for r in np.flatnonzero(~full):
-            use = good[r]
-            if use.sum() < 3 or np.linalg.matrix_rank(self.sensor_direction[use]) < 3:
-                continue  # no 3-D solution from these sensors: the row stays NaN
-            pinv = sensor_pseudo_inverse(self.sensor_direction[use])
-            p_hat[r] = pinv @ (z0[r, use] - offsets[r, use])
-            p_cov[r] = (pinv * (scale[r] * band_var[r, use])[None, :]) @ pinv.T
+        p_hat, p_cov = mc_positions(z0, self.s_pinv, self.sensor_direction, scale, band_var, offsets)
         extras = {"z0": z0, "spin_drift": x[:, 2] / _TWO_PI,
                   "spin_drift_std": np.sqrt(np.maximum(p[:, 2, 2], 0.0)) / _TWO_PI,
                   "drift_probability": drift_prob, "spin_phase": phase, **self.mode_extras(z0)}

@@ -214,18 +214,18 @@ def test_kaiser_window_and_detrend_options() -> None:
 @pytest.mark.parametrize(
     ("args", "kwargs", "match"),
     [
-        ((np.zeros((4, 2, 2)), FS), {}, "x must have shape"),
-        ((np.array([0.0, np.nan] * 50), FS), {}, "x must be finite"),
-        ((np.zeros(100), -1.0), {}, "sample_rate must be > 0"),
-        ((np.zeros(100), FS), {"f_max": 6.0}, "f_max must be in"),
-        ((np.zeros(100), FS), {"f_min": -1.0}, "f_min must be >= 0"),
-        ((np.zeros(100), FS), {"window": "flattop"}, "window must be 'hann' or 'kaiser'"),
-        ((np.zeros(100), FS), {"detrend": "cubic"}, "detrend must be one of"),
-        ((np.zeros(100), FS), {"overlap": 1.0}, "overlap must be in"),
-        ((np.zeros(100), FS), {"min_bin": 0.5}, "min_bin must be >= 1"),
-        ((np.zeros(100), FS), {"n_frequencies": 1}, "n_frequencies must be an integer >= 2"),
+        ((np.zeros((4, 2, 2)), FS), {}, "x: expected shape"),
+        ((np.array([0.0, np.nan] * 50), FS), {}, "x: expected finite values"),
+        ((np.zeros(100), -1.0), {}, "sample_rate: expected a number > 0"),
+        ((np.zeros(100), FS), {"f_max": 6.0}, "f_max: expected a frequency in"),
+        ((np.zeros(100), FS), {"f_min": -1.0}, "f_min: expected a number >= 0"),
+        ((np.zeros(100), FS), {"window": "flattop"}, "window: expected 'hann' or 'kaiser'"),
+        ((np.zeros(100), FS), {"detrend": "cubic"}, "detrend: expected 'none', 'mean', 'linear' or 'quadratic'"),
+        ((np.zeros(100), FS), {"overlap": 1.0}, r"overlap: expected a number in \[0, 1\)"),
+        ((np.zeros(100), FS), {"min_bin": 0.5}, "min_bin: expected a number >= 1"),
+        ((np.zeros(100), FS), {"n_frequencies": 1}, "n_frequencies: expected an integer >= 2"),
         ((np.zeros(100), FS), {"f_min": 0.4, "f_max": 0.4001}, "no LPSD frequency"),
-        ((np.zeros(100), FS), {"f_max": 0.01}, "f_max must exceed"),
+        ((np.zeros(100), FS), {"f_max": 0.01}, "f_max: expected a frequency above"),
     ],
 )
 def test_asd_log_rejects_bad_input(args: tuple, kwargs: dict, match: str) -> None:
@@ -298,11 +298,11 @@ def test_batch_average_floor_with_a_fit_design() -> None:
     coef = np.linalg.lstsq(slow, noise.reshape(4000, m).T, rcond=None)[0][0]
     q = 3999 * coef.var(ddof=1) / (floor**2 / 2.0)
     assert stats.chi2.ppf(0.5 * ALPHA, 3999) <= q <= stats.chi2.isf(0.5 * ALPHA, 3999)
-    with pytest.raises(ValueError, match="whole number of samples"):
+    with pytest.raises(ValueError, match="block_duration\\*sample_rate: expected a whole number of samples"):
         batch_average_floor(ASD, 1000.0, 0.0015)
-    with pytest.raises(ValueError, match="design must have shape"):
+    with pytest.raises(ValueError, match="design: expected shape"):
         batch_average_floor(ASD, fs, 1.0, design=np.ones((99, 2)))
-    with pytest.raises(ValueError, match="full column rank"):
+    with pytest.raises(ValueError, match="design: expected full column rank"):
         batch_average_floor(ASD, fs, 1.0, design=np.ones((100, 2)))
 
 
@@ -322,11 +322,11 @@ def test_asd_ratio_by_decade_edges_and_values() -> None:
     assert two[0]["ratio"] == pytest.approx(5.0, rel=1e-14)
     empty = asd_ratio_by_decade(np.array([5.0, 6.0]), np.ones(2), 1.0, 10.0, f_min=0.1, f_max=8.0)
     assert empty[0]["n_points"] == 0 and math.isnan(empty[0]["ratio"])
-    with pytest.raises(ValueError, match="f_max must be > f_min"):
+    with pytest.raises(ValueError, match="f_max: expected a frequency > f_min"):
         asd_ratio_by_decade(f, np.ones(200), 1.0, 1.0, f_min=1.0, f_max=0.5)
-    with pytest.raises(ValueError, match="asd must have shape"):
+    with pytest.raises(ValueError, match="asd: expected shape"):
         asd_ratio_by_decade(f, np.ones(3), 1.0, 1.0, f_min=1e-4, f_max=0.5)
-    with pytest.raises(ValueError, match="floor must be finite and > 0"):
+    with pytest.raises(ValueError, match="floor: expected finite values > 0"):
         asd_ratio_by_decade(f, np.ones(200), 0.0, 1.0, f_min=1e-4, f_max=0.5)
     with pytest.raises(ValueError, match="strictly increasing"):
         asd_ratio_by_decade(f[::-1], np.ones(200), 1.0, 1.0, f_min=1e-4, f_max=0.5)
@@ -419,13 +419,13 @@ def test_crlb_analytic_scalings() -> None:
     assert crlb_from_asd(amp, ASD, 20.0, fs) == pytest.approx(
         spin_frequency_crlb(amp, ASD * math.sqrt(fs / 2), n, fs), rel=1e-14)
     assert spin_frequency_crlb(np.zeros(3), 1.0, 10, 1.0) == math.inf
-    with pytest.raises(ValueError, match="sigma must be finite and > 0"):
+    with pytest.raises(ValueError, match="sigma: expected finite values > 0"):
         spin_frequency_crlb(amp, 0.0, n, fs)
-    with pytest.raises(ValueError, match=r"sigma must be a scalar or of shape \(2,\)"):
+    with pytest.raises(ValueError, match=r"sigma: expected a scalar or shape \(2,\)"):
         spin_frequency_crlb(amp, [1.0, 2.0, 3.0], n, fs)
-    with pytest.raises(ValueError, match="n_samples must be an integer >= 2"):
+    with pytest.raises(ValueError, match="n_samples: expected an integer >= 2"):
         spin_frequency_crlb(amp, 1.0, 1, fs)
-    with pytest.raises(ValueError, match="duration must hold at least 2 samples"):
+    with pytest.raises(ValueError, match="duration: expected at least 2 samples"):
         crlb_from_asd(amp, ASD, 1e-3, fs)
 
 
@@ -468,15 +468,15 @@ def test_truth_batch_average_integer_delay_and_sine() -> None:
 def test_truth_batch_average_rejects_bad_windows() -> None:
     t = np.arange(1000) / 1000.0
     v = np.zeros(1000)
-    with pytest.raises(ValueError, match="outside the truth series"):
+    with pytest.raises(ValueError, match="delay: expected a delay that keeps every batch inside the truth series"):
         truth_batch_average(t, v, [0.0], 0.5, delay=1e-3)
-    with pytest.raises(ValueError, match="holds no sample"):
+    with pytest.raises(ValueError, match=r"starts\[0\]: expected a batch \[start, start \+ length\) that holds a sample of time"):
         truth_batch_average(t, v, [2.0], 0.5)
     with pytest.raises(ValueError, match="strictly increasing"):
         truth_batch_average(t[::-1], v, [0.1], 0.5)
-    with pytest.raises(ValueError, match="values must be finite of shape"):
+    with pytest.raises(ValueError, match="values: expected finite values of shape"):
         truth_batch_average(t, np.zeros(999), [0.1], 0.5)
-    with pytest.raises(ValueError, match="length must be > 0"):
+    with pytest.raises(ValueError, match="length: expected a number > 0"):
         truth_batch_average(t, v, [0.1], 0.0)
 
 
@@ -492,9 +492,9 @@ def test_nees_analytic_and_shapes() -> None:
     np.testing.assert_allclose(nees(np.array([1.0, 2.0]), np.array([4.0, 1.0])), [0.25, 4.0],
                                rtol=1e-14)
     np.testing.assert_allclose(nees(np.array([2.0, 2.0]), 4.0), [1.0, 1.0], rtol=1e-14)
-    with pytest.raises(ValueError, match="positive definite.*sample 1"):
+    with pytest.raises(ValueError, match="covariances: expected positive definite matrices, got .* in sample 1"):
         nees(np.ones((2, 2)), np.array([np.eye(2), -np.eye(2)]))
-    with pytest.raises(ValueError, match="covariances must have shape"):
+    with pytest.raises(ValueError, match="covariances: expected shape"):
         nees(np.ones((2, 2)), np.eye(3))
 
 
@@ -520,9 +520,9 @@ def test_nees_band_values() -> None:
     assert lo == pytest.approx(stats.chi2.ppf(0.025, 1)) and hi == pytest.approx(stats.chi2.ppf(0.975, 1))
     lo, hi = nees_band(3, 1000, 0.99)
     assert lo < 3.0 < hi and hi - lo < 0.5  # ±2.58·√(2·3/1000) ≈ ±0.2 around 3
-    with pytest.raises(ValueError, match="confidence must be in"):
+    with pytest.raises(ValueError, match=r"confidence: expected a number in \(0, 1\)"):
         nees_band(3, 10, 1.0)
-    with pytest.raises(ValueError, match="dof must be an integer >= 1"):
+    with pytest.raises(ValueError, match="dof: expected an integer >= 1"):
         nees_band(0, 10)
 
 

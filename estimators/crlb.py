@@ -1,0 +1,189 @@
+"""The Cramér–Rao bound on the spin frequency: from sensor-noise levels and harmonic
+amplitudes, from a noise ASD, and from data with a known phase (the bound a spin
+estimator is scored against).
+
+References: Kay, *Fundamentals of Statistical Signal Processing* I, Sec. 3.11; Rife &
+Boorstyn, IEEE Trans. IT-20, 591 (1974).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+from scipy import signal
+
+from models.validation import InputShapeError, fail, integer, positive
+
+from ._inputs import per_channel
+
+__all__ = ["HarmonicInformation", "crlb_from_asd", "harmonic_information", "spin_frequency_crlb"]
+
+
+def spin_frequency_crlb(
+    amplitudes: npt.ArrayLike,
+    sigma: float | npt.ArrayLike,
+    n_samples: int,
+    sample_rate: float,
+) -> float:
+    """Cramér–Rao bound on the spin frequency from harmonics in white noise [Hz].
+
+    Sensor ``k`` records ``Σ_n a_{n,k} cos(2π n f t + φ_{n,k})`` plus white Gaussian
+    noise of deviation ``σ_k``; ``f``, all amplitudes and phases unknown.  Harmonic ``n``
+    brings ``n²`` times its SNR ``a²/(2σ²)``; with the phases eliminated (Kay I, Sec.
+    3.11; Rife & Boorstyn 1974), for N samples at ``fs``::
+
+        var(f̂) ≥ 12 fs² / ((2π)² N (N² − 1) Σ_k Σ_n n² a_{n,k}² / (2 σ_k²))
+
+    falling as ``T^(-3/2)``; ``a`` is the *peak* amplitude.  ``numbers.md`` writes
+    ``a²/σ²`` for ``a²/(2σ²)``, a bound √2 lower in deviation that the Monte Carlo LS fit
+    of ``tests/test_metrics.py`` does not reach; it does reach this one.
+
+    Parameters
+    ----------
+    amplitudes : array_like
+        ``(K, N_h)`` peak amplitudes ``a_{n,k}`` [m] of harmonics ``n = 1..N_h`` on
+        sensor ``k``, or ``(N_h,)`` for one sensor.
+    sigma : float or array_like
+        per-sample noise deviation [m], scalar or ``(K,)``, > 0.
+    n_samples : int
+        N [1], ≥ 2.
+    sample_rate : float
+        ``fs`` [Hz], > 0.
+
+    Returns
+    -------
+    float
+        bound on the deviation of an unbiased ``f̂`` [Hz]; ``inf`` without signal.
+
+    Raises
+    ------
+    ValueError
+        on shapes that do not agree or values out of range.
+    """
+    amp = np.asarray(amplitudes, dtype=float)
+    amp = amp[None, :] if amp.ndim == 1 else amp
+    if amp.ndim != 2 or 0 in amp.shape:
+        fail("amplitudes", "shape (K, N_h) or (N_h,)", f"shape {amp.shape}", InputShapeError, shown=True)
+    if not np.all(np.isfinite(amp)):
+        fail("amplitudes", "finite values", amp)
+    s = per_channel("sigma", sigma, amp.shape[0], "m")
+    n = integer("n_samples", n_samples, minimum=2)
+    fs = positive("sample_rate", sample_rate, "Hz")
+    harmonic = np.arange(1, amp.shape[1] + 1, dtype=float)
+    information = float(np.sum((harmonic * amp) ** 2 / (2.0 * s[:, None] ** 2)))
+    if information == 0.0:
+        return math.inf
+    return math.sqrt(12.0 * fs**2 / ((2.0 * math.pi) ** 2 * n * (n * n - 1.0) * information))
+
+
+def crlb_from_asd(
+    amplitudes: npt.ArrayLike,
+    asd: float | npt.ArrayLike,
+    duration: float,
+    sample_rate: float,
+) -> float:
+    """:func:`spin_frequency_crlb` with ``σ = asd·√(fs/2)``, ``N = round(T·fs)`` [Hz].
+
+    ``amplitudes`` [m] and ``sample_rate`` [Hz] as there; ``asd`` is the white noise
+    ASD per sensor [m/√Hz], scalar or ``(K,)``, > 0 (3 pm/√Hz at 1 kHz is σ = 67 pm);
+    ``duration`` the record length T [s].  Raises ``ValueError`` as
+    :func:`spin_frequency_crlb`, or if ``T·fs`` rounds to fewer than 2 samples.
+    """
+    fs = positive("sample_rate", sample_rate, "Hz")
+    t = positive("duration", duration, "s")
+    n = round(t * fs)
+    if n < 2:
+        fail("duration", f"at least 2 samples at {fs:g} Hz", f"{t:g} s", shown=True)
+    amp = np.asarray(amplitudes, dtype=float)
+    sensors = amp.shape[0] if amp.ndim == 2 else 1
+    sigma = per_channel("asd", asd, sensors, "m/sqrt(Hz)") * math.sqrt(0.5 * fs)
+    return spin_frequency_crlb(amp, sigma, n, fs)
+
+
+# ----------------------------------------------------------------------- truth means
+
+
+class HarmonicInformation(NamedTuple):
+    """Spin-frequency information of a record, from :func:`harmonic_information`.
+
+    amplitudes : ``(K, N_h)`` peak amplitudes [m]; noise : ``(K, N_h)`` per-sample noise
+    deviation at each harmonic, σ_{n,k} = √(S_k(n f)·fs/2) [m]; information : Σ n² a²/(2σ²)
+    [1]; sample_rate [Hz].
+    """
+
+    amplitudes: np.ndarray
+    noise: np.ndarray
+    information: float
+    sample_rate: float
+
+    def bound(self, duration: float | npt.ArrayLike) -> np.ndarray:
+        """Cramér–Rao bound on the spin frequency for ``duration`` [s] of such data [Hz]."""
+        n = np.round(np.asarray(duration, dtype=float) * self.sample_rate)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.sqrt(12.0 * self.sample_rate**2
+                           / ((2.0 * math.pi) ** 2 * n * (n * n - 1.0) * self.information))
+
+
+def harmonic_information(
+    z: npt.ArrayLike,
+    phase: npt.ArrayLike,
+    sample_rate: float,
+    frequency: float,
+    *,
+    n_harmonics: int | None = None,
+    segment: float = 1.0,
+) -> HarmonicInformation:
+    """Harmonic amplitudes and the noise at each harmonic, for the spin-frequency bound.
+
+    Fits Σ_n a cos nφ + b sin nφ (φ the true spin phase), with a cubic for the MC drift, to
+    each sensor's record; the residual's PSD (Welch, ``segment`` [s] Hann segments) at
+    n·f, averaged over ±1 Hz, gives σ_{n,k}. The bound of :func:`spin_frequency_crlb`
+    with this coloured noise (each harmonic weighted by its own SNR) is then
+    ``var f̂ ≥ 12 fs²/((2π)² N(N²−1) Σ_{k,n} n² a²_{n,k}/(2σ²_{n,k}))``. Sensors with
+    non-finite samples are left out.
+
+    Parameters
+    ----------
+    z : array_like
+        ``(N, K)`` sensor samples [m].
+    phase : array_like
+        ``(N,)`` true spin phase [rad].
+    sample_rate, frequency : float
+        fs and the spin frequency [Hz] (the harmonics used lie below Nyquist).
+    n_harmonics : int, optional
+        Harmonics fitted (default all with n·f < fs/2 − 1 Hz).
+    segment : float
+        Welch segment [s].
+    """
+
+    fs = positive("sample_rate", sample_rate, "Hz")
+    f0 = positive("frequency", frequency, "Hz")
+    x = np.asarray(z, dtype=float)
+    x = x[:, None] if x.ndim == 1 else x
+    ph = np.asarray(phase, dtype=float)
+    if ph.shape != (x.shape[0],):
+        fail("phase", f"shape ({x.shape[0]},)", f"shape {ph.shape}", InputShapeError, shown=True)
+    good = np.all(np.isfinite(x), axis=0)
+    x = x[:, good]
+    n_h = int(n_harmonics) if n_harmonics is not None else math.floor((0.5 * fs - 1.0) / f0)
+    if n_h < 1 or x.shape[1] == 0:
+        fail("z", "a harmonic below Nyquist and a sensor with finite samples", "none", shown=True)
+    m = x.shape[0]
+    t = np.linspace(-1.0, 1.0, m)
+    h = np.arange(1, n_h + 1)
+    arg = np.outer(ph, h)
+    design = np.hstack([np.vander(t, 4, increasing=True), np.cos(arg), np.sin(arg)])
+    coef, *_ = np.linalg.lstsq(design, x, rcond=None)
+    resid = x - design @ coef
+    amp = np.hypot(coef[4 : 4 + n_h], coef[4 + n_h :]).T  # (K, N_h)
+    nper = max(16, min(m, round(segment * fs)))
+    freq, psd = signal.welch(resid, fs, nperseg=nper, axis=0)
+    noise = np.empty_like(amp)
+    for j, n in enumerate(h):
+        band = np.abs(freq - n * f0) <= max(1.0, 1.5 * fs / nper)
+        noise[:, j] = np.sqrt(psd[band].mean(axis=0) * fs / 2.0)
+    info = float(np.sum((h[None, :] * amp) ** 2 / (2.0 * noise**2)))
+    return HarmonicInformation(amp, noise, info, fs)
