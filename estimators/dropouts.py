@@ -20,6 +20,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from models.validation import InputTypeError, fail
+
 __all__ = ["DropoutSchedule"]
 
 _TEXT_FORM = "'start:length,...' in seconds"
@@ -71,24 +73,24 @@ class DropoutSchedule:
     intervals: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
-        expected = "dropouts: expected a list of (start, length > 0) pairs in seconds"
+        expected = "a list of (start, length > 0) pairs in seconds"
         if isinstance(self.intervals, (str, bytes)):
-            raise ValueError(f"{expected} (DropoutSchedule.parse reads the text form {_TEXT_FORM}), "
-                             f"got {self.intervals!r}")
+            fail("dropouts", f"{expected} (DropoutSchedule.parse reads the text form {_TEXT_FORM})", self.intervals,
+                 InputTypeError)
         try:
             items = list(self.intervals)
         except TypeError:
-            raise ValueError(f"{expected}, got {self.intervals!r}") from None
+            fail("dropouts", expected, self.intervals, InputTypeError)
         cleaned = []
         for i, item in enumerate(items):
             pair = _interval(item)
             if pair is None:
-                raise ValueError(f"{expected}, got {item!r} in item {i}")
+                fail("dropouts", expected, f"{item!r} in item {i}", shown=True)
             cleaned.append(pair)
         object.__setattr__(self, "intervals", tuple(cleaned))
 
     @classmethod
-    def parse(cls, text: str) -> "DropoutSchedule":
+    def parse(cls, text: str) -> DropoutSchedule:
         """The schedule written as ``"start:length,start:length"`` [s].
 
         Blanks around items and empty items are ignored; ``""`` is the empty schedule.
@@ -101,16 +103,15 @@ class DropoutSchedule:
             or a length is not > 0.
         """
         if not isinstance(text, str):
-            raise ValueError(f"dropouts: expected a text {_TEXT_FORM}, got {text!r}")
+            fail("dropouts", f"a text {_TEXT_FORM}", text, InputTypeError)
         pairs = []
         for item in filter(None, (part.strip() for part in text.split(","))):
             try:
                 start, length = (float(v) for v in item.split(":"))
             except ValueError:
-                raise ValueError(f"dropouts: expected {_TEXT_FORM}, got {text!r}") from None
+                fail("dropouts", _TEXT_FORM, text)
             if _interval((start, length)) is None:
-                raise ValueError(f"dropouts: expected {_TEXT_FORM} with finite start and length > 0, "
-                                 f"got {text!r}")
+                fail("dropouts", f"{_TEXT_FORM} with finite start and length > 0", text)
             pairs.append((start, length))
         return cls(tuple(pairs))
 

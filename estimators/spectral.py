@@ -36,17 +36,18 @@ Records ``z`` are ``(N, K)`` arrays [m], time along axis 0; a 1-D record is one 
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from numpy.lib.stride_tricks import sliding_window_view
 import scipy.linalg
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy.optimize import brentq
 from threadpoolctl import threadpool_limits
 
-__all__ = ["SpinFrequencyGuess", "quinn_second", "macleod", "jacobsen", "initial_spin_frequency"]
+from models.validation import InputShapeError, choice, fail, in_range, integer, positive
+
+__all__ = ["SpinFrequencyGuess", "initial_spin_frequency", "jacobsen", "macleod", "quinn_second"]
 
 _BLACKMAN_HARRIS = (0.35875, 0.48829, 0.14128, 0.01168)
 _FLOOR_GUARD = 5  # bins: the Blackman–Harris main lobe is ±4 bins
@@ -88,11 +89,11 @@ _INTERPOLATORS = {"quinn": _quinn, "macleod": _macleod, "jacobsen": _jacobsen}
 def _three_bins(spectrum: npt.ArrayLike, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     x = np.asarray(spectrum)
     if x.ndim != 1 or x.size < 3:
-        raise ValueError(f"spectrum must be a 1-D array of at least 3 DFT values, got shape {x.shape}")
+        fail("spectrum", "a 1-D array of at least 3 DFT values", f"shape {x.shape}", InputShapeError, shown=True)
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= x.size - 2:
-        raise ValueError(f"k must be an integer bin from 1 to {x.size - 2} (len(spectrum) - 2), got {k!r}")
+        fail("k", f"an integer bin from 1 to {x.size - 2} (len(spectrum) - 2)", k)
     if x[k] == 0:
-        raise ValueError(f"spectrum[{k}] is 0: no tone at the peak bin k={k}")
+        fail(f"spectrum[{k}]", f"a tone at the peak bin k={k}", "0", shown=True)
     return tuple(np.asarray(x[k + i], dtype=complex) for i in (-1, 0, 1))
 
 
@@ -177,10 +178,9 @@ class SpinFrequencyGuess:
     missing: tuple[int, ...]
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.frequency) and self.frequency > 0):
-            raise ValueError(f"frequency must be a finite value > 0 Hz, got {self.frequency!r}")
+        positive("frequency", self.frequency, "Hz")
         if not self.uncertainty >= 0:
-            raise ValueError(f"uncertainty must be >= 0 Hz, got {self.uncertainty!r}")
+            fail("uncertainty", "a number >= 0 [Hz]", self.uncertainty)
 
     @property
     def n_missing(self) -> int:
@@ -195,14 +195,14 @@ def _prepare(z: npt.ArrayLike) -> tuple[np.ndarray, tuple[int, ...], np.ndarray]
     if x.ndim == 1:
         x = x[:, None]
     if x.ndim != 2:
-        raise ValueError(f"z must have shape (N,) or (N, K), got shape {x.shape}")
+        fail("z", "shape (N,) or (N, K)", f"shape {x.shape}", InputShapeError, shown=True)
     if x.shape[0] < 32 or x.shape[1] < 1:
-        raise ValueError(f"z must hold at least 32 samples of at least one sensor, got shape {x.shape}")
+        fail("z", "at least 32 samples of at least one sensor", f"shape {x.shape}", InputShapeError, shown=True)
     bad = ~np.isfinite(x)
     missing = tuple(int(c) for c in bad.sum(axis=0))
     live = bad.sum(axis=0) < x.shape[0]
     if not live.any():
-        raise ValueError("z has no finite sample: every sensor is missing")
+        fail("z", "a finite sample", "none (every sensor is missing)", shown=True)
     x[bad] = 0.0
     mean = x.sum(axis=0) / np.maximum(x.shape[0] - bad.sum(axis=0), 1)
     x = np.where(bad, mean, x) - mean
@@ -251,7 +251,7 @@ def _line_threshold(p: float) -> float:
     two flanks only lowers the probability.
     """
     n = _FLOOR_WIDTH
-    r = int(math.floor(_FLOOR_QUANTILE * (n - 1))) + 1
+    r = math.floor(_FLOOR_QUANTILE * (n - 1)) + 1
     return _Q_MEAN * brentq(lambda s: sum(math.log1p(s / (n - i)) for i in range(r)) + math.log(p), 0.0, 1e15)
 
 
@@ -358,7 +358,7 @@ def _refine(x: np.ndarray, live: np.ndarray, window: np.ndarray, f0: float, fs: 
         f_hat = float(np.sum(wts * f_tk) / np.sum(wts))
         if abs(f_hat - f0) > 0.5 * df:  # the interpolation left the line pattern
             return None
-        out = (f_hat, f_tk, wts, sigma2[min(int(round(f_hat / df)), sigma2.shape[0] - 1)])
+        out = (f_hat, f_tk, wts, sigma2[min(round(f_hat / df), sigma2.shape[0] - 1)])
     return out
 
 
@@ -412,33 +412,26 @@ def initial_spin_frequency(
     x, missing, live = _prepare(z)
     for name, value, low in (("max_harmonic", max_harmonic, 1), ("n_peaks", n_peaks, 1),
                              ("leakage_passes", leakage_passes, 0)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    for name, good, expected, value in (
-            ("sample_rate", isinstance(sample_rate, numbers.Real) and not isinstance(sample_rate, bool)
-             and math.isfinite(sample_rate) and sample_rate > 0,
-             "a finite rate > 0 Hz", sample_rate),
-            ("false_alarm", 0 < false_alarm < 1, "in (0, 1)", false_alarm),
-            ("tie_fraction", 0 <= tie_fraction < 1, "in [0, 1)", tie_fraction),
-            ("interpolator", interpolator in _INTERPOLATORS, "one of " + ", ".join(_INTERPOLATORS), interpolator)):
-        if not good:
-            raise ValueError(f"{name} must be {expected}, got {value!r}")
-    fs = float(sample_rate)
+        integer(name, value, minimum=low)
+    fs = positive("sample_rate", sample_rate, "Hz")
+    in_range("false_alarm", false_alarm, 0.0, 1.0, low_open=True, high_open=True)
+    in_range("tie_fraction", tie_fraction, 0.0, 1.0, high_open=True)
+    choice("interpolator", interpolator, _INTERPOLATORS)
     n, k_all = x.shape
     df, nyquist = fs / n, fs / 2
     lo = 5 * df if f_min is None else float(f_min)
     hi = fs / 4 if f_max is None else float(f_max)
     if not lo >= 2 * df:
-        raise ValueError(f"f_min must be >= 2 bins = {2 * df:g} Hz for this record, got {lo:g} Hz")
+        fail("f_min", f"a frequency >= 2 bins = {2 * df:g} Hz for this record", f"{lo:g} Hz", shown=True)
     if not lo < hi <= nyquist - 2 * df:
-        raise ValueError(f"f_max must lie in (f_min, fs/2 − 2 bins] = ({lo:g}, {nyquist - 2 * df:g}] Hz, "
-                         f"got {hi:g} Hz")
+        fail("f_max", f"a frequency in (f_min, fs/2 − 2 bins] = ({lo:g}, {nyquist - 2 * df:g}] Hz", f"{hi:g} Hz",
+             shown=True)
     m = np.arange(n)
     window = sum((-1) ** i * a * np.cos(2 * np.pi * i * m / n) for i, a in enumerate(_BLACKMAN_HARRIS))
 
     # 1. lines
     top = min(nyquist - 2 * df, (max_harmonic + 0.5) * hi)
-    j_lo, j_hi = max(int(lo / df), 5), min(int(math.ceil(top / df)) + 1, n // 2 - 3)
+    j_lo, j_hi = max(int(lo / df), 5), min(math.ceil(top / df) + 1, n // 2 - 3)
     peaks, evidence, lam, largest = _lines(x, live, window, j_lo, j_hi, false_alarm)
     if not peaks.size:
         raise ValueError(

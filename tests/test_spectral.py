@@ -65,13 +65,13 @@ def test_interpolators_recover_a_noise_free_complex_tone(name, delta):
 
 def test_interpolators_reject_bad_input():
     spec = np.fft.fft(np.cos(2 * np.pi * 5.2 * np.arange(64) / 64))
-    with pytest.raises(ValueError, match="k must be an integer bin from 1 to 62"):
+    with pytest.raises(ValueError, match=r"k: expected an integer bin from 1 to 62 \(len\(spectrum\) - 2\), got 0"):
         quinn_second(spec, 0)
-    with pytest.raises(ValueError, match="k must be an integer bin"):
+    with pytest.raises(ValueError, match="k: expected an integer bin"):
         macleod(spec, 2.0)
-    with pytest.raises(ValueError, match="1-D array of at least 3"):
+    with pytest.raises(ValueError, match=r"spectrum: expected a 1-D array of at least 3 DFT values, got shape \(2,\)"):
         jacobsen(spec[:2], 1)
-    with pytest.raises(ValueError, match=r"spectrum\[3\] is 0"):
+    with pytest.raises(ValueError, match=r"spectrum\[3\]: expected a tone at the peak bin k=3, got 0"):
         quinn_second(np.array([1, 2, 3, 0, 1], complex), 3)
 
 
@@ -230,21 +230,21 @@ def test_missing_samples_are_filled_and_counted():
 
 def test_invalid_arguments_are_named():
     z = _harmonic_record(1000, 10.0, [[1e-7]], seed=0)
-    with pytest.raises(ValueError, match="sample_rate must be a finite rate > 0 Hz, got -5"):
+    with pytest.raises(ValueError, match=r"sample_rate: expected a number > 0 \[Hz\], got -5"):
         initial_spin_frequency(z, -5)
-    with pytest.raises(ValueError, match=r"z must have shape \(N,\) or \(N, K\)"):
+    with pytest.raises(ValueError, match=r"z: expected shape \(N,\) or \(N, K\)"):
         initial_spin_frequency(z[:, :, None], FS)
-    with pytest.raises(ValueError, match="at least 32 samples"):
+    with pytest.raises(ValueError, match="z: expected at least 32 samples"):
         initial_spin_frequency(z[:10], FS)
-    with pytest.raises(ValueError, match="no finite sample"):
+    with pytest.raises(ValueError, match="z: expected a finite sample, got none"):
         initial_spin_frequency(np.full((100, 2), np.nan), FS)
-    with pytest.raises(ValueError, match="f_min must be >= 2 bins"):
+    with pytest.raises(ValueError, match="f_min: expected a frequency >= 2 bins"):
         initial_spin_frequency(z, FS, f_min=1.0)
-    with pytest.raises(ValueError, match="f_max must lie in"):
+    with pytest.raises(ValueError, match="f_max: expected a frequency in"):
         initial_spin_frequency(z, FS, f_min=20.0, f_max=15.0)
-    with pytest.raises(ValueError, match="interpolator must be one of quinn, macleod, jacobsen"):
+    with pytest.raises(ValueError, match="interpolator: expected 'quinn', 'macleod' or 'jacobsen', got 'parabolic'"):
         initial_spin_frequency(z, FS, interpolator="parabolic")
-    with pytest.raises(ValueError, match="max_harmonic must be an integer >= 1"):
+    with pytest.raises(ValueError, match="max_harmonic: expected an integer >= 1, got 0"):
         initial_spin_frequency(z, FS, max_harmonic=0)
 
 
