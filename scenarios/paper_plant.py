@@ -90,7 +90,7 @@ def run(
     f, psd_noise = welch(noise, fs=fs, nperseg=min(keep, int(10 * fs)), axis=0)
     band = (f > 1.0) & (f < 0.25 * fs)
     noise_asd = float(np.sqrt(np.mean(psd_noise[band])))
-    floor = mc_noise_floor(geometry_matrix(plant.sensor_directions), scenario.sensors.noise_asd)
+    floor = mc_noise_floor(geometry_matrix(plant.sensor_direction), scenario.sensors.noise_asd)
     report = systematics_report(scenario)
     summary = {
         "scenario": str(scenario_path),

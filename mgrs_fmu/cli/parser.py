@@ -106,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate = commands.add_parser(
         "simulate", parents=[common], help="run the plant and write a sensor-data file",
         description="Run the plant over a scenario and write a sensor-data file "
-        "(data-format.md) with truth/; its attribute 'scenario' holds the scenario run, "
+        "(the interchange format) with truth/; its attribute 'scenario' holds the scenario run, "
         "as TOML that this command reads back.",
     )
     simulate.add_argument("scenario", metavar="SCENARIO.toml", type=Path)
@@ -175,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     estimate = commands.add_parser(
         "estimate", parents=[common], help="estimate p and the spin frequency from a sensor-data file",
-        description="Run an estimator over any sensor-data file (data-format.md) and write an "
+        description="Run an estimator over any sensor-data file (the interchange format) and write an "
         "estimate file. Method 'ls': the paper's batch least squares (Sec. VII); 'kf': the "
         "Kalman filter that tracks all spin harmonics (estimators/kalman.py).",
     )

@@ -1,4 +1,4 @@
-"""Files in and out: the HDF5 sensor-data and estimate files (``data-format.md``), atomic
+"""Files in and out: the HDF5 sensor-data and estimate files (the interchange format), atomic
 writes, and the TOML helpers of the project's configuration files.
 
 Modules

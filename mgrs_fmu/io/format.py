@@ -1,5 +1,8 @@
-"""The interchange format's names, attributes and dataset shapes (``data-format.md``), the
-error a reader raises for a file that does not follow it, and the types the reader returns.
+"""The interchange format's names, attributes and dataset shapes, the error a reader raises for
+a file that does not follow it, and the types the reader returns.
+
+The format, in SI units; readers accept any file with the required items, whoever wrote it,
+and ignore items they do not know; writers may add items.
 
 Sensor-data file: root attributes ``format = "mgrs-sensor-data"``, ``format_version = 1``,
 ``sample_rate`` [Hz]; datasets ``time`` ``(N,)`` [s], ``z`` ``(N, K)`` [m] (the sensor
@@ -10,6 +13,8 @@ optional group ``truth/`` with ``p`` ``(N, 3)`` [m], ``spin_frequency`` ``(N,)``
 Estimate file: root attributes ``format = "mgrs-estimate"``, ``format_version = 1``,
 ``method``; datasets ``time`` ``(M,)`` [s], ``p`` ``(M, 3)`` [m], ``p_covariance``
 ``(M, 3, 3)`` [m²], ``spin_frequency`` ``(M,)`` [Hz], ``spin_frequency_std`` ``(M,)`` [Hz].
+An estimate at ``time[i]`` uses only samples up to ``time[i]`` plus at most one block
+(causal, as on board), unless the method's name says it is a smoother.
 """
 
 from __future__ import annotations
@@ -67,7 +72,7 @@ _ESTIMATE_SHAPES: Final[dict[str, tuple[int, ...]]] = {
 
 
 class DataFileError(InputError):
-    """A sensor-data or estimate file that does not follow ``data-format.md``.
+    """A sensor-data or estimate file that does not follow the interchange format.
 
     The message reads ``FILE: ITEM: expected …, got …``: the file, the item (attribute or
     dataset), what was expected and what the file holds.

@@ -1,4 +1,4 @@
-"""Reading sensor-data and estimate files (``data-format.md``), checked item by item.
+"""Reading sensor-data and estimate files (:mod:`.format`), checked item by item.
 
 Readers accept any file with the required items, whoever wrote it (h5py, MATLAB, a lab's
 own tools), ignore items they do not know, and reject a bad file with a

@@ -1,4 +1,4 @@
-"""Writing sensor-data and estimate files (``data-format.md``) in chunks, atomically.
+"""Writing sensor-data and estimate files (:mod:`.format`) in chunks, atomically.
 
 Writers stream: datasets are chunked and grow with each ``append``, so a 1e5 s run at
 1 kHz × 12 sensors never sits in memory. They are atomic (:mod:`.atomic`): the file appears at
@@ -213,7 +213,7 @@ class EstimateWriter(AtomicH5Writer):
     path : str or path-like
         The file to write; replaced only when the ``with`` block ends cleanly.
     method : str
-        Name of the estimator (a smoother must say so in its name, data-format.md).
+        Name of the estimator (a smoother must say so in its name: an estimate is causal otherwise).
     attrs : mapping, optional
         More root attributes; not ``format``, ``format_version`` or ``method``.
 

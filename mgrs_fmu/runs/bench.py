@@ -16,11 +16,11 @@ from threadpoolctl import threadpool_limits
 from models.plant import Plant
 from models.scenario import Scenario, scenario_from_dict
 
-__all__ = ["bench_estimate", "bench_plant"]
+__all__ = ["bench_estimate", "bench_fmu", "bench_plant"]
 
 
 def _plant_scenario(model: str) -> Scenario:
-    """K = 12, fs = 1 kHz, spin 10 Hz, l_max = 1000 (issue figures); full: θ_p = 0.01, k1 = 0.1."""
+    """K = 12, fs = 1 kHz, spin 10 Hz, l_max = 1000 (the figures of the README); full: θ_p = 0.01, k1 = 0.1."""
     spin = {"frequency": 10.0}
     if model == "full":
         spin["polhode_angle"] = 0.01
@@ -126,7 +126,7 @@ def _time_estimator(make, duration: float):
     z = plant.step(int(round(duration * plant.sample_rate))).z
     warm = int(round(100.0 * plant.sample_rate))
     with threadpool_limits(limits=1):
-        est = make(plant.sample_rate, plant.sensor_directions)
+        est = make(plant.sample_rate, plant.sensor_direction)
         est.step(z[:warm])
         refits = getattr(est, "refits", 0)
         t0 = time.perf_counter()

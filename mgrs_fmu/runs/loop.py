@@ -250,7 +250,7 @@ def loop_estimator(cfg: DragFreeConfig, plant: Plant):
     """The estimator of the loop for ``plant``'s layout and readout delay."""
     delay_aa = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
     method, options = _estimator_options(cfg)
-    return make_estimator(method, plant.sample_rate, plant.sensor_directions, delay=delay_aa, **options)
+    return make_estimator(method, plant.sample_rate, plant.sensor_direction, delay=delay_aa, **options)
 
 
 def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
@@ -353,9 +353,9 @@ def _summarise(cfg: DragFreeConfig, plant: Plant, loop, latency: float, t_p: np.
     f_hi = min(1.0, 0.4 * rows_rate)
     fe, asd_err, _ = asd_log(err, rows_rate, f_min=1e-3, f_max=f_hi)
     in_band = (fe >= 1e-3) & (fe <= f_hi)
-    pinv = pseudo_inverse(plant.sensor_directions)
+    pinv = pseudo_inverse(plant.sensor_direction)
     floor = scenario.sensors.noise_asd * np.sqrt(np.sum(pinv**2, axis=1))
-    transfer = attitude_mc_transfer(plant.shape, plant.sensor_directions, scenario.spin.axis)
+    transfer = attitude_mc_transfer(plant.shape, plant.sensor_direction, scenario.spin.axis)
     predicted_att = attitude_mc_asd(transfer, np.full(3, sc.attitude_asd))
     measured = np.median(asd_err[in_band], axis=0)
     sensitivity = np.sqrt(np.sum(transfer**2, axis=1))  # m/rad per axis, for the same jitter on all three

@@ -153,7 +153,7 @@ def simulate_to_file(
     log.info("simulating %d samples x %d sensors in chunks of %d", n_total, plant.n_sensors, n_chunk)
     setup = time.perf_counter() - start
 
-    with SensorDataWriter(output, sample_rate=rate, sensor_direction=plant.sensor_directions, truth=True,
+    with SensorDataWriter(output, sample_rate=rate, sensor_direction=plant.sensor_direction, truth=True,
                           attrs=attrs) as out:
         done = 0
         while done < n_total:

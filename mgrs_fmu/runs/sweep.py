@@ -81,8 +81,22 @@ def parse_vary(text: str) -> tuple[str, list[Any]]:
 
 @dataclass
 class SweepSpec:
-    """What to sweep: the scenario (TOML text), the varied keys and values, seeds,
-    estimators (used when ``estimator`` is not varied), duration [s]."""
+    """What to sweep (see the module notes); every point's scenario is checked on creation.
+
+    Attributes
+    ----------
+    scenario_toml : str
+        The base scenario, as TOML text (:func:`models.scenario.scenario_to_toml`).
+    vary : dict of str to list
+        Each varied key (``section.name`` of the scenario, or ``estimator``) and its values;
+        the sweep is their Cartesian product.
+    seeds : int
+        Noise seeds per point, >= 1: the scenario's ``simulation.seed`` + 0 … seeds − 1.
+    methods : tuple of str
+        Estimators scored at each point (``ls``, ``kf``) when ``estimator`` is not varied.
+    duration : float
+        Simulated time per point [s], >= 25 (the bound and the 20 s checkpoint need it).
+    """
 
     scenario_toml: str
     vary: dict[str, list[Any]] = field(default_factory=dict)
@@ -91,14 +105,12 @@ class SweepSpec:
     duration: float = 100.0
 
     def __post_init__(self) -> None:
-        if isinstance(self.seeds, bool) or not isinstance(self.seeds, int) or self.seeds < 1:
-            raise ValueError(f"--seeds: expected an integer >= 1, got {self.seeds!r}")
-        if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration) and self.duration >= 25):
-            raise ValueError(f"--duration: expected at least 25 s (the bound and the 20 s checkpoint need it), "
-                             f"got {self.duration!r}")
+        from models.validation import choice, in_range, integer
+
+        self.seeds = integer("seeds", self.seeds, minimum=1)
+        self.duration = in_range("duration", self.duration, 25.0, math.inf, "s", high_open=True)
         for m in self.methods:
-            if m not in ("ls", "kf"):
-                raise ValueError(f"--methods: expected ls and/or kf, got {m!r}")
+            choice("methods", m, ("ls", "kf"))
         # every point's scenario must validate before anything runs
         for point in sweep_points(self):
             _scenario(self.scenario_toml, point["values"], point["seed"], self.duration)
@@ -172,9 +184,10 @@ def _num(v: Any) -> float:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    from ..io import atomic_path
+
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
 
 
 def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = None, workers: int | None = None,
@@ -246,6 +259,8 @@ def _write_table(spec: SweepSpec, rows: list[dict[str, Any]], out_dir: Path) -> 
 
     import h5py
 
+    from ..io import atomic_path
+
     cols = _columns(spec)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
@@ -255,8 +270,7 @@ def _write_table(spec: SweepSpec, rows: list[dict[str, Any]], out_dir: Path) -> 
     csv_path = out_dir / "results.csv"
     _write_atomic(csv_path, buf.getvalue())
     h5_path = out_dir / "results.h5"
-    tmp = h5_path.with_name(f".{h5_path.name}.{os.getpid()}.part")
-    with h5py.File(tmp, "w") as f:
+    with atomic_path(h5_path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["sweep"] = json.dumps(spec.description(), sort_keys=True)
         for c in cols:
             values = [r[c] for r in rows]
@@ -265,7 +279,6 @@ def _write_table(spec: SweepSpec, rows: list[dict[str, Any]], out_dir: Path) -> 
             else:
                 f.create_dataset(c, data=np.array(values, dtype=float if any(isinstance(v, float) for v in values)
                                                   else np.int64))
-    os.replace(tmp, h5_path)
     return {"csv": str(csv_path), "hdf5": str(h5_path)}
 
 
