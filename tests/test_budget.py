@@ -11,7 +11,7 @@ from models.budget import BudgetInputs, error_budget
 from models.plant import Plant
 from models.scenario import load_scenario
 from models.sensors import pseudo_inverse
-from models.systematics import angular_rate_limit, attitude_mc_asd, attitude_mc_transfer
+from models.systematics import angular_rate_limit
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -21,15 +21,42 @@ def _lines(scenario, **inputs):
     return f, {c.name: c.asd for c in contributions}
 
 
+def _attitude_line_from_the_plant(scenario, attitude_asd: float) -> np.ndarray:
+    """MC error ASD per axis [m/√Hz] for white attitude jitter ``attitude_asd`` [rad/√Hz]
+    on each axis, from static tilts of 1 µrad through the plant (its readout is linear in
+    the attitude)."""
+    fs, f_spin = scenario.sensors.sample_rate, scenario.spin.frequency
+    n = round(round(20 * f_spin) / f_spin * fs)  # whole spin periods in about 20 s
+    level = Plant(scenario, attitude_input=True).step(n)
+    pinv = pseudo_inverse(Plant(scenario).sensor_direction)
+    tilt = 1e-6
+    transfer = np.empty((3, 3))
+    for j in range(3):
+        attitude = np.zeros((n, 3))
+        attitude[:, j] = tilt
+        tilted = Plant(scenario, attitude_input=True).step(n, attitude=attitude)
+        transfer[:, j] = pinv @ (tilted.z - level.z).mean(axis=0) / tilt
+    return np.sqrt((transfer**2) @ np.full(3, attitude_asd**2))
+
+
 def test_each_line_is_its_model():
     sc = load_scenario(ROOT / "scenarios" / "paper.toml")
-    plant = Plant(sc)
     f, lines = _lines(sc, attitude_asd=30e-6, gradient_asd=2e-5, expansion_coefficient=3e-6)
     # sensor noise: white 3 pm/√Hz through S† (12 icosahedral sensors: √(3/12))
-    np.testing.assert_allclose(lines["sensor noise"], 3e-12 * math.sqrt(3 / 12), rtol=1e-9)
-    # attitude: the transfer the drag-free loop was measured against
-    expected = attitude_mc_asd(attitude_mc_transfer(plant.shape, plant.sensor_directions, sc.spin.axis), 30e-6)
-    np.testing.assert_allclose(lines["attitude jitter"], np.broadcast_to(expected, (f.size, 3)), rtol=1e-12)
+    # (a few operations in float64 on each side: 1e-12 relative covers their round-off)
+    np.testing.assert_allclose(lines["sensor noise"], 3e-12 * math.sqrt(3 / 12), rtol=1e-12)
+    # attitude: the expectation from the plant itself, not from the budget's formula: the
+    # static MC error of a small tilt about each housing axis, p̂ = S† of the change of the
+    # sensor outputs averaged over whole spin periods (the plant's attitude gradients are
+    # central differences of the readout; models.budget takes the zonal slope of Eq. 16-17)
+    expected = _attitude_line_from_the_plant(sc, 30e-6)
+    assert np.all(expected[:2] > 1e-12)  # a real coupling compared (tilts about x, y move p_y, p_x)
+    # the spinning lines average to ~1e-5 of the zonal slope over 200 periods: 1e-4 relative
+    np.testing.assert_allclose(lines["attitude jitter"][:, :2], np.broadcast_to(expected[:2], (f.size, 2)),
+                               rtol=1e-4)
+    # a tilt about the spin axis only shifts the spin phase: no static p, within that residual
+    assert np.all(lines["attitude jitter"][:, 2] < 1e-4 * expected[:2].min())
+    assert expected[2] < 1e-4 * expected[:2].min()
     # temperature gradient: α R² S_G along the spin axis (z) only
     np.testing.assert_allclose(lines["temperature gradient"][:, 2], 3e-6 * 0.0375**2 * 2e-5, rtol=1e-12)
     assert np.all(lines["temperature gradient"][:, :2] == 0)
@@ -87,9 +114,9 @@ def test_error_budget_scenario_runs(tmp_path):
     spec.loader.exec_module(mod)
     s = mod.run(output=tmp_path, show=False)
     assert s["within_optical_path_budget"] and Path(s["plot"]).is_file()
-    pinv = pseudo_inverse(Plant(load_scenario(ROOT / "scenarios" / "paper.toml")).sensor_directions)
+    pinv = pseudo_inverse(Plant(load_scenario(ROOT / "scenarios" / "paper.toml")).sensor_direction)
     assert s["contributions"]["sensor noise"]["asd_max_m_rthz"][0] == pytest.approx(
-        3e-12 * math.sqrt(np.sum(pinv[0] ** 2)), rel=1e-9)
+        3e-12 * math.sqrt(np.sum(pinv[0] ** 2)), rel=1e-12)
     # a scenario file works too, with its own attitude jitter
     from mgrs_fmu.runs.error_budget import load_budget
 

@@ -111,8 +111,8 @@ def test_simulate_writes_the_file_in_chunks(steps, scenario_file, tmp_path, caps
     summary = json.loads(stdout)
     assert summary["samples"] == 350 and summary["sensors"] == 6 and summary["seed"] == 4
     assert summary["sample_rate"] == 1000.0 and summary["output"] == str(out)
-    assert summary["duration"] == pytest.approx(0.35)
-    assert summary["real_time_factor"] == pytest.approx(0.35 / summary["wall_time"])
+    assert summary["duration"] == 350 / 1000.0  # N / fs, exactly
+    assert summary["real_time_factor"] == summary["duration"] / summary["wall_time"]
     assert 0 < summary["setup_time"] <= summary["wall_time"]
 
     data = read_sensor_data(out)
@@ -375,7 +375,7 @@ def test_systematics_table(scenario_file, capsys):
     lines = capsys.readouterr().out.splitlines()
     report = systematics_report(load_scenario(scenario_file))
     assert lines[0].split() == ["name", "value", "unit", "description"]
-    assert len(lines) == len(report) + 1
+    assert len(report) >= 5 and len(lines) == len(report) + 1  # every figure, and a table of some
     unit_column = lines[0].index("unit")
     for line, (name, entry) in zip(lines[1:], report.items()):
         assert line.split()[:3] == [name, f"{entry['value']:.3g}", entry["unit"]]
@@ -390,7 +390,7 @@ def test_systematics_json(scenario_file, capsys):
     assert cli.main(["systematics", str(scenario_file), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report == systematics_report(load_scenario(scenario_file))
-    assert report["harmonic_angular_size"]["value"] == pytest.approx(2 * math.pi / 20)
+    assert report["harmonic_angular_size"]["value"] == pytest.approx(2 * math.pi / 20, rel=1e-12)
 
 
 def test_systematics_default_is_the_paper_file(capsys):
@@ -404,7 +404,7 @@ def test_systematics_default_is_the_paper_file(capsys):
 def test_systematics_default_follows_paper_scenario(monkeypatch, scenario_file, capsys):
     monkeypatch.setattr(cli, "PAPER_SCENARIO", scenario_file)
     assert cli.main(["systematics", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["harmonic_angular_size"]["value"] == pytest.approx(2 * math.pi / 20)
+    assert json.loads(capsys.readouterr().out)["harmonic_angular_size"]["value"] == pytest.approx(2 * math.pi / 20, rel=1e-12)
 
 
 def test_systematics_falls_back_to_the_built_in_paper_configuration(monkeypatch, tmp_path, capsys):
@@ -413,7 +413,7 @@ def test_systematics_falls_back_to_the_built_in_paper_configuration(monkeypatch,
     out, err = capsys.readouterr()
     report = json.loads(out)
     assert report == systematics_report(scenario_from_dict({}))
-    assert report["harmonic_angular_size"]["value"] == pytest.approx(2 * math.pi / 1000)
+    assert report["harmonic_angular_size"]["value"] == pytest.approx(2 * math.pi / 1000, rel=1e-12)
     assert "built-in paper configuration" in err and "not-installed.toml not found" in err
 
 
@@ -547,3 +547,18 @@ def test_batch_is_a_deprecated_spelling_of_block_duration(capsys):
     assert old.block_duration == 0.5
     assert capsys.readouterr().err == "mgrs: warning: --batch is deprecated and will be removed; use --block-duration\n"
     assert "--batch" not in parser._subparsers._group_actions[0].choices["estimate"].format_help()
+
+
+def test_the_packages_export_their_public_names():
+    """``mgrs_fmu.io``, ``mgrs_fmu.runs`` and ``mgrs_fmu.cli`` list their public names in
+    ``__all__``, and each resolves (``runs`` imports its modules on first use)."""
+    import importlib
+
+    import mgrs_fmu.runs
+
+    assert sorted(mgrs_fmu.runs.__all__) == sorted(mgrs_fmu.runs._EXPORTS)
+    for package in ("mgrs_fmu.io", "mgrs_fmu.runs", "mgrs_fmu.cli"):
+        module = importlib.import_module(package)
+        assert module.__all__, package
+        for name in module.__all__:
+            assert getattr(module, name) is not None, (package, name)

@@ -72,7 +72,8 @@ def test_three_axis_controller_is_the_siso_law_with_the_feedback_sign():
     y = np.array([ctrl.step(row) for row in u])
     for axis in range(3):
         ref = control.forced_response(siso, T=np.arange(50) * d.dt, U=u[:, axis]).outputs
-        np.testing.assert_allclose(y[:, axis], -ref, rtol=1e-9, atol=1e-20)
+        # the same recursion summed in another order: round-off only (~50 steps of a few ulp)
+        np.testing.assert_allclose(y[:, axis], -ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
 
 
 def test_design_rejects_a_crossover_too_close_to_the_rate():
@@ -87,6 +88,8 @@ def test_relative_motion_is_the_zoh_double_integrator_and_chunk_invariant():
     a = np.full((1000, 3), 1e-9)
     p = RelativeMotion(prm, 1000.0).step(a)
     t = np.arange(1000) / 1000.0  # p(t_k) with a held over [t_k, t_k+1)
+    # the exact ZOH of a double integrator, stepped 1000 times: the round-off of the
+    # recursion grows with the step count (8e-11 relative seen), hence 1e-9
     np.testing.assert_allclose(p[:, 0], 0.5 * 1e-9 * t**2, rtol=1e-9, atol=1e-24)
     rng = np.random.default_rng(0)
     acc = 1e-10 * rng.normal(size=(999, 3))

@@ -1,4 +1,4 @@
-"""Tests of mgrs_fmu.io: the HDF5 sensor-data and estimate files of data-format.md."""
+"""Tests of mgrs_fmu.io: the HDF5 sensor-data and estimate files of the interchange format."""
 
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ def test_chunks_read_back_bit_identical(tmp_path):
     written = _write(path, [100, 1, 257], attrs={"seed": 7, "scenario": '{"a": 1}', "ok": True})
     data = read_sensor_data(path)
     assert data.n_samples == 358 and data.n_sensors == K
-    assert data.duration == pytest.approx(0.358)
+    assert data.duration == 358 / FS  # N / sample_rate, exactly
     assert data.sample_rate == FS
     assert _same_bits(data.time, written["time"])
     assert _same_bits(data.z, written["z"])  # NaNs included

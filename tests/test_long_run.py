@@ -1,4 +1,4 @@
-"""Long runs (issue 8): memory that does not grow with the length of a run, and the long-run
+"""Long runs: memory that does not grow with the length of a run, and the long-run
 scenario (scenarios/long_run.py) end to end on a short run. The 1e5 s figures come from
 ``python scenarios/long_run.py`` (README, measured figures)."""
 
@@ -6,8 +6,6 @@ import importlib.util
 import json
 import tracemalloc
 from pathlib import Path
-
-import pytest
 
 from mgrs_fmu.runs.simulate import simulate_to_file
 from mgrs_fmu.runs.estimate import estimate_file
@@ -52,6 +50,7 @@ def test_long_run_scenario_short(tmp_path):
     assert r["phase"]["truth_phase_last_index"] == 39_999
     # the filter's phase is noise-limited, not precision-limited, and does not drift away
     assert r["phase"]["kf_phase_rms_last_tenth_rad"] < 1e-5
+    assert r["interrupted"]  # the runs below were interrupted, not skipped
     for item in r["interrupted"]:
         # A 40 s estimate may be over before the signal (it then replaced its output); the
         # simulations, asked for 400 s, are not.

@@ -1,4 +1,4 @@
-"""Sweeps (mgrs_fmu/sweep.py, mgrs sweep): local pool and a real Dask LocalCluster, resumable."""
+"""Sweeps (mgrs_fmu/runs/sweep.py, mgrs sweep): local pool and a real Dask LocalCluster, resumable."""
 
 import json
 from pathlib import Path
@@ -59,7 +59,7 @@ def test_an_interrupted_sweep_keeps_its_finished_points_and_resumes(tmp_path):
     assert kept == sorted(calls) and len(kept) == 2
     again = run_sweep(spec, tmp_path / "s", workers=2)
     assert again["skipped"] == 2 and again["run"] == 2 and again["points"] == 4
-    fresh = run_sweep(spec, tmp_path / "fresh", workers=2)
+    run_sweep(spec, tmp_path / "fresh", workers=2)
     assert (tmp_path / "s" / "results.csv").read_text() == (tmp_path / "fresh" / "results.csv").read_text()
     assert {r["estimator"] for r in again["rows"]} == {"kf"}
     assert run_sweep(spec, tmp_path / "s")["run"] == 0
