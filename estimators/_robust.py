@@ -1,4 +1,4 @@
-"""Single-sample glitches in sensor data (issue 8): found by their two large first
+"""Single-sample glitches in sensor data: found by their two large first
 differences of opposite sign, and handed to the estimators as missing samples."""
 
 from __future__ import annotations

@@ -213,7 +213,7 @@ def asd_log(
 
 
 # ---------------------------------------------------------------------------- floors
-def mc_noise_floor_asd(directions: npt.ArrayLike, sensor_asd: float | npt.ArrayLike) -> np.ndarray:
+def mc_noise_floor_asd(sensor_direction: npt.ArrayLike, sensor_asd: float | npt.ArrayLike) -> np.ndarray:
     """Per-axis mass-centre floor ``asd·√diag((SᵀS)⁻¹)`` of ``p̂ = S† z₀`` (Eq. 25) [m/√Hz].
 
     Wraps :func:`models.sensors.mc_noise_floor` (raising as it does); isotropic layouts
@@ -221,7 +221,7 @@ def mc_noise_floor_asd(directions: npt.ArrayLike, sensor_asd: float | npt.ArrayL
 
     Parameters
     ----------
-    directions : array_like
+    sensor_direction : array_like
         ``(K, 3)`` unit sensor directions [1].
     sensor_asd : float or array_like
         one-sided sensor noise ASD [m/√Hz], scalar or ``(K,)``, ≥ 0.
@@ -231,7 +231,7 @@ def mc_noise_floor_asd(directions: npt.ArrayLike, sensor_asd: float | npt.ArrayL
     numpy.ndarray
         ``(3,)`` floor per axis [m/√Hz].
     """
-    return mc_noise_floor(geometry_matrix(directions), sensor_asd)
+    return mc_noise_floor(geometry_matrix(sensor_direction), sensor_asd)
 
 
 def batch_average_floor(

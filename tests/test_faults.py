@@ -1,4 +1,4 @@
-"""Faults the estimators survive (issue 8, first part): a sensor without data for a while,
+"""Faults the estimators survive: a sensor without data for a while,
 and a sensor that dies. Both estimators go on with the others, with no step in p̂ (the lost
 sensor's static offset is taken off the rest), no loss of the spin phase, and a stated
 covariance of p̂ that grows by what the remaining layout gives (S† of the others)."""

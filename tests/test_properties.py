@@ -1,5 +1,5 @@
 """Property-based tests (hypothesis) of the input handling: bad input gets a clear error
-naming the item, good input is taken as it is (issue 8).
+naming the item, good input is taken as it is.
 
 - Sensor-data files (mgrs_fmu.io.read_sensor_data, iter_sensor_chunks): a valid minimal
   file written with plain h5py, re-encoded as other writers do (bytes for strings, doubles
@@ -665,8 +665,8 @@ def test_a_changed_scenario_is_valid_with_that_value_or_names_the_key(change):
          "sensors.directions"),
     ],
 )
-def test_the_issues_bad_scenarios_name_their_key(section, values, key):
-    # The cases issue 8 lists, each once: fs <= 0, negative noise, K odd where pairs are
+def test_the_listed_bad_scenarios_name_their_key(section, values, key):
+    # The listed bad scenarios, each once: fs <= 0, negative noise, K odd where pairs are
     # needed, spin above Nyquist/2, l_max < 1, a number beyond float (OverflowError before),
     # directions not spanning 3-D (accepted at load before, failing later in the plant).
     data = json.loads(json.dumps(_PAPER_DATA))
