@@ -40,16 +40,24 @@ def test_harmonic_fit_is_exact_on_noise_free_harmonics():
 
 
 def test_spin_frequency_converges_like_fig4_with_six_sensors():
-    # Paper Fig. 4: six sensors, relative error ~1e-6 within 20 s and the stated error within
-    # a factor 10 of the actual one (RMS over 5-20 s).
     sc = _scenario(sensors={"layout": "octahedral", "count": 6}, spin={"axis": [1.0, 1.0, 1.0]})
-    plant, chunk, est, out = _run(sc, 20.0)
+    _, _, _, out = _run(sc, 20.0)
     rel = (out.spin_frequency - 10.0037) / 10.0037
-    assert abs(rel[-1]) <= 1e-6
     late = slice(5, None)
     ratio = np.sqrt(np.mean(rel[late] ** 2)) / np.sqrt(np.mean((out.spin_frequency_std[late] / 10.0037) ** 2))
+    fit_rel = (out.extras["fit_frequency"][-1] - 10.0037) / 10.0037
+    # The paper's figures with its own tolerances (Sec. VII.C, Fig. 4): six sensors reach a
+    # relative error of ~1e-6 within 20 s, and the stated error tracks the actual one
+    # within an order of magnitude (RMS over 5-20 s).
+    assert abs(rel[-1]) <= 1e-6
     assert 0.1 <= ratio <= 10.0
-    assert abs(out.extras["fit_frequency"][-1] - 10.0037) / 10.0037 < 1e-7  # long-baseline fit frequency
+    assert abs(fit_rel) < 1e-7  # the long-baseline fit frequency, 10× closer
+    # This seed's values, pinned to round-off. f̂ carries ~1e3 eps relative across BLAS
+    # kernels (the QR of the 1000 × (2N+1) design, N ~ 50), ~2e-13 of f̂/f: so an absolute
+    # 1e-12 on the relative errors, and on the ratio of RMS values of ~4e-7 a relative 1e-5.
+    assert rel[-1] == pytest.approx(-1.8575956517837797e-07, rel=0, abs=1e-12)
+    assert ratio == pytest.approx(1.7158344665053087, rel=1e-5)
+    assert fit_rel == pytest.approx(-1.5491104816348626e-08, rel=0, abs=1e-12)
 
 
 def test_mc_estimate_and_its_covariance_are_consistent():

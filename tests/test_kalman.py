@@ -96,6 +96,8 @@ def test_spin_frequency_at_the_bound_at_20s_and_consistent() -> None:
             ls_errors.append(ls.spin_frequency[-1] - f[0])
     errors, stds = np.array(errors), np.array(stds)
     rms = math.sqrt(np.mean(errors**2))
+    # An efficient estimator's 12 errors have 12·rms²/bound² ~ χ²₁₂: rms > 2·bound has
+    # probability P(χ²₁₂ > 48) = 3e-6; a filter 2× above the bound fails it half the time.
     assert rms < 2.0 * bound, (rms, bound)
     assert math.sqrt(np.mean(np.square(ls_errors))) > 10.0 * bound
     lo, hi = nees_band(1, errors.size)
@@ -112,6 +114,8 @@ def test_spin_frequency_keeps_to_the_bound_over_300s() -> None:
         if bound is None:
             bound = _bound(z, phase, f[0], plant.sample_rate, 300.0)
         assert out.extras["drift_probability"][i] < 0.5  # constant spin: the constant model is chosen
+    # 4 errors at the bound: rms > 2·bound has probability P(χ²₄ > 16) = 0.3%.
+    assert len(errors) == 4
     assert math.sqrt(np.mean(np.square(errors))) < 2.0 * bound
 
 
@@ -127,7 +131,9 @@ def test_mc_error_at_the_noise_floor_with_consistent_covariance() -> None:
     f, asd, n_avg = asd_log(err, 10.0, f_min=1e-2, f_max=5.0)
     floor = mc_noise_floor_asd(plant.sensor_directions, plant.scenario.sensors.noise_asd)
     for axis in range(3):
-        for band in asd_ratio_by_decade(f, asd[:, axis], floor[axis], n_avg, f_min=f[0], f_max=1.0):
+        bands = asd_ratio_by_decade(f, asd[:, axis], floor[axis], n_avg, f_min=f[0], f_max=1.0)
+        assert len(bands) == 2  # 0.01-0.1 Hz and 0.1-1 Hz
+        for band in bands:
             assert abs(band["ratio"] - 1.0) < 0.05 + 3.0 * band["ratio_std"], (axis, band)
     rows = np.flatnonzero(use)[:: int(math.ceil(est.output_filter.size / fs * 10.0))]
     e = nees(out.p[rows] - ref[rows] - (out.p[use] - ref[use]).mean(axis=0), out.p_covariance[rows])

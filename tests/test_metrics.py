@@ -84,6 +84,7 @@ def _assert_decades_near_one(bands: list, n_checks: int) -> None:
     """Per-decade ASD ratio to the exact model within z·ratio_std of 1 (ratio_std is
     validated against the scatter over records in test_ratio_std_matches_scatter)."""
     z = _two_sided_z(n_checks)
+    assert bands, "no decade to check"
     for band in bands:
         assert band["n_points"] > 0
         assert abs(band["ratio"] - 1.0) <= z * band["ratio_std"], band

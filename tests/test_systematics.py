@@ -29,9 +29,14 @@ def test_paper_figures_reproduced():
     # factor 2 (an order-of-magnitude RSS). From it the 30 µrad/√Hz bound (same factor),
     # and the 6 mrad / 0.6 µrad/s rate limit (2π/1000 and 2π/1000 × 0.1 mHz, paper rounds).
     rss = attitude_sensitivity_rss()
-    assert 150e-9 <= rss <= 600e-9
+    assert 150e-9 <= rss <= 600e-9  # the paper's ~300 nm/rad within its factor 2
     bound = attitude_jitter_bound(rss)
-    assert 15e-6 <= bound <= 60e-6
+    assert 15e-6 <= bound <= 60e-6  # its 30 µrad/√Hz within the same factor
+    # The model's own value, pinned: a deterministic sum of 1000 squares (numpy's pairwise
+    # sum, no BLAS), whose round-off is ~√1000·eps ≈ 1e-14 relative; 1e-12 allows for other
+    # CPUs' libm in the powers l^(−1) and the square root.
+    assert rss == pytest.approx(2.5938169045610535e-07, rel=1e-12)
+    assert bound == pytest.approx(3.85532224052348e-05, rel=1e-12)
     assert harmonic_angular_size(1000) == pytest.approx(6e-3, rel=0.05)
     assert angular_rate_limit(1000) == pytest.approx(0.6e-6, rel=0.05)
     assert annual_attitude_rate() == pytest.approx(0.2e-6, rel=0.05)
