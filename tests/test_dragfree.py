@@ -89,7 +89,7 @@ def test_relative_motion_is_the_zoh_double_integrator_and_chunk_invariant():
     p = RelativeMotion(prm, 1000.0).step(a)
     t = np.arange(1000) / 1000.0  # p(t_k) with a held over [t_k, t_k+1)
     # the exact ZOH of a double integrator, stepped 1000 times: the round-off of the
-    # recursion grows with the step count (8e-11 relative seen), hence 1e-9
+    # recursion grows with the step count, to ~1e-10 relative: 1e-9
     np.testing.assert_allclose(p[:, 0], 0.5 * 1e-9 * t**2, rtol=1e-9, atol=1e-24)
     rng = np.random.default_rng(0)
     acc = 1e-10 * rng.normal(size=(999, 3))
