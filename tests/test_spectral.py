@@ -204,14 +204,24 @@ def test_no_signal_raises():
         initial_spin_frequency(np.zeros((1000, 6)), FS)
 
 
+# This plant's estimates (fixed seeds), pinned below to round-off.
+_PINNED_FREQUENCY = {
+    (5.3, 1000): 5.299994118129666, (5.3, 1237): 5.299986032497302,
+    (10.0037, 1000): 10.003695197392933, (10.0037, 1237): 10.003701435938934,
+    (37.9, 1000): 37.900002570919064, (37.9, 1237): 37.900004233813746,
+}
+
+
 @pytest.mark.parametrize("f0", [5.3, 10.0037, 37.9])
 @pytest.mark.parametrize("n", [1000, 1237])
 def test_spin_frequencies_and_record_lengths(f0, n):
     # Non-integer cycles per record (5.3, 10.0037·1.237, …) and an odd length.
     _, z = _plant_z(n, frequency=f0)
     g = initial_spin_frequency(z, FS)
-    assert abs(g.frequency - f0) < FS / (2 * n)
-    assert abs(g.frequency - f0) < 5e-5  # measured ≤ 3e-5 Hz
+    assert abs(g.frequency - f0) < FS / (2 * n)  # the paper's requirement (Sec. VII.C)
+    # The estimate itself: an FFT and a few least-squares steps whose round-off, across
+    # FFT and BLAS kernels, is ~1e-15 of f; 1e-12 relative leaves room for other CPUs.
+    assert g.frequency == pytest.approx(_PINNED_FREQUENCY[f0, n], rel=1e-12)
 
 
 def test_missing_samples_are_filled_and_counted():
