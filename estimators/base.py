@@ -87,7 +87,7 @@ class Estimates:
     @classmethod
     def concatenate(cls, parts: Sequence[Estimates], empty: Estimates) -> Estimates:
         """The rows of ``parts`` in order; ``empty`` when none has a row. The attributes are
-        those of the last part."""
+        those of the last part with rows."""
         parts = [p for p in parts if len(p)]
         if not parts:
             return empty
@@ -96,11 +96,6 @@ class Estimates:
         rows = {name: np.concatenate([getattr(p, name) for p in parts]) for name in FORMAT_FIELDS}
         extras = {name: np.concatenate([p.extras[name] for p in parts]) for name in parts[0].extras}
         return cls(**rows, extras=extras, attributes=dict(parts[-1].attributes))
-
-    def with_attributes(self, attributes: Mapping[str, Any]) -> Estimates:
-        """The same rows with ``attributes``."""
-        return Estimates(self.time, self.p, self.p_covariance, self.spin_frequency, self.spin_frequency_std,
-                         self.extras, dict(attributes))
 
 
 @runtime_checkable

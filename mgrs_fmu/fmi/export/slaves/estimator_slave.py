@@ -18,8 +18,6 @@ outputs, by either estimator of :func:`estimators.factory.make_estimator` (the f
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from estimators.dropouts import DropoutSchedule
@@ -105,9 +103,8 @@ class EstimatorSlave(Slave):
         out = self._estimator.step(np.array(self._buffer))
         self._buffer = []
         if out.time.size and not self._schedule.covers(now):
-            cov = out.p_covariance[-1]
             self.p_hat = [float(v) for v in out.p[-1]]
-            self.p_std = [math.sqrt(max(float(cov[i, i]), 0.0)) for i in range(3)]
+            self.p_std = [float(v) for v in out.p_std[-1]]
             self.spin_frequency = float(out.spin_frequency[-1])
             self.spin_frequency_std = float(out.spin_frequency_std[-1])
             self.estimate_time = float(out.time[-1])
