@@ -19,6 +19,7 @@ import subprocess
 import sys
 import time
 import tomllib
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -562,3 +563,46 @@ def test_the_packages_export_their_public_names():
         assert module.__all__, package
         for name in module.__all__:
             assert getattr(module, name) is not None, (package, name)
+
+
+def test_a_lost_interrupt_is_raised_at_the_next_progress_call(request, capsys):
+    """Python drops an exception raised inside a callback whose exceptions it ignores (an
+    h5py clean-up): a Ctrl-C lost that way once let ``mgrs simulate`` run to its end. The
+    command's handler also records the signal, and its progress callbacks raise it."""
+    from mgrs_fmu.cli.interrupts import checked, signalled, signals_interrupt
+
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # a background job: as at a terminal
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+        request.addfinalizer(lambda: signal.signal(signal.SIGINT, previous))
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    updates = []
+    with signals_interrupt():
+        assert signal.getsignal(signal.SIGTERM) not in (before[signal.SIGTERM], signal.SIG_DFL)
+        checked(updates.append)(1)
+        # the signal arrives in a weakref callback, as in h5py's clean-up: the handler's
+        # KeyboardInterrupt is dropped there, and not printed
+        class Held:
+            pass
+
+        held = Held()
+        ref = weakref.ref(held, lambda _: signal.raise_signal(signal.SIGTERM))
+        del held
+        assert ref() is None and signalled()
+        assert "Exception ignored" not in capsys.readouterr().err
+        with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
+            checked(updates.append)(5)
+        assert updates == [1]  # the progress update after the signal did not happen
+    assert not signalled()
+    assert {s: signal.getsignal(s) for s in before} == before  # the command's handlers are gone
+
+
+def test_sigint_ignored_stays_ignored_under_the_command():
+    from mgrs_fmu.cli.interrupts import signals_interrupt
+
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with signals_interrupt():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)

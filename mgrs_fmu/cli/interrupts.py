@@ -4,15 +4,18 @@ file on any exception and leave an earlier output untouched).
 
 The handlers are the command's, installed by :func:`signals_interrupt` around its run and put
 back afterwards; the library installs none. A signal is also recorded: Python drops an
-exception raised inside a callback whose exceptions it ignores (an h5py clean-up, say), so
-the command's progress callbacks call :func:`raise_if_signalled`, and a run that ends with a
-signal recorded but never raised still exits as interrupted.
+exception raised inside a callback whose exceptions it ignores (an h5py weakref clean-up,
+say) and prints it as "Exception ignored in …"; while the command runs such a dropped
+KeyboardInterrupt is not printed (``sys.unraisablehook``), the command's progress callbacks
+raise it again (:func:`checked`), and a run that ends with a signal recorded still exits as
+interrupted.
 """
 
 from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from types import FrameType
@@ -21,7 +24,8 @@ from typing import Any
 __all__ = ["checked", "raise_if_signalled", "signalled", "signals_interrupt"]
 
 _received: list[int] = []
-"""Signals received while :func:`signals_interrupt` is active, not yet raised."""
+"""Signals received while :func:`signals_interrupt` is active: once interrupted, a command
+stays interrupted until it ends."""
 
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:
@@ -30,15 +34,14 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
 
 
 def raise_if_signalled() -> None:
-    """Raise KeyboardInterrupt naming the signal if one was received and not yet raised."""
+    """Raise KeyboardInterrupt naming the first signal received, if any (again at every
+    call: an exception dropped on the way does not end the interruption)."""
     if _received:
-        signum = _received[0]
-        _received.clear()
-        raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
+        raise KeyboardInterrupt(f"signal {signal.Signals(_received[0]).name}")
 
 
 def signalled() -> bool:
-    """Whether a signal was received and its KeyboardInterrupt lost on the way."""
+    """Whether a signal was received while the command runs."""
     return bool(_received)
 
 
@@ -49,6 +52,14 @@ def checked(update: Callable[[int], Any]) -> Callable[[int], None]:
         update(n)
 
     return call
+
+
+def _quiet_dropped_interrupt(previous: Callable[[Any], Any]) -> Callable[[Any], None]:
+    def hook(unraisable: Any) -> None:
+        if not (_received and isinstance(unraisable.exc_value, KeyboardInterrupt)):
+            previous(unraisable)
+
+    return hook
 
 
 @contextlib.contextmanager
@@ -62,6 +73,8 @@ def signals_interrupt() -> Iterator[None]:
         yield
         return
     previous: dict[int, Any] = {}
+    hook = sys.unraisablehook
+    sys.unraisablehook = _quiet_dropped_interrupt(hook)
     try:
         for signum in (signal.SIGTERM, signal.SIGINT):
             if signal.getsignal(signum) is signal.SIG_IGN and signum == signal.SIGINT:
@@ -71,3 +84,5 @@ def signals_interrupt() -> Iterator[None]:
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+        sys.unraisablehook = hook
+        _received.clear()
