@@ -5,56 +5,84 @@
 ``batch_ls``: the paper's batch least-squares algorithm (the reference);
 ``kalman``: a Kalman filter of the spin phase with all harmonics;
 ``spectral``: initial spin frequency by FFT-peak interpolation (Sec. VII.B);
-``metrics``: log-spaced ASD, MC noise floor, Cramér–Rao bound, NEES;
+``metrics``: log-spaced ASD, MC noise floor (``spectra``), Cramér–Rao bound (``crlb``),
+NEES and filtered truth (``scores``);
 ``factory``: an estimator (``ls`` or ``kf``) by name, one acquisition rule for all callers;
 ``dropouts``: the schedule of intervals in which estimates are lost.
 """
 
-from .base import Estimates, Estimator
-from .batch_ls import BatchLSConfig, BatchLSEstimator
+from .base import Estimates, Estimator, SensorLayout
+from .batch_ls import BatchLSConfig, BatchLSEstimator, HarmonicFit
 from .dropouts import DropoutSchedule
 from .equations import (
-                        elapsed_phase,
-                        first_harmonic_phase,
-                        harmonic_design,
-                        mass_centre,
-                        sensor_pseudo_inverse,
-                        spin_rate,
+    elapsed_phase,
+    first_harmonic_phase,
+    harmonic_design,
+    mass_centre,
+    sensor_pseudo_inverse,
+    spin_rate,
 )
 from .factory import METHODS, estimator_config, make_estimator
 from .kalman import KalmanConfig, KalmanEstimator, output_filter_taps
 from .metrics import (
-                        asd_log,
-                        asd_ratio_by_decade,
-                        crlb_from_asd,
-                        mc_noise_floor_asd,
-                        spin_frequency_crlb,
+    DecadeRatio,
+    HarmonicInformation,
+    asd_log,
+    asd_ratio_by_decade,
+    batch_average_floor,
+    crlb_from_asd,
+    filtered_truth,
+    harmonic_information,
+    mc_noise_floor_asd,
+    nees,
+    nees_band,
+    spin_frequency_crlb,
+    truth_batch_average,
 )
-from .spectral import SpinFrequencyGuess, initial_spin_frequency
+from .spectral import (
+    SpinFrequencyGuess,
+    initial_spin_frequency,
+    jacobsen,
+    macleod,
+    quinn_second,
+)
 
 __all__ = [
     "METHODS",
     "BatchLSConfig",
     "BatchLSEstimator",
+    "DecadeRatio",
     "DropoutSchedule",
     "Estimates",
     "Estimator",
+    "HarmonicFit",
+    "HarmonicInformation",
     "KalmanConfig",
     "KalmanEstimator",
+    "SensorLayout",
     "SpinFrequencyGuess",
     "asd_log",
     "asd_ratio_by_decade",
+    "batch_average_floor",
     "crlb_from_asd",
     "elapsed_phase",
     "estimator_config",
+    "filtered_truth",
     "first_harmonic_phase",
     "harmonic_design",
+    "harmonic_information",
     "initial_spin_frequency",
+    "jacobsen",
+    "macleod",
     "make_estimator",
     "mass_centre",
     "mc_noise_floor_asd",
+    "nees",
+    "nees_band",
     "output_filter_taps",
+    "quinn_second",
     "sensor_pseudo_inverse",
     "spin_frequency_crlb",
     "spin_rate",
+    "truth_batch_average",
 ]

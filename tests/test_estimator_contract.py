@@ -144,3 +144,18 @@ def test_mass_centre_inverts_the_sensor_projection():
     p = np.array([1e-9, -2e-9, 0.5e-9])
     offsets = np.zeros(s.shape[0])
     np.testing.assert_allclose(mass_centre(sensor_pseudo_inverse(s), s @ p + offsets), p, rtol=1e-12, atol=0)
+
+
+def test_the_package_exports_every_public_name():
+    import importlib
+
+    import estimators
+
+    modules = ("base", "equations", "batch_ls", "kalman", "spectral", "metrics", "spectra", "crlb", "scores",
+               "factory", "dropouts")
+    for name in modules:
+        module = importlib.import_module(f"estimators.{name}")
+        assert module.__all__, name
+        assert set(module.__all__) <= set(estimators.__all__), (name, set(module.__all__) - set(estimators.__all__))
+    for name in estimators.__all__:
+        assert getattr(estimators, name) is not None, name

@@ -661,8 +661,8 @@ def test_a_changed_scenario_is_valid_with_that_value_or_names_the_key(change):
         ("spin", {"frequency": 260.0}, "spin.frequency"),
         ("testmass", {"l_max": 0}, "testmass.l_max"),
         ("testmass", {"radius": 10**400}, "testmass.radius"),
-        ("sensors", {"layout": "custom", "directions": [[1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]]},
-         "sensors.directions"),
+        ("sensors", {"layout": "custom", "sensor_direction": [[1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]]},
+         "sensors.sensor_direction"),
     ],
 )
 def test_the_listed_bad_scenarios_name_their_key(section, values, key):
