@@ -7,17 +7,26 @@ Submodules: ``harmonics`` (spherical harmonics, Wigner d), ``testmass`` (shape A
 (Sec. V.B), ``scenario`` (TOML scenarios), ``phase`` (long-run phase arithmetic).
 """
 
-from .plant import Plant, PlantChunk, build_shape, sensor_directions
-from .scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict, scenario_to_toml
+from .plant import Plant, PlantChunk, build_shape, sensor_direction, sensor_directions
+from .scenario import (
+    Scenario,
+    ScenarioError,
+    ScenarioTypeError,
+    load_scenario,
+    scenario_from_dict,
+    scenario_to_toml,
+)
 
 __all__ = [
     "Plant",
     "PlantChunk",
-    "build_shape",
-    "sensor_directions",
     "Scenario",
     "ScenarioError",
+    "ScenarioTypeError",
+    "build_shape",
     "load_scenario",
     "scenario_from_dict",
     "scenario_to_toml",
+    "sensor_direction",
+    "sensor_directions",
 ]

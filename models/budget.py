@@ -45,7 +45,7 @@ from .systematics import (
 )
 from .testmass import TestMassShape
 
-__all__ = ["BudgetInputs", "Contribution", "budget_requirements", "error_budget", "OPTICAL_PATH_BUDGET"]
+__all__ = ["OPTICAL_PATH_BUDGET", "BudgetInputs", "Contribution", "budget_requirements", "error_budget"]
 
 OPTICAL_PATH_BUDGET = 40e-12  # m/√Hz, LISA's optical-path noise budget (paper Sec. V.B, ref. [2])
 
@@ -95,13 +95,13 @@ def error_budget(scenario, inputs: BudgetInputs | None = None,
     realisation, layout, spin axis, sensor noise) over ``frequencies`` (default 40
     log-spaced points over the science band): the frequencies and the contributions,
     the total last."""
-    from .plant import build_shape, sensor_directions
+    from .plant import build_shape, sensor_direction
 
     inp = inputs or BudgetInputs()
     f = (np.logspace(math.log10(SCIENCE_BAND[0]), math.log10(SCIENCE_BAND[1]), 40)
          if frequencies is None else np.asarray(frequencies, dtype=float))
     shape = build_shape(scenario)
-    s = sensor_directions(scenario)
+    s = sensor_direction(scenario)
     e = np.asarray(scenario.spin.axis, dtype=float)
     e = e / np.linalg.norm(e)
     tm, sn = scenario.testmass, scenario.sensors

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,20 +36,23 @@ from .phase import wrapped_phase
 from .readout import (
     LineSeries,
     UniformSpinSynth,
-    direct_output,
     full_harmonics,
+    full_output,
     inertial_frame,
+    inertial_surface,
     polhode_band,
     rotate_about,
     simplified_harmonics,
+    simplified_output,
 )
 from .rigidbody import SymmetricMotion, principal_moments
 from .rotations import euler_from_rotation, quaternion_to_rotation, rotation_from_euler
 from .scenario import Scenario, ScenarioError, scenario_to_toml
 from .sensors import custom_layout, layout
 from .testmass import TestMassShape, degree_norm, rough_shape, shape_from_table
+from .validation import InputError, fail, integer, real_array
 
-__all__ = ["Plant", "PlantChunk", "build_shape", "sensor_directions"]
+__all__ = ["Plant", "PlantChunk", "build_shape", "sensor_direction", "sensor_directions"]
 
 _ATTITUDE_STEP = 1e-6  # rad: central-difference step of the attitude gradients
 
@@ -85,13 +89,13 @@ def build_shape(scenario: Scenario) -> TestMassShape:
                     if row and not row[0].lstrip().startswith("#")
                 ]
         except FileNotFoundError:
-            raise ScenarioError(f"testmass.shape_table: file not found: {path}") from None
+            fail("testmass.shape_table", "an existing CSV file", f"{path} (not found)", ScenarioError, shown=True)
         except ValueError as exc:
-            raise ScenarioError(f"testmass.shape_table: rows must be numbers l, m, re, im ({exc})") from None
+            fail("testmass.shape_table", "rows of numbers l, m, re, im", str(exc), ScenarioError, shown=True)
         try:
             return shape_from_table(rows, radius=tm.radius)
         except ValueError as exc:
-            raise ScenarioError(f"testmass.shape_table: {exc}") from None
+            fail("testmass.shape_table", "a valid shape table", str(exc), ScenarioError, shown=True)
     rng = np.random.default_rng(tm.shape_seed)
     return rough_shape(
         radius=tm.radius,
@@ -103,15 +107,23 @@ def build_shape(scenario: Scenario) -> TestMassShape:
     )
 
 
-def sensor_directions(scenario: Scenario) -> np.ndarray:
-    """Sensor unit vectors in the housing frame, (K, 3)."""
+def sensor_direction(scenario: Scenario) -> np.ndarray:
+    """Sensor unit vectors ŝ^k of a scenario in the housing frame, shape (K, 3) [1]."""
     s = scenario.sensors
     try:
         if s.layout == "custom":
-            return custom_layout(np.array(s.directions, dtype=float))
+            return custom_layout(np.array(s.sensor_direction, dtype=float))
         return layout(s.layout, s.count)
-    except ValueError as exc:
-        raise ScenarioError(f"sensors.directions: {exc}") from None
+    except InputError as exc:
+        raise ScenarioError("sensors.sensor_direction", exc.expected, exc.got) from None
+
+
+def sensor_directions(scenario: Scenario) -> np.ndarray:
+    """Deprecated spelling of :func:`sensor_direction` (the data format's name)."""
+    warnings.warn("models.plant.sensor_directions is deprecated and will be removed in the next release; "
+                  "use models.plant.sensor_direction",
+                  DeprecationWarning, stacklevel=2)
+    return sensor_direction(scenario)
 
 
 class Plant:
@@ -128,22 +140,34 @@ class Plant:
 
     Attributes
     ----------
-    sample_rate : float [Hz]; n_sensors : int; sensor_directions : (K, 3) housing frame;
-    shape : TestMassShape; n_harmonics : highest spin harmonic kept; n_sidebands : B.
+    sample_rate : float
+        Sample rate fs [Hz].
+    n_sensors : int
+        Number of sensors K [1].
+    sensor_direction : ndarray, shape (K, 3)
+        Sensor unit vectors ŝ^k in the housing frame [1].
+    shape : TestMassShape
+        The test-mass shape A_lm [m].
+    frame : ndarray, shape (3, 3)
+        Housing-to-inertial rotation (inertial Z along the spin axis) [1].
+    n_harmonics : int
+        Highest spin harmonic kept [1].
+    n_sidebands : int
+        Polhode sidebands B kept on each side of a spin harmonic [1].
+    precession_rate, polhode_rate : float
+        ω_p and Ω_p of Eq. 3–4 [rad/s].
     """
 
     def __init__(self, scenario: Scenario, *, seed: int | None = None, attitude_input: bool = False) -> None:
         self.scenario = scenario
-        self.seed = scenario.simulation.seed if seed is None else int(seed)
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        self.seed = scenario.simulation.seed if seed is None else integer("seed", seed, minimum=0)
         s = scenario.sensors
         self.sample_rate = s.sample_rate
-        self.sensor_directions = sensor_directions(scenario)
-        self.n_sensors = self.sensor_directions.shape[0]
+        self.sensor_direction = sensor_direction(scenario)
+        self.n_sensors = self.sensor_direction.shape[0]
         self.shape = build_shape(scenario)
         self.frame = inertial_frame(np.array(scenario.spin.axis))
-        self._dirs_inertial = self.sensor_directions @ self.frame.T
+        self._dirs_inertial = self.sensor_direction @ self.frame.T
         aa = scenario.antialias
         self.antialias = AntiAliasFilter(aa.order, aa.cutoff, s.sample_rate) if aa.enabled else None
         self._setup_motion()
@@ -208,8 +232,8 @@ class Plant:
                 # Asymmetric body: integrate the Euler equations chunk by chunk; the spin
                 # frequency is then the angular speed |ω|/2π at t = 0.
                 if sc.spin.polhode_damping_rate > 0:
-                    raise ScenarioError("spin.polhode_damping_rate: expected 0 for an asymmetric body "
-                                        f"(k3 > 0), got {sc.spin.polhode_damping_rate!r}")
+                    fail("spin.polhode_damping_rate", "0 for an asymmetric body (k3 > 0)",
+                         sc.spin.polhode_damping_rate, ScenarioError)
                 w0, q0 = initial_state(self.moments, 2 * math.pi * f, theta, phi_p=sc.spin.polhode_phase,
                                        psi_p=psi0)
                 self._euler_state = (w0, q0)
@@ -220,9 +244,9 @@ class Plant:
                                                damping_rate=sc.spin.polhode_damping_rate,
                                                phi0=sc.spin.polhode_phase, psi0=psi0)
         elif sc.spin.polhode_damping_rate > 0:
-            raise ScenarioError("spin.polhode_damping_rate: expected 0 with sensors.model = "
-                                f"'{sc.sensors.model}' (a damped polhode needs model 'direct'), "
-                                f"got {sc.spin.polhode_damping_rate!r}")
+            fail("spin.polhode_damping_rate",
+                 f"0 with sensors.model = '{sc.sensors.model}' (a damped polhode needs model 'direct')",
+                 sc.spin.polhode_damping_rate, ScenarioError)
 
     def _line_frequencies(self, n: np.ndarray, j: np.ndarray) -> np.ndarray:
         """Frequency [Hz] of the line e^{−inφ_s + ijφ_p}."""
@@ -289,6 +313,11 @@ class Plant:
         self.n_sidebands = b
         return LineSeries(coeff)
 
+    @property
+    def sensor_directions(self) -> np.ndarray:
+        """Deprecated spelling of :attr:`sensor_direction`, kept while callers move over."""
+        return self.sensor_direction
+
     # ------------------------------------------------------------------ streaming
     @property
     def samples_done(self) -> int:
@@ -327,9 +356,7 @@ class Plant:
         -------
         PlantChunk
         """
-        n = int(n_samples)
-        if n < 0:
-            raise ValueError(f"n_samples must be >= 0, got {n_samples!r}")
+        n = integer("n_samples", n_samples, minimum=0)
         fs = self.sample_rate
         index = np.arange(self._index, self._index + n, dtype=np.int64)
         t = index / fs
@@ -345,44 +372,27 @@ class Plant:
             if self._signal is not None:
                 motion += self._signal.evaluate(t)
         else:
-            motion = np.asarray(p(t) if callable(p) else p, dtype=float)
-            if motion.shape != (n, 3):
-                raise ValueError(f"p must have shape ({n}, 3), got {motion.shape}")
-            if not np.all(np.isfinite(motion)):
-                raise ValueError("p must be finite")
+            motion = real_array("p", p(t) if callable(p) else p, (n, 3), "m")
         if attitude is None:
             att = self._jitter.draw(n) if self._jitter is not None else np.zeros((n, 3))
         else:
-            att = np.asarray(attitude, dtype=float)
-            if att.shape != (n, 3):
-                raise ValueError(f"attitude must have shape ({n}, 3), got {att.shape}")
-            if not np.all(np.isfinite(att)):
-                raise ValueError("attitude must be finite")
+            att = real_array("attitude", attitude, (n, 3), "rad")
             if not self._with_attitude and np.any(att != 0):
-                raise ValueError("attitude input needs Plant(..., attitude_input=True)")
+                fail("attitude", "zeros unless Plant(..., attitude_input=True)", att)
         seen = self._p_filter.apply(motion) if self._p_filter is not None else motion
-        z = seen @ self.sensor_directions.T
-        if self._uniform is not None:
-            if self._with_attitude:
-                lines = self._uniform.values(self._index, n)  # (Q, K, n)
-                z -= lines[0].T
-                for q in range(1, lines.shape[0]):  # term by term: SampleStepper repeats these operations
-                    z -= lines[q].T * att[:, q - 1 : q]
-            else:
-                self._uniform._subtract_from(z, self._index)
-        elif series is not None:
-            if self._with_attitude:
-                weights = np.concatenate([np.ones((n, 1)), att], axis=1)
-            else:
-                weights = None
-            if series.coefficients.shape[3] > 1:
-                polhode_arg = wrapped_phase(index, self._polhode_cycles, offset=sp.polhode_phase / (2 * math.pi),
-                                            drift=self._polhode_drift)
-            else:
-                polhode_arg = None
-            z -= series.evaluate(spin, polhode_arg, weights)
-        else:
+        gradients = att if self._with_attitude else None
+        if self._uniform is not None:  # Eq. 20 at a constant spin rate
+            z = simplified_output(seen, self.sensor_direction, self._uniform.values(self._index, n), gradients)
+        elif series is not None and series.coefficients.shape[3] > 1:  # Eq. 11 with polhode sidebands
+            polhode_arg = wrapped_phase(index, self._polhode_cycles, offset=sp.polhode_phase / (2 * math.pi),
+                                        drift=self._polhode_drift)
+            z = full_output(seen, self.sensor_direction, series, spin, polhode_arg, gradients)
+        elif series is not None:  # Eq. 20 (or Eq. 11 at θ_p = 0) with a drifting spin rate
+            weights = None if gradients is None else np.concatenate([np.ones((n, 1)), gradients], axis=1)
+            z = simplified_output(seen, self.sensor_direction, series.evaluate(spin, None, weights).T[None])
+        else:  # Eq. 8 with the surface evaluated directly (Eq. 5 and 10)
             shape_part, spin = self._direct(t, att)
+            z = seen @ self.sensor_direction.T
             z += shape_part
         z += self._noise.draw(n)
         self._index += n
@@ -415,12 +425,10 @@ class Plant:
         """Shape part of z by direct evaluation of Eq. 5 in the body frame (slow), and the
         spin phase −(φ_p + ψ_p) of the motion, wrapped [rad]."""
         rot = self._rotations(t)
-        dirs = np.broadcast_to(self.sensor_directions, (t.size,) + self.sensor_directions.shape)
+        dirs = np.broadcast_to(self.sensor_direction, (t.size,) + self.sensor_direction.shape)
         if np.any(att != 0):
             dirs = dirs + np.cross(att[:, None, :], dirs)
-        inertial = dirs @ self.frame.T
-        body = np.einsum("nji,nkj->nki", rot, inertial)  # R^T s
-        out = direct_output(self.shape, body)
+        out = -inertial_surface(self.shape, rot, dirs @ self.frame.T)
         if self._direct_filter is not None:
             out = self._direct_filter.apply(out)
         if self._motion is not None:
@@ -498,18 +506,13 @@ class SampleStepper:
         px, py, pz = (float(v) for v in p)
         ax, ay, az = (float(v) for v in attitude)
         if not all(math.isfinite(v) for v in (px, py, pz, ax, ay, az)):
-            raise ValueError("p and attitude must be finite")
+            fail("p, attitude", "finite values [m, rad]", [px, py, pz, ax, ay, az])
         if self._pos == self._n:
             self._ahead()
         j = self._pos
         seen = self._filter((px, py, pz))
-        z = seen @ plant.sensor_directions.T  # (1, K), the shapes of Plant.step
-        lines = self._lines[:, :, j]
-        z[0] -= lines[0]
-        # Attitude terms as in Plant.step; a zero angle leaves z unchanged exactly, so skip it.
-        for q, angle in enumerate((ax, ay, az), start=1):
-            if angle != 0.0:
-                z[0] -= lines[q] * angle
+        # Eq. 20 for one sample: the function and the shapes of Plant.step, so the same bits.
+        z = simplified_output(seen, plant.sensor_direction, self._lines[:, :, j: j + 1], np.array([[ax, ay, az]]))
         z[0] += self._noise[j]
         self._pos += 1
         plant._index += 1

@@ -10,6 +10,12 @@ without the constant gap h^k − r_0 (sensors measure distance variations):
     z^k = p·ŝ^k − Σ_n H_n^k e^{inψ_p}           (full, Eq. 11; H_n^k of Eq. 12)
     z^k = p·ŝ^k − Σ_n H_n^k e^{−inφ_s}          (simplified, Eq. 20; H_n^k of Eq. 21)
 
+One function per equation: :func:`inertial_surface` (Eq. 10, the surface seen from the
+inertial frame), :func:`full_harmonics` (Eq. 12) and :func:`full_output` (Eq. 11),
+:func:`simplified_harmonics` (Eq. 21) and :func:`simplified_output` (Eq. 20),
+:func:`precession_average` (the n = 0 line of Eq. 13) and :func:`polhode_average`
+(its m = 0 part, Eq. 14), :func:`direct_output` (Eq. 5 and 8 evaluated directly, the check).
+
 Fast synthesis. With H_n^k = Σ_m C^k_{nm} e^{imφ_p} and j = m − n,
 e^{inψ_p + imφ_p} = e^{−inφ_s} e^{ijφ_p} (φ_s = −(φ_p + ψ_p)), so the full model is a
 two-dimensional Fourier series in the spin phase and the polhode phase, and the simplified
@@ -27,19 +33,29 @@ from dataclasses import dataclass
 import finufft
 import numpy as np
 
-from .harmonics import evaluate_surface, sph_harm_columns, wigner_d_columns
+from .harmonics import (
+    evaluate_surface,
+    legendre_columns,
+    sph_harm_columns,
+    wigner_d_columns,
+)
 from .phase import wrapped_phase
 from .testmass import TestMassShape, degree_norm
 
 __all__ = [
-    "inertial_frame",
-    "rotate_about",
-    "simplified_harmonics",
-    "full_harmonics",
-    "polhode_band",
     "LineSeries",
     "UniformSpinSynth",
     "direct_output",
+    "full_harmonics",
+    "full_output",
+    "inertial_frame",
+    "inertial_surface",
+    "polhode_average",
+    "polhode_band",
+    "precession_average",
+    "rotate_about",
+    "simplified_harmonics",
+    "simplified_output",
 ]
 
 NUFFT_TOLERANCE = 1e-14
@@ -204,6 +220,162 @@ def full_harmonics(
         keep = np.abs(j) <= band
         out[:, n, j[keep] + band] = acc[n][:, keep]
     return out
+
+
+def simplified_output(p: np.ndarray, sensor_direction: np.ndarray, lines: np.ndarray,
+                      attitude: np.ndarray | None = None) -> np.ndarray:
+    """Sensor outputs of the simplified model, Eq. 20, from the spin-line sums.
+
+    z^k_i = p_i·ŝ^k − L^k_0(i) − Σ_a α_{i,a} L^k_a(i),
+
+    where L_0 = Σ_n H_n^k e^{−inφ_s} is the shape term of Eq. 20 (H_n^k of Eq. 21) at the
+    sample's spin phase and L_a its derivative with respect to the housing rotation angle
+    α_a (first order in α). The constant h^k − r_0 is left out (sensors measure distance
+    variations). The line sums come from the fast synthesis (:class:`UniformSpinSynth`,
+    :meth:`LineSeries.evaluate`); this function only combines them with the MC motion, in
+    the same order for one sample as for a chunk, so both give the same bits.
+
+    Parameters
+    ----------
+    p : ndarray, shape (n, 3)
+        MC motion as the sensors see it (after the anti-alias filter) [m].
+    sensor_direction : ndarray, shape (K, 3)
+        Sensor unit vectors ŝ^k [1], in the frame of p.
+    lines : ndarray, shape (Q, K, n)
+        L_0 [m] and, for Q = 4, its gradients L_1..L_3 [m/rad]. With Q = 1 and no
+        ``attitude``, L_0 may already hold the attitude terms.
+    attitude : ndarray, shape (n, Q − 1), optional
+        Housing rotation vector α per sample [rad]; None: no attitude terms.
+
+    Returns
+    -------
+    ndarray, shape (n, K)
+        z^k at each sample [m].
+    """
+    z = p @ sensor_direction.T
+    z -= lines[0].T
+    if attitude is not None:
+        for q in range(1, lines.shape[0]):  # term by term, the same for one sample or many
+            z -= lines[q].T * attitude[:, q - 1: q]
+    return z
+
+
+def full_output(p: np.ndarray, sensor_direction: np.ndarray, series: LineSeries, spin_phase: np.ndarray,
+                polhode_phase: np.ndarray | None, attitude: np.ndarray | None = None) -> np.ndarray:
+    """Sensor outputs of the full model, Eq. 11, from its line series.
+
+    z^k = p·ŝ^k − Σ_n H_n^k(φ_p) e^{inψ_p}, with H_n^k(φ_p) = Σ_j C^k_{n,j} e^{i(n+j)φ_p}
+    (Eq. 12, :func:`full_harmonics`); since e^{inψ_p + i(n+j)φ_p} = e^{−inφ_s} e^{ijφ_p}, the
+    shape term is the two-dimensional series of ``series`` at (φ_s, φ_p). Attitude terms
+    enter to first order through the series' gradient terms, as in :func:`simplified_output`.
+    The constant h^k − r_0 is left out.
+
+    Parameters
+    ----------
+    p : ndarray, shape (n, 3)
+        MC motion as the sensors see it [m].
+    sensor_direction : ndarray, shape (K, 3)
+        Sensor unit vectors ŝ^k [1].
+    series : LineSeries
+        Coefficients (Q, K, N+1, 2B+1) [m, m/rad] (filtered by the anti-alias response).
+    spin_phase : ndarray, shape (n,)
+        φ_s = −(φ_p + ψ_p) at each sample, wrapped [rad].
+    polhode_phase : ndarray, shape (n,), or None
+        φ_p at each sample, wrapped [rad]; None for a series without sidebands (θ_p = 0,
+        where Eq. 11 is Eq. 20).
+    attitude : ndarray, shape (n, Q − 1), optional
+        Housing rotation vector per sample [rad].
+
+    Returns
+    -------
+    ndarray, shape (n, K)
+        z^k [m].
+    """
+    weights = None if attitude is None else np.concatenate([np.ones((attitude.shape[0], 1)), attitude], axis=1)
+    z = p @ sensor_direction.T
+    z -= series.evaluate(spin_phase, polhode_phase, weights)
+    return z
+
+
+def inertial_surface(shape: TestMassShape, rotation: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """The test-mass surface seen from the inertial frame, r(ξ^k, η^k) − r_0 of Eq. 10.
+
+    Eq. 10 is Eq. 5 with the body-frame harmonics rotated by Eq. 9; for a given attitude it
+    is the body-frame surface at the rotated direction R^T ŝ, which is how it is evaluated
+    here (directly, O(l_max²) per direction: a reference, not the fast path).
+
+    Parameters
+    ----------
+    shape : TestMassShape
+    rotation : ndarray, shape (T, 3, 3)
+        Body-to-inertial rotations R at T instants (``models.rotations.rotation_from_euler``
+        of (φ_p, θ_p, ψ_p)) [1].
+    directions : ndarray, shape (T, K, 3)
+        Sensor unit vectors in the inertial frame at each instant [1].
+
+    Returns
+    -------
+    ndarray, shape (T, K)
+        Surface height above r_0 in each direction [m].
+    """
+    body = np.einsum("nji,nkj->nki", rotation, directions)  # R^T s
+    return evaluate_surface(shape.alm, body.reshape(-1, 3)).reshape(body.shape[:-1])
+
+
+def precession_average(shape: TestMassShape, directions: np.ndarray, theta_p: float,
+                       phi_p: np.ndarray) -> np.ndarray:
+    """The n = 0 precession harmonic H_0^k(φ_p) left in the output once the others are removed, Eq. 13.
+
+    z^k_{n=0} = h^k + p·ŝ^k − r_0 − H_0^k(φ_p), H_0^k = Σ_{l≥1} Σ_m A_lm Y_l0(ξ^k, η^k)
+    d^l_{m0}(θ_p) e^{imφ_p}: still modulated at the polhode frequency.
+
+    Parameters
+    ----------
+    shape : TestMassShape
+    directions : ndarray, shape (K, 3)
+        Sensor unit vectors in the inertial frame [1].
+    theta_p : float
+        Polhode angle [rad].
+    phi_p : ndarray, shape (T,)
+        Polhode phases [rad].
+
+    Returns
+    -------
+    ndarray, shape (T, K)
+        H_0^k(φ_p) [m] (real for a real surface).
+    """
+    c0 = full_harmonics(shape, directions, 0, theta_p, band=shape.l_max)[:, 0, :]  # (K, 2L+1), j = m
+    m = np.arange(-shape.l_max, shape.l_max + 1)
+    phase = np.exp(1j * np.multiply.outer(np.asarray(phi_p, dtype=float), m))  # (T, 2L+1)
+    return (phase @ c0.T).real
+
+
+def polhode_average(shape: TestMassShape, directions: np.ndarray, theta_p: float) -> np.ndarray:
+    """What is left once the polhode harmonics are removed too: the m = 0 term of Eq. 13, Eq. 14.
+
+    z^k_{m=0} = h^k + p·ŝ^k − r_0 − Σ_{l≥1} A_l0 Y_l0(ξ^k, η^k) d^l_00(θ_p); with
+    Y_l0 = c_l0 P_l(cos ξ) and d^l_00 = P_l(cos θ_p) this is Eq. 15 (the systematic-error
+    analysis of Sec. V.B, :mod:`models.systematics`).
+
+    Parameters
+    ----------
+    shape : TestMassShape
+    directions : ndarray, shape (K, 3)
+        Sensor unit vectors in the inertial frame [1].
+    theta_p : float
+        Polhode angle [rad].
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        Σ_l A_l0 Y_l0(ξ^k) d^l_00(θ_p) [m].
+    """
+    cos_xi = np.clip(np.atleast_2d(np.asarray(directions, dtype=float))[:, 2], -1.0, 1.0)
+    y_l0 = legendre_columns(shape.l_max, np.array([0]), cos_xi)[:, 0, :]  # (L+1, K): Y_l0, real
+    d_00 = np.array([d[0, 0] for _, d in wigner_d_columns(shape.l_max, [0], theta_p, rows=[0])])
+    a_l0 = shape.alm[:, 0].real.copy()
+    a_l0[0] = 0.0
+    return (a_l0 * d_00) @ y_l0
 
 
 @dataclass(frozen=True, eq=False)

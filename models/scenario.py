@@ -10,21 +10,27 @@ received value::
                  shape_table, k1, k3
     [spin]       frequency, frequency_drift, initial_phase, axis, polhode_angle,
                  polhode_phase, polhode_damping_rate
-    [sensors]    layout, count, directions, noise_asd, noise_knee_frequency, sample_rate,
+    [sensors]    layout, count, sensor_direction, noise_asd, noise_knee_frequency, sample_rate,
                  model, line_tolerance
     [antialias]  enabled, order, cutoff
     [motion]     residual_asd, residual_corner, signal = [{amplitude, frequency, phase}, …]
     [attitude]   jitter_asd, jitter_corner
     [simulation] duration, seed, chunk_duration
+
+``sensors.directions``, the old spelling of ``sensors.sensor_direction`` (the data format's
+name), is still read, with a DeprecationWarning.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import math
 import tomllib
 import typing
+import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,50 +38,101 @@ from typing import Any
 import numpy as np
 
 from .sensors import MAX_CONDITION_NUMBER
+from .validation import (
+    InputError,
+    InputTypeError,
+    choice,
+    fail,
+    in_range,
+    integer,
+    non_negative,
+    positive,
+    real,
+    real_array,
+    unit_vectors,
+)
 
 __all__ = [
-    "ScenarioError",
-    "TestMassConfig",
-    "SpinConfig",
-    "SensorConfig",
     "AntiAliasConfig",
-    "SignalLine",
-    "MotionConfig",
     "AttitudeConfig",
-    "SimulationConfig",
+    "MotionConfig",
     "Scenario",
+    "ScenarioError",
+    "ScenarioTypeError",
+    "SensorConfig",
+    "SignalLine",
+    "SimulationConfig",
+    "SpinConfig",
+    "TestMassConfig",
     "load_scenario",
     "scenario_from_dict",
     "scenario_to_toml",
 ]
 
 
-class ScenarioError(ValueError):
-    """An invalid scenario: the message names the key, the expected and the received value."""
+class ScenarioError(InputError):
+    """An invalid scenario: ``key: expected …, got …``, the key with its section (``sensors.count``).
+
+    Errors of :func:`load_scenario` put the file's path in front (``paper.toml: sensors.count:
+    expected …``). A file that cannot be read or parsed has no key: the message is then the
+    problem in plain words (``scenario file not found: …``, ``…: not valid TOML: …``), given as
+    the only argument.
+    """
+
+    def __init__(self, name: str, expected: str | None = None, got: str | None = None) -> None:
+        if expected is None:
+            ValueError.__init__(self, name)
+            self.name, self.expected, self.got = "", "", ""
+        else:
+            super().__init__(name, expected, "" if got is None else got)
 
 
-def _fail(key: str, expected: str, got: Any) -> typing.NoReturn:
-    raise ScenarioError(f"{key}: expected {expected}, got {got!r}")
+class ScenarioTypeError(ScenarioError, InputTypeError):
+    """A scenario value of the wrong kind (a string where a number belongs): also a TypeError."""
 
 
-def _require(cond: bool, key: str, expected: str, got: Any) -> None:
-    if not cond:
-        _fail(key, expected, got)
+@contextlib.contextmanager
+def _keys() -> Iterator[None]:
+    """Raise the input errors of models.validation as ScenarioError (the same name, expected, got)."""
+    try:
+        yield
+    except ScenarioError:
+        raise
+    except InputTypeError as exc:
+        raise ScenarioTypeError(exc.name, exc.expected, exc.got) from None
+    except InputError as exc:
+        raise ScenarioError(exc.name, exc.expected, exc.got) from None
 
 
-def _finite(x: float) -> bool:
-    return isinstance(x, (int, float)) and math.isfinite(x)
+def _check(condition: bool, key: str, expected: str, got: Any) -> None:
+    """A cross-field rule of the scenario: ScenarioError ``key: expected …, got …`` unless ``condition``."""
+    if not condition:
+        fail(key, expected, got, ScenarioError)
 
 
 @dataclass(frozen=True)
 class TestMassConfig:
     """The test mass (paper Sec. III).
 
-    radius : nominal radius r_0 [m]; l_max : highest shape degree [1];
-    mc_offset_rms : RMS of A_1m [m]; shape_amplitude : A_lm RMS times l for l >= 2 [m];
-    spectral_index : exponent of the 1/l law [1]; shape_seed : seed of the shape draw;
-    shape_table : optional CSV file of rows l, m, Re A_lm, Im A_lm [1, 1, m, m] replacing
-    the rough model; k1, k3 : inertia difference ratios of Eq. 1 [1].
+    Attributes
+    ----------
+    radius : float
+        Nominal radius r_0 [m].
+    l_max : int
+        Highest shape degree, 1 to 4000 [1].
+    mc_offset_rms : float
+        RMS of the MC-offset coefficients A_1m [m].
+    shape_amplitude : float
+        A_lm RMS times l for l >= 2 [m].
+    spectral_index : float
+        Exponent of the 1/l law [1].
+    shape_seed : int
+        Seed of the shape draw [1].
+    shape_table : str
+        Optional CSV file of rows l, m, Re A_lm, Im A_lm [1, 1, m, m] replacing the rough
+        model; relative to the scenario file.
+    k1, k3 : float
+        Inertia difference ratios of Eq. 1, (I3 − I2)/I1 in (0, 1) and (I2 − I1)/I3 in [0, 1) [1].
     """
 
     __test__ = False
@@ -92,25 +149,37 @@ class TestMassConfig:
 
     def __post_init__(self) -> None:
         p = "testmass."
-        _require(_finite(self.radius) and self.radius > 0, p + "radius", "a radius > 0 m", self.radius)
-        _require(1 <= self.l_max <= 4000, p + "l_max", "an integer from 1 to 4000", self.l_max)
-        _require(_finite(self.mc_offset_rms) and self.mc_offset_rms >= 0, p + "mc_offset_rms", "a value >= 0 m", self.mc_offset_rms)
-        _require(_finite(self.shape_amplitude) and self.shape_amplitude >= 0, p + "shape_amplitude", "a value >= 0 m", self.shape_amplitude)
-        _require(_finite(self.spectral_index), p + "spectral_index", "a finite number", self.spectral_index)
-        _require(self.shape_seed >= 0, p + "shape_seed", "an integer >= 0", self.shape_seed)
-        _require(_finite(self.k1) and 0 < self.k1 < 1, p + "k1", "0 < k1 < 1", self.k1)
-        _require(_finite(self.k3) and 0 <= self.k3 < 1, p + "k3", "0 <= k3 < 1", self.k3)
+        with _keys():
+            positive(p + "radius", self.radius, "m")
+            integer(p + "l_max", self.l_max, minimum=1, maximum=4000)
+            non_negative(p + "mc_offset_rms", self.mc_offset_rms, "m")
+            non_negative(p + "shape_amplitude", self.shape_amplitude, "m")
+            real(p + "spectral_index", self.spectral_index, "1")
+            integer(p + "shape_seed", self.shape_seed, minimum=0)
+            in_range(p + "k1", self.k1, 0.0, 1.0, "1", low_open=True, high_open=True)
+            in_range(p + "k3", self.k3, 0.0, 1.0, "1", high_open=True)
 
 
 @dataclass(frozen=True)
 class SpinConfig:
     """The spin (paper Sec. II, VI).
 
-    frequency : spin frequency seen by the sensors, −(ω_p+Ω_p)/2π [Hz];
-    frequency_drift : its constant rate of change [Hz/s]; initial_phase : φ_s at t = 0 [rad];
-    axis : spin (angular-momentum) direction in the housing frame [1];
-    polhode_angle : θ_p at t = 0 [rad]; polhode_phase : φ_p at t = 0 [rad];
-    polhode_damping_rate : θ_p decays as exp(−rate·t) [1/s].
+    Attributes
+    ----------
+    frequency : float
+        Spin frequency seen by the sensors, −(ω_p + Ω_p)/2π [Hz].
+    frequency_drift : float
+        Its constant rate of change [Hz/s].
+    initial_phase : float
+        Spin phase φ_s at t = 0 [rad].
+    axis : tuple of 3 float
+        Spin (angular-momentum) direction in the housing frame, any non-zero length [1].
+    polhode_angle : float
+        θ_p at t = 0, in [0, π/2) [rad].
+    polhode_phase : float
+        φ_p at t = 0 [rad].
+    polhode_damping_rate : float
+        θ_p decays as exp(−rate·t) [1/s].
     """
 
     frequency: float = 10.0
@@ -123,38 +192,55 @@ class SpinConfig:
 
     def __post_init__(self) -> None:
         p = "spin."
-        _require(_finite(self.frequency) and self.frequency > 0, p + "frequency", "a frequency > 0 Hz", self.frequency)
-        _require(_finite(self.frequency_drift), p + "frequency_drift", "a finite rate [Hz/s]", self.frequency_drift)
-        _require(_finite(self.initial_phase), p + "initial_phase", "a finite angle [rad]", self.initial_phase)
-        _require(len(self.axis) == 3 and all(_finite(a) for a in self.axis) and any(a != 0 for a in self.axis),
-                 p + "axis", "a non-zero 3-vector", list(self.axis))
-        _require(_finite(self.polhode_angle) and 0 <= self.polhode_angle < math.pi / 2, p + "polhode_angle",
-                 "an angle in [0, π/2) rad", self.polhode_angle)
-        _require(_finite(self.polhode_phase), p + "polhode_phase", "a finite angle [rad]", self.polhode_phase)
-        _require(_finite(self.polhode_damping_rate) and self.polhode_damping_rate >= 0, p + "polhode_damping_rate",
-                 "a rate >= 0 1/s", self.polhode_damping_rate)
+        with _keys():
+            positive(p + "frequency", self.frequency, "Hz")
+            real(p + "frequency_drift", self.frequency_drift, "Hz/s")
+            real(p + "initial_phase", self.initial_phase, "rad")
+            axis = real_array(p + "axis", self.axis, (3,))
+            _check(bool(np.any(axis != 0)), p + "axis", "a non-zero 3-vector", list(self.axis))
+            in_range(p + "polhode_angle", self.polhode_angle, 0.0, math.pi / 2, "rad", high_open=True)
+            real(p + "polhode_phase", self.polhode_phase, "rad")
+            non_negative(p + "polhode_damping_rate", self.polhode_damping_rate, "1/s")
 
 
 _LAYOUTS = ("octahedral", "icosahedral", "even", "custom")
 _MODELS = ("simplified", "full", "direct")
+_EVEN_COUNTS = tuple(range(6, 19, 2))
+
+#: Old spellings of scenario keys, still read with a DeprecationWarning: (section, old) -> new.
+DEPRECATED_KEYS: dict[tuple[str, str], str] = {("sensors", "directions"): "sensor_direction"}
 
 
 @dataclass(frozen=True)
 class SensorConfig:
     """The sensors (paper Sec. IV, V.A).
 
-    layout : "octahedral" (K = 6), "icosahedral" (K = 12), "even" (any even K, 6…18) or
-    "custom" (``directions``); count : K [1]; directions : custom unit vectors, housing
-    frame [1]; noise_asd : white one-sided ASD of each sensor's sampled output [m/√Hz];
-    noise_knee_frequency : below it the ASD rises as 1/f [Hz] (0: white);
-    sample_rate : fs [Hz]; model : "simplified" (Eq. 20–21), "full" (Eq. 11–12) or
-    "direct" (evaluation of Eq. 5 at each sample: slow, any body);
-    line_tolerance : spin lines whose filtered amplitude is below this are dropped [m].
+    Attributes
+    ----------
+    layout : str
+        "octahedral" (K = 6), "icosahedral" (K = 12), "even" (any even K, 6…18) or "custom"
+        (``sensor_direction``).
+    count : int
+        K for the named layouts [1].
+    sensor_direction : tuple of 3-tuples of float
+        The custom layout's unit vectors ŝ^k in the housing frame [1] (the data format's
+        ``sensor_direction``; the TOML key ``directions`` is its deprecated spelling).
+    noise_asd : float
+        White one-sided ASD of each sensor's sampled output [m/√Hz].
+    noise_knee_frequency : float
+        Below it the ASD rises as 1/f; 0: white [Hz].
+    sample_rate : float
+        fs [Hz].
+    model : str
+        "simplified" (Eq. 20–21), "full" (Eq. 11–12) or "direct" (evaluation of Eq. 5 at
+        each sample: slow, any body).
+    line_tolerance : float
+        Spin lines whose filtered amplitude is below this are dropped [m].
     """
 
     layout: str = "icosahedral"
     count: int = 12
-    directions: tuple[tuple[float, ...], ...] = ()
+    sensor_direction: tuple[tuple[float, ...], ...] = ()
     noise_asd: float = 3e-12
     noise_knee_frequency: float = 0.0
     sample_rate: float = 1000.0
@@ -163,47 +249,61 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         p = "sensors."
-        _require(self.layout in _LAYOUTS, p + "layout", "one of " + ", ".join(_LAYOUTS), self.layout)
-        _require(self.model in _MODELS, p + "model", "one of " + ", ".join(_MODELS), self.model)
-        if self.layout == "custom":
-            _require(len(self.directions) >= 3, p + "directions", "at least 3 unit vectors for layout 'custom'",
-                     [list(d) for d in self.directions])
-            for i, d in enumerate(self.directions):
-                _require(len(d) == 3 and all(_finite(x) for x in d), f"{p}directions[{i}]", "a 3-vector", list(d))
-                norm = math.sqrt(sum(x * x for x in d))
-                _require(abs(norm - 1) <= 1e-9, f"{p}directions[{i}]", "a unit vector (norm 1 within 1e-9)",
-                         f"norm {norm:.12g}")
-            # As models.sensors.custom_layout checks them for the plant, but at load time.
-            s = np.array(self.directions, dtype=float)
-            rank = int(np.linalg.matrix_rank(s))
-            _require(rank == 3, p + "directions", "directions spanning 3-D (rank 3)", f"rank {rank}")
-            cond = float(np.linalg.cond(s))
-            _require(cond <= MAX_CONDITION_NUMBER, p + "directions",
-                     f"directions spanning 3-D (condition number of S <= {MAX_CONDITION_NUMBER:g})",
-                     f"condition number {cond:.3g}")
-        else:
-            _require(not self.directions, p + "directions", "no directions unless layout = 'custom'",
-                     [list(d) for d in self.directions])
-            expected = {"octahedral": (6,), "icosahedral": (12,), "even": tuple(range(6, 19, 2))}[self.layout]
-            _require(self.count in expected, p + "count",
-                     f"{' or '.join(map(str, expected))} for layout '{self.layout}'" if len(expected) == 1
-                     else f"an even integer from 6 to 18 for layout '{self.layout}'", self.count)
-        _require(_finite(self.noise_asd) and self.noise_asd >= 0, p + "noise_asd", "an ASD >= 0 m/√Hz", self.noise_asd)
-        _require(_finite(self.noise_knee_frequency) and self.noise_knee_frequency >= 0, p + "noise_knee_frequency",
-                 "a frequency >= 0 Hz", self.noise_knee_frequency)
-        _require(_finite(self.sample_rate) and self.sample_rate > 0, p + "sample_rate", "a rate > 0 Hz", self.sample_rate)
-        _require(_finite(self.line_tolerance) and self.line_tolerance > 0, p + "line_tolerance", "a value > 0 m",
-                 self.line_tolerance)
+        with _keys():
+            choice(p + "layout", self.layout, _LAYOUTS)
+            choice(p + "model", self.model, _MODELS)
+            key = p + "sensor_direction"
+            if self.layout == "custom":
+                s = unit_vectors(key, [list(d) for d in self.sensor_direction], 1e-9, minimum_rows=3)
+                # As models.sensors.custom_layout checks them for the plant, but at load time.
+                rank = int(np.linalg.matrix_rank(s))
+                _check(rank == 3, key, "directions spanning 3-D (rank 3)", f"rank {rank}")
+                cond = float(np.linalg.cond(s))
+                _check(cond <= MAX_CONDITION_NUMBER, key,
+                       f"directions spanning 3-D (condition number of S <= {MAX_CONDITION_NUMBER:g})",
+                       f"condition number {cond:.3g}")
+            else:
+                _check(not self.sensor_direction, key, "no directions unless layout = 'custom'",
+                       [list(d) for d in self.sensor_direction])
+                if self.layout == "even":
+                    integer(p + "count", self.count)
+                    _check(self.count in _EVEN_COUNTS, p + "count",
+                           "an even integer from 6 to 18 for layout 'even'", self.count)
+                else:
+                    wanted = {"octahedral": 6, "icosahedral": 12}[self.layout]
+                    _check(self.count == wanted, p + "count", f"{wanted} for layout '{self.layout}'", self.count)
+            non_negative(p + "noise_asd", self.noise_asd, "m/√Hz")
+            non_negative(p + "noise_knee_frequency", self.noise_knee_frequency, "Hz")
+            positive(p + "sample_rate", self.sample_rate, "Hz")
+            positive(p + "line_tolerance", self.line_tolerance, "m")
 
     @property
     def n_sensors(self) -> int:
         """K, the number of sensors [1]."""
-        return len(self.directions) if self.layout == "custom" else self.count
+        return len(self.sensor_direction) if self.layout == "custom" else self.count
+
+    @property
+    def directions(self) -> tuple[tuple[float, ...], ...]:
+        """Deprecated spelling of :attr:`sensor_direction`."""
+        warnings.warn("SensorConfig.directions is deprecated and will be removed in the next release; "
+                      "use SensorConfig.sensor_direction",
+                      DeprecationWarning, stacklevel=2)
+        return self.sensor_direction
 
 
 @dataclass(frozen=True)
 class AntiAliasConfig:
-    """Analog Butterworth anti-alias filter before sampling: order [1], cutoff [Hz]."""
+    """Analog Butterworth anti-alias filter before sampling.
+
+    Attributes
+    ----------
+    enabled : bool
+        Filter the sensor outputs before sampling.
+    order : int
+        Filter order, 1 to 24 [1].
+    cutoff : float
+        −3 dB frequency, below Nyquist [Hz].
+    """
 
     enabled: bool = True
     order: int = 8
@@ -211,13 +311,24 @@ class AntiAliasConfig:
 
     def __post_init__(self) -> None:
         p = "antialias."
-        _require(1 <= self.order <= 24, p + "order", "an integer from 1 to 24", self.order)
-        _require(_finite(self.cutoff) and self.cutoff > 0, p + "cutoff", "a frequency > 0 Hz", self.cutoff)
+        with _keys():
+            integer(p + "order", self.order, minimum=1, maximum=24)
+            positive(p + "cutoff", self.cutoff, "Hz")
 
 
 @dataclass(frozen=True)
 class SignalLine:
-    """An injected sinusoidal MC motion: amplitude (3-vector) [m], frequency [Hz], phase [rad]."""
+    """An injected sinusoidal MC motion.
+
+    Attributes
+    ----------
+    amplitude : tuple of 3 float
+        Amplitude along the housing axes [m].
+    frequency : float
+        Frequency, below Nyquist [Hz].
+    phase : float
+        Phase at t = 0 [rad].
+    """
 
     amplitude: tuple[float, ...] = (0.0, 0.0, 0.0)
     frequency: float = 1e-2
@@ -225,17 +336,26 @@ class SignalLine:
 
     def __post_init__(self) -> None:
         p = "motion.signal."
-        _require(len(self.amplitude) == 3 and all(_finite(a) for a in self.amplitude), p + "amplitude",
-                 "a 3-vector [m]", list(self.amplitude))
-        _require(_finite(self.frequency) and self.frequency >= 0, p + "frequency", "a frequency >= 0 Hz", self.frequency)
-        _require(_finite(self.phase), p + "phase", "a finite angle [rad]", self.phase)
+        with _keys():
+            real_array(p + "amplitude", self.amplitude, (3,), "m")
+            non_negative(p + "frequency", self.frequency, "Hz")
+            real(p + "phase", self.phase, "rad")
 
 
 @dataclass(frozen=True)
 class MotionConfig:
-    """MC motion p(t): a drag-free residual (first-order low-pass of white noise, one-sided
-    ASD ``residual_asd`` [m/√Hz] below ``residual_corner`` [Hz], falling as 1/f above) plus
-    injected sinusoids ``signal``."""
+    """MC motion p(t): a drag-free residual plus injected sinusoids.
+
+    Attributes
+    ----------
+    residual_asd : float
+        One-sided ASD of the drag-free residual below its corner (a first-order low-pass of
+        white noise, falling as 1/f above) [m/√Hz].
+    residual_corner : float
+        Corner frequency of the residual [Hz].
+    signal : tuple of SignalLine
+        Injected sinusoids.
+    """
 
     residual_asd: float = 5e-9
     residual_corner: float = 1e-2
@@ -243,30 +363,45 @@ class MotionConfig:
 
     def __post_init__(self) -> None:
         p = "motion."
-        _require(_finite(self.residual_asd) and self.residual_asd >= 0, p + "residual_asd", "an ASD >= 0 m/√Hz",
-                 self.residual_asd)
-        _require(_finite(self.residual_corner) and self.residual_corner > 0, p + "residual_corner",
-                 "a frequency > 0 Hz", self.residual_corner)
+        with _keys():
+            non_negative(p + "residual_asd", self.residual_asd, "m/√Hz")
+            positive(p + "residual_corner", self.residual_corner, "Hz")
 
 
 @dataclass(frozen=True)
 class AttitudeConfig:
-    """Spacecraft attitude jitter entering through ξ^k, η^k: one-sided ASD [rad/√Hz], white
-    or, with ``jitter_corner`` > 0 [Hz], rolling off as f⁻² above it (models.noise.AttitudeJitter)."""
+    """Spacecraft attitude jitter entering through ξ^k, η^k (models.noise.AttitudeJitter).
+
+    Attributes
+    ----------
+    jitter_asd : float
+        One-sided ASD of each housing rotation angle [rad/√Hz].
+    jitter_corner : float
+        0: white; > 0: the ASD rolls off as f⁻² above it, below Nyquist [Hz].
+    """
 
     jitter_asd: float = 0.0
     jitter_corner: float = 0.0
 
     def __post_init__(self) -> None:
-        _require(_finite(self.jitter_asd) and self.jitter_asd >= 0, "attitude.jitter_asd", "an ASD >= 0 rad/√Hz",
-                 self.jitter_asd)
-        _require(_finite(self.jitter_corner) and self.jitter_corner >= 0, "attitude.jitter_corner",
-                 "0 (white) or a frequency > 0 Hz", self.jitter_corner)
+        with _keys():
+            non_negative("attitude.jitter_asd", self.jitter_asd, "rad/√Hz")
+            non_negative("attitude.jitter_corner", self.jitter_corner, "Hz")
 
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """Run length [s], seed of all random draws but the shape, chunk length [s]."""
+    """The run.
+
+    Attributes
+    ----------
+    duration : float
+        Run length [s].
+    seed : int
+        Seed of all random draws but the shape [1].
+    chunk_duration : float
+        Samples per call of the plant, as a duration [s].
+    """
 
     duration: float = 100.0
     seed: int = 0
@@ -274,15 +409,23 @@ class SimulationConfig:
 
     def __post_init__(self) -> None:
         p = "simulation."
-        _require(_finite(self.duration) and self.duration > 0, p + "duration", "a duration > 0 s", self.duration)
-        _require(self.seed >= 0, p + "seed", "an integer >= 0", self.seed)
-        _require(_finite(self.chunk_duration) and self.chunk_duration > 0, p + "chunk_duration",
-                 "a duration > 0 s", self.chunk_duration)
+        with _keys():
+            positive(p + "duration", self.duration, "s")
+            integer(p + "seed", self.seed, minimum=0)
+            positive(p + "chunk_duration", self.chunk_duration, "s")
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A complete plant scenario; sections as in the module docstring."""
+    """A complete plant scenario; sections as in the module docstring.
+
+    Attributes
+    ----------
+    testmass, spin, sensors, antialias, motion, attitude, simulation
+        The sections (:class:`TestMassConfig` …).
+    source : str
+        The file it was read from, or "" (not compared).
+    """
 
     testmass: TestMassConfig = field(default_factory=TestMassConfig)
     spin: SpinConfig = field(default_factory=SpinConfig)
@@ -295,28 +438,28 @@ class Scenario:
 
     def __post_init__(self) -> None:
         fs = self.sensors.sample_rate
-        _require(self.spin.frequency < fs / 4, "spin.frequency", f"a frequency below Nyquist/2 = {fs / 4:g} Hz",
-                 self.spin.frequency)
+        _check(self.spin.frequency < fs / 4, "spin.frequency", f"a frequency below Nyquist/2 = {fs / 4:g} Hz",
+               self.spin.frequency)
         if self.antialias.enabled:
-            _require(self.antialias.cutoff < fs / 2, "antialias.cutoff", f"a frequency below Nyquist = {fs / 2:g} Hz",
-                     self.antialias.cutoff)
-        _require(self.attitude.jitter_corner < fs / 2, "attitude.jitter_corner",
-                 f"a frequency below Nyquist = {fs / 2:g} Hz", self.attitude.jitter_corner)
+            _check(self.antialias.cutoff < fs / 2, "antialias.cutoff", f"a frequency below Nyquist = {fs / 2:g} Hz",
+                   self.antialias.cutoff)
+        _check(self.attitude.jitter_corner < fs / 2, "attitude.jitter_corner",
+               f"a frequency below Nyquist = {fs / 2:g} Hz", self.attitude.jitter_corner)
         if self.sensors.model == "full":
-            _require(self.testmass.k3 == 0, "testmass.k3",
-                     "0 with sensors.model = 'full' (a symmetric body; use model 'direct' for k3 > 0)", self.testmass.k3)
+            _check(self.testmass.k3 == 0, "testmass.k3",
+                   "0 with sensors.model = 'full' (a symmetric body; use model 'direct' for k3 > 0)", self.testmass.k3)
         if self.sensors.model == "simplified":
-            _require(self.spin.polhode_angle == 0, "spin.polhode_angle",
-                     "0 with sensors.model = 'simplified' (a damped polhode; use model 'full')", self.spin.polhode_angle)
+            _check(self.spin.polhode_angle == 0, "spin.polhode_angle",
+                   "0 with sensors.model = 'simplified' (a damped polhode; use model 'full')", self.spin.polhode_angle)
         if self.sensors.model == "direct":
-            _require(self.spin.frequency_drift == 0, "spin.frequency_drift",
-                     "0 with sensors.model = 'direct' (torque-free motion)", self.spin.frequency_drift)
+            _check(self.spin.frequency_drift == 0, "spin.frequency_drift",
+                   "0 with sensors.model = 'direct' (torque-free motion)", self.spin.frequency_drift)
         if self.testmass.k3 > 0:
-            _require(self.sensors.model == "direct", "sensors.model", "'direct' for an asymmetric body (k3 > 0)",
-                     self.sensors.model)
+            _check(self.sensors.model == "direct", "sensors.model", "'direct' for an asymmetric body (k3 > 0)",
+                   self.sensors.model)
         for line in self.motion.signal:
-            _require(line.frequency < fs / 2, "motion.signal.frequency", f"a frequency below Nyquist = {fs / 2:g} Hz",
-                     line.frequency)
+            _check(line.frequency < fs / 2, "motion.signal.frequency", f"a frequency below Nyquist = {fs / 2:g} Hz",
+                   line.frequency)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form that :func:`scenario_from_dict` reads back."""
@@ -327,11 +470,16 @@ class Scenario:
             out[f.name] = _to_plain(getattr(self, f.name))
         return out
 
-    def replace(self, section: str, **values: Any) -> "Scenario":
+    def replace(self, section: str, **values: Any) -> Scenario:
         """A copy with keys of one section replaced, validated again."""
         d = self.to_dict()
         if section not in d:
-            _fail("section", "one of " + ", ".join(d), section)
+            fail("section", "one of " + ", ".join(d), section, ScenarioError)
+        for old, new in DEPRECATED_KEYS.items():
+            if old[0] == section and old[1] in values:
+                warnings.warn(f"{section}.{old[1]} is deprecated and will be refused in the next release; "
+                              f"use {section}.{new}", DeprecationWarning, stacklevel=2)
+                values[new] = values.pop(old[1])
         d[section].update(values)
         return scenario_from_dict(d, source=self.source)
 
@@ -366,32 +514,32 @@ def _convert(value: Any, hint: Any, key: str) -> Any:
     origin = typing.get_origin(hint)
     if hint is bool:
         if not isinstance(value, bool):
-            _fail(key, "true or false", value)
+            fail(key, "true or false", value, ScenarioTypeError)
         return value
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            _fail(key, "an integer", value)
+            fail(key, "an integer", value, ScenarioTypeError)
         return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            _fail(key, "a number", value)
+            fail(key, "a number", value, ScenarioTypeError)
         try:
             return float(value)
         except OverflowError:  # an integer beyond the float range (TOML integers are unbounded here)
-            _fail(key, "a number within the float range (|x| < 1.8e308)", value)
+            fail(key, "a number within the float range (|x| < 1.8e308)", value, ScenarioError)
     if hint is str:
         if not isinstance(value, str):
-            _fail(key, "a string", value)
+            fail(key, "a string", value, ScenarioTypeError)
         return value
     if origin is tuple:
         args = typing.get_args(hint)
         if not isinstance(value, (list, tuple)):
-            _fail(key, "an array", value)
+            fail(key, "an array", value, ScenarioTypeError)
         item = args[0]
         return tuple(_convert(v, item, f"{key}[{i}]") for i, v in enumerate(value))
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, dict):
-            _fail(key, "a table", value)
+            fail(key, "a table", value, ScenarioTypeError)
         return _build(hint, value, key + ".")
     raise TypeError(f"unsupported annotation {hint!r}")  # pragma: no cover
 
@@ -401,6 +549,14 @@ def _build(cls: type, data: dict[str, Any], where: str) -> Any:
     names = [f.name for f in dataclasses.fields(cls)]
     kwargs = {}
     for key, value in data.items():
+        new = DEPRECATED_KEYS.get((where.rstrip("."), key))
+        if new is not None:
+            warnings.warn(f"{where}{key} is deprecated and will be refused in the next release; use {where}{new}",
+                          DeprecationWarning, stacklevel=2)
+            if new in data:
+                fail(where + key, f"no {where}{key} beside {where}{new} (the same key, spelled twice)", value,
+                     ScenarioError)
+            key = new
         if key not in names:
             _unknown(key, where, names)
         kwargs[key] = _convert(value, hints[key], where + key)
@@ -410,13 +566,13 @@ def _build(cls: type, data: dict[str, Any], where: str) -> Any:
 def scenario_from_dict(data: dict[str, Any], *, source: str = "") -> Scenario:
     """Build and validate a :class:`Scenario` from nested plain data (as parsed from TOML)."""
     if not isinstance(data, dict):
-        _fail("scenario", "a table of sections", data)
+        fail("scenario", "a table of sections", data, ScenarioTypeError)
     sections = {}
     for name, value in data.items():
         if name not in _SECTIONS:
             _unknown(name, "", list(_SECTIONS))
         if not isinstance(value, dict):
-            _fail(name, "a table", value)
+            fail(name, "a table", value, ScenarioTypeError)
         sections[name] = _build(_SECTIONS[name], value, name + ".")
     return Scenario(**sections, source=source)
 
@@ -437,7 +593,9 @@ def load_scenario(path: str | Path) -> Scenario:
     try:
         return scenario_from_dict(data, source=str(path))
     except ScenarioError as exc:
-        raise ScenarioError(f"{path}: {exc}") from None
+        if not exc.name:
+            raise ScenarioError(f"{path}: {exc}") from None
+        raise type(exc)(f"{path}: {exc.name}", exc.expected, exc.got) from None
 
 
 def _toml_value(value: Any) -> str:

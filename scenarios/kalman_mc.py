@@ -61,7 +61,7 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
     plant = Plant(scenario)
     fs = plant.sample_rate
     delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
-    est = KalmanEstimator(fs, plant.sensor_directions, delay=delay)
+    est = KalmanEstimator(fs, plant.sensor_direction, delay=delay)
     truth = None
     rows, refs = [], []
     n_total = int(round(duration * fs))
@@ -95,7 +95,7 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
     use = t[:m] > settle
     err = err_all[use] - err_all[use].mean(axis=0)
     rate = fs / est.decimation
-    floor = mc_noise_floor_asd(plant.sensor_directions, scenario.sensors.noise_asd)
+    floor = mc_noise_floor_asd(plant.sensor_direction, scenario.sensors.noise_asd)
     f_lo = max(1e-4, 10.0 / duration)
     f, asd, n_avg = asd_log(err, rate, f_min=f_lo, f_max=0.5 * rate)
     per_axis = [asd_ratio_by_decade(f, asd[:, a], floor[a], n_avg, f_min=f[0], f_max=1.0) for a in range(3)]

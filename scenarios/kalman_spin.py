@@ -76,7 +76,7 @@ def run(*, seeds: int = 20, checkpoints: tuple[float, ...] = (20.0, 100.0, 1000.
         fs = plant.sample_rate
         chunk = plant.step(int(round(duration * fs)))
         delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
-        est = KalmanEstimator(fs, plant.sensor_directions, delay=delay)
+        est = KalmanEstimator(fs, plant.sensor_direction, delay=delay)
         start = time.perf_counter()
         out = est.step(chunk.z)
         wall += time.perf_counter() - start
@@ -89,7 +89,7 @@ def run(*, seeds: int = 20, checkpoints: tuple[float, ...] = (20.0, 100.0, 1000.
             drift[s, c] = out.extras["spin_drift"][i]
             drift_std[s, c] = out.extras["spin_drift_std"][i]
             prob[s, c] = out.extras["drift_probability"][i]
-        ls = BatchLSEstimator(fs, plant.sensor_directions, delay=delay).step(chunk.z[: int(20 * fs)])
+        ls = BatchLSEstimator(fs, plant.sensor_direction, delay=delay).step(chunk.z[: int(20 * fs)])
         ls_err[s] = ls.spin_frequency[-1] - chunk.spin_frequency[int(19.5 * fs)]
         if bound is None:
             n = int(20 * fs)

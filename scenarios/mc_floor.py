@@ -84,11 +84,11 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
     plant = Plant(scenario)
     fs = plant.sample_rate
     delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
-    estimators = {"all_below_nyquist": BatchLSEstimator(fs, plant.sensor_directions, delay=delay)}
+    estimators = {"all_below_nyquist": BatchLSEstimator(fs, plant.sensor_direction, delay=delay)}
     if compare_harmonics and plant.antialias:
         n_cut = int(math.floor(plant.antialias.cutoff / scenario.spin.frequency))
         estimators["below_cutoff"] = BatchLSEstimator(
-            fs, plant.sensor_directions, delay=delay, config=BatchLSConfig(n_harmonics=n_cut))
+            fs, plant.sensor_direction, delay=delay, config=BatchLSConfig(n_harmonics=n_cut))
     first = next(iter(estimators.values()))
     truth = _DelayedBatchMean(first.batch_samples, delay * fs)
     p_hat = {k: [] for k in estimators}
@@ -104,7 +104,7 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
         p_true.append(truth.feed(chunk.p))
         done += n
     truth_mean = np.concatenate(p_true)
-    floor = mc_noise_floor_asd(plant.sensor_directions, scenario.sensors.noise_asd)
+    floor = mc_noise_floor_asd(plant.sensor_direction, scenario.sensors.noise_asd)
     batch_rate = 1.0 / first.block_duration
     results = {}
     spectra = {}

@@ -68,7 +68,7 @@ def run(*, duration: float = 30.0, seed: int | None = None, output: str | Path =
     fs = plant.sample_rate
     chunk = plant.step(int(round(duration * fs)))
     delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
-    out, rel, rel_std, end, middle = _convergence(chunk.z, chunk.spin_frequency, fs, plant.sensor_directions,
+    out, rel, rel_std, end, middle = _convergence(chunk.z, chunk.spin_frequency, fs, plant.sensor_direction,
                                                   delay, "middle")
     # Where the phase is referenced, with the fit at the long-baseline frequency (default)
     # or at each batch's Eq. 27 estimate (the paper's literal step 1), from the FFT
@@ -78,10 +78,10 @@ def run(*, duration: float = 30.0, seed: int | None = None, output: str | Path =
         for fit in ("long_baseline", "batch"):
             for reference in ("middle", "start"):
                 initial = scenario.spin.frequency + offset if offset else None
-                *_, res = _convergence(chunk.z, chunk.spin_frequency, fs, plant.sensor_directions, delay,
+                *_, res = _convergence(chunk.z, chunk.spin_frequency, fs, plant.sensor_direction, delay,
                                        reference, fit, initial)
                 variants[f"offset={offset:g}Hz,fit={fit},reference={reference}"] = res
-    _, rel_s, *_ = _convergence(chunk.z, chunk.spin_frequency, fs, plant.sensor_directions, delay, "start",
+    _, rel_s, *_ = _convergence(chunk.z, chunk.spin_frequency, fs, plant.sensor_direction, delay, "start",
                                 "batch", scenario.spin.frequency + 0.2)
     summary = {
         "scenario": str(scenario_path),

@@ -77,11 +77,11 @@ def run(*, duration: float = 2000.0, polhode_angle: float = 0.01, seed: int | No
     fs = plant.sample_rate
     delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
     chunk = plant.step(int(round(duration * fs)))
-    floor = mc_noise_floor_asd(plant.sensor_directions, scenario.sensors.noise_asd)
+    floor = mc_noise_floor_asd(plant.sensor_direction, scenario.sensors.noise_asd)
     results: dict[str, object] = {}
     spectra = {}
     for name in ("ls", "kf"):
-        est = make_estimator(name, fs, plant.sensor_directions, delay=delay)
+        est = make_estimator(name, fs, plant.sensor_direction, delay=delay)
         out = est.step(chunk.z)
         ref = filtered_truth(lambda a, b: chunk.p[a:b], chunk.p.shape[0], fs, est.output_filter, out.time)
         use = np.all(np.isfinite(ref), axis=1) & (out.time > 10.0)

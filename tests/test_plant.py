@@ -10,6 +10,7 @@ from models.plant import Plant
 from models.readout import simplified_harmonics
 from models.scenario import ScenarioError, scenario_from_dict
 from models.systematics import attitude_sensitivity
+from models.validation import InputShapeError, InputValueError
 
 
 def _small(**sections):
@@ -40,7 +41,7 @@ def test_sensor_sees_p_through_the_filter_and_noise_has_its_level():
     plant = Plant(sc)
     p = np.tile([1e-9, -2e-9, 0.5e-9], (20000, 1))
     chunk = plant.step(20000, p=p)
-    noise = chunk.z[1000:] - p[1000:] @ plant.sensor_directions.T
+    noise = chunk.z[1000:] - p[1000:] @ plant.sensor_direction.T
     assert abs(noise.mean()) < 5 * 67e-12 / math.sqrt(noise.size)
     assert noise.std() == pytest.approx(3e-12 * math.sqrt(500.0), rel=0.01)  # 228000 samples: ±0.3% at 1σ
 
@@ -56,7 +57,7 @@ def test_spin_lines_carry_the_analog_filter_response_and_alias():
     spin = plant.phases(np.arange(1000))[0]
     n_top = plant.n_harmonics
     assert n_top > 100  # lines above Nyquist are kept, so aliasing is exercised
-    h = simplified_harmonics(plant.shape, plant.sensor_directions @ plant.frame.T, n_top)
+    h = simplified_harmonics(plant.shape, plant.sensor_direction @ plant.frame.T, n_top)
     aa = AntiAliasFilter(8, 300.0, 1000.0)
     line = h * aa.response(-np.arange(n_top + 1) * 10.0)[None, :]
     for n in (1, 7, 25, 33, 45):
@@ -75,7 +76,7 @@ def test_attitude_gradient_at_the_equator_is_eq17():
     # the sensor and the spin axis changes ξ one for one, so the spin-averaged (n = 0)
     # gradient is dz/dξ of Eq. 17 for this shape (sign included: z = −H_0).
     dirs = [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
-    sc = _small(sensors={"layout": "custom", "directions": dirs, "noise_asd": 0.0},
+    sc = _small(sensors={"layout": "custom", "sensor_direction": dirs, "noise_asd": 0.0},
                 spin={"axis": [0.0, 0.0, 1.0]}, motion={"residual_asd": 0.0}, antialias={"enabled": False},
                 testmass={"l_max": 200})
     plant = Plant(sc, attitude_input=True)
@@ -86,12 +87,13 @@ def test_attitude_gradient_at_the_equator_is_eq17():
 
 
 def test_invalid_combinations_are_reported():
-    with pytest.raises(ScenarioError, match="polhode_damping_rate"):
+    with pytest.raises(ScenarioError, match=r"^spin\.polhode_damping_rate: expected 0 with sensors\.model = 'full' "
+                       r"\(a damped polhode needs model 'direct'\), got 0\.001$"):
         Plant(_small(sensors={"model": "full"}, spin={"polhode_angle": 0.01, "polhode_damping_rate": 1e-3}))
     plant = Plant(_small())
-    with pytest.raises(ValueError, match=r"p must have shape \(5, 3\)"):
+    with pytest.raises(InputShapeError, match=r"^p: expected shape \(5, 3\), got shape \(4, 3\)$"):
         plant.step(5, p=np.zeros((4, 3)))
-    with pytest.raises(ValueError, match="attitude_input=True"):
+    with pytest.raises(InputValueError, match=r"^attitude: expected zeros unless Plant\(\.\.\., attitude_input=True\)"):
         plant.step(5, attitude=np.ones((5, 3)) * 1e-6)
 
 
@@ -172,10 +174,10 @@ def test_mc_motion_lags_by_the_stated_delay() -> None:
 
     ch = plant.step(4000, p=motion)
     delay = plant.metadata["antialias_group_delay"]
-    expected = motion(ch.time - delay) @ plant.sensor_directions.T
+    expected = motion(ch.time - delay) @ plant.sensor_direction.T
     np.testing.assert_allclose(ch.z[2000:], expected[2000:], rtol=0, atol=1e-15)
     # A 0.86 ms shorter delay (the prewarped filter's) would be off by ~3e-12 m.
-    wrong = motion(ch.time - 0.685 * delay) @ plant.sensor_directions.T
+    wrong = motion(ch.time - 0.685 * delay) @ plant.sensor_direction.T
     assert np.max(np.abs(ch.z[2000:] - wrong[2000:])) > 1e-12
 
 

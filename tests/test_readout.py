@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.special import eval_legendre
 
 from models.euler import initial_state, integrate_euler
 from models.plant import Plant
@@ -13,10 +14,14 @@ from models.readout import (
     direct_output,
     full_harmonics,
     inertial_frame,
+    inertial_surface,
+    polhode_average,
     polhode_band,
+    precession_average,
     simplified_harmonics,
+    simplified_output,
 )
-from models.rotations import quaternion_to_rotation
+from models.rotations import quaternion_to_rotation, rotation_from_euler
 from models.scenario import scenario_from_dict
 from models.sensors import icosahedral_layout
 from models.testmass import rough_shape
@@ -111,3 +116,67 @@ def test_uniform_block_synthesis_equals_the_nufft_path(paper_shape):
     ref2 = series.evaluate(phase, weights=np.tile([0.0, 1.0], (count, 1)))
     assert np.abs(got[0].T - ref).max() < 1e-19
     assert np.abs(got[1].T - ref2).max() < 1e-19
+
+
+@pytest.fixture(scope="module")
+def small_shape():
+    return rough_shape(radius=0.0375, l_max=24, rng=np.random.default_rng(5))
+
+
+def _paper_eq15(shape, directions, theta_p):
+    """Σ_l A_l0 c_l0 P_l(cos ξ) P_l(cos θ_p), Eq. 15, with scipy's Legendre polynomials."""
+    l = np.arange(1, shape.l_max + 1)
+    c_l0 = np.sqrt((2 * l + 1) / (4 * np.pi))
+    cos_xi = directions[:, 2]
+    p_xi = eval_legendre(l[:, None], cos_xi[None, :])
+    return (shape.alm[1:, 0].real * c_l0 * eval_legendre(l, np.cos(theta_p))) @ p_xi
+
+
+def test_eq14_polhode_average_is_eq15(small_shape):
+    # Eq. 14 (Y_l0 from the Legendre recursion, d^l_00 from the Wigner recursion) against
+    # Eq. 15 (scipy's P_l): two routes to the same 24-term sum of terms up to 3e-7 m, so a
+    # few ulp of each term, ~1e-21 m; 1e-19 m allows for other CPUs' libm in cos and sqrt.
+    dirs = icosahedral_layout() @ inertial_frame([0.3, -0.2, 1.0]).T
+    for theta_p in (0.0, 0.2, 1.1):
+        got = polhode_average(small_shape, dirs, theta_p)
+        assert np.abs(got - _paper_eq15(small_shape, dirs, theta_p)).max() < 1e-19
+    assert np.abs(got).max() > 1e-8  # a real signal was compared (the A_10 term)
+
+
+def test_eq13_is_the_precession_average_of_eq10_and_averages_to_eq14(small_shape):
+    # Eq. 13's H_0(φ_p) is the mean over ψ_p of the surface seen from the inertial frame
+    # (Eq. 10, evaluated directly along rotation_from_euler); M = 2 l_max + 2 equally spaced
+    # ψ_p average every e^{inψ_p}, |n| <= l_max, exactly. Its mean over φ_p is Eq. 14. Sums
+    # of ~600 terms up to 3e-7 m: round-off ~1e-20 m; allowed 1e-18 m.
+    dirs = icosahedral_layout() @ inertial_frame([0.3, -0.2, 1.0]).T
+    theta_p = 0.4
+    m = 2 * small_shape.l_max + 2
+    grid = 2 * np.pi * np.arange(m) / m
+    phi_values = np.array([-2.0, 0.3, 1.7])
+    h0 = precession_average(small_shape, dirs, theta_p, phi_values)  # (3, K)
+    assert h0.shape == (3, dirs.shape[0])
+    for i, phi_p in enumerate(phi_values):
+        rot = rotation_from_euler(phi_p, theta_p, grid)  # (M, 3, 3)
+        surface = inertial_surface(small_shape, rot, np.broadcast_to(dirs, (m,) + dirs.shape))
+        assert np.abs(surface.mean(axis=0) - h0[i]).max() < 1e-18
+    assert np.ptp(h0, axis=0).max() > 1e-9  # modulated at the polhode phase: a real signal
+    h0_grid = precession_average(small_shape, dirs, theta_p, grid)
+    assert np.abs(h0_grid.mean(axis=0) - polhode_average(small_shape, dirs, theta_p)).max() < 1e-18
+
+
+def test_eq20_output_one_sample_equals_a_chunk():
+    # simplified_output is the one place Eq. 20 combines p and the lines. Its line and
+    # attitude terms are elementwise, so one sample at a time gives the chunk's bits (the
+    # sample stepper relies on it); p·ŝ is a BLAS product whose kernel may depend on the
+    # number of rows, so p = 0 here and the product is checked with a tolerance below.
+    rng = np.random.default_rng(3)
+    s = icosahedral_layout()
+    lines, att = rng.normal(size=(4, 12, 50)) * 1e-7, rng.normal(size=(50, 3)) * 1e-6
+    zero = np.zeros((50, 3))
+    chunk = simplified_output(zero, s, lines, att)
+    one = np.vstack([simplified_output(zero[i: i + 1], s, lines[:, :, i: i + 1], att[i: i + 1]) for i in range(50)])
+    assert np.array_equal(chunk, one)
+    p = rng.normal(size=(50, 3)) * 1e-9
+    expected = (p[:, None, :] * s[None]).sum(axis=2) - lines[0].T - sum(lines[q].T * att[:, q - 1: q] for q in (1, 2, 3))
+    # Round-off of terms up to ~4e-7 m: a few ulp, ~1e-22 m; allowed 1e-21 m.
+    assert np.abs(simplified_output(p, s, lines, att) - expected).max() < 1e-21

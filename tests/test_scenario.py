@@ -1,11 +1,20 @@
 """Scenario files (models.scenario)."""
 
 import tomllib
+import warnings
 from pathlib import Path
 
 import pytest
 
-from models.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict, scenario_to_toml
+from models.scenario import (
+    Scenario,
+    ScenarioError,
+    ScenarioTypeError,
+    load_scenario,
+    scenario_from_dict,
+    scenario_to_toml,
+)
+from models.validation import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,44 +37,73 @@ def test_paper_scenario_is_the_papers_configuration():
 
 
 @pytest.mark.parametrize(
-    "data,match",
+    "data,kind,match",
     [
-        ({"sensors": {"nosie_asd": 1e-12}}, r"sensors\.nosie_asd: unknown key \(did you mean 'noise_asd'\?\)"),
-        ({"sensor": {}}, r"sensor: unknown key \(did you mean 'sensors'\?\)"),
-        ({"sensors": {"count": 7, "layout": "even"}}, r"sensors\.count: expected an even integer from 6 to 18.*got 7"),
-        ({"sensors": {"sample_rate": 0.0}}, r"sensors\.sample_rate: expected a rate > 0 Hz, got 0\.0"),
-        ({"sensors": {"sample_rate": "fast"}}, r"sensors\.sample_rate: expected a number, got 'fast'"),
-        ({"sensors": {"noise_asd": -1e-12}}, r"sensors\.noise_asd: expected an ASD >= 0"),
-        ({"testmass": {"l_max": 0}}, r"testmass\.l_max: expected an integer from 1 to 4000, got 0"),
-        ({"testmass": {"l_max": 10.5}}, r"testmass\.l_max: expected an integer, got 10\.5"),
-        ({"spin": {"frequency": 300.0}}, r"spin\.frequency: expected a frequency below Nyquist/2 = 250 Hz, got 300\.0"),
-        ({"sensors": {"layout": "custom", "directions": [[1, 0, 0], [0, 1, 0], [0, 0, 2]]}},
-         r"sensors\.directions\[2\]: expected a unit vector"),
-        ({"spin": {"polhode_angle": 0.1}}, r"spin\.polhode_angle: expected 0 with sensors\.model = 'simplified'"),
-        ({"antialias": {"enabled": "yes"}}, r"antialias\.enabled: expected true or false, got 'yes'"),
-        ({"motion": {"signal": [{"amplitude": [1e-12, 0], "frequency": 0.1}]}},
-         r"motion\.signal\.amplitude: expected a 3-vector"),
+        ({"sensors": {"nosie_asd": 1e-12}}, ScenarioError,
+         r"^sensors\.nosie_asd: unknown key \(did you mean 'noise_asd'\?\)"),
+        ({"sensor": {}}, ScenarioError, r"^sensor: unknown key \(did you mean 'sensors'\?\)"),
+        ({"sensors": {"count": 7, "layout": "even"}}, ScenarioError,
+         r"^sensors\.count: expected an even integer from 6 to 18 for layout 'even', got 7$"),
+        ({"sensors": {"sample_rate": 0.0}}, ScenarioError, r"^sensors\.sample_rate: expected a number > 0 \[Hz\], got 0\.0$"),
+        ({"sensors": {"sample_rate": "fast"}}, ScenarioTypeError, r"^sensors\.sample_rate: expected a number, got 'fast'$"),
+        ({"sensors": {"noise_asd": -1e-12}}, ScenarioError,
+         r"^sensors\.noise_asd: expected a number >= 0 \[m/√Hz\], got -1e-12$"),
+        ({"testmass": {"l_max": 0}}, ScenarioError, r"^testmass\.l_max: expected an integer in \[1, 4000\], got 0$"),
+        ({"testmass": {"l_max": 10.5}}, ScenarioTypeError, r"^testmass\.l_max: expected an integer, got 10\.5$"),
+        ({"spin": {"frequency": 300.0}}, ScenarioError,
+         r"^spin\.frequency: expected a frequency below Nyquist/2 = 250 Hz, got 300\.0$"),
+        ({"sensors": {"layout": "custom", "sensor_direction": [[1, 0, 0], [0, 1, 0], [0, 0, 2]]}}, ScenarioError,
+         r"^sensors\.sensor_direction: expected unit vectors \(\|norm - 1\| <= 1e-09\), got norm 2 in row 2$"),
+        ({"spin": {"polhode_angle": 0.1}}, ScenarioError,
+         r"^spin\.polhode_angle: expected 0 with sensors\.model = 'simplified'"),
+        ({"antialias": {"enabled": "yes"}}, ScenarioTypeError, r"^antialias\.enabled: expected true or false, got 'yes'$"),
+        ({"motion": {"signal": [{"amplitude": [1e-12, 0], "frequency": 0.1}]}}, ScenarioError,
+         r"^motion\.signal\.amplitude: expected shape \(3,\), got shape \(2,\)$"),
     ],
 )
-def test_invalid_scenarios_name_the_key(data, match):
-    with pytest.raises(ScenarioError, match=match):
+def test_invalid_scenarios_name_the_key(data, kind, match):
+    with pytest.raises(kind, match=match) as caught:
         scenario_from_dict(data)
+    # One family of errors: a ScenarioError is an InputError; a wrong kind is also a TypeError.
+    assert isinstance(caught.value, InputError)
+    assert isinstance(caught.value, TypeError) == (kind is ScenarioTypeError)
+
+
+def test_old_spelling_of_sensor_direction_loads_the_same_scenario_and_warns(tmp_path):
+    rows = "[[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]"
+    new, old = tmp_path / "new.toml", tmp_path / "old.toml"
+    new.write_text(f"[sensors]\nlayout = 'custom'\nsensor_direction = {rows}\n")
+    old.write_text(f"[sensors]\nlayout = 'custom'\ndirections = {rows}\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the current spelling does not warn
+        expected = load_scenario(new)
+    with pytest.warns(DeprecationWarning, match=r"^sensors\.directions is deprecated and will be refused in the next release; use sensors\.sensor_direction$"):
+        got = load_scenario(old)
+    assert got == expected and got.sensors.n_sensors == 6
+    with pytest.warns(DeprecationWarning, match=r"^sensors\.directions is deprecated"):
+        replaced = Scenario().replace("sensors", layout="custom", directions=expected.sensors.sensor_direction)
+    assert replaced.sensors == expected.sensors
+    with pytest.warns(DeprecationWarning, match=r"^SensorConfig\.directions is deprecated"):
+        assert got.sensors.directions == expected.sensors.sensor_direction
+    both = {"sensors": {"layout": "custom", "directions": [], "sensor_direction": []}}
+    with pytest.warns(DeprecationWarning), pytest.raises(ScenarioError, match=r"^sensors\.directions: expected no "):
+        scenario_from_dict(both)
 
 
 def test_load_errors_name_the_file(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[sensors]\ncount = \n")
-    with pytest.raises(ScenarioError, match="bad.toml: not valid TOML"):
+    with pytest.raises(ScenarioError, match=r"bad\.toml: not valid TOML: "):
         load_scenario(bad)
-    with pytest.raises(ScenarioError, match="scenario file not found"):
+    with pytest.raises(ScenarioError, match=r"^scenario file not found: .*missing\.toml$"):
         load_scenario(tmp_path / "missing.toml")
     bad.write_text("[sensors]\ncount = 5\nlayout = 'even'\n")
-    with pytest.raises(ScenarioError, match=r"bad\.toml: sensors\.count"):
+    with pytest.raises(ScenarioError, match=r"bad\.toml: sensors\.count: expected an even integer from 6 to 18 for layout 'even', got 5$"):
         load_scenario(bad)
 
 
 def test_replace_validates():
     sc = Scenario()
     assert sc.replace("simulation", duration=5.0).simulation.duration == 5.0
-    with pytest.raises(ScenarioError, match="simulation.duration"):
+    with pytest.raises(ScenarioError, match=r"^simulation\.duration: expected a number > 0 \[s\], got -1\.0$"):
         sc.replace("simulation", duration=-1.0)
