@@ -234,7 +234,7 @@ def test_sigterm_to_a_running_process_exits_130(tmp_path):
 @pytest.mark.parametrize(
     ("toml", "message"),
     [
-        ("[simulation]\nduration = -1.0\n", "simulation.duration: expected a duration > 0 s, got -1.0"),
+        ("[simulation]\nduration = -1.0\n", "simulation.duration: expected a number > 0 [s], got -1.0"),
         ("[simulation]\nduraton = 1.0\n",
          "simulation.duraton: unknown key (did you mean 'duration'?); "
          "expected one of: duration, seed, chunk_duration"),
@@ -606,3 +606,17 @@ def test_sigint_ignored_stays_ignored_under_the_command():
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def test_bench_prints_its_figures_as_text_or_one_json_line(monkeypatch, capsys):
+    # the timing itself takes 15-60 s: a stand-in result shows the two forms of output
+    from mgrs_fmu.runs import bench
+
+    figures = {"simplified": {"real_time_factor": 2345.678, "setup_seconds": 0.35}, "cores": 1}
+    monkeypatch.setattr(bench, "bench_plant", lambda: figures)
+    assert cli.main(["bench", "plant"]) == 0
+    text = capsys.readouterr().out.splitlines()
+    assert text == ["simplified.real_time_factor  2346", "simplified.setup_seconds     0.35",
+                    "cores                        1"]
+    assert cli.main(["bench", "plant", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == figures

@@ -101,7 +101,7 @@ class SensorDataWriter(AtomicH5Writer):
 
     Raises
     ------
-    ValueError
+    models.validation.InputError
         A bad ``sample_rate``, ``sensor_direction`` or ``attrs`` key; at :meth:`append`,
         arrays of the wrong shape, ``time`` off the uniform grid or ``z`` with ±inf; at the
         end of the block, no sample or a sensor column with NaN only (nothing is written).
@@ -174,7 +174,7 @@ class SensorDataWriter(AtomicH5Writer):
 
         Raises
         ------
-        ValueError
+        models.validation.InputError
             Wrong shapes, ``time`` off the grid, ±inf in ``z``, truth given or missing
             against the writer's ``truth``; nothing of this call is written then.
         RuntimeError
@@ -219,7 +219,7 @@ class EstimateWriter(AtomicH5Writer):
 
     Raises
     ------
-    ValueError
+    models.validation.InputError
         An empty ``method`` or a reserved ``attrs`` key; at :meth:`append`, arrays of
         inconsistent shapes.
     """
@@ -262,7 +262,7 @@ class EstimateWriter(AtomicH5Writer):
 
         Raises
         ------
-        ValueError
+        models.validation.InputError
             Inconsistent shapes or a name of the format's own; nothing of this call is
             written then.
         RuntimeError
