@@ -13,13 +13,26 @@ import sys
 from pathlib import Path
 from typing import Any, Final, NoReturn
 
-from ..runs.simulate import software_version
-
 __all__ = ["PAPER_SCENARIO", "UsageError", "build_parser"]
 
 PAPER_SCENARIO: Final[Path] = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
 """Default scenario of ``mgrs systematics``; the built-in paper configuration stands in
 where the file is not installed."""
+
+
+class _Version(argparse.Action):
+    """``--version``: the installed package's version, looked up only when asked for."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="print the version and exit", **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        from ..runs.simulate import software_version
+
+        print(software_version())
+        parser.exit()
 
 
 class _Deprecated(argparse.Action):
@@ -100,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Modular Gravitational Reference Sensor: simulation, systematics, files.",
         parents=[common],
     )
-    parser.add_argument("--version", action="version", version=software_version())
+    parser.add_argument("--version", action=_Version)
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     simulate = commands.add_parser(
