@@ -1,4 +1,5 @@
-"""Speed benchmarks (``mgrs bench …``): real-time factors on one core, printed as JSON.
+"""Speed benchmarks (``mgrs bench …``): real-time factors on one core, as dicts of figures
+(the command prints them as text, or as one JSON line with ``--json``).
 
 Timed figures belong here, not in the test suite. Each benchmark builds its plant once
 (the precomputation is reported apart), warms up, then times a fixed stretch of data.
