@@ -30,42 +30,25 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from ._format import show_value as _show
+from .validation import (
+    InputShapeError,
+    choice,
+    fail,
+    in_range,
+    integer,
+    positive,
+    real_array,
+)
 
 __all__ = [
     "AntiAliasFilter",
-    "NoFilter",
     "FilterState",
+    "NoFilter",
     "anti_alias_filter",
     "butterworth_response",
 ]
 
 
-
-
-def _check_order(order: object) -> int:
-    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 1:
-        raise ValueError(f"order must be an integer >= 1, got {_show(order)}")
-    return int(order)
-
-
-def _check_rates(cutoff: object, sample_rate: object) -> tuple[float, float]:
-    try:
-        fs = float(sample_rate)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        fs = math.nan
-    if not (math.isfinite(fs) and fs > 0.0):
-        raise ValueError(f"sample_rate must be a finite number > 0 Hz, got {_show(sample_rate)}")
-    try:
-        fc = float(cutoff)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        fc = math.nan
-    if not (math.isfinite(fc) and 0.0 < fc < 0.5 * fs):
-        raise ValueError(
-            f"cutoff must satisfy 0 < cutoff < sample_rate/2 = {0.5 * fs:g} Hz, "
-            f"got {_show(cutoff)}"
-        )
-    return fc, fs
 
 
 def _butterworth_poles(order: int, cutoff: float) -> np.ndarray:
@@ -90,10 +73,8 @@ def butterworth_response(f: npt.ArrayLike, order: int, cutoff: float) -> np.ndar
     numpy.ndarray
         complex response [1], shape of ``f``; ``H(0) = 1``, ``|H(f_c)| = 1/√2``.
     """
-    n = _check_order(order)
-    fc = float(cutoff)
-    if not (math.isfinite(fc) and fc > 0.0):
-        raise ValueError(f"cutoff must be a finite number > 0 Hz, got {_show(cutoff)}")
+    n = integer("order", order, minimum=1)
+    fc = positive("cutoff", cutoff, "Hz")
     poles = _butterworth_poles(n, fc)
     s = 2j * math.pi * np.asarray(f, dtype=float)[..., None]
     return np.prod(-poles / (s - poles), axis=-1)
@@ -127,16 +108,14 @@ class FilterState:
 
     def __init__(self, sos: npt.ArrayLike, n_channels: int, *,
                  initial: npt.ArrayLike | None = None) -> None:
-        arr = np.array(sos, dtype=float, copy=True)
-        if arr.ndim != 2 or arr.shape[1] != 6 or arr.shape[0] < 1:
-            raise ValueError(f"sos must have shape (n_sections, 6), got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)) or np.any(arr[:, 3] == 0.0):
-            raise ValueError(f"sos must be finite with a0 != 0 in every section, got {_show(arr)}")
-        if isinstance(n_channels, bool) or not isinstance(n_channels, (int, np.integer)) \
-                or n_channels < 1:
-            raise ValueError(f"n_channels must be an integer >= 1, got {_show(n_channels)}")
+        arr = real_array("sos", sos, (None, 6)).copy()
+        if arr.shape[0] < 1:
+            fail("sos", "shape (n_sections, 6) with n_sections >= 1", f"shape {arr.shape}", InputShapeError,
+                 shown=True)
+        if np.any(arr[:, 3] == 0.0):
+            fail("sos", "a0 != 0 in every section", arr)
+        self._channels = integer("n_channels", n_channels, minimum=1)
         self._sos = arr  # kept writeable: scipy's sosfilt kernel needs a writeable buffer
-        self._channels = int(n_channels)
         self._unit_zi = signal.sosfilt_zi(arr) if initial is not None else None
         self.reset(initial)
 
@@ -169,9 +148,7 @@ class FilterState:
         if initial is None:
             self._zi = np.zeros((self._sos.shape[0], 2, c))
             return
-        level = np.asarray(initial, dtype=float)
-        if level.shape != (c,) or not np.all(np.isfinite(level)):
-            raise ValueError(f"initial must be finite of shape ({c},), got {_show(level)}")
+        level = real_array("initial", initial, (c,))
         if self._unit_zi is None:
             self._unit_zi = signal.sosfilt_zi(self._sos)
         self._zi = self._unit_zi[:, :, None] * level[None, None, :]
@@ -194,11 +171,7 @@ class FilterState:
         ValueError
             if ``x`` is not of shape ``(n, C)``.
         """
-        arr = np.asarray(x, dtype=float)
-        if arr.ndim != 2 or arr.shape[1] != self._channels:
-            raise ValueError(
-                f"x must have shape (n, {self._channels}), got shape {arr.shape}"
-            )
+        arr = real_array("x", x, (None, self._channels), finite=False)
         if arr.shape[0] == 0:
             return arr.copy()
         y, self._zi = signal.sosfilt(self._sos, arr, axis=0, zi=self._zi)
@@ -229,8 +202,9 @@ class AntiAliasFilter:
     sample_rate: float
 
     def __post_init__(self) -> None:
-        order = _check_order(self.order)
-        fc, fs = _check_rates(self.cutoff, self.sample_rate)
+        order = integer("order", self.order, minimum=1)
+        fs = positive("sample_rate", self.sample_rate, "Hz")
+        fc = in_range("cutoff", self.cutoff, 0.0, 0.5 * fs, "Hz", low_open=True, high_open=True)
         object.__setattr__(self, "order", order)
         object.__setattr__(self, "cutoff", fc)
         object.__setattr__(self, "sample_rate", fs)
@@ -308,8 +282,7 @@ class AntiAliasFilter:
                   match: str = "cutoff") -> FilterState:
         """Streaming state for ``n_channels`` channels (see :class:`FilterState`) of
         :meth:`digital_sos` (``match="cutoff"``) or :meth:`low_frequency_sos` (``"dc"``)."""
-        if match not in ("cutoff", "dc"):
-            raise ValueError(f"match must be 'cutoff' or 'dc', got {match!r}")
+        choice("match", match, ("cutoff", "dc"))
         return FilterState(self._sos if match == "cutoff" else self.low_frequency_sos(), n_channels, initial=initial)
 
 
@@ -317,10 +290,7 @@ class _IdentityState:
     """Streaming state of :class:`NoFilter`: returns a copy of its input."""
 
     def __init__(self, n_channels: int) -> None:
-        if isinstance(n_channels, bool) or not isinstance(n_channels, (int, np.integer)) \
-                or n_channels < 1:
-            raise ValueError(f"n_channels must be an integer >= 1, got {_show(n_channels)}")
-        self._channels = int(n_channels)
+        self._channels = integer("n_channels", n_channels, minimum=1)
 
     @property
     def n_channels(self) -> int:
@@ -332,10 +302,7 @@ class _IdentityState:
 
     def apply(self, x: npt.ArrayLike) -> np.ndarray:
         """Return ``x`` ``(n, C)`` unchanged (as a float copy)."""
-        arr = np.array(x, dtype=float, copy=True)
-        if arr.ndim != 2 or arr.shape[1] != self._channels:
-            raise ValueError(f"x must have shape (n, {self._channels}), got shape {arr.shape}")
-        return arr
+        return real_array("x", x, (None, self._channels), finite=False).copy()
 
 
 @dataclasses.dataclass(frozen=True)

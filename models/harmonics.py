@@ -37,18 +37,14 @@ from collections.abc import Iterator
 import numpy as np
 from scipy.special import gammaln
 
+from .validation import InputShapeError, fail, integer, real_array
+
 __all__ = [
+    "evaluate_surface",
     "legendre_columns",
     "sph_harm_columns",
     "wigner_d_columns",
-    "evaluate_surface",
 ]
-
-
-def _check_degree(l_max: int, name: str = "l_max") -> int:
-    if int(l_max) != l_max or l_max < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {l_max!r}")
-    return int(l_max)
 
 
 def legendre_columns(l_max: int, orders: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -71,10 +67,10 @@ def legendre_columns(l_max: int, orders: np.ndarray, x: np.ndarray) -> np.ndarra
     ndarray, shape (l_max + 1, M, P)
         Entry [l, i, p] is P̄_{l, orders[i]}(x[p]); zero where l < m.
     """
-    l_max = _check_degree(l_max)
+    l_max = integer("l_max", l_max, minimum=0)
     orders = np.asarray(orders, dtype=int).ravel()
     if np.any(orders < 0):
-        raise ValueError(f"orders must be >= 0, got {orders[orders < 0][0]}")
+        fail("orders", "orders >= 0", int(orders[orders < 0][0]))
     x = np.atleast_1d(np.asarray(x, dtype=float))
     sin_t = np.sqrt(np.clip(1.0 - x * x, 0.0, None))
     out = np.zeros((l_max + 1, orders.size, x.size))
@@ -122,10 +118,10 @@ def sph_harm_columns(l_max: int, n_max: int, directions: np.ndarray) -> np.ndarr
     -------
     ndarray of complex, shape (l_max + 1, n_max + 1, P)
     """
-    n_max = _check_degree(n_max, "n_max")
-    d = np.atleast_2d(np.asarray(directions, dtype=float))
-    if d.shape[-1] != 3:
-        raise ValueError(f"directions must have shape (P, 3), got {d.shape}")
+    n_max = integer("n_max", n_max, minimum=0)
+    d = np.atleast_2d(real_array("directions", directions, finite=False))
+    if d.ndim != 2 or d.shape[1] != 3:
+        fail("directions", "shape (P, 3)", f"shape {d.shape}", InputShapeError, shown=True)
     x = np.clip(d[:, 2], -1.0, 1.0)
     eta = np.arctan2(d[:, 1], d[:, 0])
     p = legendre_columns(l_max, np.arange(n_max + 1), x)
@@ -193,7 +189,7 @@ def wigner_d_columns(
         d^l_{rows, columns}(β); zero where |m'| > l or |m| > l. The same array object is
         reused between iterations: copy it to keep it.
     """
-    l_max = _check_degree(l_max)
+    l_max = integer("l_max", l_max, minimum=0)
     cols = np.asarray(columns, dtype=int)
     mp = np.arange(-l_max, l_max + 1) if rows is None else np.asarray(rows, dtype=int)
     MP, M = np.meshgrid(mp, cols, indexing="ij")
@@ -245,7 +241,7 @@ def evaluate_surface(alm: np.ndarray, directions: np.ndarray) -> np.ndarray:
     x = np.clip(d[:, 2], -1.0, 1.0)
     phi = np.arctan2(d[:, 1], d[:, 0])
     total = np.zeros(d.shape[0])
-    for m in range(0, l_max + 1):
+    for m in range(l_max + 1):
         p = legendre_columns(l_max, np.array([m]), x)[:, 0, :]  # (l, P)
         coeff = alm[:, m].copy()
         coeff[0] = 0.0

@@ -48,8 +48,20 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["SpacecraftParameters", "SpacecraftDisturbances", "updfcn", "outfcn", "spacecraft_nlsys",
-           "linear_plant", "saturate", "RelativeMotion", "SpacecraftChunk", "SpacecraftStepper"]
+from .validation import fail, integer, non_negative, positive, real, real_array
+
+__all__ = [
+    "RelativeMotion",
+    "SpacecraftChunk",
+    "SpacecraftDisturbances",
+    "SpacecraftParameters",
+    "SpacecraftStepper",
+    "linear_plant",
+    "outfcn",
+    "saturate",
+    "spacecraft_nlsys",
+    "updfcn",
+]
 
 
 @dataclass(frozen=True)
@@ -68,20 +80,15 @@ class SpacecraftParameters:
     attitude_corner: float = 0.0              # Hz; 0: white
 
     def __post_init__(self) -> None:
-        for name in ("mass", "thrust_max"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"spacecraft.{name}: expected a number > 0, got {value!r}")
-        for name in ("srp_force", "srp_relative_asd", "thruster_asd", "tm_acceleration_asd", "attitude_asd",
-                     "attitude_corner"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"spacecraft.{name}: expected a number >= 0, got {value!r}")
-        if not math.isfinite(self.stiffness):
-            raise ValueError(f"spacecraft.stiffness: expected a finite number [1/s²], got {self.stiffness!r}")
-        d = np.asarray(self.srp_direction, dtype=float)
-        if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
-            raise ValueError(f"spacecraft.srp_direction: expected a non-zero 3-vector, got {self.srp_direction!r}")
+        for name, unit in (("mass", "kg"), ("thrust_max", "N")):
+            positive(f"spacecraft.{name}", getattr(self, name), unit)
+        for name, unit in (("srp_force", "N"), ("srp_relative_asd", "1/√Hz"), ("thruster_asd", "N/√Hz"),
+                           ("tm_acceleration_asd", "m/s²/√Hz"), ("attitude_asd", "rad/√Hz"), ("attitude_corner", "Hz")):
+            non_negative(f"spacecraft.{name}", getattr(self, name), unit)
+        real("spacecraft.stiffness", self.stiffness, "1/s²")
+        d = real_array("spacecraft.srp_direction", self.srp_direction, (3,))
+        if np.linalg.norm(d) == 0:
+            fail("spacecraft.srp_direction", "a non-zero 3-vector", list(self.srp_direction))
 
 
 def updfcn(t: float, x: np.ndarray, u: np.ndarray, params: dict | None = None) -> np.ndarray:
@@ -145,16 +152,15 @@ class SpacecraftDisturbances:
     _rngs: list = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.sample_rate) and self.sample_rate > 0):
-            raise ValueError(f"sample_rate: expected > 0 Hz, got {self.sample_rate!r}")
+        positive("sample_rate", self.sample_rate, "Hz")
         from .noise import AttitudeJitter
 
         children = np.random.SeedSequence(int(self.seed)).spawn(4)  # the first three as before
         self._rngs = [np.random.Generator(np.random.SFC64(c)) for c in children]
         prm = self.parameters
         if prm.attitude_corner >= 0.5 * self.sample_rate:
-            raise ValueError(f"spacecraft.attitude_corner: expected below Nyquist = {0.5 * self.sample_rate:g} Hz, "
-                             f"got {prm.attitude_corner!r}")
+            fail("spacecraft.attitude_corner", f"a frequency below Nyquist = {0.5 * self.sample_rate:g} Hz",
+                 prm.attitude_corner)
         self._attitude = AttitudeJitter(self.sample_rate, prm.attitude_asd, corner=prm.attitude_corner,
                                         rng=self._rngs[3])
 
@@ -198,13 +204,6 @@ class RelativeMotion:
         a = np.asarray(acceleration, dtype=float)
         out, self._zi = signal.lfilter(self._b, self._a, a, axis=0, zi=self._zi)
         return out
-
-
-def _check_count(name: str, value: object, minimum: int) -> int:
-    """``value`` as a number of samples, an integer >= ``minimum``."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name}: expected an integer >= {minimum} [samples], got {value!r}")
-    return int(value)
 
 
 class SpacecraftChunk(NamedTuple):
@@ -259,7 +258,7 @@ class SpacecraftStepper:
     """
 
     def __init__(self, parameters: SpacecraftParameters, sample_rate: float, *, seed: int, block: int = 1000) -> None:
-        self._block = _check_count("block", block, 1)
+        self._block = integer("block", block, minimum=1)
         self.parameters = parameters
         self._dist = SpacecraftDisturbances(parameters, sample_rate, seed=seed)
         self._motion = RelativeMotion(parameters, sample_rate)
@@ -318,14 +317,8 @@ class SpacecraftStepper:
         ValueError
             ``thrust`` not 3 finite numbers, ``n`` not an integer >= 0.
         """
-        n = _check_count("n", n, 0)
-        try:
-            command = np.asarray(thrust, dtype=float)
-        except (TypeError, ValueError):
-            command = None
-        if command is None or command.shape != (3,) or not np.isfinite(command).all():
-            shown = thrust.tolist() if isinstance(thrust, np.ndarray) else thrust
-            raise ValueError(f"thrust: expected 3 finite numbers [N], got {shown!r}")
+        n = integer("n", n, minimum=0)
+        command = real_array("thrust", thrust, (3,), "N")
         applied, hit = saturate(command, self.parameters.thrust_max)
         self._buffer(n + 1)  # samples i … i + n − 1, and attitude sample i + n
         k = self._next

@@ -17,6 +17,7 @@ from models.antialias import (
     anti_alias_filter,
     butterworth_response,
 )
+from models.validation import InputShapeError, InputTypeError, InputValueError
 
 FS = 1000.0  # [Hz]
 FC = 100.0  # [Hz], a cutoff at fs/10
@@ -163,34 +164,35 @@ def test_disabled_filter(order) -> None:
 
 # ------------------------------------------------------------------------ bad input
 @pytest.mark.parametrize(
-    ("args", "match"),
+    ("args", "kind", "match"),
     [
-        ((0, FC, FS), "order must be an integer >= 1, got 0"),
-        ((2.5, FC, FS), "order must be an integer >= 1, got 2.5"),
-        ((True, FC, FS), "order must be an integer >= 1, got True"),
-        ((4, 0.0, FS), "cutoff must satisfy 0 < cutoff < sample_rate/2 = 500 Hz, got 0.0"),
-        ((4, 500.0, FS), "cutoff must satisfy 0 < cutoff < sample_rate/2 = 500 Hz, got 500.0"),
-        ((4, math.nan, FS), "cutoff must satisfy .* got nan"),
-        ((4, FC, -1.0), "sample_rate must be a finite number > 0 Hz, got -1.0"),
+        ((0, FC, FS), InputValueError, r"^order: expected an integer >= 1, got 0$"),
+        ((2.5, FC, FS), InputTypeError, r"^order: expected an integer, got 2\.5$"),
+        ((True, FC, FS), InputTypeError, r"^order: expected an integer, got True$"),
+        ((4, 0.0, FS), InputValueError, r"^cutoff: expected a number in \(0, 500\) \[Hz\], got 0\.0$"),
+        ((4, 500.0, FS), InputValueError, r"^cutoff: expected a number in \(0, 500\) \[Hz\], got 500\.0$"),
+        ((4, math.nan, FS), InputValueError, r"^cutoff: expected a finite number \[Hz\], got nan$"),
+        ((4, "300", FS), InputTypeError, r"^cutoff: expected a real number \[Hz\], got '300'$"),
+        ((4, FC, -1.0), InputValueError, r"^sample_rate: expected a number > 0 \[Hz\], got -1\.0$"),
     ],
 )
-def test_filter_rejects_bad_parameters(args, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
+def test_filter_rejects_bad_parameters(args, kind, match: str) -> None:
+    with pytest.raises(kind, match=match):
         AntiAliasFilter(*args)
 
 
 def test_filter_state_rejects_bad_input() -> None:
     flt = AntiAliasFilter(2, FC, FS)
-    with pytest.raises(ValueError, match="n_channels must be an integer >= 1, got 0"):
+    with pytest.raises(InputValueError, match=r"^n_channels: expected an integer >= 1, got 0$"):
         flt.new_state(0)
-    with pytest.raises(ValueError, match=r"initial must be finite of shape \(3,\)"):
+    with pytest.raises(InputShapeError, match=r"^initial: expected shape \(3,\), got shape \(2,\)$"):
         flt.new_state(3, initial=[1.0, 2.0])
     state = flt.new_state(3)
-    with pytest.raises(ValueError, match=r"x must have shape \(n, 3\), got shape \(10, 2\)"):
+    with pytest.raises(InputShapeError, match=r"^x: expected shape \(n, 3\), got shape \(10, 2\)$"):
         state.apply(np.zeros((10, 2)))
-    with pytest.raises(ValueError, match=r"sos must have shape \(n_sections, 6\)"):
+    with pytest.raises(InputShapeError, match=r"^sos: expected shape \(n, 6\), got shape \(2, 5\)$"):
         FilterState(np.zeros((2, 5)), 1)
-    with pytest.raises(ValueError, match=r"x must have shape \(n, 2\), got shape \(4,\)"):
+    with pytest.raises(InputShapeError, match=r"^x: expected shape \(n, 2\), got shape \(4,\)$"):
         NoFilter().new_state(2).apply(np.zeros(4))
 
 

@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 from scipy.special import sph_harm_y
 
-from models.harmonics import evaluate_surface, legendre_columns, sph_harm_columns, wigner_d_columns
+from models.harmonics import (
+    evaluate_surface,
+    legendre_columns,
+    sph_harm_columns,
+    wigner_d_columns,
+)
+from models.validation import InputShapeError, InputTypeError, InputValueError
 
 
 def _unit(rng, n):
@@ -69,3 +75,14 @@ def test_evaluate_surface_of_single_harmonics():
     theta, phi = np.arccos(v[:, 2]), np.arctan2(v[:, 1], v[:, 0])
     expected = 2 * (alm[3, 2] * sph_harm_y(3, 2, theta, phi)).real
     np.testing.assert_allclose(evaluate_surface(alm, v), expected, rtol=0, atol=1e-24)
+
+
+def test_bad_degrees_and_directions_are_named():
+    with pytest.raises(InputValueError, match=r"^l_max: expected an integer >= 0, got -1$"):
+        legendre_columns(-1, np.array([0]), np.array([0.5]))
+    with pytest.raises(InputTypeError, match=r"^n_max: expected an integer, got 2\.5$"):
+        sph_harm_columns(4, 2.5, np.array([[0.0, 0.0, 1.0]]))
+    with pytest.raises(InputShapeError, match=r"^directions: expected shape \(P, 3\), got shape \(1, 2\)$"):
+        sph_harm_columns(4, 2, np.array([[0.0, 1.0]]))
+    with pytest.raises(InputValueError, match=r"^orders: expected orders >= 0, got -1$"):
+        legendre_columns(4, np.array([0, -1]), np.array([0.5]))

@@ -9,8 +9,14 @@ import copy
 import numpy as np
 import pytest
 
-from models.spacecraft import (RelativeMotion, SpacecraftDisturbances, SpacecraftParameters, SpacecraftStepper,
-                               saturate)
+from models.spacecraft import (
+    RelativeMotion,
+    SpacecraftDisturbances,
+    SpacecraftParameters,
+    SpacecraftStepper,
+    saturate,
+)
+from models.validation import InputShapeError, InputTypeError, InputValueError
 
 FS = 1000.0
 # a rolling-off attitude (a filter state to carry over blocks) and a thrust limit that clips
@@ -123,14 +129,20 @@ def test_zero_samples_and_bad_arguments():
     before = sc.attitude
     out = sc.step_chunk(np.zeros(3), 0)
     assert out.p.shape == (0, 3) and sc.index == 0 and np.array_equal(sc.attitude, before)
-    with pytest.raises(ValueError, match=r"thrust: expected 3 finite numbers \[N\], got \[nan, 0.0, 0.0\]"):
+    with pytest.raises(InputValueError, match=r"^thrust: expected finite values \[N\], got thrust\[0\] = nan$"):
         sc.step([np.nan, 0.0, 0.0])
-    with pytest.raises(ValueError, match=r"thrust: expected 3 finite numbers"):
+    with pytest.raises(InputShapeError, match=r"^thrust: expected shape \(3,\), got shape \(2,\)$"):
         sc.step([1e-6, 0.0])
-    with pytest.raises(ValueError, match=r"n: expected an integer >= 0 \[samples\], got -1"):
+    with pytest.raises(InputValueError, match=r"^n: expected an integer >= 0, got -1$"):
         sc.step_chunk(np.zeros(3), -1)
-    with pytest.raises(ValueError, match=r"block: expected an integer >= 1 \[samples\], got 0"):
+    with pytest.raises(InputValueError, match=r"^block: expected an integer >= 1, got 0$"):
         SpacecraftStepper(PRM, FS, seed=1, block=0)
-    with pytest.raises(ValueError, match=r"sample_rate: expected > 0 Hz, got -5.0"):
+    with pytest.raises(InputValueError, match=r"^sample_rate: expected a number > 0 \[Hz\], got -5\.0$"):
+        SpacecraftStepper(PRM, -5.0, seed=1)
+    with pytest.raises(InputTypeError, match=r"^thrust: expected an array of real numbers \[N\], got dtype <U1$"):
+        sc.step(["1", "0", "0"])
+    with pytest.raises(InputValueError, match=r"^spacecraft\.thrust_max: expected a number > 0 \[N\], got 0\.0$"):
+        SpacecraftParameters(thrust_max=0.0)
+    with pytest.raises(InputValueError, match=r"^sample_rate"):
         SpacecraftStepper(PRM, -5.0, seed=1)
     assert sc.index == 0  # refused steps change nothing
