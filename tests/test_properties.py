@@ -707,11 +707,16 @@ def _steps(samples: dict, kind: str, z: np.ndarray, sizes: list[int]) -> list:
 
 
 def _same_outputs(parts: list, reference: list) -> None:
-    """The rows of the outputs ``parts`` are those of ``reference``, bit for bit."""
-    for field in dataclasses.fields(reference[0]):
-        got = np.concatenate([getattr(p, field.name) for p in parts])
-        want = np.concatenate([getattr(p, field.name) for p in reference])
-        assert got.shape == want.shape and np.array_equal(got, want, equal_nan=True), field.name
+    """The rows of the outputs ``parts`` (Estimates) are those of ``reference``, bit for bit:
+    the format's fields and every extra."""
+    assert parts[0].extras.keys() == reference[0].extras.keys()
+    columns = {name: lambda p, name=name: getattr(p, name)
+               for name in ("time", "p", "p_covariance", "spin_frequency", "spin_frequency_std")}
+    columns.update({name: lambda p, name=name: p.extras[name] for name in reference[0].extras})
+    for name, column in columns.items():
+        got = np.concatenate([column(p) for p in parts])
+        want = np.concatenate([column(p) for p in reference])
+        assert got.shape == want.shape and np.array_equal(got, want, equal_nan=True), name
 
 
 _CHUNKS = st.lists(st.integers(0, 2500), max_size=10)
