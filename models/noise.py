@@ -14,6 +14,9 @@ Spectral densities are one-sided [unit²/Hz], ASDs their square roots.  A white 
 of per-sample standard deviation σ sampled at ``fs`` has one-sided PSD ``2σ²/fs``, hence
 ``σ = asd·√(fs/2)`` (3 pm/√Hz at 1 kHz → 67 pm).
 
+The model spectra the generators draw from (their ``psd`` methods) are
+:mod:`models.noise_spectra`, re-exported here.
+
 References: paper Sec. IV (3 pm/√Hz sensor noise), Sec. VII (1 kHz sampling), Eq. 17-18
 (attitude sensitivity, ≤ 30 µrad/√Hz).
 """
@@ -22,234 +25,35 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Final
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal, stats
+from scipy import signal
 
-from ._format import show_value as _show
+from .noise_spectra import (
+    _TWO_PI,
+    _below_nyquist,
+    _per_channel,
+    drag_free_residual_psd,
+    drag_free_residual_rms,
+    psd_confidence_band,
+    sensor_noise_psd,
+    white_noise_sigma,
+)
+from .validation import fail, generator, integer, positive, real_array
 
 __all__ = [
     "SensorNoise",
     "DragFreeResidual",
     "AttitudeJitter",
     "ScienceSignal",
+    # the model spectra, re-exported from models.noise_spectra
     "sensor_noise_psd",
     "drag_free_residual_psd",
     "drag_free_residual_rms",
     "white_noise_sigma",
     "psd_confidence_band",
 ]
-
-_TWO_PI: Final[float] = 2.0 * math.pi
-
-
-
-
-# --------------------------------------------------------------------------- checks
-def _check_rng(rng: object) -> np.random.Generator:
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(
-            "rng must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed)), "
-            f"got {type(rng).__name__}"
-        )
-    return rng
-
-
-def _check_positive(name: str, value: object, unit: str) -> float:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        v = math.nan
-    if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {_show(value)}")
-    return v
-
-
-def _check_amplitude(name: str, value: object, unit: str, channels: int) -> np.ndarray:
-    """Scalar or per-channel ``(channels,)`` amplitude ≥ 0, returned as ``(channels,)``."""
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != channels):
-        raise ValueError(
-            f"{name} must be a scalar or of shape ({channels},), got shape {arr.shape}"
-        )
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
-        raise ValueError(f"{name} must be finite and >= 0 {unit}, got {_show(value)}")
-    out = np.array(np.broadcast_to(arr, (channels,)))
-    out.flags.writeable = False
-    return out
-
-
-def _check_frequency_below_nyquist(name: str, value: object, sample_rate: float, *,
-                                   allow_zero: bool) -> float:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        v = math.nan
-    lower_ok = v >= 0.0 if allow_zero else v > 0.0
-    if not (math.isfinite(v) and lower_ok and v < 0.5 * sample_rate):
-        bound = "0 <=" if allow_zero else "0 <"
-        raise ValueError(
-            f"{name} must satisfy {bound} {name} < sample_rate/2 = {0.5 * sample_rate:g} Hz, "
-            f"got {_show(value)}"
-        )
-    return v
-
-
-def _check_count(n: object) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-        raise ValueError(f"n must be an integer >= 0 samples, got {_show(n)}")
-    return int(n)
-
-
-def white_noise_sigma(asd: float | npt.ArrayLike, sample_rate: float) -> np.ndarray | float:
-    """Per-sample standard deviation of white noise of one-sided ASD ``asd``.
-
-    Parameters
-    ----------
-    asd : float or array_like
-        one-sided amplitude spectral density [unit/√Hz].
-    sample_rate : float
-        samples per second [Hz].
-
-    Returns
-    -------
-    float or numpy.ndarray
-        ``asd·√(sample_rate/2)`` [unit].
-    """
-    fs = _check_positive("sample_rate", sample_rate, "Hz")
-    out = np.asarray(asd, dtype=float) * math.sqrt(0.5 * fs)
-    return float(out) if out.ndim == 0 else out
-
-
-# -------------------------------------------------------------------- model spectra
-def sensor_noise_psd(
-    f: npt.ArrayLike, asd: float, knee_frequency: float, sample_rate: float
-) -> np.ndarray:
-    """Exact one-sided PSD of :class:`SensorNoise` (white plus random walk).
-
-    ``S(f) = asd² + (2π·asd·f_k/fs)² / (4 sin²(πf/fs))``: the white part plus a random
-    walk whose increments are white.  For ``f ≪ fs`` it is ``asd²·(1 + (f_k/f)²)``, so the
-    ASD rises as ``1/f`` below the knee ``f_k``.
-
-    Parameters
-    ----------
-    f : array_like
-        frequencies [Hz], ``0 ≤ f ≤ fs/2`` (``S(0) = inf`` if ``f_k > 0``).
-    asd : float
-        white one-sided ASD [m/√Hz].
-    knee_frequency : float
-        ``f_k`` [Hz], where the random walk equals the white level; 0 for white noise.
-    sample_rate : float
-        ``fs`` [Hz].
-
-    Returns
-    -------
-    numpy.ndarray
-        one-sided PSD [m²/Hz], shape of ``f``.
-    """
-    fs = _check_positive("sample_rate", sample_rate, "Hz")
-    _check_frequency_below_nyquist("knee_frequency", knee_frequency, fs, allow_zero=True)
-    freq = np.asarray(f, dtype=float)
-    white = float(asd) ** 2
-    if knee_frequency == 0.0:
-        return np.full(freq.shape, white)
-    with np.errstate(divide="ignore"):
-        walk = (_TWO_PI * float(asd) * float(knee_frequency) / fs) ** 2 / (
-            4.0 * np.sin(math.pi * freq / fs) ** 2
-        )
-    return white + walk
-
-
-def drag_free_residual_psd(
-    f: npt.ArrayLike, asd: float, corner_frequency: float, sample_rate: float
-) -> np.ndarray:
-    """Exact one-sided PSD of the sampled Ornstein-Uhlenbeck residual, per axis.
-
-    The sampled process is AR(1), ``x_j = a x_{j-1} + e_j`` with ``a = exp(-2π f_c/fs)``
-    and ``var(e) = σ²(1 - a²)``, ``σ²`` the stationary variance; hence
-    ``S(f) = (2 var(e)/fs) / (1 - 2a cos(2πf/fs) + a²)``, which tends to the continuous
-    ``asd² / (1 + (f/f_c)²)`` for ``f, f_c ≪ fs``.
-
-    Parameters
-    ----------
-    f : array_like
-        frequencies [Hz].
-    asd : float
-        low-frequency one-sided ASD of the continuous process [m/√Hz].
-    corner_frequency : float
-        ``f_c`` [Hz].
-    sample_rate : float
-        ``fs`` [Hz].
-
-    Returns
-    -------
-    numpy.ndarray
-        one-sided PSD [m²/Hz], shape of ``f``.
-    """
-    fs = _check_positive("sample_rate", sample_rate, "Hz")
-    fc = _check_positive("corner_frequency", corner_frequency, "Hz")
-    a = math.exp(-_TWO_PI * fc / fs)
-    var_e = drag_free_residual_rms(asd, fc) ** 2 * -math.expm1(-2.0 * _TWO_PI * fc / fs)
-    freq = np.asarray(f, dtype=float)
-    return (2.0 * var_e / fs) / (1.0 - 2.0 * a * np.cos(_TWO_PI * freq / fs) + a * a)
-
-
-def drag_free_residual_rms(asd: float, corner_frequency: float) -> float:
-    """Stationary RMS per axis of the drag-free residual [m].
-
-    ``σ = asd·√(π f_c / 2)``: the integral of ``asd²/(1 + (f/f_c)²)`` over ``f > 0``.  The
-    exact discretisation keeps this variance, so it is also the RMS of the samples.
-
-    Parameters
-    ----------
-    asd : float
-        low-frequency one-sided ASD [m/√Hz].
-    corner_frequency : float
-        ``f_c`` [Hz].
-    """
-    return float(asd) * math.sqrt(0.5 * math.pi * float(corner_frequency))
-
-
-def psd_confidence_band(
-    psd_model: npt.ArrayLike, n_averages: int, confidence: float = 0.99
-) -> tuple[np.ndarray, np.ndarray]:
-    """Two-sided χ² confidence band of an averaged periodogram (Welch) around a model.
-
-    For a Gaussian process each windowed periodogram bin (not DC, not Nyquist) is
-    ``S·χ²₂/2``; the mean of ``M`` independent (non-overlapping) segments is
-    ``S·χ²_{2M}/(2M)``.  The band holds the estimate with probability ``confidence``.
-
-    Parameters
-    ----------
-    psd_model : array_like
-        model PSD ``S`` [unit²/Hz].
-    n_averages : int
-        number ``M`` of independent averaged segments [1], ≥ 1.
-    confidence : float, optional
-        per-bin probability of falling inside the band [1], in (0, 1).
-
-    Returns
-    -------
-    lower, upper : numpy.ndarray
-        band limits [unit²/Hz], shape of ``psd_model``.
-
-    Raises
-    ------
-    ValueError
-        if ``n_averages`` < 1 or ``confidence`` is outside (0, 1).
-    """
-    if isinstance(n_averages, bool) or not isinstance(n_averages, (int, np.integer)) \
-            or n_averages < 1:
-        raise ValueError(f"n_averages must be an integer >= 1, got {_show(n_averages)}")
-    if not (isinstance(confidence, (int, float, np.floating)) and 0.0 < confidence < 1.0):
-        raise ValueError(f"confidence must be in (0, 1), got {_show(confidence)}")
-    dof = 2 * int(n_averages)
-    model = np.asarray(psd_model, dtype=float)
-    lo = stats.chi2.ppf(0.5 * (1.0 - confidence), dof) / dof
-    hi = stats.chi2.ppf(0.5 * (1.0 + confidence), dof) / dof
-    return model * lo, model * hi
 
 
 # ----------------------------------------------------------------------- generators
@@ -277,7 +81,7 @@ class _Stream:
         ValueError
             if ``n`` is not an integer ≥ 0.
         """
-        count = _check_count(n)
+        count = integer("n", n, minimum=0)
         out = self._generate(count)
         self._samples += count
         return out
@@ -329,16 +133,13 @@ class SensorNoise(_Stream):
         knee_frequency: float = 0.0,
         rng: np.random.Generator,
     ) -> None:
-        if isinstance(n_sensors, bool) or not isinstance(n_sensors, (int, np.integer)) \
-                or n_sensors < 1:
-            raise ValueError(f"n_sensors must be an integer >= 1, got {_show(n_sensors)}")
-        self._channels = int(n_sensors)
-        self._fs = _check_positive("sample_rate", sample_rate, "Hz")
-        self._asd = _check_amplitude("asd", asd, "m/sqrt(Hz)", self._channels)
-        self._knee = _check_frequency_below_nyquist(
+        self._channels = integer("n_sensors", n_sensors, minimum=1)
+        self._fs = positive("sample_rate", sample_rate, "Hz")
+        self._asd = _per_channel("asd", asd, "m/√Hz", self._channels)
+        self._knee = _below_nyquist(
             "knee_frequency", knee_frequency, self._fs, allow_zero=True
         )
-        self._rng = _check_rng(rng)
+        self._rng = generator("rng", rng)
         self._sigma = self._asd * math.sqrt(0.5 * self._fs)
         self._walk_sigma = _TWO_PI * self._knee / self._fs * self._sigma
         self._walk = np.zeros(self._channels)
@@ -432,12 +233,12 @@ class DragFreeResidual(_Stream):
         rng: np.random.Generator,
     ) -> None:
         self._channels = 3
-        self._fs = _check_positive("sample_rate", sample_rate, "Hz")
-        self._asd = _check_amplitude("asd", asd, "m/sqrt(Hz)", 3)
-        self._fc = _check_frequency_below_nyquist(
+        self._fs = positive("sample_rate", sample_rate, "Hz")
+        self._asd = _per_channel("asd", asd, "m/√Hz", 3)
+        self._fc = _below_nyquist(
             "corner_frequency", corner_frequency, self._fs, allow_zero=False
         )
-        self._rng = _check_rng(rng)
+        self._rng = generator("rng", rng)
         self._a = math.exp(-_TWO_PI * self._fc / self._fs)
         self._rms = self._asd * math.sqrt(0.5 * math.pi * self._fc)
         self._innovation = self._rms * math.sqrt(-math.expm1(-2.0 * _TWO_PI * self._fc / self._fs))
@@ -513,14 +314,11 @@ class AttitudeJitter(_Stream):
     def __init__(self, sample_rate: float, asd: float | npt.ArrayLike, *, corner: float = 0.0,
                  rng: np.random.Generator) -> None:
         self._channels = 3
-        self._fs = _check_positive("sample_rate", sample_rate, "Hz")
-        self._asd = _check_amplitude("asd", asd, "rad/sqrt(Hz)", 3)
-        corner = float(corner)
-        if not (math.isfinite(corner) and 0.0 <= corner < 0.5 * self._fs):
-            raise ValueError(f"corner: expected 0 (white) or a frequency in (0, {0.5 * self._fs:g}) Hz, "
-                             f"got {_show(corner)}")
+        self._fs = positive("sample_rate", sample_rate, "Hz")
+        self._asd = _per_channel("asd", asd, "rad/√Hz", 3)
+        corner = _below_nyquist("corner", corner, self._fs, allow_zero=True)
         self._corner = corner
-        self._rng = _check_rng(rng)
+        self._rng = generator("rng", rng)
         self._sigma = self._asd * math.sqrt(0.5 * self._fs)
         if corner > 0:
             self._b, self._a = signal.butter(2, corner, fs=self._fs)
@@ -596,26 +394,15 @@ class ScienceSignal:
     phases: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        amp = np.array(self.amplitudes, dtype=float, copy=True)
-        if amp.ndim == 1 and amp.shape == (3,):
+        amp = real_array("amplitudes", self.amplitudes, unit="m").copy()
+        if amp.shape == (3,):
             amp = amp[None, :]
-        if amp.ndim != 2 or amp.shape[1] != 3:
-            raise ValueError(f"amplitudes must have shape (J, 3), got shape {amp.shape}")
+        amp = real_array("amplitudes", amp, (None, 3), "m")
         j = amp.shape[0]
-        freq = np.array(self.frequencies, dtype=float, copy=True).reshape(-1)
-        if freq.shape != (j,):
-            raise ValueError(f"frequencies must have shape ({j},), got shape {freq.shape}")
-        if self.phases is None:
-            ph = np.zeros(j)
-        else:
-            ph = np.array(self.phases, dtype=float, copy=True).reshape(-1)
-        if ph.shape != (j,):
-            raise ValueError(f"phases must have shape ({j},), got shape {ph.shape}")
-        for name, arr in (("amplitudes", amp), ("frequencies", freq), ("phases", ph)):
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name} must be finite, got {arr}")
+        freq = real_array("frequencies", np.reshape(self.frequencies, -1), (j,), "Hz").copy()
+        ph = np.zeros(j) if self.phases is None else real_array("phases", np.reshape(self.phases, -1), (j,), "rad").copy()
         if np.any(freq < 0.0):
-            raise ValueError(f"frequencies must be >= 0 Hz, got {freq}")
+            fail("frequencies", "frequencies >= 0 [Hz]", freq)
         object.__setattr__(self, "amplitudes", _readonly(amp))
         object.__setattr__(self, "frequencies", _readonly(freq))
         object.__setattr__(self, "phases", _readonly(ph))

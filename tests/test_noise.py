@@ -21,6 +21,7 @@ from models.noise import (
     sensor_noise_psd,
     white_noise_sigma,
 )
+from models.validation import InputTypeError, InputValueError
 
 FS = 1000.0  # [Hz], paper Sec. VII
 ASD = 3e-12  # [m/sqrt(Hz)], paper Sec. IV
@@ -184,7 +185,7 @@ def test_attitude_jitter_with_a_corner_rolls_off_as_f_squared() -> None:
     psd = slow.psd(np.array([0.0001 * FS, 0.05 * FS]))[:, 0]
     assert math.sqrt(psd[0]) == pytest.approx(30e-6, rel=1e-3)
     assert math.sqrt(psd[1]) == pytest.approx(30e-6 * (0.005 / 0.05) ** 2, rel=0.05)
-    with pytest.raises(ValueError, match=r"corner: expected 0 \(white\) or a frequency in \(0, 50"):
+    with pytest.raises(InputValueError, match=r"^corner: expected a number in \[0, 500\) \[Hz\], got 600\.0$"):
         AttitudeJitter(FS, 1e-6, corner=0.6 * FS, rng=np.random.default_rng(0))
 
 
@@ -279,45 +280,48 @@ def test_confidence_band_single_average_is_exponential() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"n_sensors": 0}, "n_sensors must be an integer >= 1, got 0"),
-        ({"n_sensors": 2.5}, "n_sensors must be an integer >= 1, got 2.5"),
-        ({"sample_rate": -5.0}, "sample_rate must be a finite number > 0 Hz, got -5.0"),
-        ({"asd": -1e-12}, "asd must be finite and >= 0"),
-        ({"asd": [1e-12, 1e-12]}, r"asd must be a scalar or of shape \(3,\), got shape \(2,\)"),
-        ({"knee_frequency": 500.0}, "knee_frequency must satisfy 0 <= knee_frequency < "
-                                    "sample_rate/2 = 500 Hz, got 500.0"),
-        ({"knee_frequency": -1.0}, "knee_frequency must satisfy"),
+        ({"n_sensors": 0}, r"^n_sensors: expected an integer >= 1, got 0$"),
+        ({"n_sensors": 2.5}, r"^n_sensors: expected an integer, got 2\.5$"),
+        ({"sample_rate": -5.0}, r"^sample_rate: expected a number > 0 \[Hz\], got -5\.0$"),
+        ({"sample_rate": "1000"}, r"^sample_rate: expected a real number \[Hz\], got '1000'$"),
+        ({"asd": -1e-12}, r"^asd: expected values >= 0 \[m/√Hz\], got -1e-12$"),
+        ({"asd": [1e-12, 1e-12]}, r"^asd: expected a scalar or shape \(3,\), got shape \(2,\)$"),
+        ({"knee_frequency": 500.0}, r"^knee_frequency: expected a number in \[0, 500\) \[Hz\], got 500\.0$"),
+        ({"knee_frequency": -1.0}, r"^knee_frequency: expected a number in \[0, 500\) \[Hz\], got -1\.0$"),
     ],
 )
 def test_sensor_noise_rejects_bad_input(kwargs: dict, match: str) -> None:
     args = {"n_sensors": 3, "sample_rate": FS, "asd": ASD, "knee_frequency": 0.0,
             "rng": np.random.default_rng(0)}
     args.update(kwargs)
-    with pytest.raises(ValueError, match=match):
+    # A string or a float where an integer or a number belongs is the type error; the rest values.
+    kind = InputTypeError if kwargs in ({"n_sensors": 2.5}, {"sample_rate": "1000"}) else InputValueError
+    with pytest.raises(kind, match=match):
         SensorNoise(args.pop("n_sensors"), args.pop("sample_rate"), args.pop("asd"), **args)
 
 
 def test_rng_must_be_generator() -> None:
-    with pytest.raises(TypeError, match="rng must be a numpy.random.Generator.*got int"):
+    with pytest.raises(InputTypeError, match=r"^rng: expected a numpy\.random\.Generator .*, got int$"):
         SensorNoise(3, FS, ASD, rng=42)  # type: ignore[arg-type]
-    with pytest.raises(TypeError, match="got module"):
+    with pytest.raises(InputTypeError, match="got module$"):
         AttitudeJitter(FS, 1e-6, rng=np.random)  # type: ignore[arg-type]
-    with pytest.raises(TypeError, match="got RandomState"):
+    with pytest.raises(InputTypeError, match="got RandomState$"):
         DragFreeResidual(FS, 1e-9, 1.0, rng=np.random.RandomState(0))  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("n", [-1, 1.5, True, "3"])
 def test_draw_rejects_bad_count(n: object) -> None:
     gen = AttitudeJitter(FS, 1e-6, rng=np.random.default_rng(0))
-    with pytest.raises(ValueError, match="n must be an integer >= 0 samples, got"):
+    kind = InputValueError if n == -1 else InputTypeError
+    with pytest.raises(kind, match=r"^n: expected an integer( >= 0)?, got "):
         gen.draw(n)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(
     ("corner", "match"),
-    [(0.0, "corner_frequency must satisfy 0 < corner_frequency < sample_rate/2 = 500 Hz, got 0.0"),
-     (600.0, "corner_frequency must satisfy .* got 600.0"),
-     (math.nan, "got nan")],
+    [(0.0, r"^corner_frequency: expected a number in \(0, 500\) \[Hz\], got 0\.0$"),
+     (600.0, r"^corner_frequency: expected a number in \(0, 500\) \[Hz\], got 600\.0$"),
+     (math.nan, r"^corner_frequency: expected a finite number \[Hz\], got nan$")],
 )
 def test_drag_free_rejects_bad_corner(corner: float, match: str) -> None:
     with pytest.raises(ValueError, match=match):
@@ -327,11 +331,11 @@ def test_drag_free_rejects_bad_corner(corner: float, match: str) -> None:
 @pytest.mark.parametrize(
     ("args", "match"),
     [
-        (([[1.0, 0.0]], [1.0]), r"amplitudes must have shape \(J, 3\)"),
-        (([[1.0, 0.0, 0.0]], [1.0, 2.0]), r"frequencies must have shape \(1,\), got shape \(2,\)"),
-        (([[1.0, 0.0, 0.0]], [-1.0]), "frequencies must be >= 0 Hz"),
-        (([[np.inf, 0.0, 0.0]], [1.0]), "amplitudes must be finite"),
-        (([[1.0, 0.0, 0.0]], [1.0], [0.0, 1.0]), r"phases must have shape \(1,\)"),
+        (([[1.0, 0.0]], [1.0]), r"^amplitudes: expected shape \(n, 3\), got shape \(1, 2\)$"),
+        (([[1.0, 0.0, 0.0]], [1.0, 2.0]), r"^frequencies: expected shape \(1,\), got shape \(2,\)$"),
+        (([[1.0, 0.0, 0.0]], [-1.0]), r"^frequencies: expected frequencies >= 0 \[Hz\], got \[-1\.\]$"),
+        (([[np.inf, 0.0, 0.0]], [1.0]), r"^amplitudes: expected finite values \[m\], got amplitudes\[0, 0\] = inf$"),
+        (([[1.0, 0.0, 0.0]], [1.0], [0.0, 1.0]), r"^phases: expected shape \(1,\), got shape \(2,\)$"),
     ],
 )
 def test_science_signal_rejects_bad_input(args: tuple, match: str) -> None:
@@ -341,8 +345,8 @@ def test_science_signal_rejects_bad_input(args: tuple, match: str) -> None:
 
 @pytest.mark.parametrize(
     ("args", "match"),
-    [((0, 0.99), "n_averages must be an integer >= 1, got 0"),
-     ((4, 1.0), r"confidence must be in \(0, 1\), got 1.0")],
+    [((0, 0.99), r"^n_averages: expected an integer >= 1, got 0$"),
+     ((4, 1.0), r"^confidence: expected a number in \(0, 1\), got 1\.0$")],
 )
 def test_confidence_band_rejects_bad_input(args: tuple, match: str) -> None:
     with pytest.raises(ValueError, match=match):
