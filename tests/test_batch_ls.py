@@ -22,7 +22,7 @@ def _run(sc, seconds, **config):
     plant = Plant(sc)
     chunk = plant.step(int(seconds * plant.sample_rate))
     delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
-    est = BatchLSEstimator(plant.sample_rate, plant.sensor_directions, config=BatchLSConfig(**config), delay=delay)
+    est = BatchLSEstimator(plant.sample_rate, plant.sensor_direction, config=BatchLSConfig(**config), delay=delay)
     return plant, chunk, est, est.step(chunk.z)
 
 
@@ -72,9 +72,9 @@ def test_mc_estimate_and_its_covariance_are_consistent():
     n = 150_000
     p = np.tile([2e-9, -1e-9, 0.5e-9], (n, 1))
     chunk = plant.step(n, p=p)
-    est = BatchLSEstimator(plant.sample_rate, plant.sensor_directions)
+    est = BatchLSEstimator(plant.sample_rate, plant.sensor_direction)
     out = est.step(chunk.z)
-    h0 = simplified_harmonics(plant.shape, plant.sensor_directions @ plant.frame.T, 0)[:, 0].real
+    h0 = simplified_harmonics(plant.shape, plant.sensor_direction @ plant.frame.T, 0)[:, 0].real
     bias = est.s_pinv @ (-h0)
     err = out.p[5:] - p[0] - bias
     nees = np.einsum("ni,nij,nj->n", err, np.linalg.inv(out.p_covariance[5:]), err)
@@ -89,8 +89,8 @@ def test_chunking_does_not_change_the_estimates():
     sc = _scenario()
     plant = Plant(sc)
     z = plant.step(5500).z
-    a = BatchLSEstimator(1000.0, plant.sensor_directions).step(z)
-    b_est = BatchLSEstimator(1000.0, plant.sensor_directions)
+    a = BatchLSEstimator(1000.0, plant.sensor_direction).step(z)
+    b_est = BatchLSEstimator(1000.0, plant.sensor_direction)
     parts = [b_est.step(z[i:j]) for i, j in ((0, 1), (1, 1700), (1700, 3001), (3001, 5500))]
     for name in ("time", "p", "spin_frequency", "spin_frequency_std"):
         assert np.array_equal(np.concatenate([getattr(q, name) for q in parts]), getattr(a, name)), name
@@ -111,7 +111,7 @@ def test_a_sensor_with_missing_samples_is_left_out_of_that_batch():
     plant = Plant(sc)
     z = plant.step(4000).z
     z[2100:2200, 3] = np.nan
-    out = BatchLSEstimator(1000.0, plant.sensor_directions).step(z)
+    out = BatchLSEstimator(1000.0, plant.sensor_direction).step(z)
     assert np.all(np.isfinite(out.p)) and np.all(np.isfinite(out.spin_frequency))
     assert np.isnan(out.extras["z0"][2, 3]) and np.isfinite(out.extras["z0"][1, 3])
     # the covariance of that batch grows (11 sensors instead of 12)
@@ -125,13 +125,13 @@ def test_science_and_calibration_modes():
     p = np.tile([3e-9, 0.0, 0.0], (4000, 1))
     # The first second holds the readout filter's response to the p step at t = 0; it
     # would move the acquisition and the fit of both runs apart at the 1e-14 m level.
-    out = BatchLSEstimator(1000.0, plant.sensor_directions, delay=0.0).step(plant.step(4000, p=p).z[1000:])
-    pairs = BatchLSEstimator(1000.0, plant.sensor_directions).pairs
-    pa = plant.sensor_directions[pairs[:, 0]] @ p[0]
+    out = BatchLSEstimator(1000.0, plant.sensor_direction, delay=0.0).step(plant.step(4000, p=p).z[1000:])
+    pairs = BatchLSEstimator(1000.0, plant.sensor_direction).pairs
+    pa = plant.sensor_direction[pairs[:, 0]] @ p[0]
     shape_odd = out.extras["science"][-1] - pa
     shape_even = out.extras["calibration"][-1]
     # Without p the same quantities are the odd and even static shape parts: compare runs.
-    out0 = BatchLSEstimator(1000.0, plant.sensor_directions, delay=0.0).step(Plant(sc).step(4000, p=0 * p).z[1000:])
+    out0 = BatchLSEstimator(1000.0, plant.sensor_direction, delay=0.0).step(Plant(sc).step(4000, p=0 * p).z[1000:])
     np.testing.assert_allclose(shape_odd, out0.extras["science"][-1], rtol=0, atol=1e-14)
     np.testing.assert_allclose(shape_even, out0.extras["calibration"][-1], rtol=0, atol=1e-14)
 

@@ -51,7 +51,7 @@ def test_estimate_reads_a_foreign_minimal_file(tmp_path):
         f.attrs["sample_rate"] = 1000.0
         f["time"] = 100.0 + np.arange(6000) / 1000.0
         f["z"] = chunk.z
-        f["sensor_direction"] = plant.sensor_directions
+        f["sensor_direction"] = plant.sensor_direction
     out = tmp_path / "est.h5"
     assert main(["-q", "estimate", str(path), "--output", str(out)]) == 0
     est = read_estimate(out)

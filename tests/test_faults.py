@@ -31,7 +31,7 @@ def data():
 
 def _run(kind, plant, z):
     fs = plant.sample_rate
-    est = make_estimator(kind, fs, plant.sensor_directions, delay=plant.antialias.group_delay_at_dc())
+    est = make_estimator(kind, fs, plant.sensor_direction, delay=plant.antialias.group_delay_at_dc())
     out = Estimates.concatenate([est.step(z[i:i + 4000]) for i in range(0, z.shape[0], 4000)], est.finish())
     return out.time, out.p, out.spin_frequency, out.spin_frequency_std
 
@@ -61,7 +61,7 @@ def test_a_lost_sensor_neither_steps_p_nor_loses_the_spin(data, kind, fault):
 
 def _rows(kind, plant, z):
     """time, p_covariance and z0 of every output row over ``z`` (4 s chunks)."""
-    est = make_estimator(kind, plant.sample_rate, plant.sensor_directions, delay=plant.antialias.group_delay_at_dc())
+    est = make_estimator(kind, plant.sample_rate, plant.sensor_direction, delay=plant.antialias.group_delay_at_dc())
     with threadpool_limits(limits=1):  # blocks of 1000 x 100: BLAS threads only contend
         out = Estimates.concatenate([est.step(z[i:i + 4000]) for i in range(0, z.shape[0], 4000)], est.finish())
     return {"time": out.time, "p_covariance": out.p_covariance, "z0": out.extras["z0"]}
@@ -73,7 +73,7 @@ def test_a_lost_sensor_grows_the_stated_covariance_by_the_layout_factor(data, ki
     # noise Cov p̂ ∝ S†S†ᵀ = (SᵀS)⁻¹ (Eq. 25), so without sensor k its trace grows by
     # ‖S†_rest‖²/‖S†‖² (Frobenius): 10/9 for any one of the 12 icosahedral sensors.
     plant, chunk = data
-    fs, s = plant.sample_rate, plant.sensor_directions
+    fs, s = plant.sample_rate, plant.sensor_direction
     z = chunk.z.copy()
     z[int(15 * fs):int(25 * fs), 5] = np.nan
     z[int(35 * fs):, 7] = np.nan
@@ -120,7 +120,7 @@ def test_a_layout_that_no_longer_spans_3d_is_reported(data):
     plant, chunk = data
     z = chunk.z[: int(5 * plant.sample_rate)].copy()
     # keep only two opposing pairs: their directions span a plane
-    d = plant.sensor_directions
+    d = plant.sensor_direction
     partner = int(np.argmin(d @ d[0]))
     keep = sorted({0, partner})
     z[int(2 * plant.sample_rate):, [k for k in range(d.shape[0]) if k not in keep]] = np.nan
@@ -199,11 +199,11 @@ def test_a_wrong_start_converges_or_is_reported(data, offset):
     plant, chunk = data
     fs, z = plant.sample_rate, chunk.z[: int(30 * plant.sample_rate)]
     f_true = 9.9173
-    for est in (BatchLSEstimator(fs, plant.sensor_directions, config=BatchLSConfig(initial_frequency=f_true + offset)),
-                KalmanEstimator(fs, plant.sensor_directions, config=KalmanConfig(initial_frequency=f_true + offset))):
+    for est in (BatchLSEstimator(fs, plant.sensor_direction, config=BatchLSConfig(initial_frequency=f_true + offset)),
+                KalmanEstimator(fs, plant.sensor_direction, config=KalmanConfig(initial_frequency=f_true + offset))):
         f = np.concatenate([est.step(z[i:i + 5000]).spin_frequency for i in range(0, z.shape[0], 5000)])
         assert abs(f[-1] - f_true) < 2e-5, type(est).__name__
     # 1.5 times farther the batch estimator cannot lock, and says why
-    est = BatchLSEstimator(fs, plant.sensor_directions, config=BatchLSConfig(initial_frequency=f_true + 1.5 * offset))
+    est = BatchLSEstimator(fs, plant.sensor_direction, config=BatchLSConfig(initial_frequency=f_true + 1.5 * offset))
     with pytest.raises(ValueError, match="the spin is not there"):
         est.step(z)

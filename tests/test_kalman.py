@@ -49,7 +49,7 @@ def _run(scenario, config: KalmanConfig | None = None, *, chunk: float = 50.0, p
     plant = Plant(scenario)
     fs = plant.sample_rate
     n = int(round(scenario.simulation.duration * fs))
-    est = KalmanEstimator(fs, plant.sensor_directions, config=config, delay=plant.antialias.group_delay_at_dc())
+    est = KalmanEstimator(fs, plant.sensor_direction, config=config, delay=plant.antialias.group_delay_at_dc())
     outs, zs, truth_p, truth_f, phases = [], [], [], [], []
     step = int(chunk * fs)
     for i in range(0, n, step):
@@ -92,7 +92,7 @@ def test_spin_frequency_at_the_bound_at_20s_and_consistent() -> None:
         if bound is None:
             bound = _bound(z, phase, f[0], plant.sample_rate, 20.0)
         if seed < 3:
-            ls = BatchLSEstimator(plant.sample_rate, plant.sensor_directions).step(z[:20000])
+            ls = BatchLSEstimator(plant.sample_rate, plant.sensor_direction).step(z[:20000])
             ls_errors.append(ls.spin_frequency[-1] - f[0])
     errors, stds = np.array(errors), np.array(stds)
     rms = math.sqrt(np.mean(errors**2))
@@ -129,7 +129,7 @@ def test_mc_error_at_the_noise_floor_with_consistent_covariance() -> None:
     err = out.p[use] - ref[use]
     err -= err.mean(axis=0)
     f, asd, n_avg = asd_log(err, 10.0, f_min=1e-2, f_max=5.0)
-    floor = mc_noise_floor_asd(plant.sensor_directions, plant.scenario.sensors.noise_asd)
+    floor = mc_noise_floor_asd(plant.sensor_direction, plant.scenario.sensors.noise_asd)
     for axis in range(3):
         bands = asd_ratio_by_decade(f, asd[:, axis], floor[axis], n_avg, f_min=f[0], f_max=1.0)
         assert len(bands) == 2  # 0.01-0.1 Hz and 0.1-1 Hz
@@ -178,8 +178,8 @@ def test_spin_down_tracked_without_bias() -> None:
 def test_chunking_does_not_change_the_numbers() -> None:
     plant = Plant(_six(5, 12.0))
     z = plant.step(12000).z
-    one = KalmanEstimator(1000.0, plant.sensor_directions).step(z)
-    est = KalmanEstimator(1000.0, plant.sensor_directions)
+    one = KalmanEstimator(1000.0, plant.sensor_direction).step(z)
+    est = KalmanEstimator(1000.0, plant.sensor_direction)
     parts = [est.step(z[i : i + 777]) for i in range(0, 12000, 777)]
     many = Estimates.concatenate(parts, est.finish())
     for name in ("time", "p", "p_covariance", "spin_frequency", "spin_frequency_std"):
@@ -198,7 +198,7 @@ def test_missing_samples_of_one_sensor() -> None:
     ch = plant.step(30000)
     z = ch.z.copy()
     z[10000:12000, 2] = np.nan
-    out = KalmanEstimator(1000.0, plant.sensor_directions).step(z)
+    out = KalmanEstimator(1000.0, plant.sensor_direction).step(z)
     assert np.all(np.isfinite(out.spin_frequency))
     gap = (out.time > 9.0) & (out.time < 13.0)
     assert np.all(np.isfinite(out.p[gap]))

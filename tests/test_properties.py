@@ -691,7 +691,7 @@ def samples() -> Iterator[dict[str, Any]]:
     missing = clean.copy()
     missing[2200:3100, 2] = np.nan  # a sensor without data for 0.9 s
     missing[[400, 1700, 4999], [5, 9, 0]] = np.nan  # single missing samples
-    fs, directions = plant.sample_rate, plant.sensor_directions
+    fs, directions = plant.sample_rate, plant.sensor_direction
     reference = {(kind, name): make(fs, directions).step(z) for kind, make in _MAKERS.items()
                  for name, z in (("clean", clean), ("missing", missing))}
     assert reference["ls", "clean"].time.size == 6 and reference["kf", "clean"].time.size > 20
@@ -748,7 +748,7 @@ def test_chunks_of_one_sample_and_more_give_the_same_estimates_over_a_noise_refr
     z = plant.step(12000).z
     z[2200:3100, 2] = np.nan
     z[[400, 1700, 4999, 10500], [5, 9, 0, 3]] = np.nan
-    fs, directions = plant.sample_rate, plant.sensor_directions
+    fs, directions = plant.sample_rate, plant.sensor_direction
     reference = [_MAKERS[kind](fs, directions).step(z)]
     for size in (1, 137, 3001):
         est = _MAKERS[kind](fs, directions)

@@ -34,7 +34,7 @@ def _estimator_slave(method="kf", block=1.0):
     start = {"method": method, "sample_rate": 1000.0, "output_rate": 10.0,
              "delay": plant.antialias.group_delay_at_dc() if plant.antialias else 0.0, "block_duration": block,
              "attenuation": 100.0, "dropouts": ""}
-    return EstimatorSlave({"start": start, "directions": plant.sensor_directions.tolist()}, ".")
+    return EstimatorSlave({"start": start, "directions": plant.sensor_direction.tolist()}, ".")
 
 
 def test_the_plant_slave_is_the_library_plant(tmp_path):

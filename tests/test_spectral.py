@@ -175,7 +175,7 @@ def test_sensor_on_the_spin_axis_sees_no_line_and_is_left_out(layout, count):
     # noise. Octahedral: sensors 5 and 6 lie on the default z axis; icosahedral: the axis
     # is turned onto sensor 1, so sensors 1 and 2 are on it.
     plant, _ = _plant_z(0, layout=layout, count=count)
-    axis = (0.0, 0.0, 1.0) if count == 6 else tuple(plant.sensor_directions[0])
+    axis = (0.0, 0.0, 1.0) if count == 6 else tuple(plant.sensor_direction[0])
     on_axis = [4, 5] if count == 6 else [0, 1]
     plant, z = _plant_z(1000, layout=layout, count=count, axis=axis, motion={"residual_asd": 0.0})
     g = initial_spin_frequency(z, FS)
