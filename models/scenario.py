@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from .sensors import MAX_CONDITION_NUMBER
+from .layouts import MAX_CONDITION_NUMBER
 from .validation import (
     InputError,
     InputTypeError,

@@ -150,13 +150,13 @@ def _legendre_derivatives(l_max: int, x: np.ndarray) -> np.ndarray:
     return dp
 
 
-def attitude_coupling(shape: TestMassShape, directions: np.ndarray, spin_axis=(0.0, 0.0, 1.0)) -> np.ndarray:
+def attitude_coupling(shape: TestMassShape, sensor_direction: np.ndarray, spin_axis=(0.0, 0.0, 1.0)) -> np.ndarray:
     """dz^k/da_j [m/rad], (K, 3): the spin-averaged output of sensor k (Eq. 16, with the
     minus of Eq. 15) per small housing rotation a_j about housing axis j.
 
-    ``directions`` (K, 3) and ``spin_axis`` are in the housing frame.
+    ``sensor_direction`` (K, 3) [1] and ``spin_axis`` (3,) [1] are in the housing frame.
     """
-    s = np.asarray(directions, dtype=float)
+    s = np.asarray(sensor_direction, dtype=float)
     e = np.asarray(spin_axis, dtype=float)
     e = e / np.linalg.norm(e)
     l = np.arange(shape.l_max + 1)
@@ -169,11 +169,11 @@ def attitude_coupling(shape: TestMassShape, directions: np.ndarray, spin_axis=(0
     return dz_dcos[:, None] * dcos
 
 
-def attitude_mc_transfer(shape: TestMassShape, directions: np.ndarray, spin_axis=(0.0, 0.0, 1.0)) -> np.ndarray:
+def attitude_mc_transfer(shape: TestMassShape, sensor_direction: np.ndarray, spin_axis=(0.0, 0.0, 1.0)) -> np.ndarray:
     """dp̂_i/da_j [m/rad], (3, 3): :func:`attitude_coupling` through p̂ = S† z₀ (Eq. 25)."""
     from .sensors import pseudo_inverse
 
-    return pseudo_inverse(directions) @ attitude_coupling(shape, directions, spin_axis)
+    return pseudo_inverse(sensor_direction) @ attitude_coupling(shape, sensor_direction, spin_axis)
 
 
 def attitude_mc_asd(transfer: np.ndarray, attitude_asd) -> np.ndarray:

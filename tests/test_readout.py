@@ -23,7 +23,7 @@ from models.readout import (
 )
 from models.rotations import quaternion_to_rotation, rotation_from_euler
 from models.scenario import scenario_from_dict
-from models.sensors import icosahedral_layout
+from models.layouts import icosahedral_layout
 from models.testmass import rough_shape
 
 

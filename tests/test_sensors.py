@@ -1,4 +1,4 @@
-"""Tests of models.sensors: layouts, geometry matrix, noise floor, pair modes."""
+"""Tests of models.layouts and models.sensors: layouts, geometry matrix, noise floor, pair modes."""
 
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ from models.sensors import (
     science_geometry_matrix,
     science_mode,
 )
+from models.validation import InputShapeError, InputTypeError, InputValueError
 
 ASD = 3e-12  # [m/sqrt(Hz)], paper Sec. IV
 EVEN_COUNTS = (6, 8, 10, 12, 14, 16, 18)
@@ -214,7 +215,8 @@ def test_opposing_pairs_in_any_order() -> None:
 def test_custom_layout_rejects_non_unit_row() -> None:
     d = octahedral_layout()
     d[2] *= 1.0 + 1e-6
-    with pytest.raises(ValueError, match=r"unit vectors .* got norm 1\.000001\d* in row 2"):
+    with pytest.raises(InputValueError,
+                       match=r"^sensor_direction: expected unit vectors \(\|norm - 1\| <= 1e-09\), got norm 1\.000001\d* in row 2$"):
         custom_layout(d)
     d = octahedral_layout()
     d[3] *= 1.0 + 1e-10  # within the 1e-9 tolerance
@@ -222,72 +224,78 @@ def test_custom_layout_rejects_non_unit_row() -> None:
 
 
 @pytest.mark.parametrize(
-    ("directions", "match"),
+    ("directions", "kind", "match"),
     [
-        ([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]],
-         "directions must span 3-D \\(rank 3\\), got rank 2"),
-        ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, math.sqrt(1 - 1e-16), 1e-8]],
-         "condition number of S <= 1e\\+06, got"),
-        ([[1.0, 0.0]], "directions must have shape \\(K, 3\\) with K >= 1, got shape \\(1, 2\\)"),
-        ([[1.0, 0.0, np.nan]], "directions must be finite"),
+        ([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]], InputValueError,
+         r"^sensor_direction: expected directions spanning 3-D \(rank 3\), got rank 2$"),
+        ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, math.sqrt(1 - 1e-16), 1e-8]], InputValueError,
+         r"^sensor_direction: expected directions spanning 3-D \(condition number of S <= 1e\+06\), got condition number"),
+        ([[1.0, 0.0]], InputShapeError, r"^sensor_direction: expected shape \(K, 3\) with K >= 1, got shape \(1, 2\)$"),
+        ([[1.0, 0.0, np.nan]], InputValueError,
+         r"^sensor_direction: expected finite values, got sensor_direction\[0, 2\] = nan$"),
+        ([["1", "0", "0"]], InputTypeError, r"^sensor_direction: expected an array of real numbers, got dtype <U1$"),
     ],
 )
-def test_custom_layout_rejects_degenerate(directions, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
+def test_custom_layout_rejects_degenerate(directions, kind, match: str) -> None:
+    with pytest.raises(kind, match=match):
         custom_layout(directions)
 
 
 def test_custom_layout_require_pairs() -> None:
     d = np.vstack([np.eye(3), [[-1.0, 0.0, 0.0]]])
     custom_layout(d)  # fine without the pair requirement
-    with pytest.raises(ValueError, match="even number of rows for pairs, got 3"):
+    with pytest.raises(InputValueError, match=r"^sensor_direction: expected an even number of rows for pairs, got 3 rows$"):
         custom_layout(np.eye(3), require_pairs=True)
-    with pytest.raises(ValueError, match="opposing pairs within tol=1e-09: row 1"):
+    with pytest.raises(InputValueError, match=r"^sensor_direction: expected opposing pairs within tol=1e-09 "
+                       r"\(one opposite per row\), got 0 opposites of row 1"):
         custom_layout(d, require_pairs=True)
 
 
 @pytest.mark.parametrize("count", [4, 7, 20, 6.0, True, "12"])
 def test_even_layout_rejects_bad_count(count) -> None:
-    with pytest.raises(ValueError, match="count must be an even integer in \\[6, 18\\], got"):
+    # An integer out of the list is a bad value; a float, a bool or a string a bad kind.
+    kind = InputValueError if type(count) is int else InputTypeError
+    expected = "an even integer in \\[6, 18\\]" if kind is InputValueError else "an integer"
+    with pytest.raises(kind, match=rf"^count: expected {expected}, got "):
         even_layout(count)
 
 
 @pytest.mark.parametrize(
-    ("args", "match"),
+    ("args", "kind", "match"),
     [
-        (("cubic",), "name must be one of 'octahedral', 'icosahedral', 'even', got 'cubic'"),
-        (("octahedral", 8), "count for the octahedral layout must be 6 or None, got 8"),
-        (("even",), "count must be given for the 'even' layout, got None"),
+        (("cubic",), InputValueError, r"^name: expected 'octahedral', 'icosahedral' or 'even', got 'cubic'$"),
+        (("octahedral", 8), InputValueError, r"^count: expected 6 or None for the octahedral layout, got 8$"),
+        (("even",), InputTypeError, r"^count: expected an even integer in \[6, 18\] for the 'even' layout, got None$"),
     ],
 )
-def test_layout_rejects_bad_arguments(args, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
+def test_layout_rejects_bad_arguments(args, kind, match: str) -> None:
+    with pytest.raises(kind, match=match):
         layout(*args)
 
 
 def test_geometry_functions_reject_bad_input() -> None:
-    with pytest.raises(ValueError, match="S must have rank 3, got rank 2"):
+    with pytest.raises(InputValueError, match=r"^S: expected rank 3, got rank 2$"):
         pseudo_inverse([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]])
-    with pytest.raises(ValueError, match="asd must be finite and >= 0 m/sqrt\\(Hz\\), got -1"):
+    with pytest.raises(InputValueError, match=r"^asd: expected values >= 0 \[m/√Hz\], got -1\.0$"):
         mc_noise_floor(octahedral_layout(), -1.0)
-    with pytest.raises(ValueError, match="asd must be a scalar or of shape \\(6,\\), got shape"):
+    with pytest.raises(InputShapeError, match=r"^asd: expected a scalar or shape \(6,\), got shape \(5,\)$"):
         mc_noise_floor(octahedral_layout(), np.ones(5))
-    with pytest.raises(ValueError, match="tol must be a finite number > 0, got 0"):
+    with pytest.raises(InputValueError, match=r"^tol: expected a number > 0, got 0$"):
         opposing_pairs(octahedral_layout(), tol=0)
 
 
 @pytest.mark.parametrize(
-    ("pairs", "match"),
+    ("pairs", "kind", "match"),
     [
-        (np.array([[0, 1, 2]]), "pairs must be an integer array of shape \\(P, 2\\)"),
-        (np.array([[0.0, 1.0]]), "pairs must be an integer array"),
-        (np.array([[0, 6]]), "pairs must index sensors 0..5, got values 0..6"),
-        (np.array([[0, 1], [1, 2]]), "pairs must use each sensor at most once"),
+        (np.array([[0, 1, 2]]), InputShapeError, r"^pairs: expected shape \(P, 2\), got shape \(1, 3\)$"),
+        (np.array([[0.0, 1.0]]), InputTypeError, r"^pairs: expected an integer array of shape \(P, 2\), got dtype float64$"),
+        (np.array([[0, 6]]), InputValueError, r"^pairs: expected sensor indices 0\.\.5, got values 0\.\.6$"),
+        (np.array([[0, 1], [1, 2]]), InputValueError, r"^pairs: expected each sensor at most once, got repeated indices$"),
     ],
 )
-def test_modes_reject_bad_pairs(pairs, match: str) -> None:
+def test_modes_reject_bad_pairs(pairs, kind, match: str) -> None:
     z = np.zeros((4, 6))
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(kind, match=match):
         science_mode(z, pairs)
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(kind, match=match):
         calibration_mode(z, pairs)
