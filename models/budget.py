@@ -1,4 +1,4 @@
-"""Error budget of the MC measurement in the science band (paper Sec. V, issue 7).
+"""Error budget of the MC measurement in the science band (paper Sec. V).
 
 Each contribution is an ASD of the error of p̂ per housing axis [m/√Hz] over frequency, for
 one scenario (shape realisation, sensor layout, spin axis) and a few environment figures

@@ -2,7 +2,7 @@
 
 :class:`DiscreteController` is x_{k+1} = A x_k + B u_k, y_k = C x_k + D u_k at a fixed
 period, inputs u = p̂ (m, 3 axes) and outputs y = thrust commands (N, 3 axes) by default.
-The design (python-control, issue 6) produces the matrices; this class runs them in the
+The design (python-control, models.dragfree) produces the matrices; this class runs them in the
 library and inside ``MgrsController.fmu`` (``mgrs fmu build controller``), with the same
 operations in both.
 

@@ -341,7 +341,7 @@ def integrate_euler(
     ``|omega|/2`` and the Pade(3,3) phase error is ``x^7/100800`` per step, ``x = h|omega|/2``,
     i.e. ``(2 pi)^7/(6.45e6 N^6)`` rad per spin period for N steps: 4.9e-12 rad at N = 48
     for a symmetric body (~2e-11 for ``I = (1, 1.5, 2)``, whose ``omega`` moves fast too).
-    Cost ~10-20 us per step on one core (pure Python/NumPy).
+    The angular-velocity stages run in scalar Python floats, the attitude stages vectorised.
     """
     inertia = _moments(moments)
     omega0 = real_array("omega_body0", omega_body0, (3,), "rad/s")
