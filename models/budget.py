@@ -44,6 +44,7 @@ from .systematics import (
     attitude_sensitivity_rss,
 )
 from .testmass import TestMassShape
+from .validation import non_negative
 
 __all__ = ["OPTICAL_PATH_BUDGET", "BudgetInputs", "Contribution", "budget_requirements", "error_budget"]
 
@@ -54,12 +55,21 @@ OPTICAL_PATH_BUDGET = 40e-12  # m/√Hz, LISA's optical-path noise budget (paper
 class BudgetInputs:
     """Environment figures of the budget (SI units).
 
-    attitude_asd : attitude jitter per axis [rad/√Hz] (default: the paper's bound, 30 µrad/√Hz);
-    attitude_corner : its roll-off frequency [Hz] (0: white);
-    angular_rate : spacecraft angular rate or polhode decay rate [rad/s] (default LISA's
-    annual 0.2 µrad/s, paper Sec. V.B); expansion_coefficient : of the TM [1/K] (default
-    1e-5/K, a metal; an assumption, not from the paper); gradient_asd : temperature-gradient
-    fluctuation along the spin axis [K/m/√Hz] (default 1e-5, an assumption).
+    Attributes
+    ----------
+    attitude_asd : float
+        Attitude jitter per axis [rad/√Hz]; default the paper's bound, 30 µrad/√Hz.
+    attitude_corner : float
+        Its roll-off frequency; 0: white [Hz].
+    angular_rate : float
+        Spacecraft angular rate or polhode decay rate [rad/s]; default LISA's annual
+        0.2 µrad/s (paper Sec. V.B).
+    expansion_coefficient : float
+        Thermal expansion of the TM [1/K]; default 1e-5/K, a metal (an assumption, not from
+        the paper).
+    gradient_asd : float
+        Temperature-gradient fluctuation along the spin axis [K/m/√Hz]; default 1e-5 (an
+        assumption).
     """
 
     attitude_asd: float = 30e-6
@@ -69,11 +79,9 @@ class BudgetInputs:
     gradient_asd: float = 1e-5
 
     def __post_init__(self) -> None:
-        for name in ("attitude_asd", "attitude_corner", "angular_rate", "expansion_coefficient", "gradient_asd"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
-                                                                                     and value >= 0):
-                raise ValueError(f"budget.{name}: expected a number >= 0, got {value!r}")
+        for name, unit in (("attitude_asd", "rad/√Hz"), ("attitude_corner", "Hz"), ("angular_rate", "rad/s"),
+                           ("expansion_coefficient", "1/K"), ("gradient_asd", "K/m/√Hz")):
+            non_negative(f"budget.{name}", getattr(self, name), unit)
 
 
 @dataclass(frozen=True)

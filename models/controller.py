@@ -18,11 +18,19 @@ This module imports nothing else of the project: the controller FMU bundles it a
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from .validation import (
+    InputShapeError,
+    InputTypeError,
+    fail,
+    integer,
+    positive,
+    real_array,
+)
 
 __all__ = ["DiscreteController", "HeldController"]
 
@@ -38,17 +46,15 @@ class DiscreteController:
     dt: float
 
     def __post_init__(self) -> None:
-        self.a, self.b, self.c, self.d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (self.a, self.b, self.c, self.d))
+        self.a, self.b, self.c, self.d = (np.atleast_2d(real_array(name, m)) for name, m in
+                                          (("a", self.a), ("b", self.b), ("c", self.c), ("d", self.d)))
         n = self.a.shape[0]
         if self.a.shape != (n, n):
-            raise ValueError(f"a: expected a square matrix, got shape {self.a.shape}")
+            fail("a", "a square matrix", f"shape {self.a.shape}", InputShapeError, shown=True)
         if self.b.shape[0] != n or self.c.shape[1] != n or self.d.shape != (self.c.shape[0], self.b.shape[1]):
-            raise ValueError(f"b, c, d: expected shapes ({n}, m), (p, {n}), (p, m), got {self.b.shape}, "
-                             f"{self.c.shape}, {self.d.shape}")
-        if not all(np.all(np.isfinite(m)) for m in (self.a, self.b, self.c, self.d)):
-            raise ValueError("a, b, c, d: expected finite entries")
-        if not (math.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"dt: expected a period > 0 s, got {self.dt!r}")
+            fail("b, c, d", f"shapes ({n}, m), (p, {n}), (p, m)",
+                 f"{self.b.shape}, {self.c.shape}, {self.d.shape}", InputShapeError, shown=True)
+        positive("dt", self.dt, "s")
         self.state = np.zeros(n)
 
     @property
@@ -70,10 +76,11 @@ class DiscreteController:
         return y
 
     @classmethod
-    def from_statespace(cls, sys) -> "DiscreteController":
+    def from_statespace(cls, sys) -> DiscreteController:
         """From a discrete python-control ``StateSpace`` (its ``dt`` must be a number)."""
-        if not (isinstance(sys.dt, (int, float)) and not isinstance(sys.dt, bool) and sys.dt > 0):
-            raise ValueError(f"dt: expected a discrete system with a numeric period, got {sys.dt!r}")
+        if isinstance(sys.dt, bool) or not isinstance(sys.dt, (int, float)):
+            fail("dt", "a discrete system with a numeric period [s]", sys.dt, InputTypeError)
+        positive("dt", sys.dt, "s")
         return cls(sys.A, sys.B, sys.C, sys.D, float(sys.dt))
 
     def to_json(self) -> str:
@@ -81,15 +88,15 @@ class DiscreteController:
                            "dt": self.dt})
 
     @classmethod
-    def from_json(cls, text: str) -> "DiscreteController":
+    def from_json(cls, text: str) -> DiscreteController:
         data = json.loads(text)
         missing = sorted({"a", "b", "c", "d", "dt"} - set(data))
         if missing:
-            raise ValueError(f"controller: expected keys a, b, c, d, dt, missing {missing[0]!r}")
+            fail("controller", "keys a, b, c, d, dt", f"no {missing[0]!r} (missing {missing[0]!r})", shown=True)
         return cls(data["a"], data["b"], data["c"], data["d"], float(data["dt"]))
 
     @classmethod
-    def load(cls, path: str | Path) -> "DiscreteController":
+    def load(cls, path: str | Path) -> DiscreteController:
         return cls.from_json(Path(path).read_text())
 
 
@@ -123,7 +130,7 @@ class HeldController:
 
     def __init__(self, controller: DiscreteController, *, hold_without_new_input: bool = False) -> None:
         if not isinstance(controller, DiscreteController):
-            raise TypeError(f"controller: expected a DiscreteController, got {type(controller).__name__}")
+            fail("controller", "a DiscreteController", type(controller).__name__, InputTypeError, shown=True)
         self.controller = controller
         self.hold_without_new_input = bool(hold_without_new_input)
         self.reset()
@@ -170,8 +177,7 @@ class HeldController:
         ValueError
             ``ratio`` not an integer >= 1.
         """
-        if isinstance(ratio, bool) or not isinstance(ratio, (int, np.integer)) or ratio < 1:
-            raise ValueError(f"ratio: expected an integer >= 1 [steps per period], got {ratio!r}")
+        integer("ratio", ratio, minimum=1)
         self.updated = False
         if self._count == 0 and (not self.hold_without_new_input or input_count != self._last_input_count):
             self._y = self.controller.step(u)

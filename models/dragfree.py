@@ -30,6 +30,7 @@ import numpy as np
 
 from .controller import DiscreteController
 from .spacecraft import SpacecraftParameters, linear_plant
+from .validation import fail, non_negative, positive
 
 __all__ = ["DragFreeDesign", "design", "margins"]
 
@@ -112,14 +113,12 @@ def design(parameters: SpacecraftParameters | None = None, *, control_rate: floa
     import control
 
     prm = parameters or SpacecraftParameters()
-    for name, value in (("control_rate", control_rate), ("crossover", crossover), ("lead_ratio", lead_ratio)):
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{name}: expected a number > 0, got {value!r}")
-    if not (math.isfinite(delay) and delay >= 0):
-        raise ValueError(f"delay: expected a number >= 0 s, got {delay!r}")
+    control_rate = positive("control_rate", control_rate, "Hz")
+    crossover = positive("crossover", crossover, "Hz")
+    lead_ratio = positive("lead_ratio", lead_ratio, "1")
+    delay = non_negative("delay", delay, "s")
     if crossover >= 0.1 * control_rate:
-        raise ValueError(f"crossover: expected below a tenth of the control rate ({0.1 * control_rate:g} Hz), "
-                         f"got {crossover!r}")
+        fail("crossover", f"below a tenth of the control rate ({0.1 * control_rate:g} Hz)", crossover)
     dt = 1.0 / control_rate
     wc = 2.0 * math.pi * crossover
     sa = math.sqrt(lead_ratio)

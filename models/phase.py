@@ -14,7 +14,9 @@ import math
 
 import numpy as np
 
-__all__ = ["wrapped_phase", "split_rate"]
+from .validation import fail
+
+__all__ = ["split_rate", "wrapped_phase"]
 
 _INDEX_BITS = 31
 
@@ -51,7 +53,7 @@ def wrapped_phase(
     """
     i = np.asarray(index, dtype=np.int64)
     if i.size and (i.min() < 0 or i.max() >= 2**_INDEX_BITS):
-        raise ValueError(f"sample index must be in [0, 2^{_INDEX_BITS}), got {i.min()}..{i.max()}")
+        fail("index", f"sample indices in [0, 2^{_INDEX_BITS})", f"{i.min()}..{i.max()}", shown=True)
     f = i.astype(float)
     head, tail = split_rate(rate)
     cycles = np.modf(head * f)[0]  # exact

@@ -19,13 +19,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .validation import InputShapeError, fail, integer, non_negative, positive
+
 __all__ = [
     "TestMassShape",
+    "degree_norm",
+    "degree_rms",
+    "mc_offset",
     "rough_shape",
     "shape_from_table",
-    "mc_offset",
-    "degree_rms",
-    "degree_norm",
 ]
 
 _C0 = np.sqrt(3.0 / (4.0 * np.pi))
@@ -50,20 +52,19 @@ class TestMassShape:
     alm: np.ndarray = field(repr=False)
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.radius) or self.radius <= 0:
-            raise ValueError(f"radius must be > 0 m, got {self.radius!r}")
+        positive("radius", self.radius, "m")
         a = np.asarray(self.alm, dtype=complex)
         if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] < 2:
-            raise ValueError(f"alm must have shape (l_max+1, l_max+1) with l_max >= 1, got {a.shape}")
+            fail("alm", "shape (l_max+1, l_max+1) with l_max >= 1", f"shape {a.shape}", InputShapeError, shown=True)
         if not np.all(np.isfinite(a)):
-            raise ValueError("alm must be finite")
+            fail("alm", "finite values [m]", "a non-finite entry", shown=True)
         if np.any(np.triu(a, 1) != 0):
-            raise ValueError("alm[l, m] must be zero for m > l")
+            fail("alm", "zeros for m > l", "a non-zero entry above the diagonal", shown=True)
         if np.any(a[:, 0].imag != 0):
             l = int(np.flatnonzero(a[:, 0].imag)[0])
-            raise ValueError(f"A_{l}0 must be real for a real surface, got {a[l, 0]}")
+            fail("alm", f"a real A_{l}0 (a real surface)", a[l, 0])
         if np.any(a[0] != 0):
-            raise ValueError("alm[0] must be zero: the l = 0 term is the radius")
+            fail("alm", "zeros for l = 0 (the l = 0 term is the radius)", a[0])
         a = a.copy()
         a.setflags(write=False)
         object.__setattr__(self, "alm", a)
@@ -80,10 +81,9 @@ class TestMassShape:
         a = self.alm[l, abs(m)]
         return complex(a) if m >= 0 else complex((-1) ** m * np.conj(a))
 
-    def truncated(self, l_max: int) -> "TestMassShape":
+    def truncated(self, l_max: int) -> TestMassShape:
         """The same shape cut at degree l_max."""
-        if not 1 <= l_max <= self.l_max:
-            raise ValueError(f"l_max must be in 1..{self.l_max}, got {l_max}")
+        l_max = integer("l_max", l_max, minimum=1, maximum=self.l_max)
         return TestMassShape(self.radius, self.alm[: l_max + 1, : l_max + 1])
 
 
@@ -122,12 +122,9 @@ def rough_shape(
     -------
     TestMassShape
     """
-    if int(l_max) != l_max or l_max < 1:
-        raise ValueError(f"l_max must be an integer >= 1, got {l_max!r}")
+    l_max = integer("l_max", l_max, minimum=1)
     for name, value in (("mc_offset_rms", mc_offset_rms), ("shape_amplitude", shape_amplitude)):
-        if not np.isfinite(value) or value < 0:
-            raise ValueError(f"{name} must be >= 0 m, got {value!r}")
-    l_max = int(l_max)
+        non_negative(name, value, "m")
     l = np.arange(l_max + 1, dtype=float)
     sigma = np.zeros(l_max + 1)
     sigma[1] = mc_offset_rms
@@ -155,33 +152,31 @@ def shape_from_table(
     rows = [tuple(r) for r in rows]
     for i, r in enumerate(rows):
         if len(r) != 4:
-            raise ValueError(f"shape table row {i} must be (l, m, re, im), got {r!r}")
+            fail(f"shape table row {i}", "(l, m, re, im)", r, InputShapeError)
     if not rows:
-        raise ValueError("shape table is empty")
+        fail("shape table", "at least one row", "no rows", shown=True)
     top = max(int(r[0]) for r in rows)
     l_max = top if l_max is None else int(l_max)
     alm = np.zeros((l_max + 1, l_max + 1), dtype=complex)
     given = np.zeros(alm.shape, dtype=bool)
     for i, (l, m, re, im) in enumerate(rows):
+        row = f"shape table row {i}"
         if int(l) != l or int(m) != m:
-            raise ValueError(f"shape table row {i}: l and m must be integers, got l={l!r}, m={m!r}")
+            fail(row, "integers l and m", f"l={l!r}, m={m!r}", shown=True)
         l, m = int(l), int(m)
         if l < 1 or l > l_max:
-            raise ValueError(f"shape table row {i}: l must be in 1..{l_max}, got {l}")
+            fail(row, f"l in 1..{l_max}", f"l = {l}", shown=True)
         if abs(m) > l:
-            raise ValueError(f"shape table row {i}: |m| must be <= l = {l}, got m = {m}")
+            fail(row, f"|m| <= l = {l}", f"m = {m}", shown=True)
         if not (np.isfinite(re) and np.isfinite(im)):
-            raise ValueError(f"shape table row {i}: coefficient must be finite, got ({re}, {im})")
+            fail(row, "a finite coefficient [m]", f"({re}, {im})", shown=True)
         value = complex(re, im)
         if m == 0 and im != 0:
-            raise ValueError(f"shape table row {i}: A_{l}0 must be real, got imaginary part {im}")
-        positive = value if m >= 0 else (-1) ** m * np.conj(value)
-        if given[l, abs(m)] and not np.isclose(alm[l, abs(m)], positive, rtol=1e-12, atol=0):
-            raise ValueError(
-                f"shape table row {i}: A_{l},{m} = {value} contradicts the reality condition "
-                f"with A_{l},{-m}"
-            )
-        alm[l, abs(m)] = positive
+            fail(row, f"a real A_{l}0", f"imaginary part {im}", shown=True)
+        plus_m = value if m >= 0 else (-1) ** m * np.conj(value)
+        if given[l, abs(m)] and not np.isclose(alm[l, abs(m)], plus_m, rtol=1e-12, atol=0):
+            fail(row, f"A_{l},{m} agreeing with A_{l},{-m} by the reality condition", value)
+        alm[l, abs(m)] = plus_m
         given[l, abs(m)] = True
     return TestMassShape(radius, alm)
 

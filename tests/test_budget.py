@@ -103,7 +103,7 @@ def test_mgrs_budget_json_plot_and_errors(tmp_path, capsys):
     assert "budget.gradiant_asd: unknown key" in err and err.count("\n") == 1
     cfg.write_text(cfg.read_text().replace("gradiant_asd = 1e-5", "gradient_asd = -1.0"))
     assert main(["-q", "budget", str(cfg)]) == 2
-    assert "budget.gradient_asd: expected a number >= 0, got -1.0" in capsys.readouterr().err
+    assert "budget.gradient_asd: expected a number >= 0 [K/m/√Hz], got -1.0" in capsys.readouterr().err
 
 
 def test_error_budget_scenario_runs(tmp_path):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from models.controller import DiscreteController, HeldController
+from models.validation import InputTypeError, InputValueError
 
 
 def test_step_is_the_state_space_recursion():
@@ -19,10 +20,10 @@ def test_step_is_the_state_space_recursion():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(a=np.ones((2, 3))), "a: expected a square matrix"),
-    (dict(b=np.ones((3, 1))), "b, c, d: expected shapes"),
-    (dict(dt=0.0), "dt: expected a period > 0 s"),
-    (dict(d=np.array([[np.nan]])), "expected finite entries"),
+    (dict(a=np.ones((2, 3))), r"^a: expected a square matrix, got shape \(2, 3\)$"),
+    (dict(b=np.ones((3, 1))), r"^b, c, d: expected shapes \(2, m\), \(p, 2\), \(p, m\), got \(3, 1\), \(1, 2\), \(1, 1\)$"),
+    (dict(dt=0.0), r"^dt: expected a number > 0 \[s\], got 0\.0$"),
+    (dict(d=np.array([[np.nan]])), r"^d: expected finite values, got d\[0, 0\] = nan$"),
 ])
 def test_bad_matrices_are_named(kwargs, match):
     base = dict(a=np.eye(2), b=np.ones((2, 1)), c=np.ones((1, 2)), d=np.zeros((1, 1)), dt=0.1)
@@ -32,7 +33,7 @@ def test_bad_matrices_are_named(kwargs, match):
 
 
 def test_from_json_names_a_missing_key():
-    with pytest.raises(ValueError, match="missing 'dt'"):
+    with pytest.raises(InputValueError, match=r"^controller: expected keys a, b, c, d, dt, got no 'dt'"):
         DiscreteController.from_json('{"a": [[1]], "b": [[1]], "c": [[1]], "d": [[0]]}')
 
 
@@ -88,7 +89,7 @@ def test_held_controller_copy_and_errors():
     held.substep([2.0], ratio=2)
     saved = copy.deepcopy(held)  # the FMU state
     assert [held.substep([1.0], ratio=2)[0] for _ in range(3)] == [saved.substep([1.0], ratio=2)[0] for _ in range(3)]
-    with pytest.raises(ValueError, match=r"ratio: expected an integer >= 1 \[steps per period\], got 0"):
+    with pytest.raises(InputValueError, match=r"^ratio: expected an integer >= 1, got 0$"):
         held.substep([1.0], ratio=0)
-    with pytest.raises(TypeError, match="controller: expected a DiscreteController, got list"):
+    with pytest.raises(InputTypeError, match=r"^controller: expected a DiscreteController, got list$"):
         HeldController([[1.0]])

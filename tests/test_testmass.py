@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 from models.harmonics import evaluate_surface
-from models.testmass import TestMassShape, degree_rms, mc_offset, rough_shape, shape_from_table
+from models.testmass import (
+    TestMassShape,
+    degree_rms,
+    mc_offset,
+    rough_shape,
+    shape_from_table,
+)
+from models.validation import InputValueError
 
 
 def test_rough_model_degree_amplitudes_follow_the_paper():
@@ -48,13 +55,13 @@ def test_mc_offset_is_the_l1_surface():
 def test_shape_from_table_and_its_errors():
     s = shape_from_table([(1, 0, 1e-7, 0.0), (2, -1, 2e-9, 1e-9)], radius=0.03)
     assert s.coefficient(2, 1) == pytest.approx(-(2e-9 - 1e-9j))  # (-1)^1 conj
-    with pytest.raises(ValueError, match=r"A_30 must be real"):
+    with pytest.raises(InputValueError, match=r"^shape table row 0: expected a real A_30, got imaginary part 1e-09$"):
         shape_from_table([(3, 0, 1e-9, 1e-9)], radius=0.03)
-    with pytest.raises(ValueError, match=r"\|m\| must be <= l = 2, got m = 3"):
+    with pytest.raises(InputValueError, match=r"^shape table row 0: expected \|m\| <= l = 2, got m = 3$"):
         shape_from_table([(2, 3, 1e-9, 0.0)], radius=0.03)
-    with pytest.raises(ValueError, match="contradicts the reality condition"):
+    with pytest.raises(InputValueError, match=r"^shape table row 1: expected A_2,-1 agreeing with A_2,1 by the reality condition, got "):
         shape_from_table([(2, 1, 1e-9, 0.0), (2, -1, 1e-9, 0.0)], radius=0.03)
-    with pytest.raises(ValueError, match="radius must be > 0 m"):
+    with pytest.raises(InputValueError, match=r"^radius: expected a number > 0 \[m\], got -1\.0$"):
         TestMassShape(-1.0, np.zeros((2, 2)))
-    with pytest.raises(ValueError, match="l_max must be an integer >= 1"):
+    with pytest.raises(InputValueError, match=r"^l_max: expected an integer >= 1, got 0$"):
         rough_shape(radius=0.03, l_max=0, rng=np.random.default_rng(0))
