@@ -1,10 +1,14 @@
 """Physical models of the MGRS plant (paper Sec. II–VI).
 
 Submodules: ``harmonics`` (spherical harmonics, Wigner d), ``testmass`` (shape A_lm),
-``rigidbody`` (polhode motion, Euler equations), ``sensors`` (layouts, S, modes),
-``noise`` (sensor noise, drag-free residual, attitude jitter), ``antialias`` (filter),
-``readout`` (Eq. 11–12 and 20–21), ``plant`` (the streaming plant), ``systematics``
-(Sec. V.B), ``scenario`` (TOML scenarios), ``phase`` (long-run phase arithmetic).
+``rigidbody`` (polhode motion of a symmetric body, Eq. 1–4), ``rotations`` (Euler angles,
+matrices, quaternions), ``euler`` (the Euler equations integrated numerically),
+``layouts`` (sensor layouts), ``sensors`` (S, S†, modes), ``noise`` (sensor noise,
+drag-free residual, attitude jitter), ``noise_spectra`` (their model spectra),
+``antialias`` (filter), ``readout`` (Eq. 10–14 and 20–21), ``plant`` (the streaming
+plant), ``systematics`` (Sec. V.B), ``budget`` (error budget), ``spacecraft``,
+``controller`` and ``dragfree`` (the drag-free loop), ``scenario`` (TOML scenarios),
+``phase`` (long-run phase arithmetic), ``validation`` (the input checks).
 """
 
 from .plant import Plant, PlantChunk, build_shape, sensor_direction, sensor_directions

@@ -86,7 +86,17 @@ class BudgetInputs:
 
 @dataclass(frozen=True)
 class Contribution:
-    """One line of the budget: ``asd`` (n_freq, 3) [m/√Hz] per axis over the frequencies."""
+    """One line of the budget.
+
+    Attributes
+    ----------
+    name : str
+        Short name of the contribution.
+    description : str
+        How it is computed.
+    asd : ndarray, shape (n_freq, 3)
+        ASD of the p̂ error per housing axis over the budget's frequencies [m/√Hz].
+    """
 
     name: str
     description: str

@@ -37,7 +37,17 @@ __all__ = ["DiscreteController", "HeldController"]
 
 @dataclass
 class DiscreteController:
-    """State-space controller at period ``dt`` [s]: A (n, n), B (n, m), C (p, n), D (p, m)."""
+    """State-space controller x_{k+1} = A x_k + B u_k, y_k = C x_k + D u_k at period ``dt``.
+
+    Attributes
+    ----------
+    a, b, c, d : ndarray, shapes (n, n), (n, m), (p, n), (p, m)
+        The matrices [SI, from u = p̂ in m to y = thrust in N by default].
+    dt : float
+        Period [s].
+    state : ndarray, shape (n,)
+        x_k, zero at construction.
+    """
 
     a: np.ndarray
     b: np.ndarray

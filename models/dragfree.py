@@ -37,9 +37,24 @@ __all__ = ["DragFreeDesign", "design", "margins"]
 
 @dataclass
 class DragFreeDesign:
-    """A designed loop: ``controller`` (continuous tf), ``discrete`` (tf at ``dt``),
-    ``margins`` (name → dict of gain margin [dB], phase margin [deg], their frequencies
-    [Hz], stable) for the nominal and off-nominal masses."""
+    """A designed drag-free loop.
+
+    Attributes
+    ----------
+    controller : control.TransferFunction
+        The continuous controller.
+    discrete : control.TransferFunction
+        Its discrete equivalent at ``dt``.
+    dt : float
+        Control period [s].
+    delay : float
+        Measurement delay designed for [s].
+    crossover : float
+        Crossover frequency [Hz].
+    margins : dict
+        Per mass case (nominal, off-nominal): gain margin [dB], phase margin [deg], their
+        frequencies [Hz] and whether the loop is stable.
+    """
 
     controller: object
     discrete: object

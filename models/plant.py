@@ -61,9 +61,20 @@ _ATTITUDE_STEP = 1e-6  # rad: central-difference step of the attitude gradients
 class PlantChunk:
     """Samples of one call to :meth:`Plant.step` (SI units).
 
-    time : (n,) [s]; z : (n, K) [m]; p : (n, 3) true MC motion [m];
-    attitude : (n, 3) housing rotation vector [rad]; spin_frequency : (n,) [Hz];
-    spin_phase : (n,) φ_s wrapped to [−π, π) [rad].
+    Attributes
+    ----------
+    time : ndarray, shape (n,)
+        Sample times [s].
+    z : ndarray, shape (n, K)
+        Sensor outputs [m].
+    p : ndarray, shape (n, 3)
+        True MC motion [m].
+    attitude : ndarray, shape (n, 3)
+        Housing rotation vector [rad].
+    spin_frequency : ndarray, shape (n,)
+        True spin frequency [Hz].
+    spin_phase : ndarray, shape (n,)
+        True spin phase φ_s wrapped to [−π, π) [rad].
     """
 
     time: np.ndarray

@@ -41,6 +41,7 @@ from .harmonics import (
 )
 from .phase import wrapped_phase
 from .testmass import TestMassShape, degree_norm
+from .validation import InputShapeError, InputTypeError, fail, real_array
 
 __all__ = [
     "LineSeries",
@@ -78,10 +79,10 @@ def inertial_frame(spin_axis: np.ndarray) -> np.ndarray:
     ndarray, shape (3, 3)
         v_inertial = R @ v_housing; rows are the inertial X, Y, Z axes in housing coordinates.
     """
-    u = np.asarray(spin_axis, dtype=float)
+    u = real_array("spin_axis", spin_axis, (3,))
     norm = np.linalg.norm(u)
-    if u.shape != (3,) or not np.isfinite(norm) or norm == 0:
-        raise ValueError(f"spin_axis must be a non-zero 3-vector, got {spin_axis!r}")
+    if norm == 0:
+        fail("spin_axis", "a non-zero 3-vector", spin_axis)
     z = u / norm
     ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     x = ref - (ref @ z) * z
@@ -400,7 +401,7 @@ class LineSeries:
     def __post_init__(self) -> None:
         c = np.asarray(self.coefficients, dtype=complex)
         if c.ndim != 4 or c.shape[3] % 2 != 1:
-            raise ValueError(f"coefficients must have shape (Q, K, N+1, 2B+1), got {c.shape}")
+            fail("coefficients", "shape (Q, K, N+1, 2B+1)", f"shape {c.shape}", InputShapeError, shown=True)
         c = c.copy()
         c[:, :, 1:, :] *= 2.0
         c.setflags(write=False)
@@ -448,7 +449,7 @@ class LineSeries:
         grid = self._grid
         if j > 1:
             if polhode_phase is None:
-                raise ValueError("polhode_phase is required for a series with polhode sidebands")
+                fail("polhode_phase", "phases for a series with polhode sidebands", None, InputTypeError)
             plan = finufft.Plan(2, (2 * n1, j), n_trans=q * k, eps=NUFFT_TOLERANCE, isign=1,
                                 nthreads=1, fftw=_FFTW_FLAGS)
             plan.setpts(x, np.asarray(polhode_phase, dtype=float))
@@ -461,7 +462,7 @@ class LineSeries:
             return vals[0].T.copy()
         w = np.asarray(weights, dtype=float)
         if w.shape != (t, q):
-            raise ValueError(f"weights must have shape ({t}, {q}), got {w.shape}")
+            fail("weights", f"shape ({t}, {q})", f"shape {w.shape}", InputShapeError, shown=True)
         return np.einsum("qkt,tq->tk", vals, w)
 
 
@@ -492,7 +493,7 @@ class UniformSpinSynth:
     def __init__(self, series: LineSeries, rate: float, offset: float, *, block: int = 1000, group: int = 20) -> None:
         c = series.coefficients
         if c.shape[3] != 1:
-            raise ValueError(f"UniformSpinSynth needs a series without sidebands, got J = {c.shape[3]}")
+            fail("series", "a series without polhode sidebands (J = 1)", f"J = {c.shape[3]}", shown=True)
         self._c = c[..., 0]  # (Q, K, N+1), weights w_n included
         self._rate = float(rate)
         self._offset = float(offset)

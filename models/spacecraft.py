@@ -66,18 +66,42 @@ __all__ = [
 
 @dataclass(frozen=True)
 class SpacecraftParameters:
-    """Spacecraft and disturbance parameters (SI units; see the module notes)."""
+    """Spacecraft and disturbance parameters (SI units; see the module notes).
 
-    mass: float = 480.0                       # kg
-    stiffness: float = -1e-6                  # s⁻², ω_s² per unit TM mass (negative: destabilising)
-    thrust_max: float = 100e-6                # N per axis
-    srp_force: float = 13.5e-6                # N, mean
+    Attributes
+    ----------
+    mass : float
+        Spacecraft mass M [kg].
+    stiffness : float
+        ω_s² of the TM-to-spacecraft coupling per unit TM mass; negative: destabilising [1/s²].
+    thrust_max : float
+        Thrust limit per axis [N].
+    srp_force : float
+        Mean solar radiation pressure force [N].
+    srp_direction : tuple of 3 float
+        Its direction in the housing frame, any non-zero length [1].
+    srp_relative_asd : float
+        Relative fluctuation of the SRP force [1/√Hz].
+    thruster_asd : float
+        Thruster noise per axis [N/√Hz].
+    tm_acceleration_asd : float
+        Stray acceleration noise of the TM [m/s²/√Hz].
+    attitude_asd : float
+        Attitude jitter per axis [rad/√Hz].
+    attitude_corner : float
+        Roll-off frequency of the jitter; 0: white [Hz].
+    """
+
+    mass: float = 480.0
+    stiffness: float = -1e-6
+    thrust_max: float = 100e-6
+    srp_force: float = 13.5e-6
     srp_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
-    srp_relative_asd: float = 1e-3            # 1/√Hz
-    thruster_asd: float = 0.1e-6              # N/√Hz per axis
-    tm_acceleration_asd: float = 3e-15        # m/s²/√Hz
-    attitude_asd: float = 5e-9                # rad/√Hz per axis
-    attitude_corner: float = 0.0              # Hz; 0: white
+    srp_relative_asd: float = 1e-3
+    thruster_asd: float = 0.1e-6
+    tm_acceleration_asd: float = 3e-15
+    attitude_asd: float = 5e-9
+    attitude_corner: float = 0.0
 
     def __post_init__(self) -> None:
         for name, unit in (("mass", "kg"), ("thrust_max", "N")):
@@ -144,6 +168,14 @@ class SpacecraftDisturbances:
     :meth:`draw` returns (force on the spacecraft (n, 3) [N], TM acceleration (n, 3)
     [m/s²]); white noise of one-sided ASD A has per-sample deviation A·√(fs/2).
     :meth:`attitude` returns the next attitude angles (n, 3) [rad] from a stream of its own.
+
+    Attributes
+    ----------
+    parameters : SpacecraftParameters
+    sample_rate : float
+        Rate of the streams [Hz].
+    seed : int
+        Seed of the four streams (force, TM acceleration, two spare ones before the attitude) [1].
     """
 
     parameters: SpacecraftParameters
