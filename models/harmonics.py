@@ -50,6 +50,9 @@ __all__ = [
 def legendre_columns(l_max: int, orders: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Fully normalised associated Legendre functions for a set of orders m, all degrees.
 
+    The factor c_lm of Eq. 7 in its orthonormal form (see the module notes for the paper's
+    misprint) times P_l^m: the θ part of Eq. 6.
+
     Returns P̄_lm(x) = N_lm P_l^m(x) (Condon–Shortley phase included), so that
     Y_lm(θ, φ) = P̄_lm(cos θ) e^{imφ}.
 
@@ -104,6 +107,8 @@ def legendre_columns(l_max: int, orders: np.ndarray, x: np.ndarray) -> np.ndarra
 
 def sph_harm_columns(l_max: int, n_max: int, directions: np.ndarray) -> np.ndarray:
     """Orthonormal Y_ln at given unit directions for 0 <= n <= n_max and all l <= l_max.
+
+    Eq. 6, Y_lm(θ, φ) = c_lm P_l^m(cos θ) e^{imφ}, with c_lm of Eq. 7 (orthonormal form).
 
     Parameters
     ----------
@@ -170,6 +175,9 @@ def wigner_d_columns(
     l_max: int, columns: np.ndarray, beta: float, *, rows: np.ndarray | None = None
 ) -> Iterator[tuple[int, np.ndarray]]:
     """Yield (l, d^l[rows, columns]) for l = 0 … l_max, by the stable recursion in l.
+
+    The rotation matrices d^l_{mn}(θ_p) of Eq. 9, which carry the body-frame harmonics of
+    Eq. 5 into the inertial frame (Eq. 10–12).
 
     Parameters
     ----------

@@ -295,7 +295,7 @@ class SymmetricMotion:
         return phi, self.theta(tt), self.psi0 + self.psi_rate * tt
 
     def spin_phase(self, t: ArrayLike) -> FloatArray:
-        """Spin phase ``phi_s = -(phi_p + psi_p)`` [rad] at times `t` [s] (Sec. VI)."""
+        """Spin phase ``phi_s = -(phi_p + psi_p)`` [rad] at times `t` [s] (Sec. VI, the angle of Eq. 19)."""
         phi, _, psi = self.angles(t)
         return -(phi + psi)
 
