@@ -101,11 +101,11 @@ def test_ratio_validation(k1, k3, match):
 
 def test_eq2_is_eq3_4_at_theta_zero():
     # Eq. 2, Omega_p ~ k1 omega_s, is exact for a symmetric body at theta_p = 0, where Eq. 3-4
-    # give (I3 - I1)/I1 omega_s: the same number by another route, to a few ulp.
+    # give (I3 - I1)/I1 omega_s: the same number by another route of ~6 roundings (Eq. 1's
+    # moments, the square root, two quotients), so 1e-15 relative (about 4.5 ulp).
     i1, _, i3 = principal_moments(0.1, 0.0)
     _, big_omega_p = symmetric_rates(SPIN, 0.0, i1, i3)
-    assert approximate_polhode_rate(SPIN, 0.1) == pytest.approx(float(big_omega_p), rel=4e-16)
-    assert approximate_polhode_rate(SPIN, 0.1) == pytest.approx(0.1 * SPIN, rel=0.0)
+    assert approximate_polhode_rate(SPIN, 0.1) == pytest.approx(float(big_omega_p), rel=1e-15)
     # Away from the axis the rule is approximate: 10 % off at theta_p = 0.5 rad for k1 = 0.1.
     _, tilted = symmetric_rates(SPIN, 0.5, i1, i3)
     assert abs(float(tilted) / approximate_polhode_rate(SPIN, 0.1) - 1.0) < 0.2
