@@ -513,7 +513,7 @@ _RELATED: dict[str, set[str]] = {
     # The cross-field checks (Scenario.__post_init__, SensorConfig): a value may be
     # reported through the key of the constraint it broke.
     "sensors.sample_rate": {"spin.frequency", "antialias.cutoff", "attitude.jitter_corner", "motion.signal.frequency"},
-    "sensors.layout": {"sensors.count", "sensors.directions"},
+    "sensors.layout": {"sensors.count", "sensors.sensor_direction"},
     "sensors.model": {"testmass.k3", "spin.polhode_angle", "spin.frequency_drift"},
     "testmass.k3": {"sensors.model"},
     "antialias.enabled": {"antialias.cutoff"},

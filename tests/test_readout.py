@@ -77,7 +77,7 @@ def test_full_model_against_direct_evaluation_with_integrated_attitude():
     sol = integrate_euler(plant.moments, w0, q0, duration=(n - 1) / 1000.0, step=1e-3 / sub, output_every=sub)
     rot = quaternion_to_rotation(sol.q)  # (n, 3, 3) body -> inertial
     assert rot.shape[0] == n
-    inertial = plant.sensor_directions @ plant.frame.T
+    inertial = plant.sensor_direction @ plant.frame.T
     body = np.einsum("nji,kj->nki", rot, inertial)
     z_direct = direct_output(plant.shape, body)
     assert np.abs(z - z_direct).max() <= 1e-14

@@ -76,11 +76,11 @@ def test_attitude_coupling_is_the_plants_spin_averaged_gradient():
     plant = Plant(sc, attitude_input=True)
     coeff = plant._series.coefficients  # (1 + 3, K, N+1, 1): z = −Σ lines
     from_plant = -coeff[1:, :, 0, 0].real.T  # (K, 3)
-    closed = attitude_coupling(plant.shape, plant.sensor_directions, axis)
+    closed = attitude_coupling(plant.shape, plant.sensor_direction, axis)
     np.testing.assert_allclose(closed, from_plant, rtol=1e-6, atol=1e-6 * np.abs(closed).max())
     # rotation about the spin axis itself changes no ξ
     np.testing.assert_allclose(closed @ axis, 0.0, atol=1e-9 * np.abs(closed).max())
-    transfer = attitude_mc_transfer(plant.shape, plant.sensor_directions, axis)
+    transfer = attitude_mc_transfer(plant.shape, plant.sensor_direction, axis)
     assert transfer.shape == (3, 3)
     asd = attitude_mc_asd(transfer, 30e-6)
     np.testing.assert_allclose(asd, 30e-6 * np.sqrt(np.sum(transfer**2, axis=1)))
