@@ -141,6 +141,9 @@ def test_eq14_polhode_average_is_eq15(small_shape):
         got = polhode_average(small_shape, dirs, theta_p)
         assert np.abs(got - _paper_eq15(small_shape, dirs, theta_p)).max() < 1e-19
     assert np.abs(got).max() > 1e-8  # a real signal was compared (the A_10 term)
+    # The value itself, pinned: a 24-term sum with a condition of ~7 (terms up to 3e-7 m),
+    # round-off ~1e-15 relative; 1e-12 for other CPUs' libm and BLAS kernels.
+    assert got[0] == pytest.approx(4.470658900682608e-08, rel=1e-12)
 
 
 def test_eq13_is_the_precession_average_of_eq10_and_averages_to_eq14(small_shape):
@@ -160,6 +163,9 @@ def test_eq13_is_the_precession_average_of_eq10_and_averages_to_eq14(small_shape
         surface = inertial_surface(small_shape, rot, np.broadcast_to(dirs, (m,) + dirs.shape))
         assert np.abs(surface.mean(axis=0) - h0[i]).max() < 1e-18
     assert np.ptp(h0, axis=0).max() > 1e-9  # modulated at the polhode phase: a real signal
+    # Pinned: ~600 terms with a condition of ~7, round-off <= 5e-13 relative (OpenBLAS's
+    # Sandybridge kernel gives 1 ulp less than SkylakeX and Haswell); allowed 1e-12.
+    assert h0[1, 0] == pytest.approx(4.519485459748078e-08, rel=1e-12)
     h0_grid = precession_average(small_shape, dirs, theta_p, grid)
     assert np.abs(h0_grid.mean(axis=0) - polhode_average(small_shape, dirs, theta_p)).max() < 1e-18
 
