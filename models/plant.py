@@ -31,6 +31,7 @@ import numpy as np
 
 from .antialias import AntiAliasFilter
 from .euler import STEPS_PER_SPIN_PERIOD, initial_state, integrate_euler
+from .layouts import custom_layout, layout
 from .noise import AttitudeJitter, DragFreeResidual, ScienceSignal, SensorNoise
 from .phase import wrapped_phase
 from .readout import (
@@ -48,7 +49,6 @@ from .readout import (
 from .rigidbody import SymmetricMotion, principal_moments
 from .rotations import euler_from_rotation, quaternion_to_rotation, rotation_from_euler
 from .scenario import Scenario, ScenarioError, scenario_to_toml
-from .layouts import custom_layout, layout
 from .testmass import TestMassShape, degree_norm, rough_shape, shape_from_table
 from .validation import InputError, fail, integer, real_array
 
