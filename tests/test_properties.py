@@ -804,7 +804,7 @@ def test_a_bad_estimator_argument_is_a_value_error_naming_it(samples, kind, data
         "delay": _NOT_FINITE_NUMBERS,
         "start_time": _NOT_FINITE_NUMBERS,
     }[name])
-    with _numpy_warnings_are_errors(), pytest.raises(ValueError, match=rf"^{name} must "):
+    with _numpy_warnings_are_errors(), pytest.raises(ValueError, match=rf"^{name}: expected .*, got "):
         _MAKERS[kind](args.pop("sample_rate"), args.pop("sensor_direction"), **args)
 
 
@@ -830,7 +830,7 @@ def test_a_rejected_step_names_z_and_leaves_no_trace(samples, kind, cut, data):
     bad = data.draw(bad_samples(k, z))
     est = _MAKERS[kind](samples["fs"], samples["directions"])
     first = est.step(z[:cut])
-    with _numpy_warnings_are_errors(), pytest.raises(ValueError, match=r"^z must "):
+    with _numpy_warnings_are_errors(), pytest.raises(ValueError, match=r"^z: expected .*, got "):
         est.step(bad)
     # as the same two calls without the bad one between them
     _same_outputs([first, est.step(z[cut:])], _steps(samples, kind, z, [cut]))
