@@ -30,6 +30,7 @@ from .rotations import (
     rotation_to_quaternion,
 )
 from .validation import (
+    InputShapeError,
     fail,
     in_range,
     integer,
@@ -136,10 +137,9 @@ class EulerSolution:
     def __post_init__(self) -> None:
         n = np.shape(self.times)[0] if np.ndim(self.times) == 1 else -1
         if n < 1 or np.shape(self.omega_body) != (n, 3) or np.shape(self.q) != (n, 4):
-            raise ValueError(
-                "times (n,), omega_body (n, 3) and q (n, 4) must agree, got shapes "
-                f"{np.shape(self.times)}, {np.shape(self.omega_body)}, {np.shape(self.q)}"
-            )
+            fail("times, omega_body, q", "shapes (n,), (n, 3), (n, 4) with n >= 1",
+                 f"{np.shape(self.times)}, {np.shape(self.omega_body)}, {np.shape(self.q)}", InputShapeError,
+                 shown=True)
 
     @property
     def rotation(self) -> FloatArray:
