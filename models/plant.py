@@ -39,6 +39,7 @@ from .readout import (
     UniformSpinSynth,
     full_harmonics,
     full_output,
+    mc_projection,
     inertial_frame,
     inertial_surface,
     polhode_band,
@@ -403,7 +404,7 @@ class Plant:
             z = simplified_output(seen, self.sensor_direction, series.evaluate(spin, None, weights).T[None])
         else:  # Eq. 8 with the surface evaluated directly (Eq. 5 and 10)
             shape_part, spin = self._direct(t, att)
-            z = seen @ self.sensor_direction.T
+            z = mc_projection(seen, self.sensor_direction)
             z += shape_part
         z += self._noise.draw(n)
         self._index += n

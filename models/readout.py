@@ -45,6 +45,7 @@ from .validation import InputShapeError, InputTypeError, fail, real_array
 
 __all__ = [
     "LineSeries",
+    "mc_projection",
     "UniformSpinSynth",
     "direct_output",
     "full_harmonics",
@@ -223,6 +224,32 @@ def full_harmonics(
     return out
 
 
+def mc_projection(p: np.ndarray, sensor_direction: np.ndarray) -> np.ndarray:
+    """The mass-centre term p·ŝ^k of the sensor output (Eq. 8, 11 and 20), to first order in p.
+
+    Written as three products and two sums in a fixed order rather than as a matrix product:
+    a BLAS product rounds differently for different numbers of rows on some kernels, and the
+    sensor output must have the same bits whether it is computed one sample at a time (the
+    FMU's stepper) or for a chunk of any length (the plant), on any machine.
+
+    Parameters
+    ----------
+    p : ndarray, shape (n, 3)
+        MC position in the frame of ``sensor_direction`` [m].
+    sensor_direction : ndarray, shape (K, 3)
+        Sensor unit vectors ŝ^k [1].
+
+    Returns
+    -------
+    ndarray, shape (n, K)
+        p·ŝ^k at each sample [m] (a new array).
+    """
+    z = p[:, 0:1] * sensor_direction[:, 0]
+    z += p[:, 1:2] * sensor_direction[:, 1]
+    z += p[:, 2:3] * sensor_direction[:, 2]
+    return z
+
+
 def simplified_output(p: np.ndarray, sensor_direction: np.ndarray, lines: np.ndarray,
                       attitude: np.ndarray | None = None) -> np.ndarray:
     """Sensor outputs of the simplified model, Eq. 20, from the spin-line sums.
@@ -253,7 +280,7 @@ def simplified_output(p: np.ndarray, sensor_direction: np.ndarray, lines: np.nda
     ndarray, shape (n, K)
         z^k at each sample [m].
     """
-    z = p @ sensor_direction.T
+    z = mc_projection(p, sensor_direction)
     z -= lines[0].T
     if attitude is not None:
         for q in range(1, lines.shape[0]):  # term by term, the same for one sample or many
@@ -293,7 +320,7 @@ def full_output(p: np.ndarray, sensor_direction: np.ndarray, series: LineSeries,
         z^k [m].
     """
     weights = None if attitude is None else np.concatenate([np.ones((attitude.shape[0], 1)), attitude], axis=1)
-    z = p @ sensor_direction.T
+    z = mc_projection(p, sensor_direction)
     z -= series.evaluate(spin_phase, polhode_phase, weights)
     return z
 

@@ -182,11 +182,13 @@ def test_mc_motion_lags_by_the_stated_delay() -> None:
 
 
 @pytest.mark.parametrize("model, zero_attitude", [("simplified", False), ("simplified", True), ("full", False)])
-def test_sample_stepper_equals_step(model, zero_attitude) -> None:
-    """One sample at a time with the parts ahead computed in blocks: the same bits."""
+@pytest.mark.parametrize("layout, count", [("octahedral", 6), ("icosahedral", 12), ("even", 18)])
+def test_sample_stepper_equals_step(model, zero_attitude, layout, count) -> None:
+    """One sample at a time with the parts ahead computed in blocks: the same bits, for any
+    number of sensors (p·ŝ is not a BLAS product, whose rounding can depend on the rows)."""
     from models.scenario import scenario_from_dict
 
-    sc = scenario_from_dict({"testmass": {"l_max": 40}, "sensors": {"layout": "octahedral", "count": 6, "model": model},
+    sc = scenario_from_dict({"testmass": {"l_max": 40}, "sensors": {"layout": layout, "count": count, "model": model},
                              "spin": {"axis": [1.0, 2.0, 2.0], "polhode_angle": 0.0}})
     rng = np.random.default_rng(3)
     p = 1e-9 * rng.normal(size=(250, 3))
