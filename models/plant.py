@@ -327,7 +327,9 @@ class Plant:
 
     @property
     def sensor_directions(self) -> np.ndarray:
-        """Deprecated spelling of :attr:`sensor_direction`, kept while callers move over."""
+        """Deprecated spelling of :attr:`sensor_direction`; warns, and goes in the next release."""
+        warnings.warn("Plant.sensor_directions is deprecated and will be removed in the next release; "
+                      "use Plant.sensor_direction", DeprecationWarning, stacklevel=2)
         return self.sensor_direction
 
     # ------------------------------------------------------------------ streaming

@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from mgrs_fmu.runs.error_budget import format_budget, load_budget, run_budget  # noqa: E402
+from mgrs_fmu.runs.budget_table import format_budget, load_budget, run_budget  # noqa: E402
 
 CONFIG = ROOT / "scenarios" / "error_budget.toml"
 

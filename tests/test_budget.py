@@ -118,7 +118,7 @@ def test_error_budget_scenario_runs(tmp_path):
     assert s["contributions"]["sensor noise"]["asd_max_m_rthz"][0] == pytest.approx(
         3e-12 * math.sqrt(np.sum(pinv[0] ** 2)), rel=1e-12)
     # a scenario file works too, with its own attitude jitter
-    from mgrs_fmu.runs.error_budget import load_budget
+    from mgrs_fmu.runs.budget_table import load_budget
 
     sc_file = tmp_path / "sc.toml"
     sc_file.write_text((ROOT / "scenarios" / "paper.toml").read_text()

@@ -138,7 +138,7 @@ def test_a_parameter_out_of_range_is_an_error_at_initialisation(built, version):
     run = run_c_host(built["host"], [bad, good], 1e-3, 5)
     assert run.returncode == 1 and run.freed and len(run.rows) == 6
     assert "FMU 0: initialisation returned status 3" in run.stderr  # fmi2Error / fmi3Error
-    assert "[logStatusError] fmu0: initialisation failed: sensors.noise_asd: expected an ASD >= 0" in run.stderr
+    assert "[logStatusError] fmu0: initialisation failed: sensors.noise_asd: expected a number >= 0 [m/√Hz]" in run.stderr
 
 
 @pytest.mark.parametrize("version", [2, 3])

@@ -245,7 +245,7 @@ def test_plant_fmu_into_estimator_fmu_matches_the_library(plant_fmu, estimator_f
     delay = lib_plant.antialias.group_delay_at_dc()
     cls = KalmanEstimator if method == "kf" else BatchLSEstimator
     # The estimator FMU takes the samples of its steps, z(t_1) … z(t_12000), stamped from t_1.
-    lib = cls(1000.0, lib_plant.sensor_directions, delay=delay, start_time=1e-3).step(z[1:12001])
+    lib = cls(1000.0, lib_plant.sensor_direction, delay=delay, start_time=1e-3).step(z[1:12001])
     assert out["estimator.estimates"][-1] == lib.time.size > 0
     assert out["estimator.estimate_time"][-1] == lib.time[-1]
     assert out["estimator.spin_frequency"][-1] == lib.spin_frequency[-1]
@@ -266,7 +266,7 @@ def test_libcosim_runs_the_system_with_its_one_step_delay(plant_fmu, estimator_f
                        wires, 8.0, 1e-3, record=[("estimator", n) for n in names])
     lib_plant = Plant(scenario, attitude_input=True)
     z = lib_plant.step(8000, p=np.zeros((8000, 3)), attitude=np.zeros((8000, 3))).z
-    lib = KalmanEstimator(1000.0, lib_plant.sensor_directions, delay=lib_plant.antialias.group_delay_at_dc(),
+    lib = KalmanEstimator(1000.0, lib_plant.sensor_direction, delay=lib_plant.antialias.group_delay_at_dc(),
                           start_time=1e-3).step(z)
     assert out["estimator.estimates"] == lib.time.size > 0
     assert out["estimator.estimate_time"] == lib.time[-1]
@@ -369,7 +369,7 @@ def test_cosim_cli_runs_a_system_file(plant_fmu, estimator_fmu, tmp_path, capsys
 @pytest.mark.parametrize("edit, message", [
     (lambda t: t.replace("stop_time = 4.0", "stop_time = -1"), "stop_time: expected a number > 0 s, got -1"),
     (lambda t: t.replace('fmu = "MgrsPlant.fmu"', 'fmu = "Missing.fmu"'), "fmu: expected an existing file"),
-    (lambda t: t.replace('to = "estimator.z[*]"', 'to = "estimator.q[*]"'), "estimator has no variable 'q[1]'"),
+    (lambda t: t.replace('to = "estimator.z[*]"', 'to = "estimator.q[*]"'), "expected a variable of estimator, got 'q[1]'"),
     (lambda t: "stepsize = 1\n" + t, "unknown key 'stepsize'"),
     (lambda t: t + "extra = 1\n", "connection[0]: expected the keys from and to"),
 ])
@@ -407,7 +407,7 @@ def test_ssp_runs_in_libcosim_and_fmpy(plant_fmu, estimator_fmu, tmp_path):
     lib_plant = Plant(scenario, attitude_input=True)
     z = lib_plant.step(4001, p=np.zeros((4001, 3)), attitude=np.zeros((4001, 3))).z
     fed = np.vstack([np.zeros((1, 6)), z[1:4000]])
-    lib = KalmanEstimator(1000.0, lib_plant.sensor_directions, delay=lib_plant.antialias.group_delay_at_dc(),
+    lib = KalmanEstimator(1000.0, lib_plant.sensor_direction, delay=lib_plant.antialias.group_delay_at_dc(),
                           start_time=1e-3).step(fed)
     assert fmpy_last["estimator.spin_frequency"] == lib.spin_frequency[-1]
     assert fmpy_last["estimator.p_hat.x"] == lib.p[-1][0]
@@ -689,7 +689,7 @@ def test_a_step_before_initialisation_and_bad_parameters_are_refused_and_the_hos
         errors = {name: [m for status, m in out["messages"][f"{name}{rep}"] if status == 3]  # fmi2Error level
                   for name in ("early", "noise_asd", "sample_rate")}
         assert any("refused: the instance is not initialised" in m for m in errors["early"])
-        assert any("initialisation failed: sensors.noise_asd: expected an ASD >= 0 m/√Hz, got -1.0" in m
+        assert any("initialisation failed: sensors.noise_asd: expected a number >= 0 [m/√Hz], got -1.0" in m
                    for m in errors["noise_asd"])
         assert any("doStep at t = 0.0 s refused: initialisation failed: sensors.noise_asd" in m
                    for m in errors["noise_asd"])
@@ -706,14 +706,14 @@ def test_harness_and_libcosim_report_the_fmus_reason(plant_fmu, capfd):
 
     path, _ = plant_fmu
     with pytest.raises(FmuError, match=r"plant \(.*\): fmi2ExitInitializationMode returned fmi2Error: .*"
-                                       r"sensors\.noise_asd: expected an ASD >= 0 m/√Hz, got -1\.0"):
+                                       r"sensors\.noise_asd: expected a number >= 0 \[m/√Hz\], got -1\.0"):
         Master([FmuComponent(path, "plant", {"noise_asd": -1.0})], []).run(0.01, 1e-3)
     with pytest.raises(FmuError, match=r"fmi2DoStep \(step 0\.002 s\) at t = 0 s returned fmi2Error: "
                                        r"\[fmi2Error\] communication step 0\.002 s refused"):
         Master([FmuComponent(path, "plant")], []).run(0.01, 2e-3)
     # libcosim itself would end the process on that fmi2Error: the run checks initialisation first
     with pytest.raises(FmuError, match=r"plant \(.*\): fmi2ExitInitializationMode returned fmi2Error: .*"
-                                       r"sensors\.noise_asd: expected an ASD >= 0 m/√Hz, got -1\.0"):
+                                       r"sensors\.noise_asd: expected a number >= 0 \[m/√Hz\], got -1\.0"):
         run_libcosim([LibcosimFmu(path, "plant", {"noise_asd": -1.0})], [], 0.01, 1e-3,
                      record=[("plant", "z[1]")], record_every=1)
     capfd.readouterr()

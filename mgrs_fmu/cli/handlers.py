@@ -123,7 +123,7 @@ def estimate(args: argparse.Namespace) -> int:
     _refuse_overwrite("--output", [args.output], {"DATA.h5": args.data})
     meta = read_sensor_data(args.data, load=False)
     with _bar(meta.n_samples, "estimate", "sample", args) as bar:
-        summary = estimate_file(args.data, args.output, method=args.method, batch_duration=args.block_duration,
+        summary = estimate_file(args.data, args.output, method=args.method, block_duration=args.block_duration,
                                 output_rate=args.rate, on_progress=checked(bar.update))
     if args.json:
         _print_json(summary)
@@ -305,7 +305,7 @@ def systematics(args: argparse.Namespace) -> int:
 
 
 def budget(args: argparse.Namespace) -> int:
-    from ..runs.error_budget import format_budget, load_budget, run_budget
+    from ..runs.budget_table import format_budget, load_budget, run_budget
 
     _refuse_overwrite("--output", [args.output / "error_budget.png"], {"FILE.toml": args.file})
     scenario, inputs = load_budget(args.file)

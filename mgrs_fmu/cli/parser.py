@@ -155,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="The Sec. V contributions to the MC measurement in 0.1 mHz-1 Hz (sensor noise "
         "through S†, attitude jitter through Eq. 16-18, the angular rate against the 0.6 urad/s limit, "
         "a temperature gradient changing A_10) against 10 pm/sqrt(Hz) and the 40 pm/sqrt(Hz) "
-        "optical-path budget. FILE is a scenario or a budget file (mgrs_fmu/runs/error_budget.py).",
+        "optical-path budget. FILE is a scenario or a budget file (mgrs_fmu/runs/budget_table.py).",
     )
     budget.add_argument("file", metavar="FILE.toml", type=Path)
     budget.add_argument("-o", "--output", type=Path, default=Path("out/budget"), metavar="DIR",

@@ -1,5 +1,5 @@
 """What the ``mgrs`` commands do, as library functions: simulate to a file, estimate, compare,
-sweep, the drag-free loop (``loop``), the error budget (``error_budget``) and the benchmarks.
+sweep, the drag-free loop (``loop``), the error budget (``budget_table``) and the benchmarks.
 
 The command line (:mod:`mgrs_fmu.cli`) parses arguments and prints; everything else is here.
 Figures go through :mod:`.plots`; TOML files through :mod:`mgrs_fmu.io.tomlfiles`.
@@ -38,9 +38,9 @@ _EXPORTS: dict[str, str] = {
     "loop_estimator": "loop",
     "run_dragfree": "loop",
     "run_dragfree_fmu": "loop",
-    "format_budget": "error_budget",
-    "load_budget": "error_budget",
-    "run_budget": "error_budget",
+    "format_budget": "budget_table",
+    "load_budget": "budget_table",
+    "run_budget": "budget_table",
     "bench_estimate": "bench",
     "bench_fmu": "bench",
     "bench_plant": "bench",

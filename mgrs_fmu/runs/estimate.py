@@ -49,7 +49,7 @@ def estimate_file(
     output: str | Path,
     *,
     method: str = "ls",
-    batch_duration: float | None = None,
+    block_duration: float | None = None,
     output_rate: float | None = None,
     chunk_samples: int = 100_000,
     on_progress: Callable[[int], None] | None = None,
@@ -71,7 +71,7 @@ def estimate_file(
             if estimator is None:
                 t0 = float(chunk.time[0]) if chunk.time.size else 0.0
                 estimator = make_estimator(method, meta.sample_rate, meta.sensor_direction, delay=delay,
-                                           start_time=t0, block_duration=batch_duration,
+                                           start_time=t0, block_duration=block_duration,
                                            output_rate=output_rate)
             n_out += _append(writer, estimator.step(chunk.z))
             total += chunk.z.shape[0]

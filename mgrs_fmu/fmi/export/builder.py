@@ -196,7 +196,7 @@ def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | No
     start = {"method": method, "sample_rate": scenario.sensors.sample_rate, "output_rate": float(output_rate),
              "delay": delay, "block_duration": float(block_duration), "attenuation": float(attenuation),
              "dropouts": str(dropouts)}
-    directions = [[float(c) for c in row] for row in plant.sensor_directions]
+    directions = [[float(c) for c in row] for row in plant.sensor_direction]
     return build_fmu("estimator", output, {"start": start, "directions": directions}, fmi_version=fmi_version,
                      step=1.0 / scenario.sensors.sample_rate)
 

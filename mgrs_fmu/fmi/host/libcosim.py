@@ -96,7 +96,7 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
         try:
             return refs[instance][variable]
         except KeyError:
-            raise ValueError(f"{instance}: no variable {variable!r}") from None
+            raise ValueError(f"{instance}: expected a variable of the FMU, got {variable!r}") from None
 
     def _connect_integer(*args):
         # libcosimpy 0.0.6's connect_integer_variables calls a wrapper by a name it never

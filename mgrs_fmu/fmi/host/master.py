@@ -141,7 +141,7 @@ class FmuComponent:
         try:
             return self.variables[name]
         except KeyError:
-            raise ValueError(f"{self.name}: no variable {name!r} in {self.path.name}") from None
+            raise ValueError(f"{self.name}: expected a variable of {self.path.name}, got {name!r}") from None
 
     def set(self, variable: str, value: Any) -> None:
         v = self._variable(variable)
@@ -248,7 +248,7 @@ class Master:
         for c in self.connections:
             for name in (c.source, c.target):
                 if name not in self.components:
-                    raise ValueError(f"connection {c}: no component {name!r}")
+                    raise ValueError(f"connection {c}: expected one of the components, got {name!r}")
 
         # Per source: batched Real transfers (one get and one set per target FMU) and the
         # connections left to pass one by one.

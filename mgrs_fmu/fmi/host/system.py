@@ -137,7 +137,7 @@ def load_system(path: str | Path) -> System:
         if name not in variables:
             raise ValueError(f"{where}: expected a component of this file, got {name!r}")
         if variable not in variables[name]:
-            raise ValueError(f"{where}: {name} has no variable {variable!r}")
+            raise ValueError(f"{where}: expected a variable of {name}, got {variable!r}")
 
     connections = []
     for i, con in enumerate(data.get("connection", [])):
@@ -154,7 +154,7 @@ def load_system(path: str | Path) -> System:
             stem, dstem = src_var[:-3], dst_var[:-3]
             indices = [v[len(stem) + 1 : -1] for v in variables[src] if re.fullmatch(re.escape(stem) + r"\[\d+\]", v)]
             if not indices:
-                raise ValueError(f"{where}: from: {src} has no variable {stem}[i]")
+                raise ValueError(f"{where}: from: expected variables {stem}[i] of {src}, got none")
             pairs = [(f"{stem}[{k}]", f"{dstem}[{k}]") for k in indices]
         else:
             pairs = [(src_var, dst_var)]
