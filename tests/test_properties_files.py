@@ -12,60 +12,29 @@ naming the item, good input is taken as it is.
 - ``mgrs estimate`` on those files (none can be estimated: too short, bad, or directions
   not spanning 3-D): exit status 2, one line on stderr naming the item, no traceback, no
   output file, a previous output file untouched.
-- Scenarios (models.scenario): paper.toml with an unknown key anywhere or one value
-  replaced by any TOML value is a valid Scenario holding that value or a ScenarioError
-  naming the key (or the key of the constraint it broke); load_scenario on the same TOML
-  text agrees.
-- Estimators (BatchLSEstimator, KalmanEstimator): a bad constructor argument or ``z``
-  raises ValueError naming the argument, and a rejected ``step`` leaves no trace; any
-  chunking of the same samples (NaN for missing ones) gives the same outputs bit for bit.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import datetime
 import io
-import json
 import re
 import string
 import tempfile
-import tomllib
-import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from _properties import FEW, SOME, numpy_warnings_are_errors
+from hypothesis import given
 from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
-from threadpoolctl import threadpool_limits
 
-from estimators.batch_ls import BatchLSEstimator
-from estimators.kalman import KalmanEstimator
 from mgrs_fmu import cli
 from mgrs_fmu.io import DataFileError, iter_sensor_chunks, read_sensor_data
-from models.plant import Plant
-from models.scenario import Scenario, ScenarioError, SignalLine, load_scenario, scenario_from_dict
-
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "scenarios" / "paper.toml"
-
-# Every file example writes one small HDF5 file (a few ms); the estimator examples run
-# 6 s of data through an estimator (0.05-0.15 s with one BLAS thread).
-_FEW = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-_SOME = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-
-
-@contextlib.contextmanager
-def _numpy_warnings_are_errors():
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        yield
 
 
 # ============================================================================ data files
@@ -391,18 +360,18 @@ def _named_item(error: DataFileError, path: Path) -> str:
 
 
 def _read_all(path: Path, chunk: int) -> tuple[Any, list]:
-    with _numpy_warnings_are_errors():
+    with numpy_warnings_are_errors():
         return read_sensor_data(path), list(iter_sensor_chunks(path, chunk))
 
 
-@_SOME
+@SOME
 @given(sensor_files(), st.integers(1, 50))
 def test_a_reader_takes_a_valid_file_as_written_and_names_the_item_of_a_bad_one(f, chunk):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "data.h5"
         f.write(path)
         if f.bad:
-            with _numpy_warnings_are_errors():
+            with numpy_warnings_are_errors():
                 with pytest.raises(DataFileError) as whole:
                     read_sensor_data(path)
                 assert _named_item(whole.value, path) in f.bad, f.defect
@@ -441,7 +410,7 @@ def test_a_reader_takes_a_valid_file_as_written_and_names_the_item_of_a_bad_one(
     assert np.array_equal(np.concatenate([c.z for c in chunks]), data.z, equal_nan=True)
 
 
-@_FEW
+@FEW
 @given(sensor_files(defect=False))
 def test_other_encodings_and_unknown_items_read_as_the_plain_file(f):
     # What the format allows (data-format.md: any writer, unknown items ignored) changes
@@ -478,7 +447,7 @@ def _estimate_item(f: _File) -> set[str]:
     return why
 
 
-@_FEW
+@FEW
 @given(sensor_files(), st.booleans())
 def test_mgrs_estimate_on_a_bad_file_is_one_line_exit_2_and_no_output(f, previous):
     with tempfile.TemporaryDirectory() as tmp:
@@ -502,335 +471,3 @@ def test_mgrs_estimate_on_a_bad_file_is_one_line_exit_2_and_no_output(f, previou
         assert sorted(p.name for p in out_dir.iterdir()) == (["est.h5"] if previous else [])
         if previous:
             assert out.read_bytes() == b"previous estimate"
-
-
-# ============================================================================ scenarios
-_PAPER_DATA = tomllib.loads(PAPER.read_text())
-_FIELDS: dict[str, list[str]] = {name: list(section) for name, section in Scenario().to_dict().items()}
-_SIGNAL_FIELDS = [field.name for field in dataclasses.fields(SignalLine)]
-
-_RELATED: dict[str, set[str]] = {
-    # The cross-field checks (Scenario.__post_init__, SensorConfig): a value may be
-    # reported through the key of the constraint it broke.
-    "sensors.sample_rate": {"spin.frequency", "antialias.cutoff", "attitude.jitter_corner", "motion.signal.frequency"},
-    "sensors.layout": {"sensors.count", "sensors.sensor_direction"},
-    "sensors.model": {"testmass.k3", "spin.polhode_angle", "spin.frequency_drift"},
-    "testmass.k3": {"sensors.model"},
-    "antialias.enabled": {"antialias.cutoff"},
-}
-
-
-def _dotted(path: tuple) -> str:
-    out = ""
-    for part in path:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else part)
-    return out
-
-
-def _nodes(value: Any, path: tuple = ()) -> list[tuple]:
-    """Paths to every table entry and array item below ``value``."""
-    out = []
-    items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
-    for key, child in items:
-        out.append((*path, key))
-        out.extend(_nodes(child, (*path, key)))
-    return out
-
-
-def _at(data: Any, path: tuple) -> Any:
-    for part in path:
-        data = data[part]
-    return data
-
-
-def _allowed_keys(path: tuple) -> set[str]:
-    """Keys an error about the value at ``path`` may name: its own dotted key, an
-    enclosing one, any inside it (a table put there), with or without array indices (the
-    checks of a signal line say ``motion.signal.frequency``), and the related ones."""
-    own = _dotted(path)
-    keys = {own} | {_dotted(path[:i]) for i in range(1, len(path))}
-    keys |= {re.sub(r"\[\d+\]", "", key) for key in keys}
-    for key in list(keys):
-        keys |= _RELATED.get(key, set())
-    return keys
-
-
-def _names_key(message: str, allowed: set[str], own: str) -> bool:
-    key = message.split(": ", 1)[0]
-    return key in allowed or key.startswith((own + ".", own + "["))
-
-
-_TOML_KEYS = st.text(alphabet=string.ascii_letters + string.digits + "_-", min_size=1, max_size=10)
-_TOML_SCALARS = st.one_of(
-    st.booleans(),
-    st.integers(-(2**70), 2**70),
-    st.just(10**400),  # TOML integers have no bound in tomllib
-    st.floats(),  # any, with nan, ±inf, subnormals, -0.0
-    st.text(alphabet=string.ascii_letters + string.digits + " _-.'", max_size=12),
-    st.sampled_from(["icosahedral", "octahedral", "even", "custom", "full", "direct", "simplified"]),
-    st.datetimes(min_value=datetime.datetime(1900, 1, 1), max_value=datetime.datetime(2100, 1, 1))
-    .map(lambda t: t.replace(fold=0)),  # TOML has no fold
-    st.dates(min_value=datetime.date(1900, 1, 1), max_value=datetime.date(2100, 1, 1)),
-)
-_TOML_VALUES = st.recursive(_TOML_SCALARS, lambda inner: st.lists(inner, max_size=4)
-                            | st.dictionaries(_TOML_KEYS, inner, max_size=3), max_leaves=6)
-
-
-def _numbers_like(value: Any) -> st.SearchStrategy:
-    """Out-of-range candidates of the same type as ``value``."""
-    if isinstance(value, bool):
-        return st.booleans()
-    if isinstance(value, int):
-        return st.one_of(st.integers(-(10**6), 10**6), st.integers(-(2**70), 2**70))
-    if isinstance(value, float):
-        return st.one_of(st.floats(), st.floats(-1e4, 1e4), st.integers(-(10**6), 10**6), st.just(10**400))
-    return _TOML_VALUES
-
-
-@st.composite
-def scenario_changes(draw) -> tuple[dict, tuple, str, Any]:
-    """paper.toml as data with one change: ``(data, path, kind, value)``."""
-    data = json.loads(json.dumps(_PAPER_DATA))  # a deep copy (paper.toml is JSON-like)
-    if draw(st.booleans()):
-        table = draw(st.sampled_from([(), *[p for p in _nodes(data) if isinstance(_at(data, p), dict)]]))
-        known = (list(_FIELDS) if table == () else _SIGNAL_FIELDS if table[:2] == ("motion", "signal")
-                 else _FIELDS[table[0]])
-        key = draw(_TOML_KEYS.filter(lambda s: s not in known))
-        value = draw(_TOML_VALUES)
-        _at(data, table)[key] = value
-        return data, (*table, key), "unknown", value
-    path = draw(st.sampled_from(_nodes(data)))
-    value = draw(st.one_of(_numbers_like(_at(data, path)), _TOML_VALUES))
-    _at(data, path[:-1])[path[-1]] = value
-    return data, path, "replaced", value
-
-
-def _toml(value: Any) -> str:
-    """``value`` as TOML: tables inline, so one line per top-level key."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float, datetime.date)):
-        return value.isoformat() if isinstance(value, datetime.date) else repr(value)
-    if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)  # a TOML basic string for this alphabet
-    if isinstance(value, list):
-        return "[" + ", ".join(map(_toml, value)) + "]"
-    return "{" + ", ".join(f"{json.dumps(k)} = {_toml(v)}" for k, v in value.items()) + "}"
-
-
-@_SOME
-@given(scenario_changes())
-def test_a_changed_scenario_is_valid_with_that_value_or_names_the_key(change):
-    data, path, kind, value = change
-    own = _dotted(path)
-    try:
-        sc = scenario_from_dict(data)
-    except ScenarioError as error:
-        message = str(error)
-        if kind == "unknown":
-            assert message.startswith(f"{own}: unknown key"), message
-        else:
-            assert _names_key(message, _allowed_keys(path), own), (own, message)
-            assert "unknown key" in message or (": expected " in message and ", got " in message), message
-        outcome: Any = message
-    else:
-        assert kind == "replaced", "an unknown key was accepted"
-        if not isinstance(value, (dict, list)):
-            held = _at(sc.to_dict(), path)
-            assert held == value and type(held) in (type(value), float), (own, held, value)
-        outcome = sc
-    # The same text as a file: load_scenario agrees and names the file.
-    with tempfile.TemporaryDirectory() as tmp:
-        file = Path(tmp) / "changed.toml"
-        file.write_text("".join(f"{json.dumps(k)} = {_toml(v)}\n" for k, v in data.items()))
-        try:
-            loaded: Any = load_scenario(file)
-        except ScenarioError as error:
-            loaded = str(error)
-            assert loaded == f"{file}: {outcome}"
-        else:
-            assert loaded == outcome
-
-
-@pytest.mark.parametrize(
-    ("section", "values", "key"),
-    [
-        ("sensors", {"sample_rate": 0.0}, "sensors.sample_rate"),
-        ("sensors", {"noise_asd": -1e-12}, "sensors.noise_asd"),
-        ("sensors", {"layout": "even", "count": 9}, "sensors.count"),
-        ("spin", {"frequency": 260.0}, "spin.frequency"),
-        ("testmass", {"l_max": 0}, "testmass.l_max"),
-        ("testmass", {"radius": 10**400}, "testmass.radius"),
-        ("sensors", {"layout": "custom", "sensor_direction": [[1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]]},
-         "sensors.sensor_direction"),
-    ],
-)
-def test_the_listed_bad_scenarios_name_their_key(section, values, key):
-    # The listed bad scenarios, each once: fs <= 0, negative noise, K odd where pairs are
-    # needed, spin above Nyquist/2, l_max < 1, a number beyond float (OverflowError before),
-    # directions not spanning 3-D (accepted at load before, failing later in the plant).
-    data = json.loads(json.dumps(_PAPER_DATA))
-    data[section].update(values)
-    with pytest.raises(ScenarioError, match=rf"^{re.escape(key)}: expected "):
-        scenario_from_dict(data)
-
-
-# ============================================================================ estimators
-_MAKERS = {"ls": BatchLSEstimator, "kf": KalmanEstimator}
-
-
-@pytest.fixture(scope="module")
-def samples() -> Iterator[dict[str, Any]]:
-    """6 s of the paper's plant (l_max = 30), without and with missing samples, and both
-    estimators' outputs for each in one call; one BLAS thread while the tests use them
-    (blocks of ~1000 x 100: more threads only contend, 20-100x slower on 2 busy cores)."""
-    limit = threadpool_limits(limits=1)
-    sc = load_scenario(PAPER).replace("testmass", l_max=30).replace("spin", frequency=9.9173)
-    plant = Plant(sc)
-    clean = plant.step(6000).z
-    missing = clean.copy()
-    missing[2200:3100, 2] = np.nan  # a sensor without data for 0.9 s
-    missing[[400, 1700, 4999], [5, 9, 0]] = np.nan  # single missing samples
-    fs, directions = plant.sample_rate, plant.sensor_direction
-    reference = {(kind, name): make(fs, directions).step(z) for kind, make in _MAKERS.items()
-                 for name, z in (("clean", clean), ("missing", missing))}
-    assert reference["ls", "clean"].time.size == 6 and reference["kf", "clean"].time.size > 20
-    yield {"fs": fs, "directions": directions, "clean": clean, "missing": missing, "reference": reference}
-    limit.restore_original_limits()
-
-
-def _steps(samples: dict, kind: str, z: np.ndarray, sizes: list[int]) -> list:
-    """The outputs of one estimator fed ``z`` in chunks of ``sizes`` (the rest last)."""
-    edges = np.minimum(np.cumsum([0, *sizes]), z.shape[0]).tolist() + [z.shape[0]]
-    est = _MAKERS[kind](samples["fs"], samples["directions"])
-    return [est.step(z[a:b]) for a, b in zip(edges[:-1], edges[1:])]
-
-
-def _same_outputs(parts: list, reference: list) -> None:
-    """The rows of the outputs ``parts`` (Estimates) are those of ``reference``, bit for bit:
-    the format's fields and every extra."""
-    assert parts[0].extras.keys() == reference[0].extras.keys()
-    columns = {name: lambda p, name=name: getattr(p, name)
-               for name in ("time", "p", "p_covariance", "spin_frequency", "spin_frequency_std")}
-    columns.update({name: lambda p, name=name: p.extras[name] for name in reference[0].extras})
-    for name, column in columns.items():
-        got = np.concatenate([column(p) for p in parts])
-        want = np.concatenate([column(p) for p in reference])
-        assert got.shape == want.shape and np.array_equal(got, want, equal_nan=True), name
-
-
-_CHUNKS = st.lists(st.integers(0, 2500), max_size=10)
-
-
-@_FEW
-@given(case=st.sampled_from([("ls", "clean"), ("ls", "missing"), ("kf", "clean"), ("kf", "missing")]),
-       sizes=_CHUNKS)
-def test_any_chunking_gives_the_same_estimates(samples, case, sizes):
-    kind, name = case
-    _same_outputs(_steps(samples, kind, samples[name], sizes), [samples["reference"][case]])
-
-
-def test_kalman_rows_without_a_sensor_do_not_depend_on_the_chunking(samples):
-    # Found by the property above: the Kalman filter corrected the rows without some sensor
-    # with the sensor offsets learnt up to the end of the step call, not up to the row's
-    # block, so a split after the acquisition (3 s) moved p by 1 pm (and rows used offsets
-    # learnt from later data). The offsets are now taken with the block.
-    _same_outputs(_steps(samples, "kf", samples["missing"], [3000]), [samples["reference"]["kf", "missing"]])
-
-
-@pytest.mark.parametrize("kind", ["ls", "kf"])
-def test_chunks_of_one_sample_and_more_give_the_same_estimates_over_a_noise_refresh(kind):
-    # 12 s: past the Kalman filter's first refresh of its sensor noise levels, which the
-    # rows of a block must take from that block (and p̂ of full rows is formed row by row:
-    # a matrix product of 1 row and of 50 rounds differently).
-    sc = load_scenario(PAPER).replace("testmass", l_max=30).replace("spin", frequency=9.9173)
-    plant = Plant(sc)
-    z = plant.step(12000).z
-    z[2200:3100, 2] = np.nan
-    z[[400, 1700, 4999, 10500], [5, 9, 0, 3]] = np.nan
-    fs, directions = plant.sample_rate, plant.sensor_direction
-    reference = [_MAKERS[kind](fs, directions).step(z)]
-    for size in (1, 137, 3001):
-        est = _MAKERS[kind](fs, directions)
-        _same_outputs([est.step(z[i:i + size]) for i in range(0, z.shape[0], size)], reference)
-
-
-def _shapes_but(good: Callable[[tuple], bool]) -> st.SearchStrategy:
-    return hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=5).filter(lambda s: not good(s))
-
-
-@st.composite
-def bad_directions(draw) -> Any:
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    k = draw(st.integers(3, 8))
-    kind = draw(st.sampled_from(["shape", "non-finite", "not unit", "plane", "line", "not numbers"]))
-    if kind == "shape":
-        return draw(hnp.arrays(np.float64, _shapes_but(lambda s: len(s) == 2 and s[1] == 3 and s[0] >= 3),
-                               elements=st.floats(-1, 1)))
-    if kind == "non-finite":
-        d = _unit_rows(rng, k)
-        d[draw(st.integers(0, k - 1)), draw(st.integers(0, 2))] = draw(st.sampled_from([np.nan, np.inf, -np.inf]))
-        return d
-    if kind == "not unit":  # a spanning layout with one row scaled (or zero)
-        d = _unit_rows(rng, max(k, 4))
-        while np.linalg.matrix_rank(d) < 3:
-            d = _unit_rows(rng, max(k, 4))
-        d[draw(st.integers(0, d.shape[0] - 1))] *= draw(st.sampled_from([0.0, 0.5, 1.0 + 1e-5, 2.0, -3.0]))
-        return d
-    if kind == "plane":  # unit vectors, all perpendicular to one normal: rank 2
-        normal = _unit_rows(rng, 1)[0]
-        d = rng.normal(size=(k, 3))
-        d -= np.outer(d @ normal, normal)
-        return d / np.linalg.norm(d, axis=1, keepdims=True)
-    if kind == "line":
-        return np.outer(rng.choice([-1.0, 1.0], size=k), _unit_rows(rng, 1)[0])
-    return draw(st.sampled_from(["icosahedral", None, [[1, 0, 0], [0, 1, 0], [0, 0]],
-                                 np.eye(3) * (1 + 1j), np.array([["1", "0", "0"]] * 3)]))
-
-
-_NOT_FINITE_NUMBERS = st.one_of(st.sampled_from([np.nan, np.inf, -np.inf]), st.none(), st.text(max_size=4),
-                                st.just(np.array([0.0])), st.complex_numbers())
-
-
-@_SOME
-@given(kind=st.sampled_from(["ls", "kf"]), data=st.data())
-def test_a_bad_estimator_argument_is_a_value_error_naming_it(samples, kind, data):
-    fs, directions = samples["fs"], samples["directions"]
-    args: dict[str, Any] = {"sample_rate": fs, "sensor_direction": directions, "delay": 0.0, "start_time": 0.0}
-    name = data.draw(st.sampled_from(list(args)))
-    args[name] = data.draw({
-        "sample_rate": st.one_of(st.floats(max_value=0.0), st.booleans(), _NOT_FINITE_NUMBERS),
-        "sensor_direction": bad_directions(),
-        "delay": _NOT_FINITE_NUMBERS,
-        "start_time": _NOT_FINITE_NUMBERS,
-    }[name])
-    with _numpy_warnings_are_errors(), pytest.raises(ValueError, match=rf"^{name}: expected .*, got "):
-        _MAKERS[kind](args.pop("sample_rate"), args.pop("sensor_direction"), **args)
-
-
-@st.composite
-def bad_samples(draw, k: int, z: np.ndarray) -> Any:
-    n = draw(st.integers(0, 50))
-    kind = draw(st.sampled_from(["shape", "infinite", "not numbers"]))
-    if kind == "shape":
-        return draw(hnp.arrays(np.float64, _shapes_but(lambda s: len(s) == 2 and s[1] == k)))
-    if kind == "infinite":  # NaN (missing) around it is legal, ±inf is not
-        bad = z[: max(n, 1)].copy()
-        i, j = draw(st.integers(0, bad.shape[0] - 1)), draw(st.integers(0, k - 1))
-        bad[i, j] = draw(st.sampled_from([np.inf, -np.inf]))
-        return bad
-    return draw(st.sampled_from([z[:n].astype(complex), z[:n].astype(str), np.full((n, k), None),
-                                 z[:n] > 0, [[0.0] * k, [0.0]]]))
-
-
-@_FEW
-@given(kind=st.sampled_from(["ls", "kf"]), cut=st.integers(0, 6000), data=st.data())
-def test_a_rejected_step_names_z_and_leaves_no_trace(samples, kind, cut, data):
-    z, k = samples["missing"], samples["directions"].shape[0]
-    bad = data.draw(bad_samples(k, z))
-    est = _MAKERS[kind](samples["fs"], samples["directions"])
-    first = est.step(z[:cut])
-    with _numpy_warnings_are_errors(), pytest.raises(ValueError, match=r"^z: expected .*, got "):
-        est.step(bad)
-    # as the same two calls without the bad one between them
-    _same_outputs([first, est.step(z[cut:])], _steps(samples, kind, z, [cut]))
