@@ -1,4 +1,4 @@
-"""Long runs: the spin phase of models.phase.wrapped_phase keeps its precision (issue 8)."""
+"""Long runs: the spin phase of models.phase.wrapped_phase keeps its precision."""
 
 import math
 from fractions import Fraction
