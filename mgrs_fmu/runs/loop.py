@@ -175,8 +175,8 @@ def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
 def _control_chunk(cfg: DragFreeConfig, fs: float) -> int:
     chunk = int(round(fs / cfg.control_rate))
     if chunk < 1 or abs(chunk - fs / cfg.control_rate) > 1e-9 * chunk:
-        raise ValueError(f"loop: the control period must be a whole number of samples at {fs:g} Hz, "
-                         f"got {1 / cfg.control_rate!r} s")
+        raise ValueError(f"loop.control_rate: expected a control period of a whole number of samples at "
+                         f"{fs:g} Hz, got {1 / cfg.control_rate!r} s")
     return chunk
 
 
