@@ -175,7 +175,8 @@ def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
 def _control_chunk(cfg: DragFreeConfig, fs: float) -> int:
     chunk = int(round(fs / cfg.control_rate))
     if chunk < 1 or abs(chunk - fs / cfg.control_rate) > 1e-9 * chunk:
-        raise ValueError(f"loop.control_rate: expected a control period of a whole number of samples at "
+        key = "loop.output_rate" if cfg.estimator == "kf" else "loop.block_duration"
+        raise ValueError(f"{key}: expected a control period (one estimate) of a whole number of samples at "
                          f"{fs:g} Hz, got {1 / cfg.control_rate!r} s")
     return chunk
 
