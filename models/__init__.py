@@ -5,8 +5,8 @@ Submodules: ``harmonics`` (spherical harmonics, Wigner d), ``testmass`` (shape A
 matrices, quaternions), ``euler`` (the Euler equations integrated numerically),
 ``layouts`` (sensor layouts), ``sensors`` (S, S†, modes), ``noise`` (sensor noise,
 drag-free residual, attitude jitter), ``noise_spectra`` (their model spectra),
-``antialias`` (filter), ``readout`` (Eq. 10–14 and 20–21), ``plant`` (the streaming
-plant), ``systematics`` (Sec. V.B), ``budget`` (error budget), ``spacecraft``,
+``antialias`` (filter), ``readout`` (Eq. 10–14 and 20–21), ``damped_polhode`` (Eq. 11–12
+along a decaying θ_p), ``plant`` (the streaming plant), ``systematics`` (Sec. V.B), ``budget`` (error budget), ``spacecraft``,
 ``controller`` and ``dragfree`` (the drag-free loop), ``scenario`` (TOML scenarios),
 ``phase`` (long-run phase arithmetic), ``validation`` (the input checks).
 
@@ -54,6 +54,9 @@ from .readout import (
     direct_output, full_harmonics, full_output, inertial_frame, inertial_surface, LineSeries, mc_projection,
     polhode_average, polhode_band, precession_average, rotate_about, simplified_harmonics, simplified_output,
     UniformSpinSynth,
+)
+from .damped_polhode import (
+    block_samples, DampedLines, derivative_bound, TAYLOR_ORDER, taylor_harmonics,
 )
 from .plant import (
     build_shape, Plant, PlantChunk, sensor_direction, sensor_directions,
@@ -124,6 +127,11 @@ __all__ = [
     "integrate_euler",
     "torque_free_rhs",
     "SymmetricMotion",
+    "TAYLOR_ORDER",
+    "DampedLines",
+    "block_samples",
+    "derivative_bound",
+    "taylor_harmonics",
     "approximate_polhode_rate",
     "principal_moments",
     "ratio_k2",

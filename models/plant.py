@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .antialias import AntiAliasFilter
+from .damped_polhode import TAYLOR_ORDER, DampedLines, block_samples, taylor_harmonics
 from .euler import STEPS_PER_SPIN_PERIOD, initial_state, integrate_euler
 from .layouts import custom_layout, layout
 from .noise import AttitudeJitter, DragFreeResidual, ScienceSignal, SensorNoise
@@ -39,9 +40,9 @@ from .readout import (
     UniformSpinSynth,
     full_harmonics,
     full_output,
-    mc_projection,
     inertial_frame,
     inertial_surface,
+    mc_projection,
     polhode_band,
     rotate_about,
     simplified_harmonics,
@@ -76,6 +77,9 @@ class PlantChunk:
         True spin frequency [Hz].
     spin_phase : ndarray, shape (n,)
         True spin phase φ_s wrapped to [−π, π) [rad].
+    polhode_phase, polhode_frequency : ndarray, shape (n,), or None
+        True polhode phase φ_p wrapped to [−π, π) [rad] and Ω_p/2π [Hz] of a symmetric
+        body with θ_p > 0; None otherwise.
     """
 
     time: np.ndarray
@@ -84,6 +88,8 @@ class PlantChunk:
     attitude: np.ndarray
     spin_frequency: np.ndarray
     spin_phase: np.ndarray
+    polhode_phase: np.ndarray | None = None
+    polhode_frequency: np.ndarray | None = None
 
 
 def build_shape(scenario: Scenario) -> TestMassShape:
@@ -190,8 +196,12 @@ class Plant:
             self.n_sidebands = 0
         else:
             self._series = self._build_series()
-        self._uniform = None
-        if self._series is not None and self._series.coefficients.shape[3] == 1 and self._spin_drift == 0:
+        self._uniform = self._damped = None
+        if self._series is not None and self._motion is not None:  # Eq. 11 along a damped polhode
+            theta_rate = scenario.spin.polhode_damping_rate * scenario.spin.polhode_angle  # |θ_p'| at t = 0
+            block = block_samples(self.shape, theta_rate, s.sample_rate, s.line_tolerance, order=TAYLOR_ORDER)
+            self._damped = DampedLines(self._motion, s.sample_rate, self._taylor_terms, block=block)
+        elif self._series is not None and self._series.coefficients.shape[3] == 1 and self._spin_drift == 0:
             self._uniform = UniformSpinSynth(self._series, self._spin_cycles,
                                              scenario.spin.initial_phase / (2 * math.pi))
         children = np.random.SeedSequence(self.seed).spawn(3)
@@ -238,8 +248,12 @@ class Plant:
         self._polhode_drift = self._polhode_cycles * self._relative_drift / fs
         self._motion = None
         self._euler_state = None
-        if sc.sensors.model == "direct":
+        damped = sc.spin.polhode_damping_rate > 0
+        if sc.sensors.model == "direct" or (damped and sc.sensors.model == "full"):
             psi0 = -sc.spin.initial_phase - sc.spin.polhode_phase
+            if damped and sc.spin.frequency_drift != 0:
+                fail("spin.frequency_drift", "0 with a damped polhode (torque-free motion)",
+                     sc.spin.frequency_drift, ScenarioError)
             if sc.testmass.k3 > 0:
                 # Asymmetric body: integrate the Euler equations chunk by chunk; the spin
                 # frequency is then the angular speed |ω|/2π at t = 0.
@@ -255,9 +269,9 @@ class Plant:
                 self._motion = SymmetricMotion(i1=i1, i3=i3, spin_rate=spin_rate, theta0=theta,
                                                damping_rate=sc.spin.polhode_damping_rate,
                                                phi0=sc.spin.polhode_phase, psi0=psi0)
-        elif sc.spin.polhode_damping_rate > 0:
+        elif damped:
             fail("spin.polhode_damping_rate",
-                 f"0 with sensors.model = '{sc.sensors.model}' (a damped polhode needs model 'direct')",
+                 f"0 with sensors.model = '{sc.sensors.model}' (a damped polhode needs model 'full' or 'direct')",
                  sc.spin.polhode_damping_rate, ScenarioError)
 
     def _line_frequencies(self, n: np.ndarray, j: np.ndarray) -> np.ndarray:
@@ -297,16 +311,7 @@ class Plant:
         theta = self.scenario.spin.polhode_angle
         n_limit = self._harmonic_limit()
         band = polhode_band(self.shape, n_limit, theta, tolerance=tol / 10) if theta > 0 else 0
-        base = self._coefficients(self._dirs_inertial, n_limit, band)
-        terms = [base]
-        if self._with_attitude:
-            eps = _ATTITUDE_STEP
-            for a in range(3):
-                axis = self.frame[:, a]  # housing axis a in inertial coordinates
-                plus = self._coefficients(rotate_about(self._dirs_inertial, axis, eps), n_limit, band)
-                minus = self._coefficients(rotate_about(self._dirs_inertial, axis, -eps), n_limit, band)
-                terms.append((plus - minus) / (2 * eps))
-        coeff = np.stack(terms)  # (Q, K, N+1, J)
+        coeff = self._stacked(lambda dirs: self._coefficients(dirs, n_limit, band))  # (Q, K, N+1, J)
         n = np.arange(n_limit + 1)[:, None]
         j = np.arange(-band, band + 1)[None, :]
         if self.antialias is not None:
@@ -324,6 +329,35 @@ class Plant:
         self.n_harmonics = n_max
         self.n_sidebands = b
         return LineSeries(coeff)
+
+    def _stacked(self, coefficients) -> np.ndarray:
+        """``coefficients(directions)`` for the sensors and, with attitude, its gradients along
+        the housing axes by central differences: stacked as (Q, ...)."""
+        terms = [coefficients(self._dirs_inertial)]
+        if self._with_attitude:
+            eps = _ATTITUDE_STEP
+            for a in range(3):
+                axis = self.frame[:, a]  # housing axis a in inertial coordinates
+                plus = coefficients(rotate_about(self._dirs_inertial, axis, eps))
+                minus = coefficients(rotate_about(self._dirs_inertial, axis, -eps))
+                terms.append((plus - minus) / (2 * eps))
+        return np.stack(terms)
+
+    def _taylor_terms(self, t: float) -> np.ndarray:
+        """The kept lines and their θ_p-derivatives at θ_p(t) of the damped motion, filtered
+        at the line frequencies of Ω_p(t): shape (K + 1, Q, S, N+1, 2B+1) (models.damped_polhode)."""
+        theta = float(self._motion.theta(t))
+        n_max, band = self.n_harmonics, self.n_sidebands
+        coeff = self._stacked(lambda dirs: taylor_harmonics(self.shape, dirs, n_max, theta, band=band,
+                                                            order=TAYLOR_ORDER)).swapaxes(0, 1)
+        if self.antialias is not None:
+            spin = float(self._motion.spin_frequency(t))
+            big_omega = float(self._motion.rates(t)[1])
+            n = np.arange(n_max + 1)[:, None]
+            j = np.arange(-band, band + 1)[None, :]
+            freq = -n * spin + j * big_omega / (2 * math.pi)  # of e^{−inφ_s + ijφ_p} [Hz]
+            coeff = coeff * self.antialias.response(freq)
+        return coeff
 
     @property
     def sensor_directions(self) -> np.ndarray:
@@ -395,7 +429,11 @@ class Plant:
                 fail("attitude", "zeros unless Plant(..., attitude_input=True)", att)
         seen = self._p_filter.apply(motion) if self._p_filter is not None else motion
         gradients = att if self._with_attitude else None
-        if self._uniform is not None:  # Eq. 20 at a constant spin rate
+        if self._damped is not None:  # Eq. 11 along a damped polhode (models.damped_polhode)
+            spin, polhode_arg = self._damped.phases(index)
+            z = mc_projection(seen, self.sensor_direction)
+            z -= self._damped.values(self._index, n, gradients)
+        elif self._uniform is not None:  # Eq. 20 at a constant spin rate
             z = simplified_output(seen, self.sensor_direction, self._uniform.values(self._index, n), gradients)
         elif series is not None and series.coefficients.shape[3] > 1:  # Eq. 11 with polhode sidebands
             polhode_arg = wrapped_phase(index, self._polhode_cycles, offset=sp.polhode_phase / (2 * math.pi),
@@ -416,7 +454,20 @@ class Plant:
             freq = np.full(n, float(sp.frequency))  # = f + 0·t
         else:
             freq = sp.frequency + sp.frequency_drift * t
-        return PlantChunk(time=t, z=z, p=motion, attitude=att, spin_frequency=freq, spin_phase=spin)
+        polhode = polhode_freq = None
+        if self.polhode_truth and self._damped is not None:
+            polhode, polhode_freq = polhode_arg, self._motion.rates(t)[1] / (2 * math.pi)
+        elif self.polhode_truth and self._motion is not None:  # direct model
+            polhode, polhode_freq = np.angle(np.exp(1j * self._motion.angles(t)[0])), self._motion.rates(t)[1] / (2 * math.pi)
+        elif self.polhode_truth:
+            polhode, polhode_freq = self.phases(index)[1], (self._polhode_cycles + self._polhode_drift * index) * fs
+        return PlantChunk(time=t, z=z, p=motion, attitude=att, spin_frequency=freq, spin_phase=spin,
+                          polhode_phase=polhode, polhode_frequency=polhode_freq)
+
+    @property
+    def polhode_truth(self) -> bool:
+        """Whether :meth:`step` gives the polhode phase and frequency: θ_p > 0, symmetric body."""
+        return self.scenario.spin.polhode_angle > 0 and self.scenario.testmass.k3 == 0
 
     def sample_stepper(self, block: int = 1000) -> SampleStepper:
         """A one-sample-at-a-time view of :meth:`step` with p and attitude given per sample

@@ -45,13 +45,13 @@ from .validation import InputShapeError, InputTypeError, fail, real_array
 
 __all__ = [
     "LineSeries",
-    "mc_projection",
     "UniformSpinSynth",
     "direct_output",
     "full_harmonics",
     "full_output",
     "inertial_frame",
     "inertial_surface",
+    "mc_projection",
     "polhode_average",
     "polhode_band",
     "precession_average",
@@ -195,13 +195,7 @@ def full_harmonics(
     rows = np.arange(-band, n_top + band + 1)
     rows = rows[np.abs(rows) <= l_max]
     cols = np.arange(n_top + 1)
-    # A_lm on the needed rows, any sign of m (reality condition).
-    a_rows = np.zeros((l_max + 1, rows.size), complex)
-    pos = rows >= 0
-    a_rows[:, pos] = shape.alm[:, rows[pos]]
-    neg = ~pos
-    a_rows[:, neg] = ((-1.0) ** rows[neg])[None, :] * np.conj(shape.alm[:, -rows[neg]])
-    a_rows[0] = 0.0
+    a_rows = _alm_rows(shape, rows)
     acc = np.zeros((n_top + 1, k_count, rows.size), complex)  # [n, k, m-row]
     g_block = np.zeros((block, n_top + 1, rows.size), complex)  # [l, n, m-row]
     y_block = np.zeros((block, n_top + 1, k_count), complex)
@@ -215,12 +209,28 @@ def full_harmonics(
             # acc[n, k, m] += Σ_l y[l, n, k] g[l, n, m]
             acc += np.matmul(y_block[:fill].transpose(1, 2, 0), g_block[:fill].transpose(1, 0, 2))
             fill = 0
-    out = np.zeros((k_count, int(n_max) + 1, 2 * band + 1), complex)
-    # Re-index rows m to sidebands j = m - n.
-    for n in range(n_top + 1):
+    return _to_sidebands(acc, rows, int(n_max), band)
+
+
+def _alm_rows(shape: TestMassShape, rows: np.ndarray) -> np.ndarray:
+    """A_lm on the orders m = ``rows`` of either sign (reality condition), (l_max+1, R) [m]; A_00 = 0."""
+    a_rows = np.zeros((shape.l_max + 1, rows.size), complex)
+    pos = rows >= 0
+    a_rows[:, pos] = shape.alm[:, rows[pos]]
+    neg = ~pos
+    a_rows[:, neg] = ((-1.0) ** rows[neg])[None, :] * np.conj(shape.alm[:, -rows[neg]])
+    a_rows[0] = 0.0
+    return a_rows
+
+
+def _to_sidebands(acc: np.ndarray, rows: np.ndarray, n_max: int, band: int) -> np.ndarray:
+    """Sums acc[..., n, k, row of m] re-indexed to sidebands j = m − n: (..., K, n_max+1, 2·band+1)."""
+    *lead, n1, k_count, _ = acc.shape
+    out = np.zeros((*lead, k_count, n_max + 1, 2 * band + 1), complex)
+    for n in range(n1):
         j = rows - n
         keep = np.abs(j) <= band
-        out[:, n, j[keep] + band] = acc[n][:, keep]
+        out[..., n, j[keep] + band] = acc[..., n, :, :][..., keep]
     return out
 
 

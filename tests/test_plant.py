@@ -87,9 +87,13 @@ def test_attitude_gradient_at_the_equator_is_eq17():
 
 
 def test_invalid_combinations_are_reported():
-    with pytest.raises(ScenarioError, match=r"^spin\.polhode_damping_rate: expected 0 with sensors\.model = 'full' "
-                       r"\(a damped polhode needs model 'direct'\), got 0\.001$"):
-        Plant(_small(sensors={"model": "full"}, spin={"polhode_angle": 0.01, "polhode_damping_rate": 1e-3}))
+    with pytest.raises(ScenarioError, match=r"^spin\.polhode_damping_rate: expected 0 with sensors\.model = 'simplified' "
+                       r"\(a damped polhode needs model 'full' or 'direct'\), got 0\.001$"):
+        Plant(_small(sensors={"model": "simplified"}, spin={"polhode_damping_rate": 1e-3}))
+    with pytest.raises(ScenarioError, match=r"^spin\.frequency_drift: expected 0 with a damped polhode "
+                       r"\(torque-free motion\), got 1e-06$"):
+        Plant(_small(sensors={"model": "full"}, spin={"polhode_angle": 0.01, "polhode_damping_rate": 1e-3,
+                                                      "frequency_drift": 1e-6}))
     plant = Plant(_small())
     with pytest.raises(InputShapeError, match=r"^p: expected shape \(5, 3\), got shape \(4, 3\)$"):
         plant.step(5, p=np.zeros((4, 3)))

@@ -1,0 +1,273 @@
+"""The full model (Eq. 11–12) along a damped polhode: θ_p(t) = θ_0 e^{−γt} at constant L.
+
+Model. With θ_p decaying (internal dissipation, paper Sec. II and the 0.6 µrad/s limit of
+Sec. V.B) the line coefficients C^k_{n,j}(θ_p) of Eq. 12 change slowly through the
+d-matrices d^l_{mn}(θ_p); the phases come from the damped motion
+(:class:`~models.rigidbody.SymmetricMotion`: ψ_p linear, φ_p with its bounded excess).
+The paper's Eq. 11–12 take θ_p constant; this module is the departure that lets it move,
+at the instantaneous angles and without the θ_p' term of the angular velocity (as
+SymmetricMotion).
+
+Blocks. Samples are grouped in blocks of a fixed number P of samples on the absolute
+sample index (block a holds samples aP … aP + P − 1, whatever the caller's chunking). For
+block a the coefficients and their θ-derivatives are computed once at the θ_p of its
+middle sample, θ_a, and each sample t of the block uses the Taylor polynomial
+
+    C(θ_p(t)) ≈ Σ_{k=0}^{K} C^{(k)}(θ_a) (θ_p(t) − θ_a)^k / k!,
+
+evaluated as K + 1 weighted terms of one :class:`~models.readout.LineSeries` (weights
+δ^k/k! per sample, δ = θ_p(t) − θ_a): no interpolation in time, and the result of a
+sample depends only on its index. The derivatives are exact: d^l(θ) = exp(−iθJ_y), so
+∂^k d^l = X^k d^l with X = −iJ_y, the real tridiagonal matrix
+X_{m,m+1} = ½√(l(l+1) − m(m+1)), X_{m+1,m} = −X_{m,m+1} (:func:`taylor_harmonics`).
+
+Error bound. X has norm l (J_y has eigenvalues −l … l), the rows of d^l are unit vectors
+and Σ_n |Y_ln|² = (2l+1)/4π, so the k-th θ-derivative of the shape term of Eq. 11 at any
+phases is bounded by B_k = Σ_l l^k ‖A_l‖ √((2l+1)/4π) [m/rad^k] (:func:`derivative_bound`,
+‖A_l‖ = √Σ_m |A_lm|²), and the Taylor remainder of a sample by
+
+    |R| <= B_{K+1} |δ|^{K+1} / (K+1)!,    |δ| <= γ θ_0 P / (2 fs)
+
+(the first block is the fastest). :func:`block_samples` chooses the largest P for which
+this is below the tolerance (the scenario's ``line_tolerance``). The bound is for the
+unfiltered surface summed over all lines; the kept lines (|n| <= N, |j| <= B chosen at
+θ_0, which only shrink as θ_p falls) and the anti-alias gains (at most 1) are taken as
+covered by it. Two further approximations, both far below the tolerance at the paper's
+rates: the anti-alias response of each line is taken at the block's Ω_p(θ_a) (the line
+frequencies move by j·ΔΩ_p/2π with ΔΩ_p ~ Ω_p θ_p δ, parts in 1e-9 of Ω_p), and the filter
+is applied to each line as if its amplitude were constant (the amplitudes change on a
+time scale 1/(γ θ_p l) ~ 1e3 s, against the filter's group delay of milliseconds).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from .harmonics import sph_harm_columns, wigner_d_columns
+from .phase import wrapped_phase
+from .readout import LineSeries, _alm_rows, _to_sidebands
+from .rigidbody import SymmetricMotion
+from .testmass import TestMassShape, degree_norm
+from .validation import fail, integer, positive
+
+__all__ = ["TAYLOR_ORDER", "DampedLines", "block_samples", "derivative_bound", "taylor_harmonics"]
+
+TAYLOR_ORDER = 3
+"""Default highest θ-derivative K of the per-block expansion [1]."""
+
+_MAX_BLOCK = 2**30  # samples: the cap of a block (a slow decay needs no more than one)
+
+
+def derivative_bound(shape: TestMassShape, order: int) -> float:
+    """Bound B_k on the k-th θ_p-derivative of the shape term of Eq. 11 [m/rad^k].
+
+    B_k = Σ_{l>=1} l^k ‖A_l‖ √((2l+1)/4π), from ‖∂^k d^l‖ = ‖J_y^k‖ = l^k (module notes).
+    """
+    k = integer("order", order, minimum=0)
+    l = np.arange(shape.l_max + 1, dtype=float)
+    norm = degree_norm(shape)
+    norm[0] = 0.0
+    return float(np.sum(l**k * norm * np.sqrt((2 * l + 1) / (4 * np.pi))))
+
+
+def block_samples(shape: TestMassShape, theta_rate: float, sample_rate: float, tolerance: float, *,
+                  order: int = TAYLOR_ORDER) -> int:
+    """Largest block length P [samples] whose Taylor remainder bound stays below ``tolerance``.
+
+    Parameters
+    ----------
+    shape : TestMassShape
+    theta_rate : float
+        Largest |θ_p'| of the run, γ θ_0 [rad/s], >= 0.
+    sample_rate : float
+        fs [Hz].
+    tolerance : float
+        Largest remainder allowed per sample [m].
+    order : int
+        Highest derivative K kept [1].
+
+    Returns
+    -------
+    int
+        P >= 1 with B_{K+1} (θ_rate P / (2 fs))^{K+1} / (K+1)! <= tolerance (capped at 2^30).
+    """
+    rate = float(theta_rate)
+    if not math.isfinite(rate) or rate < 0:
+        fail("theta_rate", "a finite rate >= 0 [rad/s]", theta_rate)
+    fs = positive("sample_rate", sample_rate, "Hz")
+    tol = positive("tolerance", tolerance, "m")
+    k = integer("order", order, minimum=0) + 1
+    bound = derivative_bound(shape, k)
+    if rate == 0.0 or bound == 0.0:
+        return _MAX_BLOCK
+    delta = (tol * math.factorial(k) / bound) ** (1.0 / k)  # largest |θ_p − θ_a| [rad]
+    return int(max(1, min(_MAX_BLOCK, math.floor(2.0 * fs * delta / rate))))
+
+
+def _x_apply(l: int, rows: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(X v) on the rows m of ``v`` (R, C) for X = −iJ_y of degree l; rows beyond the ends read 0."""
+    lf = float(l)
+    m = rows.astype(float)
+    up = 0.5 * np.sqrt(np.clip(lf * (lf + 1) - m * (m + 1), 0.0, None))  # X_{m, m+1}
+    down = 0.5 * np.sqrt(np.clip(lf * (lf + 1) - m * (m - 1), 0.0, None))  # −X_{m, m−1}
+    out = np.zeros_like(v)
+    out[:-1] = up[:-1, None] * v[1:]
+    out[1:] -= down[1:, None] * v[:-1]
+    return out
+
+
+def taylor_harmonics(shape: TestMassShape, directions: np.ndarray, n_max: int, theta_p: float, *,
+                     band: int, order: int, block: int = 16) -> np.ndarray:
+    """The coefficients of Eq. 12 and their θ_p-derivatives, C^{(k)}_{n,j} = ∂^k C_{n,j}/∂θ_p^k.
+
+    C_{n,j} = Σ_l A_{l,n+j} d^l_{n+j,n}(θ_p) Y_ln(ξ^k, η^k), as
+    :func:`~models.readout.full_harmonics`; the derivatives through ∂^k d^l = X^k d^l
+    (module notes).
+
+    Parameters
+    ----------
+    shape, directions, n_max, theta_p, band
+        As for :func:`~models.readout.full_harmonics`: the shape A_lm [m], the sensor
+        directions (K, 3) in the inertial frame [1], the highest n [1], θ_p [rad] and the
+        highest |j| [1].
+    order : int
+        Highest derivative [1].
+    block : int
+        Degrees accumulated per matrix product [1].
+
+    Returns
+    -------
+    ndarray of complex, shape (order + 1, K, n_max + 1, 2·band + 1)
+        Entry [k, s, n, j + band] [m/rad^k].
+    """
+    order = integer("order", order, minimum=0)
+    band = integer("band", band, minimum=0)
+    l_max = shape.l_max
+    n_top = min(integer("n_max", n_max, minimum=0), l_max)
+    dirs = np.atleast_2d(directions)
+    y = sph_harm_columns(l_max, n_top, dirs)  # (L+1, N+1, K)
+    wide = np.arange(-band - order, n_top + band + order + 1)
+    wide = wide[np.abs(wide) <= l_max]  # d^l is 0 beyond, and X reads 0 there: exact
+    rows = wide[(wide >= -band) & (wide <= n_top + band)]
+    inner = np.searchsorted(wide, rows)
+    a_rows = _alm_rows(shape, rows)
+    n_dirs = dirs.shape[0]
+    acc = np.zeros((order + 1, n_top + 1, n_dirs, rows.size), complex)
+    g_block = np.zeros((order + 1, block, n_top + 1, rows.size), complex)
+    y_block = np.zeros((block, n_top + 1, n_dirs), complex)
+    fill = 0
+    for l, d in wigner_d_columns(l_max, np.arange(n_top + 1), theta_p, rows=wide):
+        g = d
+        for k in range(order + 1):
+            g_block[k, fill] = (a_rows[l][:, None] * g[inner]).T
+            if k < order:
+                g = _x_apply(l, wide, g)
+        y_block[fill] = y[l]
+        fill += 1
+        if fill == block or l == l_max:
+            yt = y_block[:fill].transpose(1, 2, 0)
+            for k in range(order + 1):
+                acc[k] += np.matmul(yt, g_block[k, :fill].transpose(1, 0, 2))
+            fill = 0
+    return _to_sidebands(acc, rows, int(n_max), band)
+
+
+class DampedLines:
+    """The shape term of Eq. 11 along a damped polhode, by fixed blocks of samples.
+
+    Parameters
+    ----------
+    motion : SymmetricMotion
+        The damped motion (θ_p(t), φ_p(t), ψ_p(t)) [rad].
+    sample_rate : float
+        fs [Hz].
+    terms : callable
+        ``terms(t)`` for a block's middle time t [s] returns the line coefficients and their
+        θ_p-derivatives at θ_p(t), shape (K + 1, Q, S, N+1, 2B+1) [m/rad^k, m/rad^(k+1)] (Q the
+        static and attitude-gradient terms, S sensors), filtered at the lines' frequencies.
+    block : int
+        Samples per block P [1] (see :func:`block_samples`).
+    order : int
+        Highest derivative K in ``terms`` [1].
+
+    Notes
+    -----
+    One block's series is kept at a time; a chunk is evaluated block by block.
+    """
+
+    def __init__(self, motion: SymmetricMotion, sample_rate: float,
+                 terms: Callable[[float], np.ndarray], *, block: int, order: int = TAYLOR_ORDER) -> None:
+        self.motion = motion
+        self.sample_rate = positive("sample_rate", sample_rate, "Hz")
+        self.block = integer("block", block, minimum=1)
+        self.order = integer("order", order, minimum=0)
+        self._terms = terms
+        self._cached: tuple[int, float, LineSeries] | None = None
+        fs = self.sample_rate
+        self._phi_rate = motion.phi_rate_final / (2 * math.pi * fs)  # [cycles/sample]
+        self._psi_rate = motion.psi_rate / (2 * math.pi * fs)
+
+    def phases(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Spin phase φ_s = −(φ_p + ψ_p) and polhode phase φ_p at sample indices, wrapped to [−π, π) [rad]."""
+        m = self.motion
+        t = np.asarray(index, dtype=float) / self.sample_rate
+        excess = m.phi_excess(t)
+        polhode = _wrap(wrapped_phase(index, self._phi_rate, offset=m.phi0 / (2 * math.pi)) + excess)
+        spin = _wrap(wrapped_phase(index, -(self._phi_rate + self._psi_rate),
+                                   offset=-(m.phi0 + m.psi0) / (2 * math.pi)) - excess)
+        return spin, polhode
+
+    def _series(self, a: int) -> tuple[float, LineSeries]:
+        if self._cached is None or self._cached[0] != a:
+            self._cached = None
+            mid = (a * self.block + 0.5 * (self.block - 1)) / self.sample_rate
+            c = np.asarray(self._terms(mid))
+            k1, q, s, n1, j = c.shape
+            theta = float(self.motion.theta(mid))
+            self._cached = (a, theta, LineSeries(c.reshape(k1 * q, s, n1, j)))
+        return self._cached[1], self._cached[2]
+
+    def values(self, start: int, count: int, attitude: np.ndarray | None = None) -> np.ndarray:
+        """Shape term Σ_n H_n^k e^{inψ_p} (+ attitude terms) at samples start … start+count−1, (count, S) [m].
+
+        Parameters
+        ----------
+        start, count : int
+            First sample index and number of samples [1].
+        attitude : ndarray, shape (count, Q − 1), optional
+            Housing rotation vector per sample [rad], for series with gradient terms.
+        """
+        start = integer("start", start, minimum=0)
+        count = integer("count", count, minimum=0)
+        index = np.arange(start, start + count, dtype=np.int64)
+        spin, polhode = self.phases(index)
+        theta = self.motion.theta(index / self.sample_rate)
+        out = None
+        pos = 0
+        while pos < count:
+            a = (start + pos) // self.block
+            take = min((a + 1) * self.block - start - pos, count - pos)
+            part = slice(pos, pos + take)
+            theta_a, series = self._series(a)
+            q = series.n_terms // (self.order + 1)
+            u = np.zeros((take, q))
+            u[:, 0] = 1.0
+            if attitude is not None:
+                u[:, 1:] = attitude[part]
+            delta = theta[part] - theta_a
+            powers = np.stack([delta**k / math.factorial(k) for k in range(self.order + 1)], axis=1)
+            weights = (powers[:, :, None] * u[:, None, :]).reshape(take, -1)
+            vals = series.evaluate(spin[part], polhode[part], weights)
+            if out is None:
+                out = np.empty((count, vals.shape[1]))
+            out[part] = vals
+            pos += take
+        return np.zeros((0, 0)) if out is None else out
+
+
+def _wrap(x: np.ndarray) -> np.ndarray:
+    """Angles [rad] wrapped to [−π, π)."""
+    return x - 2.0 * np.pi * np.floor((x + np.pi) / (2.0 * np.pi))

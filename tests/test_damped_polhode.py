@@ -1,0 +1,101 @@
+"""The full model along a damped polhode (models.damped_polhode) against the direct model."""
+
+import math
+
+import numpy as np
+import pytest
+
+from models.damped_polhode import block_samples, derivative_bound, taylor_harmonics
+from models.layouts import layout
+from models.plant import Plant
+from models.readout import full_harmonics
+from models.scenario import scenario_from_dict
+from models.testmass import rough_shape
+from models.validation import InputValueError
+
+
+def _scenario(model, *, gamma, theta=0.3, l_max=40, tolerance=1e-20, **sections):
+    base = {"testmass": {"l_max": l_max, "k1": 0.1},
+            "spin": {"frequency": 10.0, "polhode_angle": theta, "polhode_damping_rate": gamma,
+                     "polhode_phase": 0.7, "initial_phase": 0.3},
+            "sensors": {"layout": "icosahedral", "count": 12, "model": model, "noise_asd": 0.0,
+                        "line_tolerance": tolerance},
+            "antialias": {"enabled": False}, "motion": {"residual_asd": 0.0}, "simulation": {"seed": 3}}
+    for k, v in sections.items():
+        base.setdefault(k, {}).update(v)
+    return scenario_from_dict(base)
+
+
+def test_taylor_terms_are_the_derivatives_of_eq12():
+    # Order 0 is full_harmonics (the same sums, to rounding of |C| ~ 2e-7 m); orders 1 and 2
+    # against central differences with h = 1e-4 rad, whose truncation error is at most
+    # h²/12·B_4 (second) and h²/6·B_3 (first) with the bounds B_k of the module notes.
+    shape = rough_shape(radius=0.0375, l_max=40, mc_offset_rms=300e-9, shape_amplitude=30e-9,
+                        spectral_index=1.0, rng=np.random.default_rng(1))
+    dirs, theta, band, h = layout("icosahedral", 12), 0.2, 12, 1e-4
+    c = taylor_harmonics(shape, dirs, 30, theta, band=band, order=2)
+    f0, fp, fm = (full_harmonics(shape, dirs, 30, theta + s, band=band) for s in (0.0, h, -h))
+    assert np.abs(c[0] - f0).max() < 1e-20
+    assert np.abs(c[1] - (fp - fm) / (2 * h)).max() < h**2 / 6 * derivative_bound(shape, 3) + 1e-16 * 1e-6 / h
+    assert np.abs(c[2] - (fp - 2 * f0 + fm) / h**2).max() < h**2 / 12 * derivative_bound(shape, 4) + 1e-22 / h**2
+    assert np.abs(c[1]).max() > 1e-8  # a real derivative was compared
+
+
+def test_block_length_meets_its_bound():
+    shape = rough_shape(radius=0.0375, l_max=40, mc_offset_rms=300e-9, shape_amplitude=30e-9,
+                        spectral_index=1.0, rng=np.random.default_rng(1))
+    rate, fs, tol, k = 0.015, 1000.0, 1e-18, 3
+    p = block_samples(shape, rate, fs, tol, order=k)
+
+    def bound(n):
+        return derivative_bound(shape, k + 1) * (rate * n / (2 * fs)) ** (k + 1) / math.factorial(k + 1)
+    assert bound(p) <= tol < bound(p + 1)
+    assert block_samples(shape, 0.0, fs, tol) == 2**30
+    with pytest.raises(InputValueError, match=r"^theta_rate: expected a finite rate >= 0 \[rad/s\], got -1$"):
+        block_samples(shape, -1, fs, tol)
+
+
+def test_damped_full_model_against_direct_evaluation():
+    # l_max = 30; θ_p falls from 0.3 to 0.294 rad in 1 s (γ = 0.02/s, 1e4 times the paper's
+    # limit rate); unfiltered and noise-free, so both models give the same surface along the
+    # same motion. The difference allowed is the Taylor remainder bound of the blocks,
+    # B_{K+1} (γθ_0 P/2fs)^{K+1}/(K+1)! (<= the line_tolerance 1e-20 m by the block choice),
+    # plus the 1e-18 m of rounding and line truncation that the undamped full model has
+    # against the direct one (test_plant).
+    n, gamma = 1000, 0.02
+    full, direct = (Plant(_scenario(model, gamma=gamma, l_max=30)) for model in ("full", "direct"))
+    a, b = full.step(n), direct.step(n)
+    k = 3
+    remainder = (derivative_bound(full.shape, k + 1) * (gamma * 0.3 * full._damped.block / 2000.0) ** (k + 1)
+                 / math.factorial(k + 1))
+    assert np.abs(a.z - b.z).max() < remainder + 1e-18
+    assert np.abs(np.angle(np.exp(1j * (a.spin_phase - b.spin_phase)))).max() < 1e-12
+    assert np.abs(a.polhode_phase - b.polhode_phase).max() < 1e-12
+    # Guards: θ_p changed, and the output moved far from the model at a constant θ_0.
+    theta = full._motion.theta(a.time)
+    assert theta[0] - theta[-1] > 0.005
+    frozen = Plant(_scenario("full", gamma=0.0, l_max=30)).step(n)
+    assert np.abs(frozen.z - b.z)[-200:].max() > 1e4 * (remainder + 1e-18)
+
+
+def test_damped_full_model_is_the_same_whatever_the_chunking():
+    sc = _scenario("full", gamma=0.05, l_max=20, tolerance=1e-15, attitude={"jitter_asd": 1e-6},
+                   sensors={"noise_asd": 3e-12}, antialias={"enabled": True})
+    one = Plant(sc).step(1500)
+    plant = Plant(sc)
+    assert plant._damped.block < 300  # several blocks, and chunk edges inside them
+    parts = [plant.step(n) for n in (1, 299, 7, 1193)]
+    for name in ("z", "spin_phase", "spin_frequency", "polhode_phase", "polhode_frequency"):
+        assert np.array_equal(np.concatenate([getattr(c, name) for c in parts]), getattr(one, name)), name
+
+
+def test_vanishing_damping_is_the_undamped_full_model_to_rounding():
+    # γ = 0 takes the undamped path itself (bit for bit, by construction). The damped path in
+    # the limit γ = 1e-300/s is not bit-identical to it: its rates come from L (Eq. 3) and
+    # the phase excess, the undamped ones from f, which round differently (~1e-16 relative
+    # in the rates, ~1e-13 rad in the phases after 1 s), and its coefficients are summed by
+    # taylor_harmonics. The outputs agree to that rounding, < 1e-19 m of a 3e-7 m signal.
+    a = Plant(_scenario("full", gamma=1e-300)).step(1000)
+    b = Plant(_scenario("full", gamma=0.0)).step(1000)
+    assert np.abs(a.z - b.z).max() < 1e-19
+    assert np.abs(b.z).max() > 1e-7
