@@ -620,3 +620,23 @@ def test_bench_prints_its_figures_as_text_or_one_json_line(monkeypatch, capsys):
                     "cores                        1"]
     assert cli.main(["bench", "plant", "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == figures
+
+
+def test_a_ctrl_c_while_the_command_still_imports_is_exit_130(tmp_path):
+    """SIGINT at 0.1-0.3 s, while ``mgrs estimate`` is still importing its modules (or just
+    after): 'mgrs: interrupted', exit 130, no traceback and no output file, whenever it lands."""
+    from mgrs_fmu.runs.simulate import simulate_to_file
+
+    data = tmp_path / "data.h5"
+    simulate_to_file(scenario_from_dict({"simulation": {"duration": 2.0}}), data)
+    for delay in (0.1, 0.2, 0.3):
+        out = tmp_path / f"est{delay}.h5"
+        run = subprocess.Popen([sys.executable, "-m", "mgrs_fmu.cli", "estimate", str(data), "-o", str(out)],
+                               stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        time.sleep(delay)
+        run.send_signal(signal.SIGINT)
+        err = run.communicate(timeout=120)[1]
+        assert run.returncode == 130, (delay, err[-2000:])
+        assert err.strip().splitlines()[-1] == "mgrs: interrupted" and "Traceback" not in err, (delay, err)
+        assert not out.exists()

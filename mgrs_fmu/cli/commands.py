@@ -117,8 +117,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns
     -------
     int
-        Exit status: 0 success, 2 user error, 130 interrupted.
+        Exit status: 0 success, 2 user error, 130 interrupted (at any point, also while the
+        command's modules are still being imported).
     """
+    try:
+        return _run(argv)
+    except KeyboardInterrupt:  # a Ctrl-C before the command's own handlers are in place
+        print("mgrs: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    """:func:`main` but for a KeyboardInterrupt raised before the command runs."""
     try:
         args = build_parser().parse_args(argv)
     except UsageError as error:
