@@ -623,20 +623,20 @@ def test_bench_prints_its_figures_as_text_or_one_json_line(monkeypatch, capsys):
 
 
 def test_a_ctrl_c_while_the_command_still_imports_is_exit_130(tmp_path):
-    """SIGINT at 0.1-0.3 s, while ``mgrs estimate`` is still importing its modules (or just
-    after): 'mgrs: interrupted', exit 130, no traceback and no output file, whenever it lands."""
+    """SIGINT or SIGTERM at 0.1-0.3 s, while ``mgrs estimate`` is still importing its modules (or
+    just after): 'mgrs: interrupted', exit 130, no traceback and no output file, whenever it lands."""
     from mgrs_fmu.runs.simulate import simulate_to_file
 
     data = tmp_path / "data.h5"
     simulate_to_file(scenario_from_dict({"simulation": {"duration": 2.0}}), data)
-    for delay in (0.1, 0.2, 0.3):
+    for delay, signum in ((0.1, signal.SIGINT), (0.2, signal.SIGTERM), (0.3, signal.SIGINT)):
         out = tmp_path / f"est{delay}.h5"
         run = subprocess.Popen([sys.executable, "-m", "mgrs_fmu.cli", "estimate", str(data), "-o", str(out)],
                                stderr=subprocess.PIPE, text=True,
                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         time.sleep(delay)
-        run.send_signal(signal.SIGINT)
+        run.send_signal(signum)
         err = run.communicate(timeout=120)[1]
-        assert run.returncode == 130, (delay, err[-2000:])
+        assert run.returncode == 130, (delay, signum, err[-2000:])
         assert err.strip().splitlines()[-1] == "mgrs: interrupted" and "Traceback" not in err, (delay, err)
         assert not out.exists()

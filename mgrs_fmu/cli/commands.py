@@ -121,8 +121,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         command's modules are still being imported).
     """
     try:
-        return _run(argv)
-    except KeyboardInterrupt:  # a Ctrl-C before the command's own handlers are in place
+        with signals_interrupt():  # from the start: a signal during the imports interrupts as well
+            return _run(argv)
+    except KeyboardInterrupt:  # raised before the command runs
         print("mgrs: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
 
@@ -142,9 +143,8 @@ def _run(argv: Sequence[str] | None) -> int:
     run = getattr(handlers, args.handler)
     with _logging(getattr(args, "verbose", 0), args.quiet), _warnings_as_lines():
         try:
-            with signals_interrupt():
-                status = run(args)
-                raise_if_signalled()  # a signal whose KeyboardInterrupt was lost on the way
+            status = run(args)
+            raise_if_signalled()  # a signal whose KeyboardInterrupt was lost on the way
             return status
         except KeyboardInterrupt:
             print("mgrs: interrupted", file=sys.stderr)
