@@ -623,13 +623,14 @@ def test_bench_prints_its_figures_as_text_or_one_json_line(monkeypatch, capsys):
 
 
 def test_a_ctrl_c_while_the_command_still_imports_is_exit_130(tmp_path):
-    """SIGINT or SIGTERM at 0.1-0.3 s, while ``mgrs estimate`` is still importing its modules (or
-    just after): 'mgrs: interrupted', exit 130, no traceback and no output file, whenever it lands."""
+    """SIGINT or SIGTERM at 0.3-0.8 s, after the interpreter and the parser are up (~0.1 s) and
+    while ``mgrs estimate`` still imports its modules (~1-2 s) or just after: 'mgrs: interrupted',
+    exit 130, no traceback and no output file, whenever it lands."""
     from mgrs_fmu.runs.simulate import simulate_to_file
 
     data = tmp_path / "data.h5"
     simulate_to_file(scenario_from_dict({"simulation": {"duration": 2.0}}), data)
-    for delay, signum in ((0.1, signal.SIGINT), (0.2, signal.SIGTERM), (0.3, signal.SIGINT)):
+    for delay, signum in ((0.3, signal.SIGINT), (0.5, signal.SIGTERM), (0.8, signal.SIGINT)):
         out = tmp_path / f"est{delay}.h5"
         run = subprocess.Popen([sys.executable, "-m", "mgrs_fmu.cli", "estimate", str(data), "-o", str(out)],
                                stderr=subprocess.PIPE, text=True,
