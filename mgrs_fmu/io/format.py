@@ -8,7 +8,8 @@ Sensor-data file: root attributes ``format = "mgrs-sensor-data"``, ``format_vers
 ``sample_rate`` [Hz]; datasets ``time`` ``(N,)`` [s], ``z`` ``(N, K)`` [m] (the sensor
 outputs of Eq. 8, NaN for a missing sample) and ``sensor_direction`` ``(K, 3)`` [1];
 optional group ``truth/`` with ``p`` ``(N, 3)`` [m], ``spin_frequency`` ``(N,)`` [Hz] and
-``spin_phase`` ``(N,)`` [rad].
+``spin_phase`` ``(N,)`` [rad], and for a polhode optionally ``polhode_phase`` ``(N,)`` [rad]
+and ``polhode_frequency`` ``(N,)`` [Hz].
 
 Estimate file: root attributes ``format = "mgrs-estimate"``, ``format_version = 1``,
 ``method``; datasets ``time`` ``(M,)`` [s], ``p`` ``(M, 3)`` [m], ``p_covariance``
@@ -58,8 +59,12 @@ TIME_TOLERANCE: Final[float] = 1e-3
 ``time[0] + i/sample_rate``: a sample rate off by more than 1e-3/N, or a skipped or
 repeated sample, fails."""
 
-_TRUTH_SHAPES: Final[dict[str, tuple[int, ...]]] = {"p": (3,), "spin_frequency": (), "spin_phase": ()}
+_TRUTH_SHAPES: Final[dict[str, tuple[int, ...]]] = {"p": (3,), "spin_frequency": (), "spin_phase": (),
+                                                   "polhode_phase": (), "polhode_frequency": ()}
 """Per-sample shape of each known ``truth/`` dataset."""
+
+_POLHODE_TRUTH: Final[tuple[str, ...]] = ("polhode_phase", "polhode_frequency")
+"""The optional ``truth/`` items of a polhode: φ_p wrapped to [−π, π) [rad] and Ω_p/2π [Hz]."""
 
 _ESTIMATE_SHAPES: Final[dict[str, tuple[int, ...]]] = {
     "time": (),
@@ -134,8 +139,9 @@ class SensorData:
         Samples per second [Hz].
     truth : dict of str to numpy.ndarray, or None
         The ``truth/`` datasets the file has among ``p`` ``(N, 3)`` [m],
-        ``spin_frequency`` ``(N,)`` [Hz], ``spin_phase`` ``(N,)`` [rad]; None when the file
-        has no ``truth/`` group or was read with ``load=False``.
+        ``spin_frequency`` ``(N,)`` [Hz], ``spin_phase`` ``(N,)`` [rad], ``polhode_phase``
+        ``(N,)`` [rad] and ``polhode_frequency`` ``(N,)`` [Hz]; None when the file has no
+        ``truth/`` group or was read with ``load=False``.
     attrs : dict
         All root attributes, strings decoded, numpy scalars as Python scalars.
     n_samples : int

@@ -30,6 +30,7 @@ from .atomic import AtomicH5Writer
 from .checks import _direction_problem, _SampleCheck
 from .format import (
     _ESTIMATE_SHAPES,
+    _POLHODE_TRUTH,
     _TRUTH_SHAPES,
     ESTIMATE_FORMAT,
     FORMAT_VERSION,
@@ -94,6 +95,9 @@ class SensorDataWriter(AtomicH5Writer):
     truth : bool
         Write ``truth/p``, ``truth/spin_frequency`` and ``truth/spin_phase``: every
         :meth:`append` must then pass them, and none of them otherwise.
+    polhode : bool
+        With ``truth``, also write ``truth/polhode_phase`` (φ_p wrapped to [−π, π) [rad])
+        and ``truth/polhode_frequency`` (Ω_p/2π [Hz]), which :meth:`append` must then pass.
     attrs : mapping, optional
         More root attributes (str, int, float, bool or numeric arrays), e.g. the scenario
         as a JSON string, the seed, the software version; not ``format``,
@@ -125,6 +129,7 @@ class SensorDataWriter(AtomicH5Writer):
         sample_rate: float,
         sensor_direction: Any,
         truth: bool = True,
+        polhode: bool = False,
         attrs: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__(path, attrs)
@@ -137,6 +142,9 @@ class SensorDataWriter(AtomicH5Writer):
             raise InputValueError("sensor_direction", *problem)
         self.sensor_direction = direction
         self.truth = bool(truth)
+        self.polhode = bool(polhode)
+        if self.polhode and not self.truth:
+            raise InputValueError("polhode", "False with truth=False", "True")
         self._check = _SampleCheck(self.sample_rate, direction.shape[0], _argument_failure)
 
     @property
@@ -154,9 +162,11 @@ class SensorDataWriter(AtomicH5Writer):
         if self.truth:
             group = f.create_group("truth")
             for name, rest in _TRUTH_SHAPES.items():
-                _growing_dataset(group, name, rest)
+                if self.polhode or name not in _POLHODE_TRUTH:
+                    _growing_dataset(group, name, rest)
 
-    def append(self, time: Any, z: Any, p: Any = None, spin_frequency: Any = None, spin_phase: Any = None) -> None:
+    def append(self, time: Any, z: Any, p: Any = None, spin_frequency: Any = None, spin_phase: Any = None, *,
+               polhode_phase: Any = None, polhode_frequency: Any = None) -> None:
         """Append the next samples.
 
         Parameters
@@ -171,6 +181,8 @@ class SensorDataWriter(AtomicH5Writer):
             ``(n,)`` spin frequency ω_s/2π [Hz] (truth).
         spin_phase : array_like, optional
             ``(n,)`` spin phase φ_s [rad] (truth).
+        polhode_phase, polhode_frequency : array_like, optional
+            ``(n,)`` polhode phase φ_p [rad] and Ω_p/2π [Hz] (truth; with ``polhode=True`` only).
 
         Raises
         ------
@@ -185,10 +197,18 @@ class SensorDataWriter(AtomicH5Writer):
         n = time.shape[0]
         z = _rows("z", z, n, (self.sensor_direction.shape[0],))
         given = {"p": p, "spin_frequency": spin_frequency, "spin_phase": spin_phase}
+        polhode = {"polhode_phase": polhode_phase, "polhode_frequency": polhode_frequency}
+        if self.polhode:
+            given.update(polhode)
+        elif any(value is not None for value in polhode.values()):
+            raise InputValueError("polhode=False", "no polhode truth", ", ".join(k for k, v in polhode.items()
+                                                                                if v is not None))
         if self.truth:
             missing = [name for name, value in given.items() if value is None]
             if missing:
-                raise InputValueError("truth=True", "p, spin_frequency and spin_phase", f"no {', '.join(missing)}")
+                names = list(given)
+                raise InputValueError(f"truth=True{', polhode=True' if self.polhode else ''}",
+                                      f"{', '.join(names[:-1])} and {names[-1]}", f"no {', '.join(missing)}")
             truth = {name: _rows(name, v, n, _TRUTH_SHAPES[name]) for name, v in given.items()}
         else:
             extra = [name for name, value in given.items() if value is not None]

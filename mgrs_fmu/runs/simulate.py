@@ -153,16 +153,18 @@ def simulate_to_file(
     log.info("simulating %d samples x %d sensors in chunks of %d", n_total, plant.n_sensors, n_chunk)
     setup = time.perf_counter() - start
 
+    polhode = plant.polhode_truth
     with SensorDataWriter(output, sample_rate=rate, sensor_direction=plant.sensor_direction, truth=True,
-                          attrs=attrs) as out:
+                          polhode=polhode, attrs=attrs) as out:
         done = 0
         while done < n_total:
             n = min(n_chunk, n_total - done)
             chunk = plant.step(n)
             if chunk.time.shape[0] != n:
                 raise RuntimeError(f"Plant.step({n}) returned {chunk.time.shape[0]} samples")
+            extra = {"polhode_phase": chunk.polhode_phase, "polhode_frequency": chunk.polhode_frequency}
             out.append(chunk.time, chunk.z, p=chunk.p, spin_frequency=chunk.spin_frequency,
-                       spin_phase=chunk.spin_phase)
+                       spin_phase=chunk.spin_phase, **(extra if polhode else {}))
             done += n
             if on_progress is not None:
                 on_progress(n)
