@@ -55,7 +55,7 @@ from .validation import fail, integer, positive
 
 __all__ = ["TAYLOR_ORDER", "DampedLines", "block_samples", "derivative_bound", "taylor_harmonics"]
 
-TAYLOR_ORDER = 3
+TAYLOR_ORDER = 6
 """Default highest θ-derivative K of the per-block expansion [1]."""
 
 _MAX_BLOCK = 2**30  # samples: the cap of a block (a slow decay needs no more than one)
@@ -190,22 +190,30 @@ class DampedLines:
         static and attitude-gradient terms, S sensors), filtered at the lines' frequencies.
     block : int
         Samples per block P [1] (see :func:`block_samples`).
+    tolerance : float
+        Error allowed per sample for the non-uniform FFTs of the K + 1 orders together [m].
     order : int
         Highest derivative K in ``terms`` [1].
 
     Notes
     -----
-    One block's series is kept at a time; a chunk is evaluated block by block.
+    Order k of block a is one :class:`~models.readout.LineSeries` with weights δ^k/k! (times
+    the attitude angles for the gradient terms), at the FFT tolerance
+    tolerance / ((K + 1) S_k δ_a^k/k!) (between 1e-14 and 1e-4), with S_k the sum of the
+    order's |c| (gradient terms at 1 mrad) and δ_a the largest |θ_p − θ_a| of the block: the
+    small high orders take cheap FFTs. The orders are summed in a fixed order, so a sample's
+    value depends on its index only. One block is kept at a time.
     """
 
-    def __init__(self, motion: SymmetricMotion, sample_rate: float,
-                 terms: Callable[[float], np.ndarray], *, block: int, order: int = TAYLOR_ORDER) -> None:
+    def __init__(self, motion: SymmetricMotion, sample_rate: float, terms: Callable[[float], np.ndarray], *,
+                 block: int, tolerance: float, order: int = TAYLOR_ORDER) -> None:
         self.motion = motion
         self.sample_rate = positive("sample_rate", sample_rate, "Hz")
         self.block = integer("block", block, minimum=1)
+        self.tolerance = positive("tolerance", tolerance, "m")
         self.order = integer("order", order, minimum=0)
         self._terms = terms
-        self._cached: tuple[int, float, LineSeries] | None = None
+        self._cached: tuple[int, float, list[LineSeries]] | None = None
         fs = self.sample_rate
         self._phi_rate = motion.phi_rate_final / (2 * math.pi * fs)  # [cycles/sample]
         self._psi_rate = motion.psi_rate / (2 * math.pi * fs)
@@ -220,14 +228,23 @@ class DampedLines:
                                    offset=-(m.phi0 + m.psi0) / (2 * math.pi)) - excess)
         return spin, polhode
 
-    def _series(self, a: int) -> tuple[float, LineSeries]:
+    def _series(self, a: int) -> tuple[float, list[LineSeries]]:
+        """θ_a and the series of each order of block a (computed when first needed)."""
         if self._cached is None or self._cached[0] != a:
             self._cached = None
-            mid = (a * self.block + 0.5 * (self.block - 1)) / self.sample_rate
+            fs, p = self.sample_rate, self.block
+            mid = (a * p + 0.5 * (p - 1)) / fs
             c = np.asarray(self._terms(mid))
-            k1, q, s, n1, j = c.shape
-            theta = float(self.motion.theta(mid))
-            self._cached = (a, theta, LineSeries(c.reshape(k1 * q, s, n1, j)))
+            theta_a, first, last = (float(x) for x in self.motion.theta(np.array([mid, a * p / fs, (a * p + p - 1) / fs])))
+            delta = max(first - theta_a, theta_a - last)
+            scale = np.array([1.0] + [1e-3] * (c.shape[1] - 1))[:, None, None, None]
+            weight = np.where(np.arange(c.shape[3]) == 0, 1.0, 2.0)[:, None]
+            series = []
+            for k in range(self.order + 1):
+                size = float(np.sum(np.abs(c[k]) * scale * weight)) * delta**k / math.factorial(k)
+                eps = 1e-4 if size == 0.0 else min(1e-4, max(1e-14, self.tolerance / ((self.order + 1) * size)))
+                series.append(LineSeries(c[k], tolerance=eps))
+            self._cached = (a, theta_a, series)
         return self._cached[1], self._cached[2]
 
     def values(self, start: int, count: int, attitude: np.ndarray | None = None) -> np.ndarray:
@@ -252,18 +269,16 @@ class DampedLines:
             take = min((a + 1) * self.block - start - pos, count - pos)
             part = slice(pos, pos + take)
             theta_a, series = self._series(a)
-            q = series.n_terms // (self.order + 1)
-            u = np.zeros((take, q))
+            u = np.zeros((take, series[0].n_terms))
             u[:, 0] = 1.0
             if attitude is not None:
                 u[:, 1:] = attitude[part]
             delta = theta[part] - theta_a
-            powers = np.stack([delta**k / math.factorial(k) for k in range(self.order + 1)], axis=1)
-            weights = (powers[:, :, None] * u[:, None, :]).reshape(take, -1)
-            vals = series.evaluate(spin[part], polhode[part], weights)
-            if out is None:
-                out = np.empty((count, vals.shape[1]))
-            out[part] = vals
+            for k, order_k in enumerate(series):
+                vals = order_k.evaluate(spin[part], polhode[part], u * (delta**k / math.factorial(k))[:, None])
+                if out is None:
+                    out = np.zeros((count, vals.shape[1]))
+                out[part] += vals
             pos += take
         return np.zeros((0, 0)) if out is None else out
 

@@ -200,7 +200,8 @@ class Plant:
         if self._series is not None and self._motion is not None:  # Eq. 11 along a damped polhode
             theta_rate = scenario.spin.polhode_damping_rate * scenario.spin.polhode_angle  # |θ_p'| at t = 0
             block = block_samples(self.shape, theta_rate, s.sample_rate, s.line_tolerance, order=TAYLOR_ORDER)
-            self._damped = DampedLines(self._motion, s.sample_rate, self._taylor_terms, block=block)
+            self._damped = DampedLines(self._motion, s.sample_rate, self._taylor_terms, block=block,
+                                       tolerance=s.line_tolerance)
         elif self._series is not None and self._series.coefficients.shape[3] == 1 and self._spin_drift == 0:
             self._uniform = UniformSpinSynth(self._series, self._spin_cycles,
                                              scenario.spin.initial_phase / (2 * math.pi))

@@ -41,7 +41,7 @@ from .harmonics import (
 )
 from .phase import wrapped_phase
 from .testmass import TestMassShape, degree_norm
-from .validation import InputShapeError, InputTypeError, fail, real_array
+from .validation import InputShapeError, InputTypeError, fail, in_range, real_array
 
 __all__ = [
     "LineSeries",
@@ -431,11 +431,15 @@ class LineSeries:
     ----------
     coefficients : ndarray of complex, shape (Q, K, N+1, J)
         c[q, k, n, j + B] [m, or m/rad for gradient terms]; J = 2B + 1 (J = 1: no polhode).
+    tolerance : float, optional
+        Relative tolerance of the non-uniform FFT [1] (default ``NUFFT_TOLERANCE``).
     """
 
     coefficients: np.ndarray
+    tolerance: float = NUFFT_TOLERANCE
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "tolerance", in_range("tolerance", self.tolerance, 1e-16, 0.1, "1"))
         c = np.asarray(self.coefficients, dtype=complex)
         if c.ndim != 4 or c.shape[3] % 2 != 1:
             fail("coefficients", "shape (Q, K, N+1, 2B+1)", f"shape {c.shape}", InputShapeError, shown=True)
@@ -487,11 +491,11 @@ class LineSeries:
         if j > 1:
             if polhode_phase is None:
                 fail("polhode_phase", "phases for a series with polhode sidebands", None, InputTypeError)
-            plan = finufft.Plan(2, (2 * n1, j), n_trans=q * k, eps=NUFFT_TOLERANCE, isign=1,
+            plan = finufft.Plan(2, (2 * n1, j), n_trans=q * k, eps=self.tolerance, isign=1,
                                 nthreads=1, fftw=_FFTW_FLAGS)
             plan.setpts(x, np.asarray(polhode_phase, dtype=float))
         else:
-            plan = finufft.Plan(2, (2 * n1,), n_trans=q * k, eps=NUFFT_TOLERANCE, isign=1,
+            plan = finufft.Plan(2, (2 * n1,), n_trans=q * k, eps=self.tolerance, isign=1,
                                 nthreads=1, fftw=_FFTW_FLAGS)
             plan.setpts(x)
         vals = plan.execute(grid).real.reshape(q, k, t)

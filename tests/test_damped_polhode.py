@@ -5,7 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from models.damped_polhode import block_samples, derivative_bound, taylor_harmonics
+from models.damped_polhode import (
+    TAYLOR_ORDER,
+    block_samples,
+    derivative_bound,
+    taylor_harmonics,
+)
 from models.layouts import layout
 from models.plant import Plant
 from models.readout import full_harmonics
@@ -60,15 +65,16 @@ def test_damped_full_model_against_direct_evaluation():
     # limit rate); unfiltered and noise-free, so both models give the same surface along the
     # same motion. The difference allowed is the Taylor remainder bound of the blocks,
     # B_{K+1} (γθ_0 P/2fs)^{K+1}/(K+1)! (<= the line_tolerance 1e-20 m by the block choice),
-    # plus the 1e-18 m of rounding and line truncation that the undamped full model has
-    # against the direct one (test_plant).
+    # the FFTs' share (line_tolerance, or their floor 1e-14 relative, ~3e-21 m here), and the
+    # 1e-18 m of rounding and line truncation that the undamped full model has against the
+    # direct one (test_plant).
     n, gamma = 1000, 0.02
     full, direct = (Plant(_scenario(model, gamma=gamma, l_max=30)) for model in ("full", "direct"))
     a, b = full.step(n), direct.step(n)
-    k = 3
+    k = TAYLOR_ORDER
     remainder = (derivative_bound(full.shape, k + 1) * (gamma * 0.3 * full._damped.block / 2000.0) ** (k + 1)
                  / math.factorial(k + 1))
-    assert np.abs(a.z - b.z).max() < remainder + 1e-18
+    assert np.abs(a.z - b.z).max() < remainder + 1e-20 + 1e-18
     assert np.abs(np.angle(np.exp(1j * (a.spin_phase - b.spin_phase)))).max() < 1e-12
     assert np.abs(a.polhode_phase - b.polhode_phase).max() < 1e-12
     # Guards: θ_p changed, and the output moved far from the model at a constant θ_0.
@@ -79,11 +85,11 @@ def test_damped_full_model_against_direct_evaluation():
 
 
 def test_damped_full_model_is_the_same_whatever_the_chunking():
-    sc = _scenario("full", gamma=0.05, l_max=20, tolerance=1e-15, attitude={"jitter_asd": 1e-6},
+    sc = _scenario("full", gamma=0.2, l_max=20, tolerance=1e-15, attitude={"jitter_asd": 1e-6},
                    sensors={"noise_asd": 3e-12}, antialias={"enabled": True})
     one = Plant(sc).step(1500)
     plant = Plant(sc)
-    assert plant._damped.block < 300  # several blocks, and chunk edges inside them
+    assert plant._damped.block < 700  # several blocks, and chunk edges inside them
     parts = [plant.step(n) for n in (1, 299, 7, 1193)]
     for name in ("z", "spin_phase", "spin_frequency", "polhode_phase", "polhode_frequency"):
         assert np.array_equal(np.concatenate([getattr(c, name) for c in parts]), getattr(one, name)), name
