@@ -48,7 +48,7 @@ import numpy as np
 
 from .harmonics import sph_harm_columns, wigner_d_columns
 from .phase import wrapped_phase
-from .readout import LineSeries, _alm_rows, _to_sidebands
+from .readout import LineSeries, _alm_rows
 from .rigidbody import SymmetricMotion
 from .testmass import TestMassShape, degree_norm
 from .validation import fail, integer, positive
@@ -108,14 +108,15 @@ def block_samples(shape: TestMassShape, theta_rate: float, sample_rate: float, t
 
 
 def _x_apply(l: int, rows: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(X v) on the rows m of ``v`` (R, C) for X = −iJ_y of degree l; rows beyond the ends read 0."""
+    """X v for X = −iJ_y of degree l, along axis 0 of ``v``, whose entries sit on the rows m
+    = ``rows`` (same shape) and whose neighbours m ± 1 are one step along axis 0; the ends read 0."""
     lf = float(l)
     m = rows.astype(float)
     up = 0.5 * np.sqrt(np.clip(lf * (lf + 1) - m * (m + 1), 0.0, None))  # X_{m, m+1}
     down = 0.5 * np.sqrt(np.clip(lf * (lf + 1) - m * (m - 1), 0.0, None))  # −X_{m, m−1}
     out = np.zeros_like(v)
-    out[:-1] = up[:-1, None] * v[1:]
-    out[1:] -= down[1:, None] * v[:-1]
+    out[:-1] = up[:-1] * v[1:]
+    out[1:] -= down[1:] * v[:-1]
     return out
 
 
@@ -125,7 +126,8 @@ def taylor_harmonics(shape: TestMassShape, directions: np.ndarray, n_max: int, t
 
     C_{n,j} = Σ_l A_{l,n+j} d^l_{n+j,n}(θ_p) Y_ln(ξ^k, η^k), as
     :func:`~models.readout.full_harmonics`; the derivatives through ∂^k d^l = X^k d^l
-    (module notes).
+    (module notes). Only the band |m − n| <= band + order of each d^l is gathered, held by
+    diagonal (j, n), so the sum over l costs (2·band + 1) per n, not all rows.
 
     Parameters
     ----------
@@ -146,33 +148,40 @@ def taylor_harmonics(shape: TestMassShape, directions: np.ndarray, n_max: int, t
     order = integer("order", order, minimum=0)
     band = integer("band", band, minimum=0)
     l_max = shape.l_max
-    n_top = min(integer("n_max", n_max, minimum=0), l_max)
+    n_max = integer("n_max", n_max, minimum=0)
+    n_top = min(n_max, l_max)
     dirs = np.atleast_2d(directions)
     y = sph_harm_columns(l_max, n_top, dirs)  # (L+1, N+1, K)
-    wide = np.arange(-band - order, n_top + band + order + 1)
-    wide = wide[np.abs(wide) <= l_max]  # d^l is 0 beyond, and X reads 0 there: exact
-    rows = wide[(wide >= -band) & (wide <= n_top + band)]
-    inner = np.searchsorted(wide, rows)
-    a_rows = _alm_rows(shape, rows)
+    reach = band + order
+    cols = np.arange(n_top + 1)
+    wide = np.arange(max(-reach, -l_max), min(n_top + reach, l_max) + 1)  # the rows m of the recursion
+    m_diag = np.arange(-reach, reach + 1)[:, None] + cols[None, :]  # row m of entry (j', n)
+    inside = np.abs(m_diag) <= l_max  # d^l is 0 beyond, and X reads 0 there: exact
+    at = (np.searchsorted(wide, np.clip(m_diag, wide[0], wide[-1])), np.broadcast_to(cols, m_diag.shape))
+    core = slice(order, order + 2 * band + 1)  # j = −band … band
+    a_diag = _alm_rows(shape, np.clip(m_diag[core], -l_max, l_max).ravel()).reshape(l_max + 1, 2 * band + 1, -1)
+    a_diag *= inside[core][None]
     n_dirs = dirs.shape[0]
-    acc = np.zeros((order + 1, n_top + 1, n_dirs, rows.size), complex)
-    g_block = np.zeros((order + 1, block, n_top + 1, rows.size), complex)
+    acc = np.zeros((order + 1, n_top + 1, n_dirs, 2 * band + 1), complex)  # [k, n, s, j]
+    g_block = np.zeros((order + 1, block, n_top + 1, 2 * band + 1), complex)  # [k, l, n, j]
     y_block = np.zeros((block, n_top + 1, n_dirs), complex)
     fill = 0
-    for l, d in wigner_d_columns(l_max, np.arange(n_top + 1), theta_p, rows=wide):
-        g = d
+    for l, d in wigner_d_columns(l_max, cols, theta_p, rows=wide):
+        g = np.where(inside, d[at], 0.0)  # d^l_{n+j', n}, (2·reach + 1, N+1)
         for k in range(order + 1):
-            g_block[k, fill] = (a_rows[l][:, None] * g[inner]).T
+            g_block[k, fill] = (a_diag[l] * g[core]).T
             if k < order:
-                g = _x_apply(l, wide, g)
+                g = _x_apply(l, m_diag, g)
         y_block[fill] = y[l]
         fill += 1
         if fill == block or l == l_max:
-            yt = y_block[:fill].transpose(1, 2, 0)
+            yt = y_block[:fill].transpose(1, 2, 0)  # (N+1, K, l)
             for k in range(order + 1):
                 acc[k] += np.matmul(yt, g_block[k, :fill].transpose(1, 0, 2))
             fill = 0
-    return _to_sidebands(acc, rows, int(n_max), band)
+    out = np.zeros((order + 1, n_dirs, n_max + 1, 2 * band + 1), complex)
+    out[:, :, : n_top + 1] = acc.transpose(0, 2, 1, 3)
+    return out
 
 
 class DampedLines:
