@@ -20,11 +20,18 @@ from models.scenario import Scenario, scenario_from_dict
 __all__ = ["bench_estimate", "bench_fmu", "bench_plant"]
 
 
-def _plant_scenario(model: str) -> Scenario:
-    """K = 12, fs = 1 kHz, spin 10 Hz, l_max = 1000 (the figures of the README); full: θ_p = 0.01, k1 = 0.1."""
-    spin = {"frequency": 10.0}
+# θ_p falls at 0.6 µrad/s from 0.01 rad: the paper's limit on the polhode decay rate (Sec. V.B).
+_DAMPING_RATE = 0.6e-6 / 0.01  # [1/s]
+
+
+def _plant_scenario(model: str, damped: bool = False) -> Scenario:
+    """K = 12, fs = 1 kHz, spin 10 Hz, l_max = 1000 (the figures of the README); full: θ_p = 0.01, k1 = 0.1;
+    damped: θ_p decaying at the paper's limit rate (0.6 µrad/s)."""
+    spin: dict[str, float] = {"frequency": 10.0}
     if model == "full":
         spin["polhode_angle"] = 0.01
+    if damped:
+        spin["polhode_damping_rate"] = _DAMPING_RATE
     return scenario_from_dict({
         "testmass": {"l_max": 1000, "k1": 0.1},
         "spin": spin,
@@ -32,29 +39,41 @@ def _plant_scenario(model: str) -> Scenario:
     })
 
 
-def _time_plant(model: str, duration: float, chunk: float) -> dict[str, float]:
+def _time_plant(model: str, duration: float, chunk: float, damped: bool = False) -> dict[str, float]:
+    """Real-time factor of ``Plant.step`` after a warm-up chunk. Damped: the warm-up computes
+    the first block's lines; their cost recurs once per block, and is added to the timed
+    stretch in proportion to its length (``block_update_seconds`` per ``block_seconds``)."""
     t0 = time.perf_counter()
-    plant = Plant(_plant_scenario(model))
+    plant = Plant(_plant_scenario(model, damped))
     setup = time.perf_counter() - t0
     n_chunk = int(round(chunk * plant.sample_rate))
+    t0 = time.perf_counter()
     plant.step(n_chunk)  # warm-up
+    warm = time.perf_counter() - t0
     n_chunks = max(1, int(round(duration / chunk)))
     t0 = time.perf_counter()
     for _ in range(n_chunks):
         plant.step(n_chunk)
     wall = time.perf_counter() - t0
     simulated = n_chunks * n_chunk / plant.sample_rate
-    return {
+    out = {
         "real_time_factor": simulated / wall,
         "setup_seconds": setup,
         "simulated_seconds": simulated,
         "n_harmonics": plant.n_harmonics,
         "n_sidebands": plant.n_sidebands,
     }
+    if damped:
+        block = plant._damped.block / plant.sample_rate
+        update = max(0.0, warm - wall / n_chunks)  # the warm-up chunk less an ordinary one
+        out.update(stepping_real_time_factor=simulated / wall, block_seconds=block, block_update_seconds=update,
+                   real_time_factor=simulated / (wall + update * simulated / block))
+    return out
 
 
 def bench_plant(*, duration: float = 100.0, chunk: float = 10.0) -> dict[str, object]:
-    """Plant speed: simplified and full polhode model, noise and anti-alias filter included.
+    """Plant speed: simplified, full polhode and full damped-polhode model, noise and anti-alias
+    filter included.
 
     Parameters
     ----------
@@ -66,11 +85,13 @@ def bench_plant(*, duration: float = 100.0, chunk: float = 10.0) -> dict[str, ob
     Returns
     -------
     dict
-        ``simplified_real_time_factor``, ``full_real_time_factor`` and per-model details.
+        ``simplified_real_time_factor``, ``full_real_time_factor``,
+        ``full_damped_real_time_factor`` (block updates included) and per-model details.
     """
     with threadpool_limits(limits=1):  # one core, as the figures are specified
         simplified = _time_plant("simplified", duration, chunk)
         full = _time_plant("full", duration, chunk)
+        damped = _time_plant("full", duration, chunk, damped=True)
     return {
         "benchmark": "plant",
         "sensors": 12,
@@ -78,8 +99,10 @@ def bench_plant(*, duration: float = 100.0, chunk: float = 10.0) -> dict[str, ob
         "l_max": 1000,
         "simplified_real_time_factor": simplified["real_time_factor"],
         "full_real_time_factor": full["real_time_factor"],
+        "full_damped_real_time_factor": damped["real_time_factor"],
         "simplified": simplified,
         "full": full,
+        "full_damped": damped,
         "threads": 1,
         "machine": platform.machine(),
         "numpy": np.__version__,
