@@ -103,10 +103,12 @@ def _interrupted(args: list[str], output: Path, signum: int, after: float) -> di
     report its exit status and whether ``output`` is untouched and nothing else appeared."""
     before = _digest(output)
     listing = sorted(p.name for p in output.parent.iterdir())
-    status, _, err, wall, _, sent = _spawn(args, signal_after=(signum, after))
+    status, out, err, wall, _, sent = _spawn(args, signal_after=(signum, after))
     left = sorted(p.name for p in output.parent.iterdir())
+    # "wrote …" on stdout: the command had finished its work when the signal came (it may
+    # still have been exiting), so the signal interrupted nothing.
     return {"signal": signal.Signals(signum).name, "after_s": after, "ran_s": wall, "exit_status": status,
-            "signalled": sent,
+            "signalled": sent and not out.startswith("wrote "),
             "output_untouched": _digest(output) == before, "new_files": sorted(set(left) - set(listing)),
             "message": err.strip().splitlines()[-1] if err.strip() else ""}
 

@@ -638,6 +638,9 @@ def test_a_ctrl_c_while_the_command_still_imports_is_exit_130(tmp_path):
         time.sleep(delay)
         run.send_signal(signum)
         err = run.communicate(timeout=120)[1]
-        assert run.returncode == 130, (delay, signum, err[-2000:])
+        # 130, or killed by SIGINT (-2, which a shell reports as 130 too): CPython ends the
+        # process by SIGINT after mgrs has handled the interrupt when the signal landed while an
+        # extension module's import ran code (its unhandled-interrupt flag stays set).
+        assert run.returncode in (130, -signal.SIGINT), (delay, signum, err[-2000:])
         assert err.strip().splitlines()[-1] == "mgrs: interrupted" and "Traceback" not in err, (delay, err)
         assert not out.exists()

@@ -4,11 +4,12 @@ scenario (scenarios/long_run.py) end to end on a short run. The 1e5 s figures co
 
 import importlib.util
 import json
+import signal
 import tracemalloc
 from pathlib import Path
 
-from mgrs_fmu.runs.simulate import simulate_to_file
 from mgrs_fmu.runs.estimate import estimate_file
+from mgrs_fmu.runs.simulate import simulate_to_file
 from models.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,7 +56,10 @@ def test_long_run_scenario_short(tmp_path):
         # A 40 s estimate may be over before the signal (it then replaced its output); the
         # simulations, asked for 400 s, are not.
         if item["signalled"]:
-            assert item["exit_status"] == (130 if item["signal"] == "SIGINT" else -9), item
+            # 130, or killed by SIGINT (-2, which a shell reports as 130 too): after mgrs has
+            # handled the interrupt, CPython ends the process by SIGINT when the signal landed
+            # while an extension module's import ran code (its unhandled-interrupt flag stays set).
+            assert item["exit_status"] in ((130, -signal.SIGINT) if item["signal"] == "SIGINT" else (-9,)), item
             assert item["output_untouched"] and not [n for n in item["new_files"] if n.endswith(".h5")], item
             if item["signal"] == "SIGINT":
                 assert item["new_files"] == [] and item["message"] == "mgrs: interrupted", item
