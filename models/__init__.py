@@ -56,7 +56,7 @@ from .readout import (
     UniformSpinSynth,
 )
 from .damped_polhode import (
-    block_samples, DampedLines, derivative_bound, TAYLOR_ORDER, taylor_harmonics,
+    block_samples, DampedLines, derivative_bound, filtered_taylor, TAYLOR_ORDER, taylor_harmonics,
 )
 from .plant import (
     build_shape, Plant, PlantChunk, sensor_direction, sensor_directions,
@@ -131,6 +131,7 @@ __all__ = [
     "DampedLines",
     "block_samples",
     "derivative_bound",
+    "filtered_taylor",
     "taylor_harmonics",
     "approximate_polhode_rate",
     "principal_moments",

@@ -15,9 +15,9 @@ middle sample, θ_a, and each sample t of the block uses the Taylor polynomial
 
     C(θ_p(t)) ≈ Σ_{k=0}^{K} C^{(k)}(θ_a) (θ_p(t) − θ_a)^k / k!,
 
-evaluated as K + 1 weighted terms of one :class:`~models.readout.LineSeries` (weights
-δ^k/k! per sample, δ = θ_p(t) − θ_a): no interpolation in time, and the result of a
-sample depends only on its index. The derivatives are exact: d^l(θ) = exp(−iθJ_y), so
+evaluated as K + 1 :class:`~models.readout.LineSeries`, one per order, with the weights
+δ^k/k! per sample, δ = θ_p(t) − θ_a (:class:`DampedLines`): no interpolation in time, and
+the result of a sample depends only on its index. The derivatives are exact: d^l(θ) = exp(−iθJ_y), so
 ∂^k d^l = X^k d^l with X = −iJ_y, the real tridiagonal matrix
 X_{m,m+1} = ½√(l(l+1) − m(m+1)), X_{m+1,m} = −X_{m,m+1} (:func:`taylor_harmonics`).
 
@@ -32,11 +32,21 @@ phases is bounded by B_k = Σ_l l^k ‖A_l‖ √((2l+1)/4π) [m/rad^k] (:func:`
 this is below the tolerance (the scenario's ``line_tolerance``). The bound is for the
 unfiltered surface summed over all lines; the kept lines (|n| <= N, |j| <= B chosen at
 θ_0, which only shrink as θ_p falls) and the anti-alias gains (at most 1) are taken as
-covered by it. Two further approximations, both far below the tolerance at the paper's
-rates: the anti-alias response of each line is taken at the block's Ω_p(θ_a) (the line
-frequencies move by j·ΔΩ_p/2π with ΔΩ_p ~ Ω_p θ_p δ, parts in 1e-9 of Ω_p), and the filter
-is applied to each line as if its amplitude were constant (the amplitudes change on a
-time scale 1/(γ θ_p l) ~ 1e3 s, against the filter's group delay of milliseconds).
+covered by it. Each order's non-uniform FFT is given its share of the same tolerance, so
+a sample is within about twice ``line_tolerance`` of the untruncated lines, besides the
+truncation the undamped full model has too.
+
+Filter. The lines' frequencies (nω_p + mΩ_p(θ_p))/2π move with θ_p (by ~Ω_p θ_p δ, a
+few µHz over a 500 s block at the paper's rates, which would change the phase of the
+300 nm n = 1 line by ~1e-14 m through the filter's delay), so the anti-alias gain of each
+line is interpolated in θ_p as well and multiplied into the Taylor polynomial
+(:func:`filtered_taylor`). Left out: the filter acts on each line as if its amplitude were
+constant (the amplitudes change on a time scale 1/(γ θ_p l) ~ 1e3 s at l = 1000 and the
+paper's rate, against the filter's group delay of milliseconds).
+
+Speed (K = 12, l_max = 1000, θ_p = 0.01 rad falling at 0.6 µrad/s, one core): blocks of
+524 s at K = 6; a line update (:func:`taylor_harmonics`) of ~3.5 s per block and seven
+FFT evaluations per sample, ~5× the cost of the undamped full model (``mgrs bench plant``).
 """
 
 from __future__ import annotations
@@ -53,7 +63,7 @@ from .rigidbody import SymmetricMotion
 from .testmass import TestMassShape, degree_norm
 from .validation import fail, integer, positive
 
-__all__ = ["TAYLOR_ORDER", "DampedLines", "block_samples", "derivative_bound", "taylor_harmonics"]
+__all__ = ["TAYLOR_ORDER", "DampedLines", "block_samples", "derivative_bound", "filtered_taylor", "taylor_harmonics"]
 
 TAYLOR_ORDER = 6
 """Default highest θ-derivative K of the per-block expansion [1]."""
@@ -184,6 +194,44 @@ def taylor_harmonics(shape: TestMassShape, directions: np.ndarray, n_max: int, t
     return out
 
 
+def filtered_taylor(coeff: np.ndarray, response: Callable[[float], np.ndarray], theta: float,
+                    delta: float) -> np.ndarray:
+    """θ_p-derivatives of the filtered lines G(θ_p) C(θ_p), from those of C and a gain G.
+
+    The gain of each line (the anti-alias response at the line's frequency, which moves with
+    Ω_p(θ_p)) is interpolated by a polynomial of degree K in θ_p − θ at K + 1 Chebyshev
+    nodes over [θ − delta, θ + delta], and multiplied with the Taylor polynomial of C.
+
+    Parameters
+    ----------
+    coeff : ndarray of complex, shape (K + 1, ..., N+1, J)
+        ∂^k C/∂θ_p^k at ``theta`` [m/rad^k].
+    response : callable
+        ``response(theta_p)`` gives the gains G, shape (N+1, J) [1].
+    theta, delta : float
+        Expansion point and half-width of the interval of use [rad].
+
+    Returns
+    -------
+    ndarray of complex, the shape of ``coeff``
+        ∂^k (G C)/∂θ_p^k at ``theta`` [m/rad^k].
+    """
+    order = coeff.shape[0] - 1
+    if delta <= 0.0 or order == 0:
+        return coeff * response(theta)
+    x = np.cos(np.pi * (np.arange(order + 1) + 0.5) / (order + 1))  # nodes in [−1, 1]
+    gains = np.stack([response(theta + delta * v) for v in x])  # (K+1, N+1, J)
+    powers = np.linalg.solve(np.vander(x, increasing=True), gains.reshape(order + 1, -1))
+    powers = powers.reshape(gains.shape) / (delta ** np.arange(order + 1))[:, None, None]  # G = Σ_i g_i δ^i
+    extra = (1,) * (coeff.ndim - 3)
+    out = np.zeros_like(coeff)
+    for k in range(order + 1):  # (G C)^(k)/k! = Σ_{i+r=k} g_i C^(r)/r!
+        for r in range(k + 1):
+            out[k] += powers[k - r].reshape(extra + powers.shape[1:]) * coeff[r] / math.factorial(r)
+        out[k] *= math.factorial(k)
+    return out
+
+
 class DampedLines:
     """The shape term of Eq. 11 along a damped polhode, by fixed blocks of samples.
 
@@ -194,8 +242,8 @@ class DampedLines:
     sample_rate : float
         fs [Hz].
     terms : callable
-        ``terms(t)`` for a block's middle time t [s] returns the line coefficients and their
-        θ_p-derivatives at θ_p(t), shape (K + 1, Q, S, N+1, 2B+1) [m/rad^k, m/rad^(k+1)] (Q the
+        ``terms(t, delta)`` for a block's middle time t [s] and the largest |θ_p − θ_p(t)|
+        of the block [rad] returns the line coefficients and their θ_p-derivatives at θ_p(t), shape (K + 1, Q, S, N+1, 2B+1) [m/rad^k, m/rad^(k+1)] (Q the
         static and attitude-gradient terms, S sensors), filtered at the lines' frequencies.
     block : int
         Samples per block P [1] (see :func:`block_samples`).
@@ -243,9 +291,9 @@ class DampedLines:
             self._cached = None
             fs, p = self.sample_rate, self.block
             mid = (a * p + 0.5 * (p - 1)) / fs
-            c = np.asarray(self._terms(mid))
             theta_a, first, last = (float(x) for x in self.motion.theta(np.array([mid, a * p / fs, (a * p + p - 1) / fs])))
             delta = max(first - theta_a, theta_a - last)
+            c = np.asarray(self._terms(mid, delta))
             scale = np.array([1.0] + [1e-3] * (c.shape[1] - 1))[:, None, None, None]
             weight = np.where(np.arange(c.shape[3]) == 0, 1.0, 2.0)[:, None]
             series = []

@@ -9,6 +9,7 @@ from models.damped_polhode import (
     TAYLOR_ORDER,
     block_samples,
     derivative_bound,
+    filtered_taylor,
     taylor_harmonics,
 )
 from models.layouts import layout
@@ -44,6 +45,19 @@ def test_taylor_terms_are_the_derivatives_of_eq12():
     assert np.abs(c[1] - (fp - fm) / (2 * h)).max() < h**2 / 6 * derivative_bound(shape, 3) + 1e-16 * 1e-6 / h
     assert np.abs(c[2] - (fp - 2 * f0 + fm) / h**2).max() < h**2 / 12 * derivative_bound(shape, 4) + 1e-22 / h**2
     assert np.abs(c[1]).max() > 1e-8  # a real derivative was compared
+
+
+def test_filtered_taylor_is_the_taylor_polynomial_of_the_product():
+    # C = e^{2θ}, G = 1/(1 + iθ) at θ = 0.3, used 0.007 rad away within delta = 0.01 rad: the
+    # product's order-6 Taylor remainder is ~(2·0.007)^7/7! ~ 2e-17 and the gain's degree-6
+    # interpolation error ~delta^7 ~ 1e-14 times 1/7!; the rest is rounding of values ~2.5.
+    order, theta, delta, x = 6, 0.3, 0.01, 0.007
+    c = np.stack([np.full((1, 2, 3), 2.0**k * math.exp(2 * theta), complex) for k in range(order + 1)])
+    out = filtered_taylor(c, lambda t: np.full((2, 3), 1 / (1 + 1j * t)), theta, delta)
+    approx = sum(out[k] * x**k / math.factorial(k) for k in range(order + 1))
+    exact = math.exp(2 * (theta + x)) / (1 + 1j * (theta + x))
+    assert np.abs(approx - exact).max() < 1e-14
+    assert np.array_equal(filtered_taylor(c, lambda t: np.full((2, 3), 0.5), theta, 0.0), 0.5 * c)
 
 
 def test_block_length_meets_its_bound():
