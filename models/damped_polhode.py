@@ -37,8 +37,8 @@ a sample is within about twice ``line_tolerance`` of the untruncated lines, besi
 truncation the undamped full model has too.
 
 Filter. The lines' frequencies (nω_p + mΩ_p(θ_p))/2π move with θ_p (by ~Ω_p θ_p δ, a
-few µHz over a 500 s block at the paper's rates, which would change the phase of the
-300 nm n = 1 line by ~1e-14 m through the filter's delay), so the anti-alias gain of each
+µHz over a 500 s block at the paper's rates, which through the filter's 2.7 ms delay would
+shift the ~100 nm n = 1 line by ~2e-15 m, above the tolerance), so the anti-alias gain of each
 line is interpolated in θ_p as well and multiplied into the Taylor polynomial
 (:func:`filtered_taylor`). Left out: the filter acts on each line as if its amplitude were
 constant (the amplitudes change on a time scale 1/(γ θ_p l) ~ 1e3 s at l = 1000 and the
@@ -46,7 +46,8 @@ paper's rate, against the filter's group delay of milliseconds).
 
 Speed (K = 12, l_max = 1000, θ_p = 0.01 rad falling at 0.6 µrad/s, one core): blocks of
 524 s at K = 6; a line update (:func:`taylor_harmonics`) of ~3.5 s per block and seven
-FFT evaluations per sample, ~5× the cost of the undamped full model (``mgrs bench plant``).
+FFT evaluations per sample: ~29× real time against the undamped full model's 134× in the
+same run of ``mgrs bench plant`` on this machine.
 """
 
 from __future__ import annotations
