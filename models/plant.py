@@ -387,6 +387,8 @@ class Plant:
 
     def phases(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Spin phase φ_s and polhode phase φ_p at sample indices, wrapped [rad]."""
+        if self._damped is not None:
+            return self._damped.phases(index)
         sp = self.scenario.spin
         spin = wrapped_phase(index, self._spin_cycles, offset=sp.initial_phase / (2 * math.pi),
                              drift=self._spin_drift)

@@ -107,6 +107,8 @@ def test_damped_full_model_is_the_same_whatever_the_chunking():
     parts = [plant.step(n) for n in (1, 299, 7, 1193)]
     for name in ("z", "spin_phase", "spin_frequency", "polhode_phase", "polhode_frequency"):
         assert np.array_equal(np.concatenate([getattr(c, name) for c in parts]), getattr(one, name)), name
+    spin, polhode = plant.phases(np.arange(1500))  # Plant.phases follows the damped motion too
+    assert np.array_equal(spin, one.spin_phase) and np.array_equal(polhode, one.polhode_phase)
 
 
 def test_vanishing_damping_is_the_undamped_full_model_to_rounding():
