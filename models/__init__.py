@@ -56,7 +56,7 @@ from .readout import (
     UniformSpinSynth,
 )
 from .damped_polhode import (
-    block_samples, DampedLines, derivative_bound, filtered_taylor, TAYLOR_ORDER, taylor_harmonics,
+    block_samples, block_terms, DampedLines, derivative_bound, filtered_taylor, TAYLOR_ORDER, taylor_harmonics,
 )
 from .plant import (
     build_shape, Plant, PlantChunk, sensor_direction, sensor_directions,
@@ -130,6 +130,7 @@ __all__ = [
     "TAYLOR_ORDER",
     "DampedLines",
     "block_samples",
+    "block_terms",
     "derivative_bound",
     "filtered_taylor",
     "taylor_harmonics",

@@ -64,7 +64,8 @@ from .rigidbody import SymmetricMotion
 from .testmass import TestMassShape, degree_norm
 from .validation import fail, integer, positive
 
-__all__ = ["TAYLOR_ORDER", "DampedLines", "block_samples", "derivative_bound", "filtered_taylor", "taylor_harmonics"]
+__all__ = ["TAYLOR_ORDER", "DampedLines", "block_samples", "block_terms", "derivative_bound", "filtered_taylor",
+           "taylor_harmonics"]
 
 TAYLOR_ORDER = 6
 """Default highest θ-derivative K of the per-block expansion [1]."""
@@ -231,6 +232,43 @@ def filtered_taylor(coeff: np.ndarray, response: Callable[[float], np.ndarray], 
             out[k] += powers[k - r].reshape(extra + powers.shape[1:]) * coeff[r] / math.factorial(r)
         out[k] *= math.factorial(k)
     return out
+
+
+def block_terms(shape: TestMassShape, stacked: Callable[[Callable[[np.ndarray], np.ndarray]], np.ndarray],
+                motion: SymmetricMotion, t: float, delta: float, n_max: int, band: int,
+                response: Callable[[np.ndarray], np.ndarray] | None, *, order: int = TAYLOR_ORDER) -> np.ndarray:
+    """The ``terms`` of :class:`DampedLines` for a plant: lines and θ_p-derivatives at θ_p(t), filtered.
+
+    Parameters
+    ----------
+    shape : TestMassShape
+    stacked : callable
+        ``stacked(f)`` stacks ``f(directions)`` for the sensors and their attitude-gradient
+        directions as (Q, ...) (``Plant._stacked``).
+    motion : SymmetricMotion
+    t, delta : float
+        The block's middle time [s] and largest |θ_p − θ_p(t)| in it [rad].
+    n_max, band : int
+        Highest n and |j| kept [1].
+    response : callable or None
+        Anti-alias response at frequencies [Hz] (None: unfiltered).
+    order : int
+        Highest derivative K [1].
+
+    Returns
+    -------
+    ndarray of complex, shape (K + 1, Q, S, n_max + 1, 2·band + 1)
+    """
+    theta = float(motion.theta(t))
+    coeff = stacked(lambda dirs: taylor_harmonics(shape, dirs, n_max, theta, band=band, order=order)).swapaxes(0, 1)
+    if response is None:
+        return coeff
+    # The line e^{−inφ_s + ijφ_p} = e^{inψ_p + i(n+j)φ_p} is at (nω_p + (n+j)Ω_p(θ))/2π [Hz].
+    scale = float(motion.rates(t)[1]) / math.cos(theta)  # Ω_p(θ) = scale · cos θ
+    n = np.arange(n_max + 1)[:, None]
+    m = n + np.arange(-band, band + 1)[None, :]
+    return filtered_taylor(coeff, lambda th: response((n * motion.psi_rate + m * scale * math.cos(th)) / (2 * math.pi)),
+                           theta, delta)
 
 
 class DampedLines:

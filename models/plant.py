@@ -30,13 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .antialias import AntiAliasFilter
-from .damped_polhode import (
-    TAYLOR_ORDER,
-    DampedLines,
-    block_samples,
-    filtered_taylor,
-    taylor_harmonics,
-)
+from .damped_polhode import TAYLOR_ORDER, DampedLines, block_samples, block_terms
 from .euler import STEPS_PER_SPIN_PERIOD, initial_state, integrate_euler
 from .layouts import custom_layout, layout
 from .noise import AttitudeJitter, DragFreeResidual, ScienceSignal, SensorNoise
@@ -351,21 +345,10 @@ class Plant:
         return np.stack(terms)
 
     def _taylor_terms(self, t: float, delta: float) -> np.ndarray:
-        """The kept lines and their θ_p-derivatives at θ_p(t) of the damped motion, filtered at
-        the line frequencies along θ_p(t) ± delta: (K + 1, Q, S, N+1, 2B+1) (models.damped_polhode)."""
-        m = self._motion
-        theta = float(m.theta(t))
-        n_max, band = self.n_harmonics, self.n_sidebands
-        coeff = self._stacked(lambda dirs: taylor_harmonics(self.shape, dirs, n_max, theta, band=band,
-                                                            order=TAYLOR_ORDER)).swapaxes(0, 1)
-        if self.antialias is None:
-            return coeff
-        # The line e^{−inφ_s + ijφ_p} = e^{inψ_p + i(n+j)φ_p} is at (nω_p + (n+j)Ω_p(θ))/2π [Hz].
-        big_omega = float(m.rates(t)[1]) / math.cos(theta)  # Ω_p(θ) = this · cos θ
-        n = np.arange(n_max + 1)[:, None]
-        mm = n + np.arange(-band, band + 1)[None, :]
-        return filtered_taylor(coeff, lambda th: self.antialias.response(
-            (n * m.psi_rate + mm * big_omega * math.cos(th)) / (2 * math.pi)), theta, delta)
+        """The kept lines of the damped motion at θ_p(t) and their θ_p-derivatives, filtered
+        along θ_p(t) ± delta (models.damped_polhode.block_terms)."""
+        return block_terms(self.shape, self._stacked, self._motion, t, delta, self.n_harmonics, self.n_sidebands,
+                           None if self.antialias is None else self.antialias.response)
 
     @property
     def sensor_directions(self) -> np.ndarray:
