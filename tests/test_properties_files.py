@@ -264,7 +264,8 @@ def _bad_direction(draw, f: _File) -> set[str]:
     row = draw(st.integers(0, f.k - 1))
     scale = draw(st.one_of(st.floats(1 + 1e-5, 10.0), st.floats(0.01, 1 - 1e-5),
                            st.sampled_from([0.0, np.nan, np.inf, 1e200])))
-    direction[row] *= scale
+    with np.errstate(invalid="ignore", over="ignore"):  # 0 x inf is the NaN wanted here
+        direction[row] *= scale
     return _replace(f, "sensor_direction", direction)
 
 
