@@ -5,7 +5,8 @@ Submodules: ``harmonics`` (spherical harmonics, Wigner d), ``testmass`` (shape A
 matrices, quaternions), ``euler`` (the Euler equations integrated numerically),
 ``layouts`` (sensor layouts), ``sensors`` (S, S†, modes), ``noise`` (sensor noise,
 drag-free residual, attitude jitter), ``noise_spectra`` (their model spectra),
-``antialias`` (filter), ``readout`` (Eq. 10–14 and 20–21), ``damped_polhode`` (Eq. 11–12
+``antialias`` (filter), ``readout`` (Eq. 10–14 and 20–21), ``synthesis`` (the lines' fast
+synthesis), ``damped_polhode`` (Eq. 11–12
 along a decaying θ_p), ``plant`` (the streaming plant), ``systematics`` (Sec. V.B), ``budget`` (error budget), ``spacecraft``,
 ``controller`` and ``dragfree`` (the drag-free loop), ``scenario`` (TOML scenarios),
 ``phase`` (long-run phase arithmetic), ``validation`` (the input checks).
@@ -14,80 +15,198 @@ Every public name of the submodules is also a name of the package (``models.Plan
 ``models.pseudo_inverse``), imported from the module that defines it.
 """
 
-from .validation import (
-    choice, fail, generator, in_range, InputError, InputShapeError, InputTypeError, InputValueError, integer,
-    non_negative, positive, real, real_array, show, unit_vectors,
-)
-from .harmonics import (
-    evaluate_surface, legendre_columns, sph_harm_columns, wigner_d_columns,
-)
-from .testmass import (
-    degree_norm, degree_rms, mc_offset, rough_shape, shape_from_table, TestMassShape,
-)
-from .rotations import (
-    euler_from_rotation, quaternion_product, quaternion_to_rotation, rotation_from_euler, rotation_to_quaternion,
-)
-from .euler import (
-    EulerSolution, initial_state, integrate_euler, STEPS_PER_SPIN_PERIOD, torque_free_rhs,
-)
-from .rigidbody import (
-    approximate_polhode_rate, principal_moments, ratio_k2, symmetric_rates, SymmetricMotion,
-)
-from .layouts import (
-    custom_layout, even_layout, icosahedral_layout, layout, MAX_CONDITION_NUMBER, octahedral_layout,
-    UNIT_NORM_TOLERANCE,
-)
-from .sensors import (
-    calibration_mode, DIRECTION_NORM_TOLERANCE, geometry_matrix, layout_anisotropy, mc_noise_floor,
-    opposing_pairs, pseudo_inverse, science_geometry_matrix, science_mode,
-)
-from .noise_spectra import (
-    drag_free_residual_psd, drag_free_residual_rms, psd_confidence_band, sensor_noise_psd, white_noise_sigma,
-)
-from .noise import (
-    AttitudeJitter, DragFreeResidual, ScienceSignal, SensorNoise,
-)
 from .antialias import (
-    anti_alias_filter, AntiAliasFilter, butterworth_response, FilterState, NoFilter,
-)
-from .readout import (
-    direct_output, full_harmonics, full_output, inertial_frame, inertial_surface, LineSeries, mc_projection,
-    polhode_average, polhode_band, precession_average, rotate_about, simplified_harmonics, simplified_output,
-    UniformSpinSynth,
-)
-from .damped_polhode import (
-    block_samples, block_terms, DampedLines, derivative_bound, filtered_taylor, TAYLOR_ORDER, taylor_harmonics,
-)
-from .plant import (
-    build_shape, Plant, PlantChunk, sensor_direction, sensor_directions,
-)
-from .systematics import (
-    angular_rate_limit, annual_attitude_rate, attitude_coupling, attitude_jitter_bound, attitude_mc_asd,
-    attitude_mc_transfer, attitude_sensitivity, attitude_sensitivity_rss, harmonic_angular_size,
-    legendre_at_zero, SCIENCE_BAND, SCIENCE_REQUIREMENT, slope_from_surface, systematics_report,
+    AntiAliasFilter,
+    FilterState,
+    NoFilter,
+    anti_alias_filter,
+    butterworth_response,
 )
 from .budget import (
-    budget_requirements, BudgetInputs, Contribution, error_budget, OPTICAL_PATH_BUDGET,
-)
-from .spacecraft import (
-    linear_plant, outfcn, RelativeMotion, saturate, spacecraft_nlsys, SpacecraftChunk, SpacecraftDisturbances,
-    SpacecraftParameters, SpacecraftStepper, updfcn,
+    OPTICAL_PATH_BUDGET,
+    BudgetInputs,
+    Contribution,
+    budget_requirements,
+    error_budget,
 )
 from .controller import (
-    DiscreteController, HeldController,
+    DiscreteController,
+    HeldController,
+)
+from .damped_polhode import (
+    TAYLOR_ORDER,
+    DampedLines,
+    block_samples,
+    block_terms,
+    derivative_bound,
+    filtered_taylor,
+    taylor_harmonics,
 )
 from .dragfree import (
-    design, DragFreeDesign, margins,
+    DragFreeDesign,
+    design,
+    margins,
 )
-from .scenario import (
-    AntiAliasConfig, AttitudeConfig, MotionConfig, Scenario, ScenarioError, ScenarioTypeError, SensorConfig,
-    SignalLine, SimulationConfig, SpinConfig, TestMassConfig,
+from .euler import (
+    STEPS_PER_SPIN_PERIOD,
+    EulerSolution,
+    initial_state,
+    integrate_euler,
+    torque_free_rhs,
 )
-from .scenario_toml import (
-    load_scenario, scenario_from_dict, scenario_to_toml,
+from .harmonics import (
+    evaluate_surface,
+    legendre_columns,
+    sph_harm_columns,
+    wigner_d_columns,
+)
+from .layouts import (
+    MAX_CONDITION_NUMBER,
+    UNIT_NORM_TOLERANCE,
+    custom_layout,
+    even_layout,
+    icosahedral_layout,
+    layout,
+    octahedral_layout,
+)
+from .noise import (
+    AttitudeJitter,
+    DragFreeResidual,
+    ScienceSignal,
+    SensorNoise,
+)
+from .noise_spectra import (
+    drag_free_residual_psd,
+    drag_free_residual_rms,
+    psd_confidence_band,
+    sensor_noise_psd,
+    white_noise_sigma,
 )
 from .phase import (
-    split_rate, wrapped_phase,
+    split_rate,
+    wrapped_phase,
+)
+from .plant import (
+    Plant,
+    PlantChunk,
+    build_shape,
+    sensor_direction,
+    sensor_directions,
+)
+from .readout import (
+    direct_output,
+    full_harmonics,
+    full_output,
+    inertial_frame,
+    inertial_surface,
+    mc_projection,
+    polhode_average,
+    polhode_band,
+    precession_average,
+    rotate_about,
+    simplified_harmonics,
+    simplified_output,
+)
+from .rigidbody import (
+    SymmetricMotion,
+    approximate_polhode_rate,
+    principal_moments,
+    ratio_k2,
+    symmetric_rates,
+)
+from .rotations import (
+    euler_from_rotation,
+    quaternion_product,
+    quaternion_to_rotation,
+    rotation_from_euler,
+    rotation_to_quaternion,
+)
+from .scenario import (
+    AntiAliasConfig,
+    AttitudeConfig,
+    MotionConfig,
+    Scenario,
+    ScenarioError,
+    ScenarioTypeError,
+    SensorConfig,
+    SignalLine,
+    SimulationConfig,
+    SpinConfig,
+    TestMassConfig,
+)
+from .scenario_toml import (
+    load_scenario,
+    scenario_from_dict,
+    scenario_to_toml,
+)
+from .sensors import (
+    DIRECTION_NORM_TOLERANCE,
+    calibration_mode,
+    geometry_matrix,
+    layout_anisotropy,
+    mc_noise_floor,
+    opposing_pairs,
+    pseudo_inverse,
+    science_geometry_matrix,
+    science_mode,
+)
+from .spacecraft import (
+    RelativeMotion,
+    SpacecraftChunk,
+    SpacecraftDisturbances,
+    SpacecraftParameters,
+    SpacecraftStepper,
+    linear_plant,
+    outfcn,
+    saturate,
+    spacecraft_nlsys,
+    updfcn,
+)
+from .synthesis import (
+    NUFFT_TOLERANCE,
+    LineSeries,
+    UniformSpinSynth,
+)
+from .systematics import (
+    SCIENCE_BAND,
+    SCIENCE_REQUIREMENT,
+    angular_rate_limit,
+    annual_attitude_rate,
+    attitude_coupling,
+    attitude_jitter_bound,
+    attitude_mc_asd,
+    attitude_mc_transfer,
+    attitude_sensitivity,
+    attitude_sensitivity_rss,
+    harmonic_angular_size,
+    legendre_at_zero,
+    slope_from_surface,
+    systematics_report,
+)
+from .testmass import (
+    TestMassShape,
+    degree_norm,
+    degree_rms,
+    mc_offset,
+    rough_shape,
+    shape_from_table,
+)
+from .validation import (
+    InputError,
+    InputShapeError,
+    InputTypeError,
+    InputValueError,
+    choice,
+    fail,
+    generator,
+    in_range,
+    integer,
+    non_negative,
+    positive,
+    real,
+    real_array,
+    show,
+    unit_vectors,
 )
 
 __all__ = [
@@ -168,8 +287,9 @@ __all__ = [
     "NoFilter",
     "anti_alias_filter",
     "butterworth_response",
-    "LineSeries",
     "mc_projection",
+    "LineSeries",
+    "NUFFT_TOLERANCE",
     "UniformSpinSynth",
     "direct_output",
     "full_harmonics",

@@ -15,7 +15,7 @@ middle sample, θ_a, and each sample t of the block uses the Taylor polynomial
 
     C(θ_p(t)) ≈ Σ_{k=0}^{K} C^{(k)}(θ_a) (θ_p(t) − θ_a)^k / k!,
 
-evaluated as K + 1 :class:`~models.readout.LineSeries`, one per order, with the weights
+evaluated as K + 1 :class:`~models.synthesis.LineSeries`, one per order, with the weights
 δ^k/k! per sample, δ = θ_p(t) − θ_a (:class:`DampedLines`): no interpolation in time, and
 the result of a sample depends only on its index. The derivatives are exact: d^l(θ) = exp(−iθJ_y), so
 ∂^k d^l = X^k d^l with X = −iJ_y, the real tridiagonal matrix
@@ -59,8 +59,9 @@ import numpy as np
 
 from .harmonics import sph_harm_columns, wigner_d_columns
 from .phase import wrapped_phase
-from .readout import LineSeries, _alm_rows
+from .readout import _alm_rows
 from .rigidbody import SymmetricMotion
+from .synthesis import LineSeries
 from .testmass import TestMassShape, degree_norm
 from .validation import fail, integer, positive
 
@@ -293,7 +294,7 @@ class DampedLines:
 
     Notes
     -----
-    Order k of block a is one :class:`~models.readout.LineSeries` with weights δ^k/k! (times
+    Order k of block a is one :class:`~models.synthesis.LineSeries` with weights δ^k/k! (times
     the attitude angles for the gradient terms), at the FFT tolerance
     tolerance / ((K + 1) S_k δ_a^k/k!) (between 1e-14 and 1e-4), with S_k the sum of the
     order's |c| (gradient terms at 1 mrad) and δ_a the largest |θ_p − θ_a| of the block: the

@@ -36,8 +36,6 @@ from .layouts import custom_layout, layout
 from .noise import AttitudeJitter, DragFreeResidual, ScienceSignal, SensorNoise
 from .phase import wrapped_phase
 from .readout import (
-    LineSeries,
-    UniformSpinSynth,
     full_harmonics,
     full_output,
     inertial_frame,
@@ -51,6 +49,7 @@ from .readout import (
 from .rigidbody import SymmetricMotion, principal_moments
 from .rotations import euler_from_rotation, quaternion_to_rotation, rotation_from_euler
 from .scenario import Scenario, ScenarioError, scenario_to_toml
+from .synthesis import LineSeries, UniformSpinSynth
 from .testmass import TestMassShape, degree_norm, rough_shape, shape_from_table
 from .validation import InputError, fail, integer, real_array
 
@@ -524,7 +523,7 @@ class Plant:
 class SampleStepper:
     """:meth:`Plant.step` one sample at a time, with given p and attitude, faster.
 
-    For the simplified model with constant spin (the :class:`~models.readout.UniformSpinSynth`
+    For the simplified model with constant spin (the :class:`~models.synthesis.UniformSpinSynth`
     path) everything that does not depend on the inputs — the spin lines and their attitude
     gradients, the sensor noise, the spin phase and frequency — is computed ahead for
     ``block`` samples at once; each call then only filters its p sample and combines, with

@@ -8,9 +8,9 @@ import pytest
 from scipy.special import eval_legendre
 
 from models.euler import initial_state, integrate_euler
+from models.layouts import icosahedral_layout
 from models.plant import Plant
 from models.readout import (
-    LineSeries,
     direct_output,
     full_harmonics,
     inertial_frame,
@@ -23,7 +23,7 @@ from models.readout import (
 )
 from models.rotations import quaternion_to_rotation, rotation_from_euler
 from models.scenario import scenario_from_dict
-from models.layouts import icosahedral_layout
+from models.synthesis import LineSeries
 from models.testmass import rough_shape
 
 
@@ -101,7 +101,7 @@ def test_uniform_block_synthesis_equals_the_nufft_path(paper_shape):
     # (UniformSpinSynth) and the non-uniform FFT (tolerance 1e-14 of the coefficient sum,
     # ~1e-20 m here), over a stretch that crosses block and group boundaries.
     from models.phase import wrapped_phase
-    from models.readout import UniformSpinSynth
+    from models.synthesis import UniformSpinSynth
 
     dirs = icosahedral_layout()
     h = simplified_harmonics(paper_shape, dirs, 150)
