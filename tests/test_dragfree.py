@@ -130,6 +130,7 @@ def _paper_loop(duration, **loop):
     return DragFreeConfig(scenario, duration, spacecraft, **loop)
 
 
+@pytest.mark.slow
 def test_attitude_jitter_in_the_loop_agrees_with_eq_16_18():
     # Jitter ten times the paper's bound (rolling off above 1 Hz), no solar-pressure step:
     # the MC measurement error in the band is the noise floor through S† plus the zonal
@@ -196,6 +197,7 @@ def test_dragfree_file_errors_name_the_key(tmp_path):
             load_dragfree(tmp_path / "bad.toml")
 
 
+@pytest.mark.slow
 def test_the_loop_as_four_fmus_follows_the_library_loop(tmp_path):
     # Spacecraft, plant, estimator and controller FMUs (built here, run through fmpy in the
     # harness and in libcosim) against the Python loop with the same seeds: the start-up

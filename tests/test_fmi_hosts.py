@@ -70,6 +70,7 @@ def test_plant_runs_under_an_empty_environment_bit_for_bit(built, version):
     assert np.array_equal(np.array(run.rows), lib.z)
 
 
+@pytest.mark.slow
 def test_all_kinds_together_and_no_crash_at_exit(built):
     """The four FMI 2.0 FMUs and the four FMI 3.0 ones in one process under env -i, 1000 steps,
     ten times: every run exits 0 after every FMI call returned (no Py_Finalize at exit, the

@@ -8,6 +8,8 @@ import signal
 import tracemalloc
 from pathlib import Path
 
+import pytest
+
 from mgrs_fmu.runs.estimate import estimate_file
 from mgrs_fmu.runs.simulate import simulate_to_file
 from models.scenario import load_scenario
@@ -42,6 +44,7 @@ def test_simulate_and_estimate_memory_does_not_grow_with_the_run(tmp_path):
         assert long < 1.1 * short + 2e6, (stage, short, long)
 
 
+@pytest.mark.slow
 def test_long_run_scenario_short(tmp_path):
     spec = importlib.util.spec_from_file_location("long_run", ROOT / "scenarios" / "long_run.py")
     module = importlib.util.module_from_spec(spec)

@@ -180,6 +180,7 @@ def bad_samples(draw, k: int, z: np.ndarray) -> Any:
                                  z[:n] > 0, [[0.0] * k, [0.0]]]))
 
 
+@pytest.mark.slow
 @FEW
 @given(kind=st.sampled_from(["ls", "kf"]), cut=st.integers(0, 6000), data=st.data())
 def test_a_rejected_step_names_z_and_leaves_no_trace(samples, kind, cut, data):

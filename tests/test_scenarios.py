@@ -4,6 +4,8 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pytest
+
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -72,6 +74,7 @@ def test_kalman_mc_short(tmp_path):
     json.dumps(s)
 
 
+@pytest.mark.slow
 def test_fmu_hosts_short(tmp_path):
     s = _load("fmu_hosts").run(runs=1, fmpy_runs=0, steps=50, output=tmp_path)
     assert s["failed_runs"] == 0 and s["total_runs"] == 8  # four kinds, two versions, one C-host run each
@@ -87,6 +90,7 @@ def test_cosim_fmu_short(tmp_path):
     json.dumps(s)
 
 
+@pytest.mark.slow
 def test_dragfree_loop_short(tmp_path):
     """The loop closed through the Kalman filter holds the spacecraft within nanometres."""
     s = _load("dragfree_loop").run(duration=300.0, output=tmp_path)
@@ -98,6 +102,7 @@ def test_dragfree_loop_short(tmp_path):
     json.dumps(s)
 
 
+@pytest.mark.slow
 def test_sweep_sensors_short(tmp_path):
     """The K sweep on its shortest horizon, one seed, the local pool."""
     r = _load("sweep_sensors").run(seeds=1, duration=30.0, counts=(6, 12), where="pool", output=tmp_path)
@@ -107,6 +112,7 @@ def test_sweep_sensors_short(tmp_path):
     json.dumps(r)
 
 
+@pytest.mark.slow
 def test_polhode_leak_short(tmp_path, capsys):
     """The undamped-polhode scenario on a short horizon, with its printed report."""
     s = _load("polhode_leak").run(duration=60.0, output=tmp_path, show=True)

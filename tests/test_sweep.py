@@ -19,6 +19,7 @@ def _spec(**kw):
                      ("ls", "kf"), kw.pop("duration", 80.0))
 
 
+@pytest.mark.slow
 def test_local_pool_and_local_cluster_give_the_same_table(tmp_path):
     from distributed import LocalCluster
 
@@ -44,6 +45,7 @@ def test_local_pool_and_local_cluster_give_the_same_table(tmp_path):
     assert Path(pool["plot"]).stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_an_interrupted_sweep_keeps_its_finished_points_and_resumes(tmp_path):
     spec = _spec(vary={"estimator": ["kf"], "spin.frequency": [9.9, 10.3]}, seeds=2, duration=30.0)
     calls = []
