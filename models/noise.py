@@ -33,14 +33,13 @@ from scipy import signal
 from .noise_spectra import (
     _TWO_PI,
     _below_nyquist,
-    _per_channel,
     drag_free_residual_psd,
     drag_free_residual_rms,
     psd_confidence_band,
     sensor_noise_psd,
     white_noise_sigma,
 )
-from .validation import fail, generator, integer, positive, real_array
+from .validation import fail, generator, integer, per_channel, positive, real_array
 
 __all__ = [
     "SensorNoise",
@@ -135,7 +134,7 @@ class SensorNoise(_Stream):
     ) -> None:
         self._channels = integer("n_sensors", n_sensors, minimum=1)
         self._fs = positive("sample_rate", sample_rate, "Hz")
-        self._asd = _per_channel("asd", asd, "m/√Hz", self._channels)
+        self._asd = per_channel("asd", asd, self._channels, "m/√Hz")
         self._knee = _below_nyquist(
             "knee_frequency", knee_frequency, self._fs, allow_zero=True
         )
@@ -234,7 +233,7 @@ class DragFreeResidual(_Stream):
     ) -> None:
         self._channels = 3
         self._fs = positive("sample_rate", sample_rate, "Hz")
-        self._asd = _per_channel("asd", asd, "m/√Hz", 3)
+        self._asd = per_channel("asd", asd, 3, "m/√Hz")
         self._fc = _below_nyquist(
             "corner_frequency", corner_frequency, self._fs, allow_zero=False
         )
@@ -315,7 +314,7 @@ class AttitudeJitter(_Stream):
                  rng: np.random.Generator) -> None:
         self._channels = 3
         self._fs = positive("sample_rate", sample_rate, "Hz")
-        self._asd = _per_channel("asd", asd, "rad/√Hz", 3)
+        self._asd = per_channel("asd", asd, 3, "rad/√Hz")
         corner = _below_nyquist("corner", corner, self._fs, allow_zero=True)
         self._corner = corner
         self._rng = generator("rng", rng)

@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
-from .validation import InputShapeError, fail, in_range, integer, positive, real_array
+from .validation import in_range, integer, positive
 
 __all__ = [
     "drag_free_residual_psd",
@@ -28,18 +28,6 @@ __all__ = [
 _TWO_PI: Final[float] = 2.0 * math.pi
 
 
-
-
-def _per_channel(name: str, value: object, unit: str, channels: int) -> np.ndarray:
-    """An ASD given as a scalar or per channel, checked (finite, >= 0), as a read-only ``(channels,)``."""
-    arr = real_array(name, value, unit=unit)
-    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != channels):
-        fail(name, f"a scalar or shape ({channels},)", f"shape {arr.shape}", InputShapeError, shown=True)
-    if np.any(arr < 0.0):
-        fail(name, f"values >= 0 [{unit}]", value)
-    out = np.array(np.broadcast_to(arr, (channels,)))
-    out.flags.writeable = False
-    return out
 
 
 def _below_nyquist(name: str, value: object, sample_rate: float, *, allow_zero: bool) -> float:

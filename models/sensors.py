@@ -36,7 +36,7 @@ from .layouts import (
     layout,
     octahedral_layout,
 )
-from .validation import InputShapeError, InputTypeError, fail, positive, real_array
+from .validation import InputShapeError, InputTypeError, fail, per_channel, positive, real_array
 
 __all__ = [
     "DIRECTION_NORM_TOLERANCE",
@@ -143,12 +143,7 @@ def mc_noise_floor(S: npt.ArrayLike, asd: float | npt.ArrayLike) -> np.ndarray:
     """
     pinv = pseudo_inverse(S)
     k = pinv.shape[1]
-    a = real_array("asd", asd, unit="m/√Hz")
-    if a.ndim > 1 or (a.ndim == 1 and a.shape[0] != k):
-        fail("asd", f"a scalar or shape ({k},)", f"shape {a.shape}", InputShapeError, shown=True)
-    if np.any(a < 0.0):
-        fail("asd", "values >= 0 [m/√Hz]", asd)
-    a = np.broadcast_to(a, (k,))
+    a = per_channel("asd", asd, k, "m/√Hz")
     return np.sqrt((pinv * pinv) @ (a * a))
 
 

@@ -43,6 +43,7 @@ __all__ = [
     "integer",
     "choice",
     "real_array",
+    "per_channel",
     "unit_vectors",
     "generator",
 ]
@@ -198,6 +199,19 @@ def real_array(name: str, value: Any, shape: Sequence[int | None] | None = None,
             what = "finite or NaN values" if allow_nan else "finite values"
             fail(name, f"{what}{_unit(unit)}", f"{name}{index} = {float(array[where])!r}", shown=True)
     return array
+
+
+def per_channel(name: str, value: Any, channels: int, unit: str = "") -> np.ndarray:
+    """``value`` as a read-only ``(channels,)`` float64 array of finite values >= 0: a scalar for
+    every channel, or one value per channel (an ASD per sensor or per axis, say)."""
+    array = real_array(name, value, unit=unit)
+    if array.ndim > 1 or (array.ndim == 1 and array.shape[0] != channels):
+        fail(name, f"a scalar or shape ({channels},)", f"shape {array.shape}", InputShapeError, shown=True)
+    if np.any(array < 0.0):
+        fail(name, f"values >= 0{_unit(unit)}", value)
+    out = np.array(np.broadcast_to(array, (channels,)))
+    out.flags.writeable = False
+    return out
 
 
 def unit_vectors(name: str, value: Any, tolerance: float, *, minimum_rows: int = 1,
