@@ -120,3 +120,37 @@ def test_polhode_leak_short(tmp_path, capsys):
     assert "polhode frequency" in out and "largest MC ASD/floor" in out
     assert s["polhode_frequency_hz"] > 0 and s["in_band_lines"]
     json.dumps(s)
+
+
+@pytest.mark.slow
+def test_polhode_short(tmp_path):
+    """The undamped/damped-polhode scenario on a small shape (l_max = 60), short runs."""
+    import numpy as np
+
+    from estimators.metrics import harmonic_information, spin_frequency_crlb
+    from models.plant import Plant
+    from models.scenario import load_scenario
+
+    mod = _load("polhode")
+    base = load_scenario(mod.SCENARIO)
+    sc = mod.case_scenario(base, k1=0.127, theta=1e-3, shape_seed=2, noise_seed=101, duration=5.0, l_max=60)
+    template = Plant(sc)
+    # A copy with another seed's generators draws what a plant built with that seed draws.
+    assert np.array_equal(mod.reseeded(template, 102).step(3000).z, Plant(sc, seed=102).step(3000).z)
+    # The harmonics-only line bound is the white-noise bound of the fitted harmonic amplitudes.
+    chunk = Plant(sc).step(20000)
+    fitted = harmonic_information(chunk.z, np.unwrap(chunk.spin_phase), 1000.0, 10.9).amplitudes
+    white = spin_frequency_crlb(fitted, 3e-12 * np.sqrt(500.0), 20000, 1000.0)
+    assert abs(mod.line_bound(template, [20.0], harmonics_only=True)[0] / white - 1) < 0.01
+    assert mod.line_bound(template, [20.0])[0] <= mod.line_bound(template, [20.0], harmonics_only=True)[0]
+    s = mod.run(quick=True, polhode="off", l_max=60, thetas=(1e-4,), duration=150.0, damped_durations=(400.0,),
+                damped_window=100.0, output=tmp_path)
+    case = s["cases"][0]
+    assert case["runs"] == 2 and case["kf"]["asd_ratio_max"] < 1.3  # lines of ~1e-11 m: no visible leak
+    assert 0.1 < case["kf"]["spin"][0]["crlb_ratio_rms"] < 3.0
+    assert case["ls"]["spin_rel_error_20s_max"] < 3e-6
+    damped = s["damped"][0]
+    assert damped["kf"]["windows"] == 4 and damped["line_over_noise"][0] > 10  # the lines visible at first
+    assert damped["kf"]["largest_step_sigma"] < 5.0
+    assert (tmp_path / "mc_asd_theta_1e-04.png").exists() and (tmp_path / "damped.png").exists()
+    json.dumps(s)
