@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from models.damped_polhode import (
+    SUB_BLOCK,
     TAYLOR_ORDER,
     block_samples,
     derivative_bound,
@@ -74,16 +75,19 @@ def test_block_length_meets_its_bound():
         block_samples(shape, -1, fs, tol)
 
 
-def test_damped_full_model_against_direct_evaluation():
+@pytest.mark.parametrize("sub_block", [SUB_BLOCK, 200])
+def test_damped_full_model_against_direct_evaluation(sub_block):
     # l_max = 30; θ_p falls from 0.3 to 0.294 rad in 1 s (γ = 0.02/s, 1e4 times the paper's
     # limit rate); unfiltered and noise-free, so both models give the same surface along the
     # same motion. The difference allowed is the Taylor remainder bound of the blocks,
     # B_{K+1} (γθ_0 P/2fs)^{K+1}/(K+1)! (<= the line_tolerance 1e-20 m by the block choice),
-    # the FFTs' share (line_tolerance, or their floor 1e-14 relative, ~3e-21 m here), and the
+    # the synthesis' share (the left-out terms and the weights' fit, <= line_tolerance/2, and
+    # the FFTs, line_tolerance/2 or their floor 1e-14 relative, ~3e-21 m here), and the
     # 1e-18 m of rounding and line truncation that the undamped full model has against the
-    # direct one (test_plant).
+    # direct one (test_plant). One sub-block of 1000 samples, or five.
     n, gamma = 1000, 0.02
     full, direct = (Plant(_scenario(model, gamma=gamma, l_max=30)) for model in ("full", "direct"))
+    full._damped.sub_block = sub_block
     a, b = full.step(n), direct.step(n)
     k = TAYLOR_ORDER
     remainder = (derivative_bound(full.shape, k + 1) * (gamma * 0.3 * full._damped.block / 2000.0) ** (k + 1)
@@ -99,16 +103,71 @@ def test_damped_full_model_against_direct_evaluation():
 
 
 def test_damped_full_model_is_the_same_whatever_the_chunking():
-    sc = _scenario("full", gamma=0.2, l_max=20, tolerance=1e-15, attitude={"jitter_asd": 1e-6},
+    sc = _scenario("full", gamma=1.0, l_max=20, tolerance=1e-15, attitude={"jitter_asd": 1e-6},
                    sensors={"noise_asd": 3e-12}, antialias={"enabled": True})
-    one = Plant(sc).step(1500)
-    plant = Plant(sc)
-    assert plant._damped.block < 700  # several blocks, and chunk edges inside them
+    first, plant = Plant(sc), Plant(sc)
+    first._damped.sub_block = plant._damped.sub_block = 150
+    one = first.step(1500)
+    assert plant._damped.block < 700  # several blocks and sub-blocks, and chunk edges inside them
     parts = [plant.step(n) for n in (1, 299, 7, 1193)]
     for name in ("z", "spin_phase", "spin_frequency", "polhode_phase", "polhode_frequency"):
         assert np.array_equal(np.concatenate([getattr(c, name) for c in parts]), getattr(one, name)), name
     spin, polhode = plant.phases(np.arange(1500))  # Plant.phases follows the damped motion too
     assert np.array_equal(spin, one.spin_phase) and np.array_equal(polhode, one.polhode_phase)
+
+
+def test_synthesis_meets_its_bound_against_the_sum_of_the_lines():
+    # The sub-block synthesis (re-centred orders, bend expansion, Chebyshev weights, type-1
+    # FFTs) against the lines of the block's Taylor polynomial summed directly at every
+    # sample's phases: within the tolerance it is given (line_tolerance: half for the terms
+    # left out and the fit, half for the FFTs). Fast decay (θ_p from 0.3 at 0.5/s), attitude
+    # terms, filtered lines; blocks of ~1000 samples in sub-blocks of 250.
+    tol = 1e-18
+    sc = _scenario("full", gamma=0.5, l_max=20, tolerance=tol, attitude={"jitter_asd": 1e-6},
+                   antialias={"enabled": True})
+    plant = Plant(sc)
+    lines = plant._damped
+    lines.sub_block = 250
+    n = 2500
+    att = 1e-3 * np.random.default_rng(5).standard_normal((n, 3))
+    got = lines.values(0, n, att)
+    fs, motion = lines.sample_rate, lines.motion
+    t = np.arange(n) / fs
+    phi, theta, psi = motion.angles(t)
+    want = np.zeros_like(got)
+    for a in range(n // lines.block + 1):
+        part = slice(a * lines.block, min(n, (a + 1) * lines.block))
+        block = lines._block_lines(a)
+        c = block.coefficients  # (K+1, Q, S, L), w_n included
+        delta = theta[part] - block.theta
+        powers = np.array([delta**k / math.factorial(k) for k in range(c.shape[0])])  # (K+1, T)
+        poly = (powers.T @ c.reshape(c.shape[0], -1)).reshape((-1,) + c.shape[1:])  # (T, Q, S, L)
+        wave = np.exp(1j * (np.outer(block.n, psi[part]) + np.outer(block.m, phi[part])))  # (L, T)
+        vals = np.einsum("tqsl,lt->qst", poly, wave).real
+        want[part] = vals[0].T + np.einsum("qst,tq->ts", vals[1:], att[part])
+    assert lines.block < n / 2 and lines.sub_block < lines.block  # several blocks and sub-blocks
+    assert np.abs(got - want).max() < tol
+    assert np.abs(want).max() > 3e-8
+
+
+def test_bend_is_the_integral_of_the_polhode_rate():
+    # ε(τ) = ∫_0^τ [Ω_p(t + u) − Ω_p(t)] du, against quadrature, for a fast decay and the paper's;
+    # its series to 1e-12 relative (the closed form of g loses ~1e-13 at x = 1e-3).
+    from scipy.integrate import quad
+
+    from models.damped_polhode import _bend
+    from models.rigidbody import SymmetricMotion
+
+    for gamma, theta, t in ((0.5, 0.3, 10.0), (6e-5, 0.01, 100.0)):
+        m = SymmetricMotion(i1=1.0, i3=1.1, spin_rate=63.0, theta0=theta, damping_rate=gamma)
+        th = float(m.theta(t))
+
+        def rate_change(u, th=th, gamma=gamma, scale=m.phi_rate_final):
+            tu = th * math.exp(-gamma * u)  # Ω_p(t + u) − Ω_p(t) = Ω_∞ (cos θ_u − cos θ), without the cancellation
+            return -2.0 * scale * math.sin(0.5 * (tu + th)) * math.sin(0.5 * (tu - th))
+        for tau in (-8.0, -1e-3, 0.0, 2e-2, 5.0):
+            want = quad(rate_change, 0.0, tau, epsabs=0, epsrel=1e-12)[0]
+            assert abs(_bend(m, t, np.array([tau]))[0] - want) <= 1e-12 * abs(want) + 1e-20
 
 
 def test_vanishing_damping_is_the_undamped_full_model_to_rounding():
