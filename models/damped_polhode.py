@@ -19,7 +19,7 @@ middle sample, θ_a, and each sample t of the block is given the Taylor polynomi
 ∂^k d^l = X^k d^l with X = −iJ_y, the real tridiagonal matrix
 X_{m,m+1} = ½√(l(l+1) − m(m+1)), X_{m+1,m} = −X_{m,m+1} (:func:`taylor_harmonics`).
 
-Synthesis. A block is cut into sub-blocks of M samples (``SUB_BLOCK`` = 65536, fewer where
+Synthesis. A block is cut into sub-blocks of M samples (``SUB_BLOCK`` = 32768, fewer where
 the tolerance asks, the last one shorter), again on the absolute index. Around the middle
 sample c of a sub-block (b = i − c, |b| <= M/2) each line e^{inψ_p + imφ_p} (m = n + j) is
 
@@ -38,7 +38,7 @@ S'_kq adds up to <= tolerance/8; so the sub-block is D + 1 fixed-frequency sums,
 Chebyshev degree, each a type-1 non-uniform FFT (FINUFFT) from the lines' frequencies ν to
 the M samples, two real sensors' sums packed in one complex transform. This replaces the
 K + 1 two-dimensional FFTs per sample of the previous synthesis: at the benchmark's figures
-a sub-block takes D = 4: five line sums (12 sensors each) for 65.5 s of samples.
+a sub-block takes D = 4: five line sums (12 sensors each) for 32.8 s of samples.
 
 Error bound. X has norm l (J_y has eigenvalues −l … l), the rows of d^l are unit vectors
 and Σ_n |Y_ln|² = (2l+1)/4π, so the k-th θ-derivative of the shape term of Eq. 11 at any
@@ -73,7 +73,7 @@ paper's rate, against the filter's group delay of milliseconds).
 
 Speed (K = 12, l_max = 1000, θ_p = 0.01 rad falling at 0.6 µrad/s, one core): blocks of
 3779 s, whose line update (:func:`taylor_harmonics`, 13 orders) takes ~4 s; sub-blocks of
-65.5 s with four Chebyshev degrees. See the README for the figures of ``mgrs bench plant``.
+32.8 s with four Chebyshev degrees. See the README for the figures of ``mgrs bench plant``.
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ TAYLOR_ORDER = 12
 
 _MAX_BLOCK = 2**30  # samples: the cap of a block (a slow decay needs no more than one)
 
-SUB_BLOCK = 65536
+SUB_BLOCK = 32768
 """Default longest sub-block M of the synthesis [samples]."""
 
 _MIN_SUB_BLOCK = 16  # samples: the shortest sub-block a fit bound may halve to
