@@ -15,7 +15,7 @@ middle sample, θ_a, and each sample t of the block is given the Taylor polynomi
 
     C(θ_p(t)) ≈ Σ_{k=0}^{K} C^{(k)}(θ_a) (θ_p(t) − θ_a)^k / k!
 
-(K = ``TAYLOR_ORDER`` = 12). The derivatives are exact: d^l(θ) = exp(−iθJ_y), so
+(K = ``TAYLOR_ORDER`` = 16). The derivatives are exact: d^l(θ) = exp(−iθJ_y), so
 ∂^k d^l = X^k d^l with X = −iJ_y, the real tridiagonal matrix
 X_{m,m+1} = ½√(l(l+1) − m(m+1)), X_{m+1,m} = −X_{m,m+1} (:func:`taylor_harmonics`).
 
@@ -66,13 +66,14 @@ whole against ``model = "direct"`` (Eq. 5 at every sample), in tests/test_damped
 Filter. The lines' frequencies (nω_p + mΩ_p(θ_p))/2π move with θ_p (by ~Ω_p θ_p δ, a
 µHz over a 500 s block at the paper's rates, which through the filter's 2.7 ms delay would
 shift the ~100 nm n = 1 line by ~2e-15 m, above the tolerance), so the anti-alias gain of each
-line is interpolated in θ_p as well and multiplied into the Taylor polynomial
-(:func:`filtered_taylor`). Left out: the filter acts on each line as if its amplitude were
+line is interpolated in θ_p as well (degree ``GAIN_DEGREE`` = 8 at Chebyshev nodes; at the
+benchmark's figures it is within 3.4e-15 of the gain over the block, rounding, against
+4e-11 at degree 2) and multiplied into the Taylor polynomial (:func:`filtered_taylor`). Left out: the filter acts on each line as if its amplitude were
 constant (the amplitudes change on a time scale 1/(γ θ_p l) ~ 1e3 s at l = 1000 and the
 paper's rate, against the filter's group delay of milliseconds).
 
-Speed (K = 12, l_max = 1000, θ_p = 0.01 rad falling at 0.6 µrad/s, one core): blocks of
-3779 s, whose line update (:func:`taylor_harmonics`, 13 orders) takes ~4 s; sub-blocks of
+Speed (K = 16, l_max = 1000, θ_p = 0.01 rad falling at 0.6 µrad/s, one core): blocks of
+7091 s, whose line update (:func:`taylor_harmonics`, 17 orders) takes ~3.5 s; sub-blocks of
 32.8 s with four Chebyshev degrees. See the README for the figures of ``mgrs bench plant``.
 """
 
@@ -92,11 +93,14 @@ from .synthesis import _FFTW_FLAGS
 from .testmass import TestMassShape, degree_norm
 from .validation import fail, integer, positive
 
-__all__ = ["SUB_BLOCK", "TAYLOR_ORDER", "DampedLines", "block_samples", "block_terms", "derivative_bound", "filtered_taylor",
+__all__ = ["GAIN_DEGREE", "SUB_BLOCK", "TAYLOR_ORDER", "DampedLines", "block_samples", "block_terms", "derivative_bound", "filtered_taylor",
            "taylor_harmonics"]
 
-TAYLOR_ORDER = 12
+TAYLOR_ORDER = 16
 """Default highest θ-derivative K of the per-block expansion [1]."""
+
+GAIN_DEGREE = 8
+"""Degree of the anti-alias gain's polynomial in θ_p over a block [1] (:func:`filtered_taylor`)."""
 
 _MAX_BLOCK = 2**30  # samples: the cap of a block (a slow decay needs no more than one)
 
@@ -242,12 +246,13 @@ def taylor_harmonics(shape: TestMassShape, directions: np.ndarray, n_max: int, t
 
 
 def filtered_taylor(coeff: np.ndarray, response: Callable[[float], np.ndarray], theta: float,
-                    delta: float) -> np.ndarray:
+                    delta: float, *, degree: int | None = None) -> np.ndarray:
     """θ_p-derivatives of the filtered lines G(θ_p) C(θ_p), from those of C and a gain G.
 
     The gain of each line (the anti-alias response at the line's frequency, which moves with
-    Ω_p(θ_p)) is interpolated by a polynomial of degree K in θ_p − θ at K + 1 Chebyshev
-    nodes over [θ − delta, θ + delta], and multiplied with the Taylor polynomial of C.
+    Ω_p(θ_p)) is interpolated by a polynomial of degree D = min(K, ``degree``) in θ_p − θ at
+    D + 1 Chebyshev nodes over [θ − delta, θ + delta], and multiplied with the Taylor
+    polynomial of C.
 
     Parameters
     ----------
@@ -257,6 +262,8 @@ def filtered_taylor(coeff: np.ndarray, response: Callable[[float], np.ndarray], 
         ``response(theta_p)`` gives the gains G, shape (N+1, J) [1].
     theta, delta : float
         Expansion point and half-width of the interval of use [rad].
+    degree : int, optional
+        Highest degree of the gain's polynomial [1] (default K).
 
     Returns
     -------
@@ -266,14 +273,15 @@ def filtered_taylor(coeff: np.ndarray, response: Callable[[float], np.ndarray], 
     order = coeff.shape[0] - 1
     if delta <= 0.0 or order == 0:
         return coeff * response(theta)
-    x = np.cos(np.pi * (np.arange(order + 1) + 0.5) / (order + 1))  # nodes in [−1, 1]
-    gains = np.stack([response(theta + delta * v) for v in x])  # (K+1, N+1, J)
-    powers = np.linalg.solve(np.vander(x, increasing=True), gains.reshape(order + 1, -1))
-    powers = powers.reshape(gains.shape) / (delta ** np.arange(order + 1))[:, None, None]  # G = Σ_i g_i δ^i
+    deg = order if degree is None else min(order, integer("degree", degree, minimum=0))
+    x = np.cos(np.pi * (np.arange(deg + 1) + 0.5) / (deg + 1))  # nodes in [−1, 1]
+    gains = np.stack([response(theta + delta * v) for v in x])  # (D+1, N+1, J)
+    powers = np.linalg.solve(np.vander(x, increasing=True), gains.reshape(deg + 1, -1))
+    powers = powers.reshape(gains.shape) / (delta ** np.arange(deg + 1))[:, None, None]  # G = Σ_i g_i δ^i
     extra = (1,) * (coeff.ndim - 3)
     out = np.zeros_like(coeff)
     for k in range(order + 1):  # (G C)^(k)/k! = Σ_{i+r=k} g_i C^(r)/r!
-        for r in range(k + 1):
+        for r in range(max(0, k - deg), k + 1):
             out[k] += powers[k - r].reshape(extra + powers.shape[1:]) * coeff[r] / math.factorial(r)
         out[k] *= math.factorial(k)
     return out
@@ -313,7 +321,7 @@ def block_terms(shape: TestMassShape, stacked: Callable[[Callable[[np.ndarray], 
     n = np.arange(n_max + 1)[:, None]
     m = n + np.arange(-band, band + 1)[None, :]
     return filtered_taylor(coeff, lambda th: response((n * motion.psi_rate + m * scale * math.cos(th)) / (2 * math.pi)),
-                           theta, delta)
+                           theta, delta, degree=GAIN_DEGREE)
 
 
 class DampedLines:

@@ -103,7 +103,7 @@ def test_damped_full_model_against_direct_evaluation(sub_block):
 
 
 def test_damped_full_model_is_the_same_whatever_the_chunking():
-    sc = _scenario("full", gamma=1.0, l_max=20, tolerance=1e-15, attitude={"jitter_asd": 1e-6},
+    sc = _scenario("full", gamma=2.0, l_max=20, tolerance=1e-15, attitude={"jitter_asd": 1e-6},
                    sensors={"noise_asd": 3e-12}, antialias={"enabled": True})
     first, plant = Plant(sc), Plant(sc)
     first._damped.sub_block = plant._damped.sub_block = 150
