@@ -47,11 +47,11 @@ noise from 100 + S, skipping 1, 7 and 31, the seeds the estimators were develope
 Writes ``mc_asd_theta_<θ>.png`` per θ_p (of the k1 = 0.1 cases) and ``damped.png``;
 prints the table, then the JSON object last.
 
-Run time here (2 cores, estimators without their polhode mode): a plant build at
-l_max = 1000 takes 40-50 s of one core, an 1100 s undamped run with both methods ~15 s,
-the damped full model ~30x real time, so the full mode is ~30 core-minutes (14 builds,
-28 runs, 15000 s damped): ~15 min with ``--jobs 2`` on idle cores, longer when they are
-shared; quick ~5 core-minutes.
+Run time here (2 cores shared with other runs, load ~6, ``--jobs 2``, the estimators'
+polhode mode off): full 1413 s (24 min), quick 273 s (4.5 min). A plant build at
+l_max = 1000 takes 40-50 s of one core (θ_p > 0), an 1100 s undamped run with both
+methods ~15 s, the damped full model from θ_0 = 1e-4 ~35x real time: ~30 core-minutes
+for the full mode.
 """
 
 from __future__ import annotations
@@ -492,12 +492,12 @@ def _print_report(s) -> None:
           f"{'NEESf ' + '/'.join(cps):>22} {'NEESp':>12} | {'ls ASD':>6} {'ls rel 20s':>10} | pass")
     for c in s["cases"]:
         kf, ls = c["kf"], c["ls"]
-        crlb = "/".join(f"{x['crlb_ratio_rms']:.2f}" for x in kf["spin"])
-        nf = "/".join(f"{x['nees_spin']:.2f}" for x in kf["spin"])
+        crlb = "/".join(f"{x['crlb_ratio_rms']:.3g}" for x in kf["spin"])
+        nf = "/".join(f"{x['nees_spin']:.3g}" for x in kf["spin"])
         band = kf["nees_p_band"]
         failed = [k for k, v in c["pass"].items() if not v]
         print(f"{c['k1']:>6g} {c['theta']:>7.0e} {c['polhode_frequency_hz']:>7.4f} {c['largest_polhode_line_m']:>8.2e} | "
-              f"{kf['asd_ratio_max']:>6.3f} {crlb:>20} {nf:>22} {kf['nees_p']:>5.2f}({band[0]:.2f}-{band[1]:.2f}) | "
+              f"{kf['asd_ratio_max']:>6.3f} {crlb:>20} {nf:>22} {kf['nees_p']:>5.3g}({band[0]:.2f}-{band[1]:.2f}) | "
               f"{ls['asd_ratio_max']:>6.3f} {_fmt(ls['spin_rel_error_20s_max'], '.2e'):>10} | "
               f"{'all' if not failed else 'FAIL ' + ','.join(failed)}")
         lo = "; ".join(f"{m} worst decade {c[m]['asd_ratio_max_band_hz'][0]:.2g}-{c[m]['asd_ratio_max_band_hz'][1]:.2g} Hz "
