@@ -25,6 +25,7 @@ from models.validation import InputError, choice, fail, positive
 from .base import Estimator
 from .batch_ls import BatchLSConfig, BatchLSEstimator
 from .kalman import KalmanConfig, KalmanEstimator
+from .polhode import POLHODE_MODES, PolhodeConfig, PolhodeEstimator
 
 __all__ = ["METHODS", "estimator_config", "make_estimator"]
 
@@ -93,7 +94,7 @@ def estimator_config(method: str, *, block_duration: float | None = None, output
 
 def make_estimator(method: str, sample_rate: float, sensor_direction: np.ndarray, *, delay: float = 0.0,
                    start_time: float = 0.0, block_duration: float | None = None, output_rate: float | None = None,
-                   attenuation: float | None = None) -> Estimator:
+                   attenuation: float | None = None, polhode: str | PolhodeConfig = "off") -> Estimator:
     """The estimator called ``method`` for data of this rate and sensor layout.
 
     Parameters
@@ -111,12 +112,18 @@ def make_estimator(method: str, sample_rate: float, sensor_direction: np.ndarray
         Time of the first sample [s].
     block_duration, output_rate, attenuation : float or None
         As in :func:`estimator_config` ([s], [Hz], [dB]).
+    polhode : str or PolhodeConfig
+        The polhode stage (:mod:`estimators.polhode`): ``"off"`` (default: none),
+        ``"auto"`` (decided from the data; without a polhode the estimates are those of
+        ``"off"``, bit for bit, the first rows held until the decision), ``"on"``, or a
+        :class:`~estimators.polhode.PolhodeConfig`.
 
     Returns
     -------
     Estimator
         A :class:`~estimators.batch_ls.BatchLSEstimator` or
-        :class:`~estimators.kalman.KalmanEstimator`.
+        :class:`~estimators.kalman.KalmanEstimator`, behind a
+        :class:`~estimators.polhode.PolhodeEstimator` unless ``polhode`` is ``"off"``.
 
     Raises
     ------
@@ -125,5 +132,8 @@ def make_estimator(method: str, sample_rate: float, sensor_direction: np.ndarray
     """
     config = estimator_config(method, block_duration=block_duration, output_rate=output_rate,
                               attenuation=attenuation)
+    if not isinstance(polhode, PolhodeConfig):
+        polhode = PolhodeConfig(mode=choice("polhode", polhode, POLHODE_MODES))
     cls = BatchLSEstimator if method == "ls" else KalmanEstimator
-    return cls(sample_rate, sensor_direction, config=config, delay=delay, start_time=start_time)
+    core = cls(sample_rate, sensor_direction, config=config, delay=delay, start_time=start_time)
+    return core if polhode.mode == "off" else PolhodeEstimator(core, polhode)

@@ -124,7 +124,7 @@ def estimate(args: argparse.Namespace) -> int:
     meta = read_sensor_data(args.data, load=False)
     with _bar(meta.n_samples, "estimate", "sample", args) as bar:
         summary = estimate_file(args.data, args.output, method=args.method, block_duration=args.block_duration,
-                                output_rate=args.rate, on_progress=checked(bar.update))
+                                output_rate=args.rate, on_progress=checked(bar.update), polhode=args.polhode)
     if args.json:
         _print_json(summary)
     else:
@@ -147,7 +147,7 @@ def compare(args: argparse.Namespace) -> int:
     total = read_sensor_data(args.data, load=False).n_samples * len(args.methods)
     with _bar(total, "compare", "sample", args) as bar:
         results = compare_file(args.data, methods=args.methods, output_dir=args.output,
-                               on_progress=checked(bar.update))
+                               on_progress=checked(bar.update), polhode=args.polhode)
     if args.json:
         _print_json(results)
     else:

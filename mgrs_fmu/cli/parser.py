@@ -204,6 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
                           help=argparse.SUPPRESS)
     estimate.add_argument("--rate", type=_positive_float, metavar="HZ",
                           help="output rate of method kf [Hz] (default 10; a divisor of the sample rate)")
+    estimate.add_argument("--polhode", default="auto", choices=["auto", "on", "off"],
+                          help="undamped-polhode stage: decided from the data (auto, the default), on, or off")
     estimate.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     estimate.set_defaults(handler="estimate")
 
@@ -219,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
                          help="comma-separated methods (default: ls,kf)")
     compare.add_argument("-o", "--output", type=Path, default=Path("out/compare"), metavar="DIR",
                          help="directory for the estimate files and plots (default: out/compare)")
+    compare.add_argument("--polhode", default="auto", choices=["auto", "on", "off"],
+                         help="undamped-polhode stage of both estimators (default: auto, decided from the data)")
     compare.add_argument("--json", action="store_true",
                          help="print the table as JSON: one object per method, keyed by its name")
     compare.set_defaults(handler="compare")

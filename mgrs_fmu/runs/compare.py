@@ -110,8 +110,10 @@ def compare_file(
     settle: float = 10.0,
     plots: bool = True,
     on_progress: Callable[[int], None] | None = None,
+    polhode: str = "auto",
 ) -> dict[str, dict[str, Any]]:
-    """Run ``methods`` over ``data_path`` and score them (see the module notes).
+    """Run ``methods`` over ``data_path`` and score them (see the module notes); ``polhode``
+    as :func:`~mgrs_fmu.runs.estimate.estimate_file`.
 
     Estimate files go to ``output_dir/estimate_<method>.h5``, plots beside them. Returns one
     dict per method, keyed by its name: ``spin_rel_error_<T>s``, ``crlb_ratio_<T>s`` and
@@ -143,7 +145,7 @@ def compare_file(
     curves: dict[str, dict[str, np.ndarray]] = {}
     for method in methods:
         path = out_dir / f"estimate_{method}.h5"
-        summary = estimate_file(data_path, path, method=method, on_progress=on_progress)
+        summary = estimate_file(data_path, path, method=method, on_progress=on_progress, polhode=polhode)
         est = read_estimate(path)
         idx = np.clip(np.round((est.time - t0) * fs).astype(np.int64), 0, meta.n_samples - 1)
         if truth_freq is not None:

@@ -53,8 +53,13 @@ def estimate_file(
     output_rate: float | None = None,
     chunk_samples: int = 100_000,
     on_progress: Callable[[int], None] | None = None,
+    polhode: str = "auto",
 ) -> dict[str, Any]:
     """Estimate p and the spin frequency from ``data_path``; write ``output`` atomically.
+
+    ``polhode``: the polhode stage (:mod:`estimators.polhode`): ``"auto"`` (default: decided
+    from the data; without a polhode the estimates are those of ``"off"``, bit for bit),
+    ``"on"`` or ``"off"``.
 
     Returns a summary: batches, duration, wall time, real-time factor, method settings.
     """
@@ -72,7 +77,7 @@ def estimate_file(
                 t0 = float(chunk.time[0]) if chunk.time.size else 0.0
                 estimator = make_estimator(method, meta.sample_rate, meta.sensor_direction, delay=delay,
                                            start_time=t0, block_duration=block_duration,
-                                           output_rate=output_rate)
+                                           output_rate=output_rate, polhode=polhode)
             n_out += _append(writer, estimator.step(chunk.z))
             total += chunk.z.shape[0]
             if on_progress is not None:

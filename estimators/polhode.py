@@ -1,0 +1,520 @@
+"""An undamped polhode taken out of the sensor data before either estimator (Eq. 11–14).
+
+With the polhode not damped, Eq. 11–12 put lines at n f_s + j f_p into every sensor: the
+spin harmonics n (j = 0), their polhode sidebands j ≠ 0, and at n = 0 the lines j f_p of
+Eq. 13, the nearest to the MC band. Sec. V says what to do: estimate the polhode frequency
+as the spin frequency is estimated, and subtract every harmonic of both but the (0, 0) one
+(Eq. 14). The estimators of Sec. VII (:mod:`estimators.batch_ls`) and their Kalman variant
+(:mod:`estimators.kalman`) then remove the spin harmonics as they always have; this module
+removes the sidebands j ≠ 0 in front of them.
+
+:class:`PolhodeEstimator` wraps either estimator (the same :class:`~estimators.base.Estimator`
+contract):
+
+1. **Decision** (``mode = "auto"``): the first ``acquisition_duration`` of data go to
+   :func:`estimators._polhode_search.search_polhode`, which looks for sidebands around the
+   spin harmonics against the local noise. Without them, the wrapped estimator gets the
+   data as they are: its results are those without the wrapper, bit for bit (they come
+   out once the decision is made). ``mode = "on"`` takes the polhode as present.
+2. **Tracking**, :class:`PolhodeCanceller`, in blocks of ``block_duration``: both phases
+   φ_s(t) = 2π f_s0 t + ε_s and φ_p(t) = 2π f_p0 t + ε_p (exact references of integer
+   cycles, :func:`models.phase.wrapped_phase`), a Kalman filter (filterpy) on
+   [ε, δω, ω̇] of each, measured every block from the template's residual phasors:
+   for a phase error (δ_s, δ_p) the residual of line (n, j) is i(nδ_s + jδ_p) c_nj, and the
+   least-squares (δ_s, δ_p) over all lines and sensors is the measurement, with its 2 × 2
+   covariance.
+3. **Template**, c_nj^k for the spin harmonics up to fs (those above Nyquist alias and are
+   fitted where they land) and the sidebands |j| ≤ J of the harmonics below Nyquist: each
+   block's residual, demodulated at every line (after the block's constant and slope are
+   taken off, the MC motion; a line's loss to that projection is divided out), is added
+   with gain 1/min(blocks, ``memory``/T): a running mean at first, then an exponential
+   memory that follows a decaying polhode's fading lines. The common rotation of the
+   template (n α + j β, which a phase offset also gives) is kept fixed, so the phases
+   carry it and learning cannot feed on tracking errors. J starts at the acquisition's 2
+   and grows by 2 (to ``max_sidebands``) while the outermost sidebands are significant.
+4. **Output**: the block minus its sidebands j ≠ 0 (n = 0 included) at the updated phases,
+   to the wrapped estimator; the rows it returns get the extras ``polhode_frequency``,
+   ``polhode_frequency_std`` [Hz] and ``polhode_phase`` [rad] of the latest block at or
+   before each row's data instant, and the attributes ``polhode_detected`` and the
+   acquisition's figures.
+
+Limits, in numbers in the README: a line closer to DC than about 1/T_block (T_block =
+``block_duration``) is not learnt (the block's projection takes it with the MC motion: the
+loss exceeds ``max_loss``), and lines closer than 1/(2 T_acq) are one line (a nearly
+commensurate f_s/f_p): both are left to the estimator as they were.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from filterpy.kalman import predict, update
+
+from models.phase import wrapped_phase
+from models.validation import choice, fail, integer, positive
+
+from ._inputs import check_block, check_samples
+from ._polhode_search import (
+    PolhodeSearch,
+    aliased_harmonics,
+    distinct_lines,
+    search_polhode,
+)
+from ._threads import one_blas_thread
+from .base import Estimates, Estimator
+
+__all__ = ["POLHODE_MODES", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator"]
+
+POLHODE_MODES = ("auto", "on", "off")
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class PolhodeConfig:
+    """Settings of the polhode stage (module notes).
+
+    Attributes
+    ----------
+    mode : str
+        ``"auto"`` (decide from the data), ``"on"`` (a polhode is there) or ``"off"`` (no stage).
+    acquisition_duration : float
+        Data of the decision and of the first template [s].
+    block_duration : float
+        Tracking block [s].
+    max_sidebands : int
+        Largest |j| of the template [1].
+    memory : float
+        Memory of the template once that much data is learnt [s].
+    false_alarm : float
+        Chance of detecting a polhode in noise alone [1].
+    drift_prior : float
+        1σ prior of the drift of either frequency [Hz/s].
+    max_loss : float
+        Largest share of a line the block projection may take for the line to be learnt [1].
+    """
+
+    mode: str = "auto"
+    acquisition_duration: float = 4.0
+    block_duration: float = 1.0
+    max_sidebands: int = 24
+    memory: float = 200.0
+    false_alarm: float = 1e-6
+    drift_prior: float = 1e-6
+    max_loss: float = 0.5
+
+    def __post_init__(self) -> None:
+        choice("mode", self.mode, POLHODE_MODES)
+        positive("acquisition_duration", self.acquisition_duration, "s")
+        positive("block_duration", self.block_duration, "s")
+        if self.acquisition_duration < self.block_duration:
+            fail("acquisition_duration", f"a duration >= block_duration ({self.block_duration:g} s)",
+                 self.acquisition_duration)
+        integer("max_sidebands", self.max_sidebands, minimum=1)
+        positive("memory", self.memory, "s")
+        positive("false_alarm", self.false_alarm)
+        positive("drift_prior", self.drift_prior, "Hz/s")
+        positive("max_loss", self.max_loss)
+
+
+def _powers(phase: float, step: float, tau: np.ndarray, count: int) -> np.ndarray:
+    """e^{ik(phase + step·τ)} for k = 0 … count, shape (count + 1, len(τ)), by doubling."""
+    e = np.empty((count + 1, tau.size), complex)
+    e[0] = 1.0
+    if count:
+        e[1] = np.exp(1j * (phase + step * tau))
+    k = 2
+    while k <= count:
+        take = min(k - 1, count - k + 1)
+        np.multiply(e[1 : 1 + take], e[k - 1], out=e[k : k + take])
+        k += take
+    return e
+
+
+def _signed_powers(phase: float, step: float, tau: np.ndarray, count: int) -> np.ndarray:
+    """e^{ij(phase + step·τ)} for j = −count … count, shape (2 count + 1, len(τ))."""
+    e = _powers(phase, step, tau, count)
+    return np.concatenate([np.conj(e[:0:-1]), e])
+
+
+def _kinematics(dt: float) -> np.ndarray:
+    """F over ``dt`` of one phase's [ε, δω, ω̇] (constant acceleration)."""
+    return np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+
+
+class PolhodeCanceller:
+    """Tracks the spin and polhode phases and the template of lines n f_s + j f_p (module
+    notes, steps 2–4) from the acquisition's :class:`~estimators._polhode_search.PolhodeSearch`.
+
+    Parameters
+    ----------
+    search : PolhodeSearch
+        The acquisition (its frequencies, lines and coefficients; phases zero at its centre).
+    sample_rate : float
+        fs [Hz].
+    acquisition_samples : int
+        Samples of the acquisition [1] (its centre is the phases' origin).
+    config : PolhodeConfig
+    """
+
+    def __init__(self, search: PolhodeSearch, sample_rate: float, acquisition_samples: int,
+                 config: PolhodeConfig) -> None:
+        self.config = config
+        fs = self.sample_rate = float(sample_rate)
+        self.block_samples = m = check_block(config.block_duration, fs)
+        k = search.coefficients.shape[1]
+        self.f_s0, self.f_p0 = search.spin_frequency, search.polhode_frequency
+        self._rate_s, self._rate_p = self.f_s0 / fs, self.f_p0 / fs
+        i_ref = 0.5 * (acquisition_samples - 1)
+        self._offset_s = -math.fmod(self._rate_s * i_ref, 1.0)
+        self._offset_p = -math.fmod(self._rate_p * i_ref, 1.0)
+        self._t_ref = i_ref / fs
+        block = config.block_duration
+        self.n_main = aliased_harmonics(self.f_s0, fs, block)
+        self.n_side = max(1, math.floor((0.5 * fs - 1.0 / block) / self.f_s0))
+        jm = self.j_max = int(config.max_sidebands)
+        self._tau = np.arange(m) - 0.5 * (m - 1)  # samples about the block centre
+        q = np.column_stack([np.ones(m), self._tau])
+        self._basis, _ = np.linalg.qr(q)
+        # Lines: (n, j) on a grid n = 0 … n_main, j = −J_max … J_max; the learnable ones.
+        n_grid, j_grid = np.meshgrid(np.arange(self.n_main + 1), np.arange(-jm, jm + 1), indexing="ij")
+        grid = np.column_stack([n_grid.ravel(), j_grid.ravel()])
+        side_ok = (grid[:, 1] == 0) | (grid[:, 0] <= self.n_side)
+        half = (grid[:, 0] > 0) | (grid[:, 1] > 0)
+        kept = distinct_lines(grid[side_ok & half], self.f_s0, self.f_p0, fs,
+                              max(acquisition_samples / fs, block))
+        mask = np.zeros(n_grid.shape, bool)
+        mask[kept[:, 0], kept[:, 1] + jm] = True
+        self._gain = self._projection_gain(n_grid * self._rate_s + j_grid * self._rate_p)
+        mask &= self._gain >= 1.0 - config.max_loss
+        self.mask = mask
+        self._coef = np.zeros((self.n_main + 1, 2 * jm + 1, k), complex)
+        for (n, j), c in zip(search.lines, search.coefficients):
+            if n <= self.n_main and abs(j) <= jm and mask[n, j + jm]:
+                self._coef[n, j + jm] = c
+        self.sidebands = int(min(jm, np.max(np.abs(search.lines[:, 1])))) if search.lines.size else 1
+        self._nj = (n_grid.astype(float), j_grid.astype(float))
+        self.sigma2 = np.where(np.isfinite(search.noise_variance), search.noise_variance,
+                               np.nanmax(search.noise_variance))
+        self.count = np.full(k, max(1.0, acquisition_samples / m))  # prior weight [blocks]
+        # Noise of each line's block phasor (N+1, 2J_max+1, K) [m²]: white at first, then
+        # learnt from the scatter of the phasors (the MC motion at 1–10 Hz, coloured noise,
+        # the anti-alias roll-off), as the Kalman estimator learns it per harmonic.
+        self._dvar = np.broadcast_to(self.sigma2 / m, self._coef.shape) / np.maximum(self._gain, 1e-3)[..., None]
+        self._dvar = np.array(self._dvar)
+        self._memory_blocks = max(1.0, config.memory / block)
+        # Filter on [ε_s, δω_s, ω̇_s, ε_p, δω_p, ω̇_p] (rad, rad/s, rad/s²), zero at the reference.
+        # f_p ∝ f_s (Eq. 3–4, θ_p fixed): a drift of the spin drifts the polhode by f_p/f_s of it.
+        sd = _TWO_PI * config.drift_prior
+        sd_p = sd * self.f_p0 / self.f_s0
+        self._x = np.zeros((6, 1))
+        self._p = np.diag([1e-8, (_TWO_PI * 3.0 * search.spin_frequency_std) ** 2, sd * sd,
+                           1e-6, (_TWO_PI * 3.0 * search.polhode_frequency_std + 0.01 / acquisition_samples * fs) ** 2,
+                           sd_p * sd_p])
+        self._h = np.zeros((2, 6))
+        self._h[0, 0] = self._h[1, 3] = 1.0
+        self._time: float | None = None
+        self._index = 0  # global index of the next block's first sample
+        self.history: list[tuple[float, float, float, float]] = []  # (t, f_p, σ f_p, φ_p) per block
+
+    # ------------------------------------------------------------------ helpers
+    def _projection_gain(self, cycles: np.ndarray) -> np.ndarray:
+        """1 − ‖Qᵀu‖²/M for u = e^{2πiντ} at ν = ``cycles`` per sample: what of a line the
+        block's constant-and-slope projection leaves [1]."""
+        u = np.exp(1j * _TWO_PI * np.multiply.outer(cycles, self._tau))  # (..., M)
+        proj = u @ self._basis  # (..., 2)
+        return 1.0 - np.sum(np.abs(proj) ** 2, axis=-1) / self._tau.size
+
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._x[:, 0].copy(), self._p.copy()
+
+    def _phases(self, i0: int, x: np.ndarray) -> tuple[float, float, float, float]:
+        """Centre phases and per-sample steps of the block starting at ``i0`` [rad]."""
+        m = self.block_samples
+        half = 0.5 * (m - 1)
+        c_s = float(wrapped_phase(np.array([i0]), self._rate_s, offset=self._offset_s)[0]) \
+            + _TWO_PI * self._rate_s * half + x[0]
+        c_p = float(wrapped_phase(np.array([i0]), self._rate_p, offset=self._offset_p)[0]) \
+            + _TWO_PI * self._rate_p * half + x[3]
+        fs = self.sample_rate
+        return c_s, _TWO_PI * self._rate_s + x[1] / fs, c_p, _TWO_PI * self._rate_p + x[4] / fs
+
+    def _exponentials(self, phases: tuple[float, float, float, float], tau: np.ndarray, j: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        c_s, d_s, c_p, d_p = phases
+        return _powers(c_s, d_s, tau, self.n_main), _signed_powers(c_p, d_p, tau, j)
+
+    def _evaluate(self, coef: np.ndarray, e_s: np.ndarray, e_p: np.ndarray, j: int, sidebands_only: bool
+                  ) -> np.ndarray:
+        """The template (M, K) [m] of ``coef`` (N+1, 2J_max+1, K) over |j'| <= j: 2 Re Σ c e^{iΦ}."""
+        jm = self.j_max
+        n_side = self.n_side + 1
+        k = coef.shape[2]
+        part = coef[:n_side, jm - j : jm + j + 1] * self.mask[:n_side, jm - j : jm + j + 1, None]
+        if sidebands_only:
+            part = part.copy()
+            part[:, j] = 0.0
+        f = (part.transpose(0, 2, 1).reshape(n_side * k, 2 * j + 1) @ e_p).reshape(n_side, k, -1)
+        out = np.einsum("nt,nkt->tk", e_s[:n_side], f)
+        if not sidebands_only and self.n_main >= n_side:  # the aliased harmonics (j = 0)
+            main = coef[n_side:, jm] * self.mask[n_side:, jm, None]
+            out += (e_s[n_side:].T @ main)
+        return 2.0 * out.real
+
+    # ------------------------------------------------------------------ streaming
+    def process(self, zb: np.ndarray) -> np.ndarray:
+        """Track and learn on one block (M, K) [m] (NaN: missing); return it without its
+        sidebands j ≠ 0."""
+        fs = self.sample_rate
+        m = self.block_samples
+        jm, j = self.j_max, self.sidebands
+        i0 = self._index
+        self._index += m
+        t = (i0 + 0.5 * (m - 1)) / fs - self._t_ref
+        if self._time is not None:
+            dt = t - self._time
+            f = np.zeros((6, 6))
+            f[:3, :3] = f[3:, 3:] = _kinematics(dt)
+            self._x, self._p = predict(self._x, self._p, F=f, Q=np.zeros((6, 6)))
+        self._time = t
+        x_prior = self._x[:, 0].copy()
+        phases = self._phases(i0, x_prior)
+        e_s, e_p = self._exponentials(phases, self._tau, j)
+        good = np.all(np.isfinite(zb), axis=0)
+        zg = np.where(good[None, :], zb, 0.0)
+        coef = self._coef
+        resid = zg - self._evaluate(coef, e_s, e_p, j, sidebands_only=False)
+        resid -= self._basis @ (self._basis.T @ resid)
+        # Residual phasors per line, the projection's loss divided out.
+        sl = slice(jm - j, jm + j + 1)
+        n_side = self.n_side + 1
+        k = zb.shape[1]
+        demod = np.zeros((self.n_main + 1, 2 * j + 1, k), complex)
+        a = np.conj(e_s[:n_side])[:, None, :] * resid.T[None, :, :]  # (n, K, M)
+        demod[:n_side] = (a.reshape(n_side * k, m) @ np.conj(e_p).T).reshape(n_side, k, 2 * j + 1) \
+            .transpose(0, 2, 1)
+        demod[n_side:, j] = np.conj(e_s[n_side:]) @ resid
+        gain = self._gain[:, sl]
+        mask = self.mask[:, sl] & (gain > 0)
+        demod = np.where(mask[..., None], demod / (m * np.where(mask, gain, 1.0))[..., None], 0.0)
+        demod[:, :, ~good] = 0.0
+        # Phase measurement from the phasors: D ≈ i(n δ_s + j δ_p) c.
+        n_w, j_w = self._nj[0][:, sl], self._nj[1][:, sl]
+        c = coef[:, sl]
+        va, vb = 1j * n_w[..., None] * c, 1j * j_w[..., None] * c
+        w = np.where(mask[..., None] & good[None, None, :], m * gain[..., None] / self.sigma2[None, None, :], 0.0)
+        normal = np.array([[np.sum(w * (np.conj(u) * v).real) for v in (va, vb)] for u in (va, vb)])
+        rhs = np.array([np.sum(w * (np.conj(u) * demod).real) for u in (va, vb)])
+        if np.all(np.isfinite(normal)) and np.linalg.det(normal) > 0 and good.any():
+            cov = np.linalg.inv(normal)
+            delta = cov @ rhs
+            # The stated covariance scaled by the fit's χ²/dof when above 1 (Birge ratio): lines
+            # not yet learnt, or leaking into a neighbour within the block, make the phasors
+            # scatter more than their noise, and the measurement is then worth less.
+            fit = demod - va * delta[0] - vb * delta[1]
+            terms = 2 * int(np.count_nonzero(w))
+            chi2 = float(np.sum(w * np.abs(fit) ** 2)) / max(terms - 2, 1)
+            meas = np.array([[x_prior[0] + delta[0]], [x_prior[3] + delta[1]]])
+            self._x, self._p = update(self._x, self._p, meas, cov * max(1.0, chi2), self._h)
+        else:
+            cov = None
+        x_post = self._x[:, 0]
+        ds, dp = x_post[0] - x_prior[0], x_post[3] - x_prior[3]
+        rotation = n_w * ds + j_w * dp
+        demod = demod - np.where(mask[..., None], 1j * rotation[..., None] * c, 0.0)
+        # Noise and template learning (running mean, then exponential memory).
+        dof = m - self._basis.shape[1]
+        gain_k = 1.0 / np.minimum(self.count + 1.0, self._memory_blocks)
+        var = np.einsum("ij,ij->j", resid, resid) / dof
+        self.sigma2 = np.where(good, (1.0 - gain_k) * self.sigma2 + gain_k * var, self.sigma2)
+        dvar = self._dvar[:, sl]
+        self._dvar[:, sl] = np.where(mask[..., None] & good[None, None, :],
+                                     (1.0 - gain_k) * dvar + gain_k * np.abs(demod) ** 2, dvar)
+        step = demod * gain_k[None, None, :]
+        if cov is not None:  # the common rotation stays with the phases
+            proj = np.array([np.sum(w * (np.conj(u) * step).real) for u in (va, vb)])
+            alpha = cov @ proj
+            step = step - (alpha[0] * va + alpha[1] * vb)
+        step[:, :, ~good] = 0.0
+        coef[:, sl] += np.where(mask[..., None], step, 0.0)
+        self.count = np.where(good, self.count + 1.0, self.count)
+        self._grow(gain_k)
+        # The block without its sidebands, at the updated phases.
+        phases = self._phases(i0, x_post)
+        e_s, e_p = self._exponentials(phases, self._tau, j)
+        clean = zb - self._evaluate(coef, e_s, e_p, j, sidebands_only=True)
+        f_p = self.f_p0 + x_post[4] / _TWO_PI
+        f_std = math.sqrt(max(self._p[4, 4], 0.0)) / _TWO_PI
+        self.history.append((t + self._t_ref, f_p, f_std, float(np.mod(phases[2] + math.pi, _TWO_PI) - math.pi)))
+        return clean
+
+    def _grow(self, gain_k: np.ndarray) -> None:
+        """Widen the template by two sidebands while its outermost ones stand above their noise."""
+        j = self.sidebands
+        if j >= self.j_max or len(self.history) % 8:
+            return
+        jm = self.j_max
+        edge = self._coef[:, [jm - j, jm + j]]
+        live = self.mask[:, [jm - j, jm + j]]
+        if not live.any():
+            return
+        # Variance of a learnt coefficient: a block phasor's, averaged over its memory.
+        var = self._dvar[:, [jm - j, jm + j]] / np.minimum(self.count, self._memory_blocks)[None, None, :]
+        snr2 = np.where(live[..., None], np.abs(edge) ** 2 / var, 0.0)
+        terms = live.sum() * edge.shape[2]
+        if snr2.sum() > terms + 5.0 * math.sqrt(terms):
+            self.sidebands = min(jm, j + 2)
+    
+    def tail(self, zb: np.ndarray) -> np.ndarray:
+        """The last, partial block (m < M samples) without its sidebands, at the predicted
+        phases (nothing learnt)."""
+        m = zb.shape[0]
+        fs = self.sample_rate
+        t = (self._index + 0.5 * (self.block_samples - 1)) / fs - self._t_ref
+        x, _ = self._state()
+        if self._time is not None:
+            f = np.zeros((6, 6))
+            f[:3, :3] = f[3:, 3:] = _kinematics(t - self._time)
+            x = f @ x
+        phases = self._phases(self._index, x)
+        tau = self._tau[:m]
+        e_s, e_p = self._exponentials(phases, tau, self.sidebands)
+        self._index += m
+        return zb - self._evaluate(self._coef, e_s, e_p, self.sidebands, sidebands_only=True)
+
+
+class PolhodeEstimator:
+    """Either estimator behind the polhode stage (module notes); an
+    :class:`~estimators.base.Estimator`.
+
+    Parameters
+    ----------
+    core : Estimator
+        The estimator the data go to (``BatchLSEstimator`` or ``KalmanEstimator``).
+    config : PolhodeConfig, optional
+    """
+
+    def __init__(self, core: Estimator, config: PolhodeConfig | None = None) -> None:
+        self.core = core
+        self.polhode_config = config or PolhodeConfig()
+        if self.polhode_config.mode == "off":
+            fail("mode", "'auto' or 'on' for the polhode stage ('off': use the estimator alone)", "off")
+        self.sample_rate = core.sample_rate
+        self.sensor_direction = core.sensor_direction
+        self.config = core.config
+        self.acquisition_samples = round(self.polhode_config.acquisition_duration * self.sample_rate)
+        self._pending: list[np.ndarray] = []
+        self._held = 0
+        self.search: PolhodeSearch | None = None
+        self.canceller: PolhodeCanceller | None = None
+        self._decided = False
+        self._buffer = np.zeros((0, self.sensor_direction.shape[0]))
+
+    # ------------------------------------------------------------------ contract
+    @property
+    def output_filter(self) -> np.ndarray:
+        return self.core.output_filter
+
+    @property
+    def latency(self) -> float:
+        return self.core.latency
+
+    @property
+    def samples_needed(self) -> int:
+        return max(self.core.samples_needed, self.acquisition_samples)
+
+    @property
+    def detected(self) -> bool | None:
+        """Whether a polhode was found; None before the decision."""
+        return None if not self._decided else self.canceller is not None
+
+    @property
+    def attributes(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"polhode_config": str(asdict(self.polhode_config))}
+        if self._decided:
+            s = self.search
+            out["polhode_detected"] = self.canceller is not None
+            if s is not None:
+                out.update(polhode_statistic=s.statistic, polhode_terms=s.count,
+                           polhode_false_alarm_probability=s.false_alarm_probability,
+                           polhode_acquisition_frequency=s.polhode_frequency)
+            if self.canceller is not None:
+                out["polhode_sidebands"] = self.canceller.sidebands
+        return out
+
+    # ------------------------------------------------------------------ streaming
+    @one_blas_thread
+    def step(self, z: np.ndarray) -> Estimates:
+        """Feed the next samples (n, K) [m] (NaN: missing); return the rows completed."""
+        z = check_samples(z, self.sensor_direction.shape[0])
+        if not self._decided:
+            self._pending.append(z)
+            self._held += z.shape[0]
+            if self._held < self.acquisition_samples:
+                return self._decorate(self.core.step(z[:0]))
+            data = np.concatenate(self._pending)
+            self._pending = []
+            self._decide(data[: self.acquisition_samples])
+            z = data
+        if self.canceller is None:
+            return self._decorate(self.core.step(z))
+        return self._decorate(self.core.step(self._clean(z)))
+
+    @one_blas_thread
+    def finish(self) -> Estimates:
+        """End of the record: undecided data go to the estimator as they are; a partial
+        block is cleaned at the predicted phases."""
+        parts = []
+        if not self._decided:
+            data = np.concatenate(self._pending) if self._pending else self._buffer[:0]
+            self._pending = []
+            self._decided = True
+            parts.append(self._decorate(self.core.step(data)))
+        elif self.canceller is not None and self._buffer.shape[0]:
+            tail, self._buffer = self.canceller.tail(self._buffer), self._buffer[:0]
+            parts.append(self._decorate(self.core.step(tail)))
+        parts.append(self._decorate(self.core.finish()))
+        return Estimates.concatenate(parts, parts[-1])
+
+    def _decide(self, acquisition: np.ndarray) -> None:
+        mode = self.polhode_config.mode
+        try:
+            self.search = search_polhode(acquisition, self.sample_rate,
+                                         false_alarm=self.polhode_config.false_alarm,
+                                         block_duration=self.polhode_config.block_duration,
+                                         refine=None if mode == "auto" else True)
+        except ValueError:
+            if mode == "on":
+                raise
+            self.search = None
+        self._decided = True
+        if self.search is not None and (self.search.detected or mode == "on"):
+            self.canceller = PolhodeCanceller(self.search, self.sample_rate, self.acquisition_samples,
+                                              self.polhode_config)
+
+    def _clean(self, z: np.ndarray) -> np.ndarray:
+        buf = np.concatenate([self._buffer, z]) if self._buffer.size else z
+        m = self.canceller.block_samples
+        blocks = buf.shape[0] // m
+        out = [self.canceller.process(buf[b * m : (b + 1) * m]) for b in range(blocks)]
+        self._buffer = buf[blocks * m :].copy()
+        return np.concatenate(out) if out else buf[:0]
+
+    def _decorate(self, est: Estimates) -> Estimates:
+        """The rows with the polhode extras (when found) and the stage's attributes."""
+        attrs = {**est.attributes, **self.attributes}
+        extras = dict(est.extras)
+        if self.canceller is not None:
+            hist = np.array(self.canceller.history) if self.canceller.history else np.zeros((0, 4))
+            t_data = est.time + self.core.delay - self.core.start_time if len(est) else est.time
+            if hist.shape[0]:
+                i = np.clip(np.searchsorted(hist[:, 0], t_data, side="right") - 1, 0, hist.shape[0] - 1)
+                rows = hist[i]
+            else:
+                rows = np.full((len(est), 4), np.nan)
+            extras.update(polhode_frequency=rows[:, 1], polhode_frequency_std=rows[:, 2],
+                          polhode_phase=rows[:, 3])
+        return Estimates(est.time, est.p, est.p_covariance, est.spin_frequency, est.spin_frequency_std, extras,
+                         attrs)

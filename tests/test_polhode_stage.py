@@ -1,0 +1,196 @@
+"""The undamped-polhode stage of both estimators (estimators.polhode, Eq. 13–14).
+
+Data: the full sensor model (Eq. 11–12) of a symmetric test mass meeting the paper's design
+rule (k1 = 0.127, f_s = 10.9 Hz, so f_p ≈ 1.384 Hz), 12 sensors, 3 pm/√Hz, with
+l_max = 300 to keep the plant's set-up short; shape and noise seeds other than those the
+stage was developed on.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from estimators._polhode_search import search_polhode
+from estimators.base import Estimates, Estimator
+from estimators.factory import make_estimator
+from estimators.metrics import filtered_truth
+from estimators.polhode import PolhodeConfig, PolhodeEstimator
+from mgrs_fmu.runs.estimate import estimate_file
+from mgrs_fmu.runs.simulate import simulate_to_file
+from models.plant import Plant
+from models.scenario import load_scenario
+from models.validation import InputError
+
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+DURATION = 40.0
+
+
+def _scenario(theta: float, duration: float = DURATION):
+    sc = load_scenario(SCENARIO).replace("sensors", model="full").replace("testmass", l_max=300, shape_seed=11,
+                                                                          k1=0.127, k3=0.0)
+    return sc.replace("spin", frequency=10.9, polhode_angle=theta).replace("simulation", duration=duration,
+                                                                           seed=23)
+
+
+def _run(theta: float):
+    plant = Plant(_scenario(theta))
+    chunk = plant.step(round(DURATION * plant.sample_rate))
+    delay = plant.antialias.group_delay_at_dc()
+    return plant, chunk, delay
+
+
+@pytest.fixture(scope="module")
+def polhode():
+    return _run(1e-3)
+
+
+@pytest.fixture(scope="module")
+def damped():
+    return _run(0.0)
+
+
+def _estimate(data, method: str, mode: str, chunks=None):
+    plant, chunk, delay = data
+    est = make_estimator(method, plant.sample_rate, plant.sensor_direction, delay=delay, polhode=mode)
+    if chunks is None:
+        parts = [est.step(chunk.z)]
+    else:
+        edges = np.cumsum([0, *chunks])
+        parts = [est.step(chunk.z[a:b]) for a, b in itertools.pairwise(edges)] + [est.step(chunk.z[edges[-1]:])]
+    parts.append(est.finish())
+    rows = [p for p in parts if len(p)]
+    return est, Estimates.concatenate(rows, parts[-1])
+
+
+def _mc_rms(data, est, out, settle: float = 10.0) -> np.ndarray:
+    """RMS per axis of p̂ − p (p through the estimator's output filter) after ``settle`` [m]."""
+    plant, chunk, _ = data
+    ref = filtered_truth(lambda a, b: chunk.p[a:b], chunk.p.shape[0], plant.sample_rate, est.output_filter,
+                         out.time)
+    use = np.all(np.isfinite(ref), axis=1) & (out.time > settle)
+    err = out.p[use] - ref[use]
+    return np.sqrt(np.mean((err - err.mean(axis=0)) ** 2, axis=0))
+
+
+@pytest.mark.parametrize("method", ["ls", "kf"])
+def test_without_a_polhode_auto_gives_the_estimates_of_off_bit_for_bit(damped, method):
+    est_auto, auto = _estimate(damped, method, "auto")
+    _, off = _estimate(damped, method, "off")
+    assert est_auto.detected is False
+    assert auto.attributes["polhode_detected"] is False
+    assert len(auto) == len(off) > 0
+    for name in ("time", "p", "p_covariance", "spin_frequency", "spin_frequency_std"):
+        np.testing.assert_array_equal(getattr(auto, name), getattr(off, name))
+    assert set(auto.extras) == set(off.extras)  # no polhode columns without a polhode
+    for name in off.extras:
+        np.testing.assert_array_equal(auto.extras[name], off.extras[name])
+
+
+def test_the_search_finds_no_polhode_in_a_damped_record_with_aliased_harmonics(damped):
+    # The harmonics between Nyquist and fs alias into the band (anti-alias filter of order 8
+    # at 300 Hz); unmodelled they looked like a polhode at f_s − (fs mod f_s) = 2.797 Hz.
+    plant, chunk, _ = damped
+    found = search_polhode(chunk.z[:4000], plant.sample_rate, refine=False)
+    assert not found.detected
+    assert found.false_alarm_probability > 1e-3  # noise alone: a p-value, not a near miss
+
+
+def test_the_stage_finds_the_polhode_and_states_its_frequency(polhode):
+    plant, _chunk, _ = polhode
+    est, out = _estimate(polhode, "kf", "auto")
+    assert est.detected is True
+    assert out.attributes["polhode_detected"] is True
+    f_true = plant.polhode_rate / (2.0 * math.pi)
+    f_hat, f_std = out.extras["polhode_frequency"][-1], out.extras["polhode_frequency_std"][-1]
+    # The stated error is a 1σ: the truth within 5σ, and the error small (a few µHz after 40 s).
+    assert 0 < f_std < 1e-4
+    assert abs(f_hat - f_true) < 5.0 * f_std
+    assert np.all(np.abs(out.extras["polhode_phase"]) <= math.pi)
+
+
+def test_the_stage_takes_the_polhode_leak_out_of_the_batch_estimator(polhode, damped):
+    """The LS estimate's MC error with a polhode, without and with the stage, over the
+    damped record's (same seeds, same noise), RMS per axis over 10–40 s.
+
+    Measured here: without the stage [2.0, 3.1, 31.7], with it [2.0, 4.5, 2.2]. The leak
+    (z) is cut 14x; what is left is the stage's own error in its first 40 s, from the n = 0
+    lines j f_p learnt through the MC motion at 1.4 Hz (the README's limits).
+    """
+    est_off, off = _estimate(polhode, "ls", "off")
+    est_on, on = _estimate(polhode, "ls", "auto")
+    est_ref, ref = _estimate(damped, "ls", "off")
+    leak_off = _mc_rms(polhode, est_off, off) / _mc_rms(damped, est_ref, ref)
+    leak_on = _mc_rms(polhode, est_on, on) / _mc_rms(damped, est_ref, ref)
+    worst = int(np.argmax(leak_off))
+    assert leak_off[worst] > 10.0  # the leak is there without the stage
+    assert leak_on[worst] < 0.2 * leak_off[worst]  # the stage takes most of it out
+    assert np.max(leak_on) < 0.3 * np.max(leak_off)
+
+
+def test_with_the_stage_the_kalman_spin_frequency_is_that_of_the_damped_record(polhode, damped):
+    """The KF's spin frequency on the polhode record with the stage against the same
+    estimator on the damped record (same seeds): within 2 stated σ at 20 s and at the end
+    (measured: 3.0e-8 vs 3.3e-8 Hz at 20 s, −6.1e-8 vs −6.6e-8 Hz at 40 s)."""
+    _, on = _estimate(polhode, "kf", "auto")
+    _, ref = _estimate(damped, "kf", "off")
+    f0 = polhode[1].spin_frequency[0]
+    for i in (int(np.searchsorted(on.time, 20.0)), len(on) - 1):
+        assert on.time[i] == ref.time[i]
+        assert abs(on.spin_frequency[i] - ref.spin_frequency[i]) < 2.0 * on.spin_frequency_std[i]
+        assert abs(on.spin_frequency[i] - f0) < 1e-8 * f0
+
+
+def test_the_stage_gives_the_same_rows_whatever_the_chunking(polhode):
+    _, one = _estimate(polhode, "kf", "auto")
+    _, many = _estimate(polhode, "kf", "auto", chunks=[777, 3001, 5000, 999])
+    for name in ("time", "p", "spin_frequency", "spin_frequency_std"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(many, name))
+    np.testing.assert_array_equal(one.extras["polhode_frequency"], many.extras["polhode_frequency"])
+
+
+def test_the_stage_is_an_estimator(polhode):
+    plant, _, _ = polhode
+    est = make_estimator("ls", plant.sample_rate, plant.sensor_direction, polhode="auto")
+    assert isinstance(est, PolhodeEstimator)
+    assert isinstance(est, Estimator)
+    assert est.samples_needed == round(PolhodeConfig().acquisition_duration * plant.sample_rate)
+    assert not isinstance(make_estimator("ls", plant.sample_rate, plant.sensor_direction), PolhodeEstimator)
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [({"mode": "sometimes"}, "mode"), ({"memory": -1.0}, "memory"),
+                                               ({"acquisition_duration": 0.5}, "acquisition_duration"),
+                                               ({"max_sidebands": 0}, "max_sidebands")])
+def test_bad_settings_name_the_field(kwargs, field):
+    with pytest.raises(InputError, match=field):
+        PolhodeConfig(**kwargs)
+
+
+def test_make_estimator_refuses_an_unknown_polhode_mode(damped):
+    plant, _, _ = damped
+    with pytest.raises(InputError, match="polhode: expected 'auto', 'on' or 'off', got 'sometimes'"):
+        make_estimator("kf", plant.sample_rate, plant.sensor_direction, polhode="sometimes")
+
+
+def test_the_estimate_file_carries_the_polhode_frequency(tmp_path):
+    data = tmp_path / "polhode.h5"
+    simulate_to_file(_scenario(1e-3, duration=12.0), data)
+    out = tmp_path / "est.h5"
+    estimate_file(data, out, method="ls")
+    with h5py.File(out, "r") as f:
+        assert bool(f.attrs["polhode_detected"])
+        f_p = f["polhode_frequency"][...]
+        f_std = f["polhode_frequency_std"][...]
+    with h5py.File(data, "r") as f:
+        f_true = f["truth"]["polhode_frequency"][-1]
+    assert f_p.shape == f_std.shape and f_p.size > 0
+    # After 12 s the tracked frequency is within a tenth of the acquisition's resolution
+    # 1/(4 s) (measured: 1.7e-4 Hz). Its stated σ is optimistic over the first ~20 s
+    # (8σ here; 1.3σ at 40 s, test above), as the README says.
+    assert abs(f_p[-1] - f_true) < 0.1 / PolhodeConfig().acquisition_duration
+    assert np.all(f_std > 0)
