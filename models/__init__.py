@@ -34,6 +34,8 @@ from .controller import (
     HeldController,
 )
 from .damped_polhode import (
+    GAIN_DEGREE,
+    SUB_BLOCK,
     TAYLOR_ORDER,
     DampedLines,
     block_samples,
@@ -248,6 +250,8 @@ __all__ = [
     "integrate_euler",
     "torque_free_rhs",
     "SymmetricMotion",
+    "GAIN_DEGREE",
+    "SUB_BLOCK",
     "TAYLOR_ORDER",
     "DampedLines",
     "block_samples",
