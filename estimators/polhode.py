@@ -344,11 +344,22 @@ class PolhodeCanceller:
         # The block without its sidebands, at the updated phases.
         phases = self._phases(i0, x_post)
         e_s, e_p = self._exponentials(phases, self._tau, j)
-        clean = zb - self._evaluate(coef, e_s, e_p, j, sidebands_only=True)
+        clean = zb - self._evaluate(self._shrunk(), e_s, e_p, j, sidebands_only=True)
         f_p = self.f_p0 + x_post[4] / _TWO_PI
         f_std = math.sqrt(max(self._p[4, 4], 0.0)) / _TWO_PI
         self.history.append((t + self._t_ref, f_p, f_std, float(np.mod(phases[2] + math.pi, _TWO_PI) - math.pi)))
         return clean
+
+    def _shrunk(self) -> np.ndarray:
+        """The template as subtracted: each coefficient times max(0, 1 − var ĉ/|ĉ|²) (var ĉ a
+        block phasor's variance over the blocks learnt), so a line that stands above its
+        noise is taken out whole, one that does not (fading with a decaying polhode, or never
+        there) is not, and its learning noise — the MC motion near DC among it — is not
+        added to the data; in between the factor moves smoothly, without a jump."""
+        var = self._dvar / np.minimum(self.count, self._memory_blocks)[None, None, :]
+        power = np.abs(self._coef) ** 2
+        keep = np.clip(1.0 - var / np.maximum(power, 1e-300), 0.0, 1.0)
+        return self._coef * keep
 
     def _grow(self, gain_k: np.ndarray) -> None:
         """Widen the template by two sidebands while its outermost ones stand above their noise."""
@@ -382,7 +393,7 @@ class PolhodeCanceller:
         tau = self._tau[:m]
         e_s, e_p = self._exponentials(phases, tau, self.sidebands)
         self._index += m
-        return zb - self._evaluate(self._coef, e_s, e_p, self.sidebands, sidebands_only=True)
+        return zb - self._evaluate(self._shrunk(), e_s, e_p, self.sidebands, sidebands_only=True)
 
 
 class PolhodeEstimator:
