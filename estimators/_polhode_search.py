@@ -35,7 +35,7 @@ from scipy.special import gammaincc
 
 from ._template import acquisition_frequency, refine_frequency
 
-__all__ = ["PolhodeSearch", "aliased_harmonics", "distinct_lines", "line_priority", "search_polhode"]
+__all__ = ["PolhodeSearch", "aliased_harmonics", "distinct_lines", "line_priority", "search_polhode", "spin_harmonics"]
 
 _TWO_PI = 2.0 * math.pi
 _PAD = 4  # zero-padding of the periodogram
@@ -82,7 +82,8 @@ class PolhodeSearch:
     noise_variance: np.ndarray
 
 
-def _spin_harmonics(f_s: float, fs: float, duration: float) -> int:
+def spin_harmonics(f_s: float, fs: float, duration: float) -> int:
+    """Highest spin harmonic below Nyquist, 1/``duration`` clear of it [1]."""
     return max(1, math.floor((0.5 * fs - 1.0 / duration) / f_s))
 
 
@@ -222,7 +223,7 @@ def search_polhode(z: np.ndarray, fs: float, *, false_alarm: float = 1e-6, sideb
     # f_s/q explain more lines than f_s itself, and a longer guess can take it.
     first = zg[: max(32, min(m, round(block_duration * fs)))]
     f_s, f_s_std = acquisition_frequency(first, fs, None, block_duration)
-    n = _spin_harmonics(f_s, fs, block_duration)
+    n = spin_harmonics(f_s, fs, block_duration)
     f_s, f_s_std = refine_frequency(zg, fs, f_s, f_s_std, n)
     # Harmonics between Nyquist and fs alias into the band (through the readout's
     # anti-alias filter they are weak, not nil): on a grid of their own they would look like

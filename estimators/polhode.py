@@ -62,6 +62,7 @@ from ._polhode_search import (
     aliased_harmonics,
     distinct_lines,
     search_polhode,
+    spin_harmonics,
 )
 from ._threads import one_blas_thread
 from .base import Estimates, Estimator
@@ -173,7 +174,7 @@ class PolhodeCanceller:
         self._t_ref = i_ref / fs
         block = config.block_duration
         self.n_main = aliased_harmonics(self.f_s0, fs, block)
-        self.n_side = max(1, math.floor((0.5 * fs - 1.0 / block) / self.f_s0))
+        self.n_side = spin_harmonics(self.f_s0, fs, block)
         jm = self.j_max = int(config.max_sidebands)
         self._tau = np.arange(m) - 0.5 * (m - 1)  # samples about the block centre
         q = np.column_stack([np.ones(m), self._tau])
@@ -199,11 +200,10 @@ class PolhodeCanceller:
         self.sigma2 = np.where(np.isfinite(search.noise_variance), search.noise_variance,
                                np.nanmax(search.noise_variance))
         self.count = np.full(k, max(1.0, acquisition_samples / m))  # prior weight [blocks]
-        # Noise of each line's block phasor (N+1, 2J_max+1, K) [m²]: white at first, then
-        # learnt from the scatter of the phasors (the MC motion at 1–10 Hz, coloured noise,
-        # the anti-alias roll-off), as the Kalman estimator learns it per harmonic.
-        self._dvar = np.broadcast_to(self.sigma2 / m, self._coef.shape) / np.maximum(self._gain, 1e-3)[..., None]
-        self._dvar = np.array(self._dvar)
+        # Noise of each line's block phasor (N+1, 2J_max+1, K) [m²], for the growth test and
+        # the shrinkage: white at first, then learnt from the phasors' scatter (the MC motion
+        # at 1–10 Hz, coloured noise, the anti-alias roll-off among it).
+        self._dvar = (self.sigma2 / m)[None, None, :] / np.maximum(self._gain, 1e-3)[..., None]
         self._memory_blocks = max(1.0, config.memory / block)
         # Filter on [ε_s, δω_s, ω̇_s, ε_p, δω_p, ω̇_p] (rad, rad/s, rad/s²), zero at the reference.
         # f_p ∝ f_s (Eq. 3–4, θ_p fixed): a drift of the spin drifts the polhode by f_p/f_s of it.
@@ -218,6 +218,7 @@ class PolhodeCanceller:
         self._time: float | None = None
         self._index = 0  # global index of the next block's first sample
         self.history: list[tuple[float, float, float, float]] = []  # (t, f_p, σ f_p, φ_p) per block
+        self._history_array = np.zeros((0, 4))
 
     # ------------------------------------------------------------------ helpers
     def _projection_gain(self, cycles: np.ndarray) -> np.ndarray:
@@ -340,7 +341,7 @@ class PolhodeCanceller:
         step[:, :, ~good] = 0.0
         coef[:, sl] += np.where(mask[..., None], step, 0.0)
         self.count = np.where(good, self.count + 1.0, self.count)
-        self._grow(gain_k)
+        self._grow()
         # The block without its sidebands, at the updated phases.
         phases = self._phases(i0, x_post)
         e_s, e_p = self._exponentials(phases, self._tau, j)
@@ -349,6 +350,13 @@ class PolhodeCanceller:
         f_std = math.sqrt(max(self._p[4, 4], 0.0)) / _TWO_PI
         self.history.append((t + self._t_ref, f_p, f_std, float(np.mod(phases[2] + math.pi, _TWO_PI) - math.pi)))
         return clean
+
+    def history_array(self) -> np.ndarray:
+        """:attr:`history` as a (blocks, 4) array, extended by the blocks since the last call."""
+        done = self._history_array.shape[0]
+        if done < len(self.history):
+            self._history_array = np.vstack([self._history_array, np.array(self.history[done:])])
+        return self._history_array
 
     def _shrunk(self) -> np.ndarray:
         """The template as subtracted: each coefficient times max(0, 1 − var ĉ/|ĉ|²) (var ĉ a
@@ -361,7 +369,7 @@ class PolhodeCanceller:
         keep = np.clip(1.0 - var / np.maximum(power, 1e-300), 0.0, 1.0)
         return self._coef * keep
 
-    def _grow(self, gain_k: np.ndarray) -> None:
+    def _grow(self) -> None:
         """Widen the template by two sidebands while its outermost ones stand above their noise."""
         j = self.sidebands
         if j >= self.j_max or len(self.history) % 8:
@@ -518,7 +526,7 @@ class PolhodeEstimator:
         attrs = {**est.attributes, **self.attributes}
         extras = dict(est.extras)
         if self.canceller is not None:
-            hist = np.array(self.canceller.history) if self.canceller.history else np.zeros((0, 4))
+            hist = self.canceller.history_array()
             t_data = est.time + self.core.delay - self.core.start_time if len(est) else est.time
             if hist.shape[0]:
                 i = np.clip(np.searchsorted(hist[:, 0], t_data, side="right") - 1, 0, hist.shape[0] - 1)
