@@ -348,13 +348,15 @@ def sweep(args: argparse.Namespace) -> int:
 
 
 def bench(args: argparse.Namespace) -> int:
-    from ..runs.bench import bench_estimate, bench_fmu, bench_plant
+    from ..runs import bench
 
     if args.target == "plant":
-        result = bench_plant()
+        result = bench.bench_plant()
     elif args.target == "fmu":
-        result = bench_fmu()
+        result = bench.bench_fmu()
     else:
+        from ..runs.bench_estimators import bench_estimate
+
         result = bench_estimate(method=args.method)
     if args.json:
         _print_json(result)

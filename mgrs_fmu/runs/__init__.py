@@ -41,7 +41,7 @@ _EXPORTS: dict[str, str] = {
     "format_budget": "budget_table",
     "load_budget": "budget_table",
     "run_budget": "budget_table",
-    "bench_estimate": "bench",
+    "bench_estimate": "bench_estimators",
     "bench_fmu": "bench",
     "bench_plant": "bench",
     "save_figure": "plots",
