@@ -1,0 +1,125 @@
+"""The outputs whose bits speed work must not change, and the record of them.
+
+Each case runs a piece of the project for a fixed seed (plant, estimators, the drag-free loop)
+and returns its output arrays. ``python tests/_bit_reference.py`` records them in
+``tests/data/bit_reference.json`` (a SHA-256 per array, with the machine they were computed
+on) and ``tests/data/bit_reference.npz`` (every 25th row, for another machine);
+``tests/test_bit_reference.py`` recomputes them. Record anew only when an output is meant to
+change, and say so in the commit.
+
+Bits are promised on one machine only: the machine key is what decides them here (CPU model,
+NumPy and its BLAS build with the kernel it chose, FINUFFT, Python).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+DATA = Path(__file__).parent / "data"
+JSON = DATA / "bit_reference.json"
+NPZ = DATA / "bit_reference.npz"
+ROW_STRIDE = 25
+
+
+def machine_key() -> dict[str, str]:
+    """What the bits of a run depend on, as far as this process can tell."""
+    import finufft
+    from threadpoolctl import threadpool_info
+
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    blas = [f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')}" for i in threadpool_info()
+            if i.get("user_api") == "blas"]
+    return {"cpu": cpu, "machine": platform.machine(), "python": platform.python_version(),
+            "numpy": np.__version__, "blas": "; ".join(sorted(blas)), "finufft": getattr(finufft, "__version__", "?")}
+
+
+def _plant(model: str, **spin) -> dict[str, np.ndarray]:
+    from models.plant import Plant
+    from models.scenario import scenario_from_dict
+
+    sc = scenario_from_dict({
+        "testmass": {"l_max": 1000 if model == "simplified" else 200, "k1": 0.1},
+        "spin": {"frequency": 10.0, **spin},
+        "sensors": {"layout": "icosahedral", "count": 12, "model": model},
+        "simulation": {"seed": 7},
+    })
+    plant = Plant(sc)
+    first = plant.step(2500)
+    rest = plant.step(2500)
+    return {"z": np.concatenate([first.z, rest.z])}
+
+
+def _estimates(method: str) -> dict[str, np.ndarray]:
+    from estimators.factory import make_estimator
+    from models.plant import Plant
+    from models.scenario import scenario_from_dict
+
+    sc = scenario_from_dict({"testmass": {"l_max": 200}, "spin": {"frequency": 10.0037},
+                             "sensors": {"layout": "icosahedral", "count": 12}, "simulation": {"seed": 11}})
+    plant = Plant(sc)
+    z = plant.step(30_000).z
+    est = make_estimator(method, plant.sample_rate, plant.sensor_direction)
+    out = [est.step(z[i: i + 7000]) for i in range(0, z.shape[0], 7000)]
+    out.append(est.finish())
+    rows = [o for o in out if len(o)]
+    return {name: np.concatenate([getattr(o, name) for o in rows])
+            for name in ("time", "p", "p_covariance", "spin_frequency", "spin_frequency_std")}
+
+
+def _loop() -> dict[str, np.ndarray]:
+    from mgrs_fmu.runs.loop import load_dragfree, run_dragfree
+
+    cfg = load_dragfree(Path(__file__).parents[1] / "scenarios" / "dragfree.toml")
+    cfg.duration = 20.0
+    traces = run_dragfree(cfg, traces=True)["traces"]
+    return {name: np.asarray(traces[name], dtype=float) for name in ("p", "p_hat", "thrust")}
+
+
+CASES: dict[str, Callable[[], dict[str, np.ndarray]]] = {
+    "plant_simplified": lambda: _plant("simplified"),
+    "plant_full": lambda: _plant("full", polhode_angle=0.01),
+    "plant_full_damped": lambda: _plant("full", polhode_angle=0.01, polhode_damping_rate=6e-5),
+    "estimate_ls": lambda: _estimates("ls"),
+    "estimate_kf": lambda: _estimates("kf"),
+    "dragfree_loop": _loop,
+}
+
+
+def digest(a: np.ndarray) -> str:
+    a = np.ascontiguousarray(a, dtype=float)
+    return hashlib.sha256(repr(a.shape).encode() + a.tobytes()).hexdigest()
+
+
+def record() -> None:
+    import subprocess
+
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False,
+                            cwd=Path(__file__).parents[1]).stdout.strip()
+    digests, rows = {}, {}
+    for name, case in CASES.items():
+        out = case()
+        digests[name] = {k: digest(v) for k, v in out.items()}
+        rows.update({f"{name}.{k}": np.ascontiguousarray(v[::ROW_STRIDE]) for k, v in out.items()})
+        print(name, {k: v.shape for k, v in out.items()})
+    DATA.mkdir(exist_ok=True)
+    JSON.write_text(json.dumps({"commit": commit, "machine": machine_key(), "cases": digests}, indent=1) + "\n")
+    np.savez_compressed(NPZ, **rows)
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).parents[1]))
+    record()
