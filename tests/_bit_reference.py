@@ -5,7 +5,8 @@ and returns its output arrays. ``python tests/_bit_reference.py`` records them i
 ``tests/data/bit_reference.json`` (a SHA-256 per array, with the machine they were computed
 on) and ``tests/data/bit_reference.npz`` (every 25th row, for another machine);
 ``tests/test_bit_reference.py`` recomputes them. Record anew only when an output is meant to
-change, and say so in the commit.
+change (``python tests/_bit_reference.py CASE …`` records those cases alone), and say so in
+the commit; the record keeps the commit each case was recorded at.
 
 Bits are promised on one machine only: the machine key is what decides them here (CPU model,
 NumPy and its BLAS build with the kernel it chose, FINUFFT, Python).
@@ -104,22 +105,31 @@ def digest(a: np.ndarray) -> str:
     return hashlib.sha256(repr(a.shape).encode() + a.tobytes()).hexdigest()
 
 
-def record() -> None:
+def record(names: list[str] | None = None) -> None:
+    """Record every case, or only ``names`` (the others kept as recorded, on the same machine)."""
     import subprocess
 
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False,
                             cwd=Path(__file__).parents[1]).stdout.strip()
-    digests, rows = {}, {}
-    for name, case in CASES.items():
-        out = case()
+    digests, rows, commits = {}, {}, {}
+    if names:
+        before = json.loads(JSON.read_text())
+        if before["machine"] != machine_key():
+            raise SystemExit("the record was made on another machine: record every case")
+        digests, commits = before["cases"], before.get("commits", {})
+        with np.load(NPZ) as old:
+            rows = {k: old[k] for k in old.files}
+    for name in names or CASES:
+        out = CASES[name]()
         digests[name] = {k: digest(v) for k, v in out.items()}
         rows.update({f"{name}.{k}": np.ascontiguousarray(v[::ROW_STRIDE]) for k, v in out.items()})
+        commits[name] = commit
         print(name, {k: v.shape for k, v in out.items()})
     DATA.mkdir(exist_ok=True)
-    JSON.write_text(json.dumps({"commit": commit, "machine": machine_key(), "cases": digests}, indent=1) + "\n")
+    JSON.write_text(json.dumps({"commits": commits, "machine": machine_key(), "cases": digests}, indent=1) + "\n")
     np.savez_compressed(NPZ, **rows)
 
 
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).parents[1]))
-    record()
+    record(sys.argv[1:])
