@@ -6,7 +6,10 @@ d-matrices d^l_{mn}(θ_p); the phases come from the damped motion
 (:class:`~models.rigidbody.SymmetricMotion`: ψ_p linear, φ_p with its bounded excess).
 The paper's Eq. 11–12 take θ_p constant; this module is the departure that lets it move,
 at the instantaneous angles and without the θ_p' term of the angular velocity (as
-SymmetricMotion).
+SymmetricMotion). With γ = 0 (``order`` 0: no θ_p-derivative, one block for the whole run,
+no bend) the same synthesis gives the undamped full model, faster than the two-dimensional
+non-uniform FFT of :class:`~models.synthesis.LineSeries`; the plant uses it so for a
+symmetric body without spin drift.
 
 Blocks. Samples are grouped in blocks of a fixed number P of samples on the absolute
 sample index (block a holds samples aP … aP + P − 1, whatever the caller's chunking). For
@@ -525,7 +528,8 @@ def _synthesise(motion: SymmetricMotion, fs: float, lines: _BlockLines, start: i
     psi_rate = motion.psi_rate / (2 * math.pi * fs)  # as DampedLines.phases
     phi_rate = motion.phi_rate_final / (2 * math.pi * fs)
     th2 = math.sin(0.5 * float(motion.theta(tc)))
-    excess_rate = -2.0 * motion.phi_rate_final * th2 * th2 / (2 * math.pi * fs)  # Ω_p(c) − Ω_∞
+    # Ω_p(c) − Ω_∞ (undamped: Ω_p is the constant phi_rate_final)
+    excess_rate = -2.0 * motion.phi_rate_final * th2 * th2 / (2 * math.pi * fs) if gamma > 0 else 0.0
     n_ld, m_ld = lines.n.astype(np.longdouble), lines.m.astype(np.longdouble)
     cyc = n_ld * np.longdouble(psi_rate) + m_ld * np.longdouble(phi_rate) + m_ld * np.longdouble(excess_rate)
     cyc -= np.round(cyc)

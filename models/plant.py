@@ -196,11 +196,13 @@ class Plant:
         else:
             self._series = self._build_series()
         self._uniform = self._damped = None
-        if self._series is not None and self._motion is not None:  # Eq. 11 along a damped polhode
+        if self._series is not None and self._motion is not None:  # Eq. 11 along the polhode, by sub-blocks
             theta_rate = scenario.spin.polhode_damping_rate * scenario.spin.polhode_angle  # |θ_p'| at t = 0
-            block = block_samples(self.shape, theta_rate, s.sample_rate, s.line_tolerance, order=TAYLOR_ORDER)
-            self._damped = DampedLines(self._motion, s.sample_rate, self._taylor_terms, block=block,
-                                       tolerance=s.line_tolerance)
+            order = TAYLOR_ORDER if theta_rate > 0 else 0
+            block = block_samples(self.shape, theta_rate, s.sample_rate, s.line_tolerance, order=order)
+            terms = self._taylor_terms if theta_rate > 0 else self._steady_terms
+            self._damped = DampedLines(self._motion, s.sample_rate, terms, block=block,
+                                       tolerance=s.line_tolerance, order=order)
         elif self._series is not None and self._series.coefficients.shape[3] == 1 and self._spin_drift == 0:
             self._uniform = UniformSpinSynth(self._series, self._spin_cycles,
                                              scenario.spin.initial_phase / (2 * math.pi))
@@ -249,7 +251,13 @@ class Plant:
         self._motion = None
         self._euler_state = None
         damped = sc.spin.polhode_damping_rate > 0
-        if sc.sensors.model == "direct" or (damped and sc.sensors.model == "full"):
+        # The full model of a symmetric body with a polhode and no spin drift: its phases are
+        # the torque-free motion's, linear in time, and its lines are synthesised by sub-blocks
+        # (models.damped_polhode) as for a damped polhode, with no θ_p-derivatives.
+        steady = (sc.sensors.model == "full" and theta > 0 and sc.testmass.k3 == 0
+                  and sc.spin.frequency_drift == 0)
+        self._steady = steady and not damped
+        if sc.sensors.model == "direct" or (damped and sc.sensors.model == "full") or steady:
             psi0 = -sc.spin.initial_phase - sc.spin.polhode_phase
             if damped and sc.spin.frequency_drift != 0:
                 fail("spin.frequency_drift", "0 with a damped polhode (torque-free motion)",
@@ -328,6 +336,7 @@ class Plant:
         coeff = coeff[:, :, : n_max + 1, band - b: band + b + 1]
         self.n_harmonics = n_max
         self.n_sidebands = b
+        self._line_coefficients = coeff
         return LineSeries(coeff)
 
     def _stacked(self, coefficients) -> np.ndarray:
@@ -348,6 +357,11 @@ class Plant:
         along θ_p(t) ± delta (models.damped_polhode.block_terms)."""
         return block_terms(self.shape, self._stacked, self._motion, t, delta, self.n_harmonics, self.n_sidebands,
                            None if self.antialias is None else self.antialias.response)
+
+    def _steady_terms(self, t: float, delta: float) -> np.ndarray:
+        """The kept lines of the undamped motion, filtered (the ``terms`` of
+        :class:`~models.damped_polhode.DampedLines` with no θ_p-derivative): (1, Q, S, N+1, 2B+1)."""
+        return self._line_coefficients[None]
 
     @property
     def sensor_directions(self) -> np.ndarray:
@@ -421,7 +435,7 @@ class Plant:
                 fail("attitude", "zeros unless Plant(..., attitude_input=True)", att)
         seen = self._p_filter.apply(motion) if self._p_filter is not None else motion
         gradients = att if self._with_attitude else None
-        if self._damped is not None:  # Eq. 11 along a damped polhode (models.damped_polhode)
+        if self._damped is not None:  # Eq. 11 along the polhode, damped or not (models.damped_polhode)
             spin, polhode_arg = self._damped.phases(index)
             z = mc_projection(seen, self.sensor_direction)
             z -= self._damped.values(self._index, n, gradients)
@@ -440,7 +454,7 @@ class Plant:
             z += shape_part
         z += self._noise.draw(n)
         self._index += n
-        if self._motion is not None:
+        if self._motion is not None and not self._steady:
             freq = self._motion.spin_frequency(t)
         elif sp.frequency_drift == 0:
             freq = np.full(n, float(sp.frequency))  # = f + 0·t

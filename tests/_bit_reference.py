@@ -32,6 +32,7 @@ ROW_STRIDE = 25
 def machine_key() -> dict[str, str]:
     """What the bits of a run depend on, as far as this process can tell."""
     import finufft
+    import scipy.linalg  # noqa: F401  (its BLAS loaded too, so the key does not depend on what ran before)
     from threadpoolctl import threadpool_info
 
     cpu = platform.processor()
