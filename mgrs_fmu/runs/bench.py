@@ -1,5 +1,6 @@
 """Speed benchmarks (``mgrs bench …``): real-time factors on one core, as dicts of figures
-(the command prints them as text, or as one JSON line with ``--json``).
+(the command prints them as text, or as one JSON line with ``--json``), each beside its
+ratio to a floor measured in the same process on the same core (:mod:`._floor`).
 
 Timed figures belong here, not in the test suite. Each benchmark builds its plant once
 (the precomputation is reported apart), warms up, then times a fixed stretch of data.
@@ -51,13 +52,19 @@ def _time_plant(model: str, duration: float, chunk: float, damped: bool = False)
     plant.step(n_chunk)  # warm-up
     warm = time.perf_counter() - t0
     n_chunks = max(1, int(round(duration / chunk)))
+    simulated = n_chunks * n_chunk / plant.sample_rate
+    floor = _plant_floor(plant, n_chunks * n_chunk)  # just before the timing, on the same core
     t0 = time.perf_counter()
     for _ in range(n_chunks):
         plant.step(n_chunk)
     wall = time.perf_counter() - t0
-    simulated = n_chunks * n_chunk / plant.sample_rate
     out = {
         "real_time_factor": simulated / wall,
+        "floor_ratio": wall / floor["seconds"],
+        "floor_real_time_factor": simulated / floor["seconds"],
+        "floor_gaussian_seconds": floor["gaussian_seconds"],
+        "floor_lines_seconds": floor["lines_seconds"],
+        "normals_per_sample": floor["normals_per_sample"],
         "setup_seconds": setup,
         "simulated_seconds": simulated,
         "n_harmonics": plant.n_harmonics,
@@ -66,9 +73,43 @@ def _time_plant(model: str, duration: float, chunk: float, damped: bool = False)
     if damped:
         block = plant._damped.block / plant.sample_rate
         update = max(0.0, warm - wall / n_chunks)  # the warm-up chunk less an ordinary one
+        total = wall + update * simulated / block
         out.update(stepping_real_time_factor=simulated / wall, block_seconds=block, block_update_seconds=update,
-                   real_time_factor=simulated / (wall + update * simulated / block))
+                   real_time_factor=simulated / total, floor_ratio=total / floor["seconds"])
     return out
+
+
+def _plant_floor(plant: Plant, samples: int) -> dict[str, float]:
+    """What ``samples`` samples of this plant cannot cost less than [s]: its Gaussian draws
+    and one real multiply-add for the cosine and one for the sine of each spin harmonic
+    (the real part of one complex multiply-add per line), sample and sensor term, at this
+    core's rates.
+
+    - Draws: the plant's streams take, per sample, K normals for the sensors' white noise
+      (2K with the random-walk knee), 3 for the drag-free residual and 3 for the attitude
+      jitter when there is one; NumPy's generator (SFC64, as the plant's) into a
+      preallocated array.
+    - Lines: the N + 1 spin harmonics (n = 0 … N) of each of the Q terms (the shape, and
+      its three attitude gradients when attitude enters) and K sensors, as matrix products
+      of the shape the simplified model's synthesis has (20 blocks of 1000 samples per
+      product), at the BLAS rate of the same thread. The full model's polhode sidebands
+      are not counted: their cost is what the full model pays above this floor.
+
+    Left out as cheaper than these: the MC projection (3 multiply-adds per sample and
+    sensor), the anti-alias filter of p, the noise scaling and the random-walk sums.
+    """
+    from ._floor import gaussian_seconds, matmul_seconds
+
+    k = plant.n_sensors
+    normals = k * (2 if plant._noise.knee_frequency > 0 else 1)
+    normals += 3 if plant._residual is not None else 0
+    normals += 3 if plant._jitter is not None else 0
+    q = 4 if plant._with_attitude else 1
+    block, group = 1000, 20
+    draws = gaussian_seconds(normals * samples)
+    lines = matmul_seconds(group * q * k, 2 * (plant.n_harmonics + 1), block, samples / (block * group))
+    return {"seconds": draws + lines, "gaussian_seconds": draws, "lines_seconds": lines,
+            "normals_per_sample": normals}
 
 
 def bench_plant(*, duration: float = 100.0, chunk: float = 10.0) -> dict[str, object]:
@@ -86,9 +127,15 @@ def bench_plant(*, duration: float = 100.0, chunk: float = 10.0) -> dict[str, ob
     -------
     dict
         ``simplified_real_time_factor``, ``full_real_time_factor``,
-        ``full_damped_real_time_factor`` (block updates included) and per-model details.
+        ``full_damped_real_time_factor`` (block updates included), each with its
+        ``…_floor_ratio`` (wall time over the floor of :func:`_plant_floor`, timed in this
+        process on the same core just before the model: 1 = at the floor), the ``cpu`` that
+        gave the absolute figures, and per-model details (the floor's real-time factor and
+        its parts).
     """
-    with threadpool_limits(limits=1):  # one core, as the figures are specified
+    from ._floor import cpu_model, one_core
+
+    with threadpool_limits(limits=1), one_core() as core:  # one core, as the figures are specified
         simplified = _time_plant("simplified", duration, chunk)
         full = _time_plant("full", duration, chunk)
         damped = _time_plant("full", duration, chunk, damped=True)
@@ -98,12 +145,17 @@ def bench_plant(*, duration: float = 100.0, chunk: float = 10.0) -> dict[str, ob
         "sample_rate_hz": 1000.0,
         "l_max": 1000,
         "simplified_real_time_factor": simplified["real_time_factor"],
+        "simplified_floor_ratio": simplified["floor_ratio"],
         "full_real_time_factor": full["real_time_factor"],
+        "full_floor_ratio": full["floor_ratio"],
         "full_damped_real_time_factor": damped["real_time_factor"],
+        "full_damped_floor_ratio": damped["floor_ratio"],
         "simplified": simplified,
         "full": full,
         "full_damped": damped,
         "threads": 1,
+        "core": core,
+        "cpu": cpu_model(),
         "machine": platform.machine(),
         "numpy": np.__version__,
     }
