@@ -1,13 +1,22 @@
 """Sweeps (mgrs_fmu/runs/sweep.py, mgrs sweep): local pool and a real Dask LocalCluster, resumable."""
 
 import json
+import os
+import socket
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 
-from mgrs_fmu.runs.sweep import SweepSpec, parse_vary, run_sweep, sweep_points
+from mgrs_fmu.runs import sweep as sweep_module
+from mgrs_fmu.runs.sweep import (
+    SweepSpec,
+    parse_vary,
+    peak_rss_mb,
+    run_sweep,
+    sweep_points,
+)
 from models.scenario import load_scenario, scenario_to_toml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -16,7 +25,19 @@ ROOT = Path(__file__).resolve().parents[1]
 def _spec(**kw):
     sc = load_scenario(ROOT / "scenarios" / "sweep_sensors.toml").replace("testmass", l_max=200)
     return SweepSpec(scenario_to_toml(sc), kw.pop("vary", {"sensors.count": [6, 12]}), kw.pop("seeds", 2),
-                     ("ls", "kf"), kw.pop("duration", 80.0))
+                     kw.pop("methods", ("ls", "kf")), kw.pop("duration", 80.0))
+
+
+def _check_workers(summary, n, prefix):
+    """Every worker that ran a point reports a plausible peak memory and its pid."""
+    assert summary["n_workers"] == n and 1 <= len(summary["workers"]) <= n
+    assert sum(w["points"] for w in summary["workers"].values()) == summary["run"]
+    for name, w in summary["workers"].items():
+        assert name.startswith(prefix) and w["pid"] > 0
+        assert 50 < w["peak_rss_mb"] < 8000 and w["busy_s"] > 0 and w["cpu_s"] > 0
+    assert summary["worker_peak_rss_mb"] == max(w["peak_rss_mb"] for w in summary["workers"].values())
+    assert summary["points_per_second"] == summary["run"] / summary["wall_time_s"] > 0
+    assert 0 < summary["compute_time_s"] <= summary["wall_time_s"]
 
 
 @pytest.mark.slow
@@ -29,6 +50,11 @@ def test_local_pool_and_local_cluster_give_the_same_table(tmp_path):
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         dask = run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address)
     assert dask["where"].startswith("dask scheduler tcp://")
+    _check_workers(pool, 2, f"{socket.gethostname()}:")
+    _check_workers(dask, 2, "tcp://")
+    point = json.loads(next((tmp_path / "dask" / "points").glob("*.json")).read_text())
+    assert point["worker"] in dask["workers"] and point["worker_pid"] == dask["workers"][point["worker"]]["pid"]
+    assert 50 < point["worker_peak_rss_mb"] < 8000 and point["wall_time_s"] > 0
     assert (tmp_path / "pool" / "results.csv").read_text() == (tmp_path / "dask" / "results.csv").read_text()
     rows = pool["rows"]
     assert [r["sensors.count"] for r in rows] == [6, 6, 6, 6, 12, 12, 12, 12]
@@ -84,3 +110,44 @@ def test_bad_sweeps_are_refused_before_anything_runs(tmp_path, capsys):
     assert "sensors.cont" in err and err.count("\n") == 1
     assert not (tmp_path / "x").exists()
     assert len(sweep_points(_spec(seeds=3))) == 6
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_one_worker_table_bit_for_bit(tmp_path):
+    spec = _spec(methods=("kf",), seeds=1, duration=25.0)  # 2 points: on one worker, the second is not its first
+    one = run_sweep(spec, tmp_path / "one", workers=1)
+    two = run_sweep(spec, tmp_path / "two", workers=2)
+    assert (tmp_path / "one" / "results.csv").read_bytes() == (tmp_path / "two" / "results.csv").read_bytes()
+    with h5py.File(tmp_path / "one" / "results.h5", "r") as a, h5py.File(tmp_path / "two" / "results.h5", "r") as b:
+        assert sorted(a) == sorted(b) and dict(a.attrs) == dict(b.attrs)
+        for name in a:
+            x, y = a[name][...], b[name][...]
+            assert x.dtype == y.dtype and (x.tolist() == y.tolist() if x.dtype.kind == "O" else x.tobytes() == y.tobytes())
+    _check_workers(one, 1, f"{socket.gethostname()}:")
+    _check_workers(two, 2, f"{socket.gethostname()}:")
+    # each worker loads its libraries once, at its first point
+    for summary in (one, two):
+        assert all(w["setup_s"] > 0 for w in summary["workers"].values())
+    setups = [json.loads(p.read_text())["worker_setup_s"] for p in (tmp_path / "one" / "points").glob("*.json")]
+    assert sum(s > 0 for s in setups) == 1
+
+
+def test_points_run_costliest_first_and_workers_are_checked(tmp_path):
+    spec = _spec(vary={"sensors.count": [6, 18, 12], "estimator": ["kf", "ls"]}, seeds=1)
+    order = sweep_module._costliest_first(spec, sweep_points(spec))
+    assert [p["values"]["sensors.count"] for p in order] == [18, 18, 12, 12, 6, 6]
+    assert [p["values"]["estimator"] for p in order[:2]] == ["kf", "ls"]  # the sweep's order among equals
+    with pytest.raises(ValueError, match="workers.*an integer >= 1"):
+        run_sweep(spec, tmp_path / "w", workers=0)
+    assert not (tmp_path / "w").exists()
+    assert 1 < peak_rss_mb() < 8000
+
+
+def test_pool_workers_start_with_one_thread_and_the_parent_keeps_its_environment(monkeypatch):
+    monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    got = {}
+    names = list(sweep_module.ONE_THREAD_ENVIRON)
+    sweep_module._run_on_pool(os.getenv, [(n,) for n in names], names, 1, got.__setitem__)
+    assert got == sweep_module.ONE_THREAD_ENVIRON
+    assert os.environ["OMP_NUM_THREADS"] == "3" and "NUMBA_NUM_THREADS" not in os.environ

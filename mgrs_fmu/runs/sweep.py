@@ -22,35 +22,49 @@ Files under ``output``:
   sweep skips them;
 - ``results.csv`` and ``results.h5`` (one dataset per column, root attribute ``sweep``
   with the sweep's description): the table of every finished point of this sweep, rows
-  sorted by the varied values, seed and estimator; rebuilt atomically after every run;
+  sorted by the varied values, seed and estimator; rebuilt atomically once, when the run
+  ends (the parent process then does not compete with the workers for the cores);
 - ``summary.png``: against the first varied key, the RMS over seeds of the spin-frequency
   error over the bound, and the mean (± standard deviation) MC floor ratio, per estimator.
 
-Timing is kept in the point files (``wall_time_s``), not in the table, so the same sweep
-gives the same table wherever it ran.
+Timing and the worker's identity are kept in the point files (``wall_time_s``,
+``cpu_time_s``, ``worker``, ``worker_pid``, ``worker_peak_rss_mb``, ``worker_setup_s``), not
+in the table, so the same sweep gives the same table wherever it ran and on any number of
+workers.
+
+Scaling: each worker computes with one thread (BLAS, OpenMP, Numba; the points are the
+parallelism), loads its libraries once (the first point's ``worker_setup_s``), and the
+points are handed out one at a time, the costliest first (estimators × sensors), so the
+workers finish together rather than one waiting on a long last point.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
 import math
 import os
+import socket
+import sys
 import tempfile
 import time
 import tomllib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["METRICS", "SweepSpec", "parse_vary", "run_point", "run_sweep", "sweep_points"]
+__all__ = ["METRICS", "SweepSpec", "parse_vary", "peak_rss_mb", "run_point", "run_sweep", "sweep_points"]
 
 METRICS = ("spin_rel_error", "crlb_ratio", "mc_floor_ratio_max")
 TABLE_COLUMNS_FIXED = ("seed", "estimator") + METRICS
+ONE_THREAD_ENVIRON = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                      "NUMBA_NUM_THREADS": "1"}
+"""Thread counts set in a local pool's worker processes before they load their libraries."""
 
 
 def _value(text: str) -> Any:
@@ -154,18 +168,84 @@ def _scenario(toml_text: str, values: dict[str, Any], seed: int, duration: float
     return scenario_from_dict(data)
 
 
-def run_point(scenario_toml: str, values: dict[str, Any], seed: int, duration: float,
-              methods: Sequence[str]) -> dict[str, Any]:
-    """Simulate and score one point (runs in a worker process); returns its record."""
+_libraries_loaded = False
+
+
+def _load_libraries() -> float:
+    """Import what a point uses, once per process; returns the time it took [s], 0 after.
+
+    Done before :func:`run_point` limits the thread pools, so that the limit reaches every
+    BLAS and OpenMP library (scipy's OpenBLAS, FINUFFT's OpenMP and Numba, which speckit
+    uses, are otherwise loaded during the first point, after the limit was set).
+    """
+    global _libraries_loaded
+    if _libraries_loaded:
+        return 0.0
+    start = time.perf_counter()
+    import finufft  # noqa: F401
+    import h5py  # noqa: F401
+    import scipy.linalg  # noqa: F401
+
+    from estimators.spectra import _speckit
+
+    from . import compare, simulate  # noqa: F401
+
+    _speckit()
+    _libraries_loaded = True
+    return time.perf_counter() - start
+
+
+@contextlib.contextmanager
+def _one_thread() -> Iterator[None]:
+    """BLAS, OpenMP and Numba limited to one thread in the calling thread, restored after."""
     from threadpoolctl import threadpool_limits
 
+    numba = sys.modules.get("numba")
+    saved = numba.get_num_threads() if numba is not None else None
+    try:
+        if numba is not None:
+            numba.set_num_threads(1)
+        with threadpool_limits(1):
+            yield
+    finally:
+        if numba is not None:
+            numba.set_num_threads(saved)
+
+
+def _worker_id() -> str:
+    """The Dask worker's address inside a Dask worker, else ``host:pid``."""
+    if "distributed" in sys.modules:
+        try:
+            return sys.modules["distributed"].get_worker().address
+        except ValueError:  # not in a Dask worker
+            pass
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def peak_rss_mb() -> float:
+    """The calling process's peak resident memory so far [MB] (``getrusage``'s ``ru_maxrss``)."""
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2**20 if sys.platform == "darwin" else peak / 2**10  # bytes on macOS, KiB elsewhere
+
+
+def run_point(scenario_toml: str, values: dict[str, Any], seed: int, duration: float,
+              methods: Sequence[str]) -> dict[str, Any]:
+    """Simulate and score one point (runs in a worker process); returns its record.
+
+    The record holds the table rows (``rows``) and, kept out of the table, the point's
+    wall and CPU time [s] and the worker's identity, pid, peak resident memory after the
+    point [MB] and library set-up time [s] (non-zero only for a process's first point).
+    """
+    setup = _load_libraries()
     from .compare import compare_file
     from .simulate import simulate_to_file
 
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     scenario = _scenario(scenario_toml, values, seed, duration)
     checkpoint = 20.0
-    with threadpool_limits(1), tempfile.TemporaryDirectory(prefix="mgrs_sweep_") as tmp:
+    with _one_thread(), tempfile.TemporaryDirectory(prefix="mgrs_sweep_") as tmp:
         data = simulate_to_file(scenario, Path(tmp) / "data.h5")
         scores = compare_file(data, methods=tuple(methods), output_dir=tmp, checkpoints=(checkpoint,), plots=False)
     rows = []
@@ -176,7 +256,9 @@ def run_point(scenario_toml: str, values: dict[str, Any], seed: int, duration: f
                      "crlb_ratio": _num(s.get(f"crlb_ratio_{checkpoint:g}s")),
                      "mc_floor_ratio_max": _num(s.get("asd_ratio_to_floor_max"))})
     return {"values": values, "seed": int(seed), "rows": rows, "checkpoint_s": checkpoint,
-            "wall_time_s": time.perf_counter() - start}
+            "wall_time_s": time.perf_counter() - start, "cpu_time_s": time.process_time() - cpu_start,
+            "worker": _worker_id(), "worker_pid": os.getpid(), "worker_peak_rss_mb": peak_rss_mb(),
+            "worker_setup_s": setup}
 
 
 def _num(v: Any) -> float:
@@ -194,48 +276,135 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
               on_point: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Run the points not yet finished under ``output``; rebuild the table and the plot.
 
-    Returns the summary: points total, run now, skipped (finished before), the table's
-    path, the rows (list of dicts), and where they ran.
+    Parameters
+    ----------
+    spec : SweepSpec
+        What to sweep.
+    output : str or path-like
+        The sweep's directory (created if missing); finished points there are skipped.
+    scheduler : str, optional
+        Address of a Dask scheduler to run the points on; default: a local process pool.
+    workers : int, optional
+        Worker processes of the local pool, >= 1 (default: the CPU count); ignored with
+        ``scheduler``.
+    on_point : callable, optional
+        Called in this process with each point's record once its file is written; an
+        exception from it stops the sweep (the points finished so far are kept).
+
+    Returns
+    -------
+    dict
+        ``points`` (total), ``run`` (now), ``skipped`` (finished before), ``where`` they ran,
+        ``n_workers``, ``wall_time_s`` (the whole call) [s], ``compute_time_s`` (from the
+        first point handed out to the last one back) [s], ``points_per_second`` (``run`` over
+        ``wall_time_s``) [1/s], ``workers`` (per worker that ran a point now: ``pid``,
+        ``points``, ``busy_s`` [s], ``cpu_s`` [s], ``setup_s`` [s], ``peak_rss_mb`` [MB]),
+        ``worker_peak_rss_mb`` (the largest over the workers, None when none ran) [MB],
+        ``rows`` (the table as a list of dicts) and the paths ``csv``, ``hdf5``, ``plot``.
     """
+    from models.validation import integer
+
+    if workers is not None:
+        workers = integer("workers", workers, minimum=1)
     out_dir = Path(output)
     points_dir = out_dir / "points"
     points_dir.mkdir(parents=True, exist_ok=True)
     points = sweep_points(spec)
-    todo = [p for p in points if not (points_dir / f"{p['key']}.json").is_file()]
+    todo = _costliest_first(spec, [p for p in points if not (points_dir / f"{p['key']}.json").is_file()])
     start = time.perf_counter()
+    records: list[dict[str, Any]] = []
 
     def finished(point: dict[str, Any], record: dict[str, Any]) -> None:
         record["key"] = point["key"]
         _write_atomic(points_dir / f"{point['key']}.json", json.dumps(record, sort_keys=True))
+        records.append(record)
         if on_point is not None:
             on_point(record)
 
     args = [(spec.scenario_toml, p["values"], p["seed"], spec.duration, _methods(spec, p["values"])) for p in todo]
-    where = "local process pool"
+    where, n_workers = "local process pool", workers or os.cpu_count() or 1
+    compute_start = time.perf_counter()
     if todo and scheduler is not None:
         from distributed import Client, as_completed
 
         where = f"dask scheduler {scheduler}"
         with Client(scheduler) as client:
-            futures = {client.submit(run_point, *a, pure=False): p for a, p in zip(args, todo)}
+            n_workers = len(client.scheduler_info().get("workers", {}))
+            compute_start = time.perf_counter()
+            # the costliest first: a higher priority runs earlier
+            futures = {client.submit(run_point, *a, pure=False, priority=len(todo) - i): p
+                       for i, (a, p) in enumerate(zip(args, todo))}
             for future in as_completed(futures):
                 finished(futures[future], future.result())
     elif todo:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-        from concurrent.futures import as_completed as done
-
-        n = workers or os.cpu_count() or 1
-        with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(run_point, *a): p for a, p in zip(args, todo)}
-            for future in done(futures):
-                finished(futures[future], future.result())
+        _run_on_pool(run_point, args, todo, n_workers, finished)
+    compute_time = time.perf_counter() - compute_start if todo else 0.0
     rows = _table(spec, points, points_dir)
     paths = _write_table(spec, rows, out_dir)
-    summary = {"points": len(points), "run": len(todo), "skipped": len(points) - len(todo), "where": where,
-               "wall_time_s": time.perf_counter() - start, "rows": rows, **paths}
-    summary["plot"] = str(_plot(spec, rows, out_dir / "summary.png"))
-    return summary
+    plot = str(_plot(spec, rows, out_dir / "summary.png"))
+    wall = time.perf_counter() - start
+    per_worker = _per_worker(records)
+    return {"points": len(points), "run": len(todo), "skipped": len(points) - len(todo), "where": where,
+            "n_workers": n_workers, "wall_time_s": wall, "compute_time_s": compute_time,
+            "points_per_second": len(todo) / wall, "workers": per_worker,
+            "worker_peak_rss_mb": max((w["peak_rss_mb"] for w in per_worker.values()), default=None),
+            "rows": rows, **paths, "plot": plot}
+
+
+def _costliest_first(spec: SweepSpec, todo: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The points in order of falling estimated cost (estimators × sensors; the sweep's
+    order among equals), so that no long point is left to run alone at the end."""
+    from models.plant import sensor_direction
+
+    def cost(point: dict[str, Any]) -> int:
+        scenario = _scenario(spec.scenario_toml, point["values"], point["seed"], spec.duration)
+        return len(_methods(spec, point["values"])) * sensor_direction(scenario).shape[0]
+
+    costs = [cost(p) for p in todo]
+    order = sorted(range(len(todo)), key=lambda i: -costs[i])
+    return [todo[i] for i in order]
+
+
+def _run_on_pool(function: Callable[..., dict[str, Any]], args: list[tuple[Any, ...]], todo: list[dict[str, Any]],
+                 n_workers: int, finished: Callable[[dict[str, Any], dict[str, Any]], None]) -> None:
+    """Run ``function(*a)`` for each ``a`` of ``args`` on ``n_workers`` spawned processes.
+
+    Points are handed out one per idle worker, in order, so at most ``n_workers`` run at
+    a time: when ``finished`` raises, only those finish (their results are dropped) and
+    the exception goes on.
+    """
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from unittest import mock
+
+    # one thread per worker from its start (OpenBLAS and OpenMP read these when loaded);
+    # this process's environment is given back after
+    with mock.patch.dict(os.environ, ONE_THREAD_ENVIRON), ProcessPoolExecutor(
+            max_workers=n_workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        queue = list(zip(args, todo))[::-1]
+        running: dict[Any, dict[str, Any]] = {}
+        while queue or running:
+            while queue and len(running) < n_workers:
+                a, p = queue.pop()
+                running[pool.submit(function, *a)] = p
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                finished(running.pop(future), future.result())
+
+
+def _per_worker(records: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per worker that ran points now: pid, points, busy and CPU time [s], set-up time [s]
+    and peak resident memory [MB]."""
+    out: dict[str, dict[str, Any]] = {}
+    for r in records:
+        w = out.setdefault(r["worker"], {"pid": r["worker_pid"], "points": 0, "busy_s": 0.0, "cpu_s": 0.0,
+                                         "setup_s": 0.0, "peak_rss_mb": 0.0})
+        w["points"] += 1
+        w["busy_s"] += r["wall_time_s"]
+        w["cpu_s"] += r["cpu_time_s"]
+        w["setup_s"] += r["worker_setup_s"]
+        w["peak_rss_mb"] = max(w["peak_rss_mb"], r["worker_peak_rss_mb"])
+    return dict(sorted(out.items()))
 
 
 def _table(spec: SweepSpec, points: list[dict[str, Any]], points_dir: Path) -> list[dict[str, Any]]:
