@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["mark_spikes"]
+__all__ = ["mark_spikes", "screen_spikes"]
 
 GLITCH_FACTOR = 30.0  # times the robust scatter of the first differences
 
@@ -17,18 +17,62 @@ def mark_spikes(z: np.ndarray, previous: np.ndarray | None = None, *, factor: fl
 
     Sample i of a sensor is a spike when both differences z[i] − z[i−1] and z[i+1] − z[i]
     exceed ``factor`` times the robust scatter of that sensor's differences in ``z``
-    (1.4826 × median |Δz|: the noise and the spin lines' own slope) and have opposite
-    signs: a step, a slope or the spin lines never do that, white noise at 30σ never
-    does. ``previous`` (K,) is the sample before ``z`` (so its first sample can be
+    (1.4826 × median |Δz|: the noise and the spin lines' own slope) and have
+    opposite signs: a step, a slope or the spin lines never do that, white noise at 30σ
+    never does. ``previous`` (K,) is the sample before ``z`` (so its first sample can be
     tested); the last sample cannot be, having no successor here.
     """
+    out, _ = screen_spikes(z, previous, factor=factor)
+    return out.copy() if out is z else out
+
+
+def screen_spikes(z: np.ndarray, previous: np.ndarray | None = None, *,
+                  factor: float = GLITCH_FACTOR) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mark_spikes` for the estimators' blocks: ``z`` itself (not a copy: do not write
+    into it) when it has no spike, and which sensors have every sample.
+
+    Returns
+    -------
+    marked : numpy.ndarray
+        ``(M, K)`` ``z`` with its spikes set to NaN [m]; ``z`` itself when there are none.
+    good : numpy.ndarray
+        ``(K,)`` bool, the sensors whose samples in ``marked`` are all finite.
+
+    The usual block (every sample finite, no difference above its threshold) costs one
+    pass for the differences, a transposed copy of their magnitudes and a partition of each
+    sensor's row: the largest |Δz| of a sensor below its threshold means no spike, and
+    finite differences mean finite samples.
+    """
     z = np.asarray(z, dtype=float)
+    rows = z.shape[0] + (previous is not None)
+    if rows < 3:
+        return z, np.all(np.isfinite(z), axis=0)
+    d = np.empty((rows - 1, z.shape[1]))
+    if previous is None:
+        np.subtract(z[1:], z[:-1], out=d)
+    else:
+        np.subtract(z[0], np.asarray(previous, dtype=float), out=d[0])
+        np.subtract(z[1:], z[:-1], out=d[1:])
+    np.abs(d, out=d)
+    mid = d.shape[0] // 2
+    magnitude = np.ascontiguousarray(d.T)  # (K, rows − 1): each sensor's |Δz| contiguous
+    largest = magnitude.max(axis=1)
+    if not np.isfinite(largest).all():  # a missing sample: the general path
+        return _mark(z, previous, factor)
+    magnitude.partition(mid, axis=1)  # the usual case: a partition is 10x faster than a median
+    scatter = 1.4826 * magnitude[:, mid]
+    threshold = factor * np.where(np.isfinite(scatter) & (scatter > 0), scatter, np.inf)
+    if not (largest > threshold).any():
+        return z, np.ones(z.shape[1], dtype=bool)
+    return _mark(z, previous, factor)
+
+
+def _mark(z: np.ndarray, previous: np.ndarray | None, factor: float) -> tuple[np.ndarray, np.ndarray]:
+    """The spikes of ``z`` set to NaN in a copy, whatever the data (missing samples too)."""
     x = z if previous is None else np.vstack([np.asarray(previous, dtype=float)[None, :], z])
-    if x.shape[0] < 3:
-        return z.copy()
     d = np.diff(x, axis=0)
     ad = np.abs(d)
-    if np.isfinite(ad).all():  # the usual case: a partition is 10x faster than a median
+    if np.isfinite(ad).all():
         scatter = 1.4826 * np.partition(ad, ad.shape[0] // 2, axis=0)[ad.shape[0] // 2]
     else:
         with warnings.catch_warnings():
@@ -38,10 +82,12 @@ def mark_spikes(z: np.ndarray, previous: np.ndarray | None = None, *, factor: fl
     with np.errstate(invalid="ignore"):
         big = ad > threshold[None, :]
     if not big.any():
-        return z.copy()
-    spike = big[:-1] & big[1:] & (np.sign(d[:-1]) != np.sign(d[1:]))
-    mask = np.zeros(x.shape, dtype=bool)
-    mask[1:-1] = spike
-    out = x.copy()
-    out[mask] = np.nan
-    return out[x.shape[0] - z.shape[0]:]
+        out = z.copy()
+    else:
+        spike = big[:-1] & big[1:] & (np.sign(d[:-1]) != np.sign(d[1:]))
+        mask = np.zeros(x.shape, dtype=bool)
+        mask[1:-1] = spike
+        marked = x.copy()
+        marked[mask] = np.nan
+        out = marked[x.shape[0] - z.shape[0]:]
+    return out, np.all(np.isfinite(out), axis=0)
