@@ -48,16 +48,28 @@ class _Model:
         self.H[0, 0] = 1.0
         self.q = q_frequency  # (rad/s)²/s
         self.log_weight = log_prior
+        self._step: tuple[float, np.ndarray, np.ndarray] | None = None  # (dt, F, Q) of the last predict
 
     def predict(self, dt: float) -> None:
-        self.x, self.P = predict(self.x, self.P, F=transition(self.dim, dt),
-                                 Q=process_noise(self.dim, dt, self.q))
+        step = self._step
+        if step is None or step[0] != dt:  # the blocks are evenly spaced: F and Q are built once
+            step = self._step = (dt, transition(self.dim, dt), process_noise(self.dim, dt, self.q))
+        self.x, self.P = predict(self.x, self.P, F=step[1], Q=step[2])
 
     def update(self, z: float, r: float) -> tuple[float, float]:
         """Update with the measurement ``z`` of θ of variance ``r``; return the innovation and
-        its variance."""
-        self.x, self.P, y, _, s, _ = update(self.x, self.P, np.array([[z]]), np.array([[r]]), self.H,
-                                            return_all=True)
+        its variance.
+
+        The innovation y = z − Hx and its variance S = HPHᵀ + R are formed here as filterpy's
+        ``update`` forms them (the same products, so the same numbers), and ``update`` is asked
+        for x and P alone: with ``return_all`` it also evaluates a multivariate-normal log
+        density through scipy (two thirds of its time), which the bank does not use.
+        """
+        zm, rm = np.array([[z]]), np.array([[r]])
+        h = self.H
+        y = zm - np.atleast_1d(np.dot(h, self.x))
+        s = np.dot(np.dot(h, self.P), h.T) + rm
+        self.x, self.P = update(self.x, self.P, zm, rm, h)
         return float(y[0, 0]), float(s[0, 0])
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -91,17 +103,20 @@ class ModelBank:
             priors = {dims[0]: 0.0}
         self.models = [_Model(d, p0, q_frequency, priors[d]) for d in dims]
         self.time: float | None = None
+        self._combined: tuple[np.ndarray, np.ndarray, float] | None = None  # until the next predict/update
 
     def predict(self, t: float) -> None:
         """Propagate every model to time ``t`` [s]."""
         if self.time is not None:
             for m in self.models:
                 m.predict(t - self.time)
+            self._combined = None
         self.time = t
 
     def update(self, z: float, r: float) -> None:
         """Update every model with the measurement ``z`` of θ [rad] of variance ``r`` [rad²],
         and re-weight them by the likelihood of their innovations."""
+        self._combined = None
         innovations = [m.update(z, r) for m in self.models]
         if len(self.models) > 1:
             for m, (y, s) in zip(self.models, innovations):
@@ -116,11 +131,24 @@ class ModelBank:
 
     def combined(self) -> tuple[np.ndarray, np.ndarray, float]:
         """State ``(3,)`` and covariance ``(3, 3)`` of the more probable model (the other
-        model's spread is not added), and the spin-down model's probability [1]."""
+        model's spread is not added), and the spin-down model's probability [1].
+
+        The arrays are shared by the calls until the next :meth:`predict` or :meth:`update`:
+        read them, do not write into them.
+        """
+        if self._combined is None:
+            self._combined = self._combine()
+        return self._combined
+
+    def _combine(self) -> tuple[np.ndarray, np.ndarray, float]:
         if len(self.models) == 1:
             x, p = self.models[0].state()
             return x, p, float(self.models[0].dim == 3)
-        w = np.array([math.exp(m.log_weight) for m in self.models])
-        w /= w.sum()
-        x, p = self.models[int(np.argmax(w))].state()
-        return x, p, float(w[-1])
+        e = [math.exp(m.log_weight) for m in self.models]
+        total = e[0]
+        for v in e[1:]:
+            total += v
+        w = [v / total for v in e]  # the probabilities, as a sum and quotients of arrays would give them
+        best = max(range(len(w)), key=w.__getitem__)  # the first of equal ones, as argmax
+        x, p = self.models[best].state()
+        return x, p, w[-1]

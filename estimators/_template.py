@@ -154,26 +154,24 @@ class BlockDesign:
     """X = X_b·R and G̃ = Rᵀ G̃_b R for R the per-harmonic rotation by nφ_c
     (cos nφ_c, sin nφ_c = ``c``, ``s``), applied without forming X."""
 
-    __slots__ = ("_gram", "_gram_base", "base", "c", "s")
+    __slots__ = ("_gram", "_gram_base", "_minus_s", "base", "c", "s")
 
     def __init__(self, base: np.ndarray, gram_base: np.ndarray, c: np.ndarray, s: np.ndarray) -> None:
         self.base = base
         self._gram_base = gram_base
         self.c = c[:, None]
         self.s = s[:, None]
+        self._minus_s = -self.s
         self._gram: np.ndarray | None = None
 
     def _rt(self, y: np.ndarray) -> np.ndarray:
         """Rᵀ y for y (2N, ·): [c·a − s·b; s·a + c·b]."""
-        n = self.c.shape[0]
-        a, b = y[:n], y[n:]
-        return np.vstack([self.c * a - self.s * b, self.s * a + self.c * b])
+        return _rotate(self.c, self.s, y)
 
     def _r(self, y: np.ndarray) -> np.ndarray:
-        """R y: [c·a + s·b; −s·a + c·b]."""
-        n = self.c.shape[0]
-        a, b = y[:n], y[n:]
-        return np.vstack([self.c * a + self.s * b, self.c * b - self.s * a])
+        """R y: [c·a + s·b; −s·a + c·b], the rotation by −s (negation and the order of a
+        sum's terms change no bit)."""
+        return _rotate(self.c, self._minus_s, y)
 
     def rhs(self, zp: np.ndarray) -> np.ndarray:
         """Xᵀ zp (2N, K)."""
@@ -188,6 +186,24 @@ class BlockDesign:
         if self._gram is None:
             self._gram = self._rt(self._rt(self._gram_base).T)  # Rᵀ G_b R (G_b symmetric)
         return self._gram
+
+
+def _rotate(c: np.ndarray, s: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """[c·a − s·b; s·a + c·b] for y = [a; b] (2N, ·) and c, s (N, 1), into a new array of y's
+    memory order (a product's rounding depends on its operands' order: G̃ is column-major, as
+    it was when it was stacked from the halves of a transposed product)."""
+    n = c.shape[0]
+    a, b = y[:n], y[n:]
+    out = np.empty_like(y)
+    top, bottom = out[:n], out[n:]
+    tmp = np.empty(a.shape)
+    np.multiply(c, a, out=top)
+    np.multiply(s, b, out=tmp)
+    np.subtract(top, tmp, out=top)
+    np.multiply(s, a, out=bottom)
+    np.multiply(c, b, out=tmp)
+    np.add(bottom, tmp, out=bottom)
+    return out
 
 
 def acquisition_frequency(acquisition: np.ndarray, fs: float, initial: float | None,

@@ -107,7 +107,7 @@ from ._fir import Decimator as _Decimator
 from ._inputs import check_block, check_samples
 from ._kalman_config import KalmanConfig, output_filter_taps
 from ._mc_noise import McNoise, mc_positions
-from ._robust import mark_spikes
+from ._robust import screen_spikes
 from ._spin_models import ModelBank
 from ._template import (
     SLOPE_TOLERANCE,
@@ -209,6 +209,9 @@ class KalmanEstimator(SensorLayout):
         self._rhs_sum = np.zeros((0, k))
         self._gram_missing: dict[int, np.ndarray] = {}  # Gram of the blocks a sensor missed
         self._coef = np.zeros((0, k))  # template (α, β) (2N, K)
+        self._coef_d = np.zeros((0, k))  # its derivative ∂T/∂φ (2N, K), with the template
+        self._coef_both = np.zeros((0, 2 * k))  # [α β | ∂T/∂φ] (2N, 2K), with the template
+        self._weight = np.zeros((0, k))  # 1/σ² per harmonic, cos and sin rows (2N, K), with the noise
         self._sigma2 = np.zeros(k)  # broadband per-sample noise variance [m²]
         self._harm_var = np.zeros((0, k))  # noise per harmonic and sensor (N, K) [m²]
         self._harm_mean = np.zeros((0, k))  # mean residual phasor (2N, K)
@@ -234,6 +237,17 @@ class KalmanEstimator(SensorLayout):
     def samples_needed(self) -> int:
         """Samples of the acquisition, plus the FIR half-length once known [1]."""
         return self.acquisition_samples + (self._taps.size - 1) // 2
+
+    @property
+    def low_frequency_columns(self) -> int:
+        """Columns of the low-frequency subspace projected out of every block [1]; 0 before
+        acquisition."""
+        return int(self._basis.shape[1])
+
+    @property
+    def template_interval_blocks(self) -> int:
+        """Blocks between template re-solves [1]."""
+        return self._solve_every
 
     @property
     def attributes(self) -> dict[str, Any]:
@@ -295,7 +309,7 @@ class KalmanEstimator(SensorLayout):
         coef = self._solve_template()
         if coef is None:
             raise ValueError("acquisition data have no sensor without missing samples")
-        self._coef = coef
+        self._set_template(coef)
         # The filter runs over the same blocks again: learning restarts with its phase.
         self._gram_sum[:] = 0.0
         self._rhs_sum[:] = 0.0
@@ -312,7 +326,7 @@ class KalmanEstimator(SensorLayout):
         sigma2 = resid / np.maximum(count_b * dof, 1)
         sigma2 = np.where(sigma2 > 0, sigma2, np.nanmax(sigma2[sigma2 > 0]) if np.any(sigma2 > 0) else 1.0)
         self._sigma2 = sigma2  # broadband per-sample variance (relative levels for the MC noise)
-        self._harm_var = np.broadcast_to(sigma2, (n, k)).copy()  # per harmonic and sensor
+        self._set_noise(np.broadcast_to(sigma2, (n, k)).copy())  # per harmonic and sensor
         self._harm_mean = np.zeros((2 * n, k), dtype=float)
         self._harm_count = np.full((n, k), 2.0)  # prior weight in blocks
         # MC noise scale (cross-sensor residual) with a white-noise prior.
@@ -330,6 +344,17 @@ class KalmanEstimator(SensorLayout):
         self._started = True
 
     # ------------------------------------------------------------------ block algebra
+    def _set_template(self, coef: np.ndarray) -> None:
+        """The template (2N, K) and what is derived from it alone, kept until it changes."""
+        self._coef = coef
+        self._coef_d = derivative(coef, self._harmonic)
+        self._coef_both = np.hstack([coef, self._coef_d])
+
+    def _set_noise(self, harm_var: np.ndarray) -> None:
+        """The noise per harmonic and sensor (N, K) [m²] and its weights, kept until it changes."""
+        self._harm_var = harm_var
+        self._weight = 1.0 / np.vstack([harm_var, harm_var])
+
     def _project(self, x: np.ndarray) -> np.ndarray:
         q = self._basis
         return x - q @ (q.T @ x)
@@ -365,6 +390,9 @@ class KalmanEstimator(SensorLayout):
         rhs = design.rhs(self._project(z))
         gram = design.gram
         self._gram_sum += gram
+        if good.all():
+            self._rhs_sum += rhs
+            return rhs
         for j in np.flatnonzero(~good):
             self._gram_missing[j] = self._gram_missing.get(j, 0.0) + gram
         self._rhs_sum += np.where(good[None, :], rhs, 0.0)
@@ -388,13 +416,13 @@ class KalmanEstimator(SensorLayout):
         if new is None:
             return
         old = self._coef
-        v = derivative(old, self._harmonic)
-        w = 1.0 / np.vstack([self._harm_var, self._harm_var])
+        v = self._coef_d
+        w = self._weight
         change = new - old
         vv = float(np.sum(w * v * v))
         if vv > 0:
             change -= v * (float(np.sum(w * v * change)) / vv)  # keep the common rotation
-        self._coef = old + change
+        self._set_template(old + change)
 
     # ------------------------------------------------------------------ streaming
     @one_blas_thread
@@ -408,23 +436,29 @@ class KalmanEstimator(SensorLayout):
             ``z`` is not an (n, K) array of real numbers, or holds ±inf.
         """
         z = check_samples(z, self.n_sensors)
-        self._buffer = np.concatenate([self._buffer, z]) if self._buffer.size else z.copy()
+        # The blocks are read from the caller's array where they lie in it (C order, as a
+        # copy would be: the products' rounding depends on the layout); only the samples
+        # left over are kept, as a copy.
+        data = np.concatenate([self._buffer, z]) if self._buffer.size else np.ascontiguousarray(z)
         m = self.block_samples
         if not self._started:
-            if self._buffer.shape[0] < self.acquisition_samples:
+            if data.shape[0] < self.acquisition_samples:
+                self._buffer = data.copy() if data is z else data
                 return self._empty()
-            acq = self._buffer[: self.acquisition_samples]
-            self._start(acq)
-        blocks = self._buffer.shape[0] // m
+            self._start(data[: self.acquisition_samples])
+        blocks = data.shape[0] // m
         for b in range(blocks):
-            self._block(self._buffer[b * m : (b + 1) * m])
-        self._buffer = self._buffer[blocks * m :].copy()
+            self._block(data[b * m : (b + 1) * m])
+        self._buffer = data[blocks * m :].copy()
         return self._emit()
 
     def _block(self, zb: np.ndarray) -> None:
         # Single-sample glitches become missing samples: that sensor sits out the block's
         # phase measurement, and its z0 rows around the glitch (offset-corrected S†).
-        zb, self._last_row = mark_spikes(zb, self._last_row), zb[-1].copy()
+        last = zb[-1].copy()
+        zb, good = screen_spikes(zb, self._last_row)
+        self._last_row = last
+        complete = bool(good.all())
         fs = self.sample_rate
         m = self.block_samples
         i0 = self._next_index
@@ -435,28 +469,31 @@ class KalmanEstimator(SensorLayout):
         x, _, _ = bank.combined()
         theta, domega = float(x[0]), float(x[1])
         delta = _TWO_PI * self._rate + domega / fs
-        good = np.all(np.isfinite(zb), axis=0)
-        zg = np.where(good[None, :], zb, 0.0)
+        zg = zb if complete else np.where(good[None, :], zb, 0.0)
         design = self._design(self._centre_phase(i0) + theta, delta)
         gram = design.gram
         coef = self._coef
         rhs = self._accumulate(design, zg, good)
         # Residual phasors and the phase measurement (harmonic domain).
         rho = rhs - gram @ coef
-        c_d = derivative(coef, self._harmonic)
-        w = 1.0 / np.vstack([self._harm_var, self._harm_var])
+        c_d = self._coef_d
         g_cd = gram @ c_d
-        num = np.sum(np.where(good[None, :], w * c_d * rho, 0.0))
-        den = np.sum(np.where(good[None, :], w * c_d * g_cd, 0.0))
+        w_cd = self._weight * c_d
+        if complete:
+            num = np.sum(w_cd * rho)
+            den = np.sum(w_cd * g_cd)
+        else:
+            num = np.sum(np.where(good[None, :], w_cd * rho, 0.0))
+            den = np.sum(np.where(good[None, :], w_cd * g_cd, 0.0))
         if den > 0:
             y = num / den
             bank.update(theta + y, 1.0 / den)
             # Noise of each harmonic from the scatter of the phase-corrected phasors.
             resid = rho - g_cd * y
-            self._learn_noise(resid, good)
+            self._learn_noise(resid, good, complete)
         x_post, _, _ = bank.combined()
         # Template-free residual with the updated phase (first order) for the MC path.
-        both = design.values(np.hstack([coef, c_d]))
+        both = design.values(self._coef_both)
         template, deriv = both[:, : self.n_sensors], both[:, self.n_sensors :]
         correction = (x_post[0] - theta) + (x_post[1] - domega) * self._tau
         u = zb - template - deriv * correction[:, None]
@@ -467,17 +504,22 @@ class KalmanEstimator(SensorLayout):
         centres, z0 = self._decimator.push(u)
         self._collect(centres, z0, t_centre)
 
-    def _learn_noise(self, resid: np.ndarray, good: np.ndarray) -> None:
+    def _learn_noise(self, resid: np.ndarray, good: np.ndarray, complete: bool) -> None:
         n = self.n_harmonics
         scale = 0.5 * self.block_samples
         count = self._harm_count
         gain = 1.0 / np.minimum(count + 1.0, self._noise_blocks)
         gain2 = np.vstack([gain, gain])
         dev = resid - self._harm_mean
-        self._harm_mean = np.where(good[None, :], self._harm_mean + gain2 * dev, self._harm_mean)
         power = 0.5 * (dev[:n] ** 2 + dev[n:] ** 2) / scale
         new = (1.0 - gain) * self._harm_var + gain * power
-        self._harm_var = np.where(good[None, :], new, self._harm_var)
+        if complete:  # every sensor learns
+            self._harm_mean = self._harm_mean + gain2 * dev
+            self._set_noise(new)
+            self._harm_count = count + 1.0
+            return
+        self._harm_mean = np.where(good[None, :], self._harm_mean + gain2 * dev, self._harm_mean)
+        self._set_noise(np.where(good[None, :], new, self._harm_var))
         self._harm_count = np.where(good[None, :], count + 1.0, count)
 
     def _collect(self, centres: np.ndarray, z0: np.ndarray, t_block: float) -> None:
@@ -485,9 +527,12 @@ class KalmanEstimator(SensorLayout):
         if centres.size == 0:
             return
         full = np.all(np.isfinite(z0), axis=1)
-        partial = self._mc.partial_energies(z0[~full]) if not full.all() else None
-        if full.any() or (partial is not None and partial.size):
-            self._mc.learn(z0[full] - (z0[full] @ self.s_pinv.T) @ self.sensor_direction.T, partial)
+        if full.all():  # the usual block: every row complete (z0[full] would be a copy of z0)
+            self._mc.learn(z0 - (z0 @ self.s_pinv.T) @ self.sensor_direction.T, None)
+        else:
+            partial = self._mc.partial_energies(z0[~full])
+            if full.any() or partial.size:
+                self._mc.learn(z0[full] - (z0[full] @ self.s_pinv.T) @ self.sensor_direction.T, partial)
         x, p, drift_prob = self._bank.combined()
         # The sensor offsets (for rows without some sensor) and noise levels as learnt up to
         # this block: taken at the block, not at the emit, so no row depends on the chunking.
