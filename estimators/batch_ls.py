@@ -56,7 +56,7 @@ import scipy.linalg
 from models.validation import choice, integer, non_negative, positive
 
 from ._inputs import check_block, check_samples
-from ._robust import mark_spikes
+from ._robust import screen_spikes
 from ._threads import one_blas_thread
 from .base import Estimates, SensorLayout
 from .equations import (
@@ -346,50 +346,67 @@ class BatchLSEstimator(SensorLayout):
             ``z`` is not an (n, K) array of real numbers, or holds ±inf.
         """
         z = check_samples(z, self.n_sensors)
-        self._buffer = np.concatenate([self._buffer, z]) if self._buffer.size else z.copy()
-        out = []
+        # The batches are read from the caller's array where they lie in it (C order, as a
+        # copy would be: the products' rounding depends on the layout); only the samples
+        # left over are kept, as a copy.
+        data = np.concatenate([self._buffer, z]) if self._buffer.size else np.ascontiguousarray(z)
         m = self.batch_samples
-        while self._buffer.shape[0] >= m:
-            batch, self._buffer = self._buffer[:m], self._buffer[m:]
-            out.extend(self._batch(batch))
-        return Estimates.concatenate(out, self._empty())
+        rows: list[tuple] = []
+        batches = data.shape[0] // m
+        for b in range(batches):
+            self._batch(data[b * m : (b + 1) * m], rows)
+        self._buffer = data[batches * m :].copy()
+        return self._estimates(rows)
 
-    def _batch(self, batch: np.ndarray) -> list[Estimates]:
+    def _estimates(self, rows: list[tuple]) -> Estimates:
+        """The rows of :meth:`_process` as one :class:`Estimates` (each field stacked once)."""
+        if not rows:
+            return self._empty()
+        t, p, p_cov, f, f_std, z0, fit_f, amp = (np.array(c) for c in zip(*rows))
+        extras = {"z0": z0, "fit_frequency": fit_f, "first_harmonic": amp, **self.mode_extras(z0)}
+        return Estimates(t, p, p_cov, f, f_std, extras, self.attributes)
+
+    def _batch(self, batch: np.ndarray, rows: list[tuple]) -> None:
         # Single-sample glitches become missing samples: that sensor sits out the batch.
-        batch, self._last_row = mark_spikes(batch, self._last_row), batch[-1].copy()
+        last = batch[-1].copy()
+        batch, good = screen_spikes(batch, self._last_row)
+        self._last_row = last
         if self._frequency is None:
-            self._pending.append(batch)
+            self._pending.append((batch.copy(), good))  # held past this call: a copy
             if len(self._pending) < self.config.acquisition_batches:
-                return []
-            stack = np.concatenate(self._pending)
+                return
+            stack = np.concatenate([b for b, _ in self._pending])
             guess = initial_spin_frequency(stack, self.sample_rate)
             self._frequency = guess.frequency
             self._fit_frequency = guess.frequency
             pending, self._pending = self._pending, []
-            return [self._process(b) for b in pending]
-        if not np.isfinite(batch).any(axis=0).any():
+            for b, g in pending:
+                rows.append(self._process(b, g))
+            return
+        if not good.any() and not np.isfinite(batch).any(axis=0).any():
             self._batch_index += 1  # a gap in the data: no estimate; the phase is carried on
-            return []
-        return [self._process(batch)]
+            return
+        rows.append(self._process(batch, good))
 
-    def _process(self, batch: np.ndarray) -> Estimates:
+    def _process(self, batch: np.ndarray, good: np.ndarray) -> tuple:
+        """One batch's estimate: (time, p, Cov p, f, f std, z0, fit frequency, first harmonic)."""
         i = self._batch_index
         self._batch_index += 1
         t0 = self.start_time + i * self.batch_samples / self.sample_rate
         t_ref = t0 + self._reference()
         t_mid = t0 + 0.5 * (self.batch_samples - 1) / self.sample_rate
         fit = self._ensure_fit(self._fit_frequency)
-        good = np.all(np.isfinite(batch), axis=0)
-        zb = np.where(good[None, :], batch, 0.0)
+        complete = bool(good.all())
+        zb = batch if complete else np.where(good[None, :], batch, 0.0)
         coef, resid = fit.solve(zb)
         n = fit.n_harmonics
-        z0 = np.where(good, coef[0], np.nan)
+        z0 = coef[0].copy() if complete else np.where(good, coef[0], np.nan)
         var_z0 = resid * fit.c00
         # MC estimate from the sensors with data in this batch. With all of them, the
         # cross-sensor residual z0 − S p̂ (the sensors' static offsets, which S† ignores) is
         # averaged; without some, that average is taken off the others first, so losing a
         # sensor does not step p̂.
-        if good.all():
+        if complete:
             s_pinv = self.s_pinv
             p = mass_centre(s_pinv, coef[0])
             resid0 = coef[0] - self.sensor_direction @ p
@@ -401,18 +418,18 @@ class BatchLSEstimator(SensorLayout):
                                  f"{self.n_sensors}) do not span 3-D; expected at least 3 independent directions")
             s_pinv = sensor_pseudo_inverse(self.sensor_direction[good])
             p = mass_centre(s_pinv, coef[0, good] - self._offset_mean[good])
-        p_cov = (s_pinv * var_z0[good][None, :]) @ s_pinv.T
+        p_cov = (s_pinv * (var_z0 if complete else var_z0[good])[None, :]) @ s_pinv.T
         # Spin phase per sensor from the first harmonic, at t_ref.
         a1, b1 = coef[1], coef[1 + n]
         amp = np.hypot(a1, b1)
         amp_std = np.sqrt(resid * fit.c11)
-        snr = np.where(good, amp / np.maximum(amp_std, 1e-300), 0.0)
+        snr = amp / np.maximum(amp_std, 1e-300)
+        if not complete:
+            snr = np.where(good, snr, 0.0)
+            amp = np.where(good, amp, np.nan)
         phase = first_harmonic_phase(a1, b1)
         f_batch, f_std = self._frequency_update(phase, snr, t_ref)
-        extras = {"z0": z0[None, :], "fit_frequency": np.array([fit.frequency]),
-                  "first_harmonic": np.where(good, amp, np.nan)[None, :], **self.mode_extras(z0[None, :])}
-        return Estimates(np.array([t_mid - self.delay]), p[None, :], p_cov[None], np.array([f_batch]),
-                         np.array([f_std]), extras, self.attributes)
+        return t_mid - self.delay, p, p_cov, f_batch, f_std, z0, fit.frequency, amp
 
     def _frequency_update(self, phase: np.ndarray, snr: np.ndarray, t_ref: float) -> tuple[float, float]:
         """Eq. 26–27 between this batch and the previous one, averaged over the sensors."""
@@ -430,23 +447,30 @@ class BatchLSEstimator(SensorLayout):
             return f_prev, 1.0 / (2.0 * self.block_duration)  # acquisition: within 1/(2T)
         dt = t_ref - track.previous_time
         advance = elapsed_phase(track.previous, phase, f_prev, dt)
-        omega = spin_rate(advance[use], dt)  # per sensor [rad/s]
-        w = snr[use] ** 2  # inverse phase variance
-        mean = float(np.sum(w * omega) / np.sum(w))
+        every = bool(use.all())  # the usual batch: no selection to make
+        omega = spin_rate(advance if every else advance[use], dt)  # per sensor [rad/s]
+        w = snr**2 if every else snr[use] ** 2  # inverse phase variance
+        w_sum = np.sum(w)
+        mean = float(np.sum(w * omega) / w_sum)
         # A sensor without a phase in this batch (missing samples, or too weak) is carried
         # at the consensus advance, so its unwrapped phase and the long-baseline fit stay
         # consistent and its cycle count is right when its data return.
-        advance = np.where(use, advance, mean * dt)
+        if not every:
+            advance = np.where(use, advance, mean * dt)
         track.unwrapped = track.unwrapped + advance
-        carried = np.mod(track.previous + mean * dt + np.pi, 2.0 * np.pi) - np.pi
-        track.previous = np.where(use, phase, carried)
+        if every:
+            track.previous = phase
+        else:
+            carried = np.mod(track.previous + mean * dt + np.pi, 2.0 * np.pi) - np.pi
+            track.previous = np.where(use, phase, carried)
         track.previous_time = t_ref
         f_batch = mean / (2.0 * np.pi)
-        if use.sum() > 1:
+        used = w.size
+        if used > 1:
             # Standard error of an inverse-variance weighted mean, the common scale of
             # the variances estimated from the scatter over the sensors.
-            scatter = np.sum(w * (omega - mean) ** 2) / (use.sum() - 1)
-            f_std = math.sqrt(scatter / np.sum(w)) / (2.0 * np.pi)
+            scatter = np.sum(w * (omega - mean) ** 2) / (used - 1)
+            f_std = math.sqrt(scatter / w_sum) / (2.0 * np.pi)
         else:
             f_std = math.sqrt(2.0) / (snr[use][0] * dt) / (2.0 * np.pi)
         self._frequency = f_batch
@@ -455,11 +479,13 @@ class BatchLSEstimator(SensorLayout):
         # accumulated SNR². It converges as T^-3/2 and moves little from batch to batch, so
         # the factorisation of step 1 is rarely redone.
         track.line.update(t_ref - track.first_time, track.unwrapped - track.first_unwrapped)
-        track.weight_sum = track.weight_sum + np.where(use, snr**2, 0.0)
+        track.weight_sum = track.weight_sum + (w if every else np.where(use, snr**2, 0.0))
         slope = track.line.slope()
         acc = track.weight_sum > 0
-        self._fit_frequency = float(np.sum(track.weight_sum[acc] * slope[acc]) / np.sum(track.weight_sum[acc])) \
-            / (2.0 * np.pi)
+        ws = track.weight_sum
+        if not acc.all():
+            ws, slope = ws[acc], slope[acc]
+        self._fit_frequency = float(np.sum(ws * slope) / np.sum(ws)) / (2.0 * np.pi)
         if self.config.fit_frequency == "batch":
             self._fit_frequency = f_batch
         return f_batch, f_std
