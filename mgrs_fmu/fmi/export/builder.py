@@ -44,8 +44,8 @@ from . import native
 from .description import model_description
 from .slaves import SLAVES
 
-__all__ = ["build_controller_fmu", "build_estimator_fmu", "build_fmu", "build_plant_fmu", "build_spacecraft_fmu",
-           "check_fmu", "python_record", "CONTROLLER_MODEL", "ESTIMATOR_MODEL", "FMI_VERSIONS", "KINDS",
+__all__ = ["build_controller_fmu", "build_estimator_fmu", "build_fmu", "build_passthrough_fmu", "build_plant_fmu",
+           "build_spacecraft_fmu", "check_fmu", "python_record", "CONTROLLER_MODEL", "ESTIMATOR_MODEL", "FMI_VERSIONS", "KINDS",
            "PLANT_MODEL", "SPACECRAFT_MODEL"]
 
 PLANT_MODEL, ESTIMATOR_MODEL, CONTROLLER_MODEL, SPACECRAFT_MODEL = (SLAVES[k][2] for k in
@@ -149,6 +149,14 @@ def build_fmu(kind: str, output: str | Path, config: dict[str, Any], *, resource
     return dest
 
 
+def _block_samples(block_samples: int) -> int:
+    """``block_samples`` as an int >= 1 (ValueError naming it otherwise)."""
+    if isinstance(block_samples, bool) or not isinstance(block_samples, int) or block_samples < 1:
+        raise ValueError(f"block_samples: expected an integer >= 1 (samples per communication step), "
+                         f"got {block_samples!r}")
+    return block_samples
+
+
 def _scenario(scenario: str | Path | Scenario | None) -> Scenario:
     if scenario is None:
         paper = _ROOT / "scenarios" / "paper.toml"
@@ -157,36 +165,43 @@ def _scenario(scenario: str | Path | Scenario | None) -> Scenario:
 
 
 def build_plant_fmu(output: str | Path, scenario: str | Path | Scenario | None = None, *,
-                    fmi_version: int = 2) -> Path:
+                    fmi_version: int = 2, block_samples: int = 1) -> Path:
     """Build ``MgrsPlant.fmu`` (:mod:`.slaves.plant_slave`) into ``output``.
 
     ``scenario``: a TOML path or :class:`~models.scenario.Scenario` (default: the paper's
-    configuration, ``scenarios/paper.toml`` when present). Returns the FMU's path.
+    configuration, ``scenarios/paper.toml`` when present); ``block_samples`` [1]: samples
+    per communication step (1: one sample a step; N > 1: block mode, N samples a step
+    handed over as block variables). Returns the FMU's path.
     """
+    block = _block_samples(block_samples)
     scenario = _scenario(scenario)
     plant = Plant(scenario)  # validates the scenario and gives K
     start = {"spin_frequency": scenario.spin.frequency, "shape_seed": scenario.testmass.shape_seed,
              "noise_asd": scenario.sensors.noise_asd, "seed": scenario.simulation.seed,
              "sample_rate": scenario.sensors.sample_rate}
-    return build_fmu("plant", output, {"start": start, "n_sensors": plant.n_sensors},
-                     resources={"scenario.toml": scenario_to_toml(scenario)}, fmi_version=fmi_version,
-                     step=1.0 / scenario.sensors.sample_rate)
+    config = {"start": start, "n_sensors": plant.n_sensors, **({"block_samples": block} if block > 1 else {})}
+    return build_fmu("plant", output, config, resources={"scenario.toml": scenario_to_toml(scenario)},
+                     fmi_version=fmi_version, step=block / scenario.sensors.sample_rate)
 
 
 def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | None = None, *,
                         method: str = "kf", output_rate: float = 10.0, block_duration: float = 1.0,
-                        attenuation: float = 100.0, dropouts: str = "", fmi_version: int = 2) -> Path:
+                        attenuation: float = 100.0, dropouts: str = "", fmi_version: int = 2,
+                        block_samples: int = 1) -> Path:
     """Build ``MgrsEstimator.fmu`` (:mod:`.slaves.estimator_slave`) into ``output``.
 
     The sensor layout (K, directions) and the start values of ``sample_rate`` and ``delay``
     (the anti-alias group delay) come from ``scenario`` (default: the paper's); ``method``
     (``ls`` or ``kf``), ``output_rate``, ``block_duration`` (the Kalman block or the LS
     batch), ``attenuation`` (the Kalman output filter) and ``dropouts`` ("start:length,…" in
-    seconds: estimates not published then) are start values of its parameters.
+    seconds: estimates not published then) are start values of its parameters;
+    ``block_samples`` [1]: samples per communication step (N > 1: a block input, as
+    :func:`build_plant_fmu`).
     """
     from estimators.dropouts import DropoutSchedule
     from estimators.factory import METHODS
 
+    block = _block_samples(block_samples)
     if method not in METHODS:
         raise ValueError(f"method: expected {' or '.join(map(repr, METHODS))}, got {method!r}")
     DropoutSchedule.parse(str(dropouts))  # refused here rather than at the FMU's initialisation
@@ -197,8 +212,9 @@ def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | No
              "delay": delay, "block_duration": float(block_duration), "attenuation": float(attenuation),
              "dropouts": str(dropouts)}
     directions = [[float(c) for c in row] for row in plant.sensor_direction]
-    return build_fmu("estimator", output, {"start": start, "directions": directions}, fmi_version=fmi_version,
-                     step=1.0 / scenario.sensors.sample_rate)
+    config = {"start": start, "directions": directions, **({"block_samples": block} if block > 1 else {})}
+    return build_fmu("estimator", output, config, fmi_version=fmi_version,
+                     step=block / scenario.sensors.sample_rate)
 
 
 def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[str, str]] | None = None,
@@ -228,23 +244,39 @@ def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[s
 
 
 def build_spacecraft_fmu(output: str | Path, parameters=None, *, sample_rate: float = 1000.0, seed: int = 0,
-                         fmi_version: int = 2) -> Path:
+                         fmi_version: int = 2, block_samples: int = 1) -> Path:
     """Build ``MgrsSpacecraft.fmu`` (:mod:`.slaves.spacecraft_slave`) into ``output``; start values
-    from ``parameters`` (a ``SpacecraftParameters``), ``sample_rate`` [Hz] and ``seed``."""
+    from ``parameters`` (a ``SpacecraftParameters``), ``sample_rate`` [Hz] and ``seed``;
+    ``block_samples`` [1]: samples per communication step (N > 1: block outputs, as
+    :func:`build_plant_fmu`)."""
     from models.spacecraft import SpacecraftParameters
 
+    block = _block_samples(block_samples)
     prm = parameters or SpacecraftParameters()
     if not (sample_rate > 0):
         raise ValueError(f"sample_rate: expected > 0 Hz, got {sample_rate!r}")
     start = {**asdict(prm), "srp_direction": [float(v) for v in prm.srp_direction], "seed": int(seed),
              "sample_rate": float(sample_rate)}
-    return build_fmu("spacecraft", output, {"start": start}, fmi_version=fmi_version, step=1.0 / sample_rate)
+    config = {"start": start, **({"block_samples": block} if block > 1 else {})}
+    return build_fmu("spacecraft", output, config, fmi_version=fmi_version, step=block / sample_rate)
+
+
+def build_passthrough_fmu(output: str | Path, *, period: float = 1e-3, width: int = 1, fmi_version: int = 2) -> Path:
+    """Build ``MgrsPassThrough.fmu`` (:mod:`.slaves.passthrough_slave`) into ``output``: a
+    step of ``period`` [s] copies the ``width`` inputs ``u[i]`` to the outputs ``y[i]``."""
+    if not (isinstance(period, (int, float)) and period > 0):
+        raise ValueError(f"period: expected a number > 0 s, got {period!r}")
+    if isinstance(width, bool) or not isinstance(width, int) or width < 1:
+        raise ValueError(f"width: expected an integer >= 1, got {width!r}")
+    return build_fmu("passthrough", output, {"period": float(period), "width": width}, fmi_version=fmi_version,
+                     step=float(period))
 
 
 def check_fmu(path: str | Path, *, duration: float = 0.1) -> tuple[list[str], str]:
     """Validate an FMI 2.0 or 3.0 Co-Simulation FMU with fmpy and simulate it for ``duration`` [s].
 
-    The step is 1/``sample_rate`` when the FMU has that parameter, else its default
+    The step is ``block_samples``/``sample_rate`` (1/``sample_rate`` without
+    ``block_samples``) when the FMU has that parameter, else its default
     experiment's step, else 1 ms. Returns the problems found (empty when none) and a
     one-line summary.
     """
@@ -269,7 +301,8 @@ def check_fmu(path: str | Path, *, duration: float = 0.1) -> tuple[list[str], st
     names = {v.name: v for v in md.modelVariables}
     step = None
     if "sample_rate" in names and names["sample_rate"].start is not None:
-        step = 1.0 / float(names["sample_rate"].start)
+        block = names.get("block_samples")
+        step = (int(block.start) if block is not None else 1) / float(names["sample_rate"].start)
     elif md.defaultExperiment is not None and md.defaultExperiment.stepSize is not None:
         step = float(md.defaultExperiment.stepSize)
     step = step or 1e-3

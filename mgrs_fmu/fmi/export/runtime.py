@@ -187,25 +187,47 @@ class Instance:
         return variables
 
     # The getters and setters of a list of references are made once, at its first use: a
-    # master asks for the same lists at every step.
+    # master asks for the same lists at every step. Consecutive elements of one list
+    # attribute (a block of samples) are read and written as one slice.
     def _get(self, references, kind: str):
         try:
             recent = self._recent_get
             if recent[0] is references and recent[1] == kind:  # the native library's tuple again
-                return [get() for get in recent[2]]
+                return [value for read in recent[2] for value in read()]
             key = (kind, tuple(references))
             getters = self._getters.get(key)
             if getters is None:
-                getters = self._getters[key] = [self._getter(v) for v in self._variables(references, kind, "get")]
+                getters = self._getters[key] = [self._reader(run)
+                                                for run in _runs(self._variables(references, kind, "get"))]
             self._recent_get = (references, kind, getters)
-            return [get() for get in getters]
+            return [value for read in getters for value in read()]
         except _Refused as refusal:
             return self._fail(ERROR, str(refusal))
         except Exception as error:  # noqa: BLE001
             return self._fail(ERROR, f"get {kind} failed: {_text(error)}")
 
-    def _getter(self, variable: Variable):
-        return (lambda: self.time) if variable is _TIME else self.slave.getter(variable)
+    def _reader(self, run: list[Variable]):
+        """A function returning the values of ``run`` (see :func:`_runs`) as a list."""
+        if len(run) == 1:
+            get = (lambda: self.time) if run[0] is _TIME else self.slave.getter(run[0])
+            return lambda: [get()]
+        slave, attribute, start, stop = self.slave, run[0].attribute, run[0].index, run[-1].index + 1
+        return lambda: list(map(float, getattr(slave, attribute)[start:stop]))
+
+    def _writer(self, run: list[Variable]):
+        """For a run of Real inputs or parameters (see :func:`_runs`): a function that sets them
+        from a list of values as one slice and returns True, or returns False, setting nothing,
+        when a value is not one the variables take (the values then go one by one)."""
+        slave, attribute, start, stop = self.slave, run[0].attribute, run[0].index, run[-1].index + 1
+        allow_nan = run[0].allow_nan
+
+        def put(values) -> bool:
+            values = [float(v) for v in values]
+            if not (not any(map(math.isinf, values)) if allow_nan else all(map(math.isfinite, values))):
+                return False
+            getattr(slave, attribute)[start:stop] = values
+            return True
+        return put
 
     def _set(self, references, values, kind: str) -> int:
         status = OK
@@ -213,28 +235,42 @@ class Instance:
             key = (kind, tuple(references))
             entries = self._setters.get(key)
             if entries is None:
-                entries = self._setters[key] = [(v, self.slave.setter(v))
-                                                for v in self._variables(references, kind, "set")]
-            for (variable, put), value in zip(entries, values):
-                if self.mode not in _SETTABLE.get(variable.causality, ()):
-                    when = {"parameter": "before exitInitializationMode", "input": "after instantiation",
-                            "output": "never (it is an output)"}
-                    raise _Refused(f"{variable.name}: a {variable.variability} {variable.causality} is set "
-                                   f"{when.get(variable.causality, 'never')}, not in mode "
-                                   f"{self.mode}")
-                try:
-                    put(value)
-                except ValueError as error:
-                    if variable.causality != "input":
-                        raise _Refused(str(error)) from None
-                    self._bad_inputs.append(variable.name)
-                    self.message(WARNING, f"{error}; it is ignored and the next step is refused")
-                    status = WARNING
+                entries = self._setters[key] = [
+                    (run, [(v, self.slave.setter(v)) for v in run], self._writer(run) if len(run) > 1 else None)
+                    for run in _runs(self._variables(references, kind, "set"))]
+            values = list(values)
+            at = 0
+            for run, singles, writer in entries:
+                part, at = values[at:at + len(run)], at + len(run)
+                variable = run[0]
+                if writer is not None and self.mode in _SETTABLE.get(variable.causality, ()) and writer(part):
+                    continue
+                status = max(status, self._set_each(singles, part))
         except _Refused as refusal:
             return self._fail(ERROR, str(refusal))
         except Exception as error:  # noqa: BLE001
             return self._fail(ERROR, f"set {kind} failed: {_text(error)}")
         return self._done(status)
+
+    def _set_each(self, entries, values) -> int:
+        """Set the (variable, setter) ``entries`` one by one; the status (OK or WARNING)."""
+        status = OK
+        for (variable, put), value in zip(entries, values):
+            if self.mode not in _SETTABLE.get(variable.causality, ()):
+                when = {"parameter": "before exitInitializationMode", "input": "after instantiation",
+                        "output": "never (it is an output)"}
+                raise _Refused(f"{variable.name}: a {variable.variability} {variable.causality} is set "
+                               f"{when.get(variable.causality, 'never')}, not in mode "
+                               f"{self.mode}")
+            try:
+                put(value)
+            except ValueError as error:
+                if variable.causality != "input":
+                    raise _Refused(str(error)) from None
+                self._bad_inputs.append(variable.name)
+                self.message(WARNING, f"{error}; it is ignored and the next step is refused")
+                status = WARNING
+        return status
 
     def get_real(self, references):
         return self._get(references, "Real")
@@ -280,6 +316,21 @@ class Instance:
 
 class _Refused(Exception):
     pass
+
+
+def _runs(variables: list[Variable]) -> list[list[Variable]]:
+    """``variables`` in order, cut into runs: Real elements of one list attribute with
+    consecutive indices and the same causality and NaN rule (a block), or single variables."""
+    runs: list[list[Variable]] = []
+    for v in variables:
+        last = runs[-1][-1] if runs else None
+        if (last is not None and v is not _TIME and last is not _TIME and v.type == "Real" and last.type == "Real"
+                and v.index is not None and last.index is not None and v.attribute == last.attribute
+                and v.index == last.index + 1 and v.causality == last.causality and v.allow_nan == last.allow_nan):
+            runs[-1].append(v)
+        else:
+            runs.append([v])
+    return runs
 
 
 def _text(error: BaseException) -> str:

@@ -110,6 +110,43 @@ class Slave:
             self.declare(f"{stem}.{axis}", "Real", causality, variability, f"{description}, {axis}", unit,
                          attribute=stem, index=i)
 
+    def declare_block_axes(self, stem: str, samples: int, causality: str, variability: str, description: str,
+                           unit: str | None = None) -> None:
+        """Declare Real ``stem.x[j]``, ``stem.y[j]``, ``stem.z[j]`` (j = 1 … ``samples``: sample j of
+        a block) over the flat list attribute ``stem``, axis by axis (x's samples, then y's, then
+        z's: the (3, samples) array in row order)."""
+        for a, axis in enumerate("xyz"):
+            for j in range(samples):
+                self.declare(f"{stem}.{axis}[{j + 1}]", "Real", causality, variability,
+                             f"{description}, {axis}, sample {j + 1} of the block", unit, attribute=stem,
+                             index=a * samples + j)
+
+    def declare_block_samples(self, samples: int) -> None:
+        """Declare the fixed Integer parameter ``block_samples`` (over the attribute of that name):
+        the samples one communication step moves, fixed by the build (its block variables)."""
+        self.declare("block_samples", "Integer", "parameter", "fixed",
+                     f"samples per communication step; the build's {samples} (the block variables are declared "
+                     "for it)")
+
+    def check_block_samples(self, samples: int) -> None:
+        """Refuse a ``block_samples`` parameter other than the build's ``samples`` (ValueError)."""
+        if self.block_samples != samples:
+            raise ValueError(f"block_samples: expected the build's {samples} (the FMU's block variables are "
+                             f"declared for it), got {self.block_samples!r}")
+
+    @staticmethod
+    def next_block(input_samples: int, done: int, samples: int) -> bool:
+        """Whether the input block held over this step is new: the source has stepped ``done`` +
+        ``samples`` samples (True) or still ``done`` (False: an engine with a step of delay per
+        connection has not passed the source's first block yet); ``input_samples`` < 0 (not
+        connected): every step brings the next block. Any other count raises ValueError."""
+        if input_samples < 0 or input_samples == done + samples:
+            return True
+        if input_samples == done:
+            return False
+        raise ValueError(f"input_samples: expected {done} (no new block) or {done + samples} (the next block of "
+                         f"{samples} samples), got {input_samples!r}: a block was skipped or sent twice")
+
     def getter(self, variable: Variable) -> Callable[[], Any]:
         """A function that returns ``variable``'s value (as its FMI type)."""
         convert, attribute, index = _TYPES[variable.type], variable.attribute, variable.index

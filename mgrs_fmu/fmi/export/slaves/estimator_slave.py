@@ -14,6 +14,13 @@ outputs, by either estimator of :func:`estimators.factory.make_estimator` (the f
 - The estimator is created at the first step: its first sample is the input held over that
   step, stamped with the step's end time (an engine such as libcosim has passed no output
   at initialisation). Samples go to it ten at a time.
+- **Block mode** (built with ``block_samples`` = N > 1): the communication step is N/fs;
+  inputs ``z_block[j,k]`` (sample j = 1 … N, sensor k; the plant's block outputs) and
+  ``input_samples``, the plant's sample count (−1, the start value: every step brings the
+  next block; otherwise a step whose count has not advanced by N since the last block takes
+  nothing). Each block goes to the estimator in one call, as the library drag-free loop
+  hands it a control period. Sample 0 is at the time of the first step (the estimator's
+  start time), sample i at i/fs after it, whichever step brought it.
 """
 
 from __future__ import annotations
@@ -58,6 +65,9 @@ class EstimatorSlave(Slave):
         self._schedule = None
         self._estimator = None
         self._buffer: list[list[float]] = []
+        b = self._block = int(config.get("block_samples", 1))
+        self._t0 = None  # the time of the first step [s]: sample 0's (block mode)
+        self._taken = 0  # samples taken (block mode)
         fixed = ("parameter", "fixed")
         self.declare("method", "String", *fixed, "ls: batch least squares (Sec. VII); kf: Kalman filter")
         self.declare("sample_rate", "Real", *fixed, "sample rate of z; the communication step is its inverse", "Hz")
@@ -68,9 +78,23 @@ class EstimatorSlave(Slave):
         self.declare("attenuation", "Real", *fixed, "kf: stop-band attenuation of the output filter", "dB")
         self.declare("dropouts", "String", *fixed, "estimator dropouts 'start:length,...' [s]: the estimates of "
                      "those times are not published (outputs and estimates held)")
-        for k in range(len(self.sensor_direction)):
-            self.declare(f"z[{k + 1}]", "Real", "input", "continuous", f"output of sensor {k + 1}", "m",
-                         attribute="z", index=k, allow_nan=True)
+        n = len(self.sensor_direction)
+        if b == 1:
+            for k in range(n):
+                self.declare(f"z[{k + 1}]", "Real", "input", "continuous", f"output of sensor {k + 1}", "m",
+                             attribute="z", index=k, allow_nan=True)
+        else:
+            self.block_samples = b
+            self.input_samples = -1
+            self.z_block = [0.0] * (b * n)
+            self.declare_block_samples(b)
+            for j in range(b):
+                for k in range(n):
+                    self.declare(f"z_block[{j + 1},{k + 1}]", "Real", "input", "continuous",
+                                 f"output of sensor {k + 1}, sample {j + 1} of the block", "m", attribute="z_block",
+                                 index=j * n + k, allow_nan=True)
+            self.declare("input_samples", "Integer", "input", "discrete",
+                         "samples the source of the block has computed (-1: every step brings the next block)")
         self.declare_axes("p_hat", "output", "discrete", "estimated MC position", "m")
         self.declare_axes("p_std", "output", "discrete", "stated standard deviation of p_hat", "m")
         self.declare("spin_frequency", "Real", "output", "discrete", "estimated spin frequency", "Hz")
@@ -82,26 +106,46 @@ class EstimatorSlave(Slave):
         choice("method", self.method, METHODS)
         positive("sample_rate", self.sample_rate, "Hz")
         self._schedule = DropoutSchedule.parse(self.dropouts)
-        self.period = 1.0 / self.sample_rate
+        if self._block > 1:
+            self.check_block_samples(self._block)
+        self.period = self._block / self.sample_rate
         self._estimator = None
         self._buffer = []
 
+    def _make(self, start_time: float) -> None:
+        self._estimator = make_estimator(
+            self.method, self.sample_rate, np.array(self.sensor_direction), delay=self.delay, start_time=start_time,
+            block_duration=self.block_duration,
+            output_rate=self.output_rate if self.method == "kf" else None,
+            attenuation=self.attenuation if self.method == "kf" else None)
+
     def step(self, time: float, step: float) -> None:
+        if self._block > 1:
+            self._step_block(time, step)
+            return
         self.check_step(step, "estimator takes one sample per step")
         now = time + step
         if self._estimator is None:
-            self._estimator = make_estimator(
-                self.method, self.sample_rate, np.array(self.sensor_direction), delay=self.delay, start_time=now,
-                block_duration=self.block_duration,
-                output_rate=self.output_rate if self.method == "kf" else None,
-                attenuation=self.attenuation if self.method == "kf" else None)
+            self._make(now)
         self._buffer.append(list(self.z))
         if len(self._buffer) >= CHUNK:
-            self._flush(now)
+            self._flush(np.array(self._buffer), now)
+            self._buffer = []
 
-    def _flush(self, now: float) -> None:
-        out = self._estimator.step(np.array(self._buffer))
-        self._buffer = []
+    def _step_block(self, time: float, step: float) -> None:
+        b = self._block
+        self.check_step(step, f"estimator takes a block of {b} samples per step (block_samples)")
+        if self._t0 is None:
+            self._t0 = time
+            self._make(time)
+        if not self.next_block(self.input_samples, self._taken, b):
+            return
+        self._taken += b
+        self._flush(np.array(self.z_block).reshape(b, len(self.sensor_direction)),
+                    self._t0 + self._taken / self.sample_rate)
+
+    def _flush(self, z: np.ndarray, now: float) -> None:
+        out = self._estimator.step(z)
         if out.time.size and not self._schedule.covers(now):
             self.p_hat = [float(v) for v in out.p[-1]]
             self.p_std = [float(v) for v in out.p_std[-1]]

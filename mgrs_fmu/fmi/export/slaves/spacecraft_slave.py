@@ -9,6 +9,13 @@ disturbances, and the housing attitude (:class:`models.spacecraft.SpacecraftStep
 - The step that ends at t_{i+1} applies the command held over it with disturbance sample i
   (exact ZOH) and outputs p(t_{i+1}) and attitude sample i + 1: the library's numbers for
   the same seed.
+- **Block mode** (built with ``block_samples`` = N > 1): the communication step is N/fs and
+  moves N samples with the command held over it (``SpacecraftStepper.step_chunk``, as the
+  library drag-free loop steps a control period); besides the outputs above (at the step's
+  end) it outputs the block, ``p_block.x[j]`` … (p at the end of sample j, j = 1 … N) and
+  ``attitude_block.x[j]`` … (attitude sample j − 1 of the block, at its start: the pairs the
+  library loop hands the plant), and ``samples``, the samples stepped so far (a plant in
+  block mode takes it as ``input_samples`` to tell a new block from a repeated one).
 """
 
 from __future__ import annotations
@@ -51,6 +58,12 @@ class SpacecraftSlave(Slave):
         self.attitude = [0.0, 0.0, 0.0]
         self.saturated_steps = 0
         self._stepper = None
+        n = self._block = int(config.get("block_samples", 1))
+        if n > 1:
+            self.block_samples = n
+            self.samples = 0
+            self.p_block = [0.0] * (3 * n)
+            self.attitude_block = [0.0] * (3 * n)
         for name, unit, text in REAL_PARAMETERS:
             self.declare(name, "Real", "parameter", "fixed", text, unit)
         self.declare_axes("srp_direction", "parameter", "fixed", "direction of the solar pressure force")
@@ -61,13 +74,22 @@ class SpacecraftSlave(Slave):
         self.declare_axes("p", "output", "discrete", "TM mass centre relative to the housing", "m")
         self.declare_axes("attitude", "output", "discrete", "housing rotation vector", "rad")
         self.declare("saturated_steps", "Integer", "output", "discrete", "steps in which a thrust command was clipped")
+        if n > 1:
+            self.declare_block_samples(n)
+            self.declare_block_axes("p_block", n, "output", "discrete",
+                                    "TM mass centre relative to the housing at the end of the sample", "m")
+            self.declare_block_axes("attitude_block", n, "output", "discrete",
+                                    "housing rotation vector at the start of the sample", "rad")
+            self.declare("samples", "Integer", "output", "discrete", "samples stepped so far")
 
     def initialise(self) -> None:
         values = {name: getattr(self, name) for name, _, _ in REAL_PARAMETERS}
         parameters = SpacecraftParameters(srp_direction=tuple(self.srp_direction), **values)
         if not (self.sample_rate > 0):
             raise ValueError(f"sample_rate: expected > 0 Hz, got {self.sample_rate!r}")
-        self.period = 1.0 / self.sample_rate
+        if self._block > 1:
+            self.check_block_samples(self._block)
+        self.period = self._block / self.sample_rate
         self._stepper = SpacecraftStepper(parameters, self.sample_rate, seed=self.seed)
         self._publish()
 
@@ -78,6 +100,13 @@ class SpacecraftSlave(Slave):
         self.saturated_steps = int(s.saturated_steps)
 
     def step(self, time: float, step: float) -> None:
-        self.check_step(step, "spacecraft steps one sample")
-        self._stepper.step(self.thrust)
+        if self._block == 1:
+            self.check_step(step, "spacecraft steps one sample")
+            self._stepper.step(self.thrust)
+        else:
+            self.check_step(step, f"spacecraft steps a block of {self._block} samples (block_samples)")
+            moved = self._stepper.step_chunk(self.thrust, self._block)
+            self.p_block = moved.p.T.ravel().tolist()
+            self.attitude_block = moved.attitude.T.ravel().tolist()
+            self.samples = int(self._stepper.index)
         self._publish()
