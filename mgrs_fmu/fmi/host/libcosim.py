@@ -32,12 +32,18 @@ def _failed(what: str) -> NoReturn:
 
 
 def _last_value(observer, slave: int, variable) -> Any:
-    """The value of the FMU variable ``variable`` (an fmpy ``ScalarVariable``: Real, Integer,
-    Boolean or String) that the last-value ``observer`` holds for ``slave``."""
+    """The value of the FMU variable ``variable`` (an fmpy ``ScalarVariable``) that the
+    last-value ``observer`` holds for ``slave``."""
+    return _last_values(observer, slave, variable.type, [variable.valueReference])[0]
+
+
+def _last_values(observer, slave: int, kind: str, references: list[int]) -> list[Any]:
+    """The values of the FMU variables of type ``kind`` (Real, Integer, Boolean or String) and
+    value references ``references`` that the last-value ``observer`` holds for ``slave``."""
     getter = {"Real": observer.last_real_values, "Integer": observer.last_integer_values,
-              "Boolean": observer.last_boolean_values, "String": observer.last_string_values}[variable.type]
-    value = getter(slave_index=slave, variable_references=[variable.valueReference])[0]
-    return value.decode() if isinstance(value, bytes) else value
+              "Boolean": observer.last_boolean_values, "String": observer.last_string_values}[kind]
+    return [v.decode() if isinstance(v, bytes) else v for v in getter(slave_index=slave,
+                                                                          variable_references=references)]
 
 
 @dataclass
@@ -67,12 +73,19 @@ def _check_initialisation(fmus: Sequence[LibcosimFmu]) -> None:
 
 def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, str, str, str]], stop_time: float,
                  step: float, *, record: Sequence[tuple[str, str]] = (), record_every: int | None = None,
-                 on_progress=None):
+                 on_progress=None, timing: dict[str, float] | None = None):
     """Simulate to ``stop_time`` [s] at ``step`` [s]; return the last value of each recorded
     ``"instance.variable"`` (Real or Integer), or, with ``record_every``, ``time`` and each
     recorded variable at every ``record_every``-th communication point from the start
     (numpy arrays, as :meth:`mgrs_fmu.fmi.host.master.Master.run` returns them); then
-    ``on_progress(n)`` is called with the steps done at every recorded point."""
+    ``on_progress(n)`` is called with the steps done at every recorded point.
+
+    ``timing``, a dict, receives ``initialisation_s`` (the check through fmpy, the set-up and
+    libcosim's first step, in which it initialises the FMUs), ``steps_s`` (the steps after
+    it) and ``steps_timed`` (their number) [s, 1]."""
+    import time as clock
+
+    started = clock.perf_counter()
     from fmpy import read_model_description
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -121,15 +134,31 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer=observer)
 
+    # one observer call per instance and type
+    groups: dict[tuple[str, str], tuple[list[int], list[str]]] = {}
+    for instance, variable in record:
+        var = ref(instance, variable)
+        references, keys = groups.setdefault((instance, var.type), ([], []))
+        references.append(var.valueReference)
+        keys.append(f"{instance}.{variable}")
+
     def values() -> dict[str, float]:
         out = {}
-        for instance, variable in record:
-            out[f"{instance}.{variable}"] = _last_value(observer, index[instance], ref(instance, variable))
+        for (instance, kind), (references, keys) in groups.items():
+            out.update(zip(keys, _last_values(observer, index[instance], kind, references)))
         return out
 
     if record_every is None:
-        if not execution.simulate_until(target_time=int(round(stop_time * 1e9))):
+        n = round(stop_time / step)
+        if timing is not None:  # the first step apart: libcosim initialises the FMUs in it
+            if not execution.step(1):
+                _failed(f"failed its first step (the FMUs' initialisation and the step to t = {step:g} s)")
+            initialised = clock.perf_counter()
+        if (timing is None or n > 1) and not execution.simulate_until(target_time=int(round(stop_time * 1e9))):
             _failed("stopped before the end time")
+        if timing is not None:
+            timing.update(initialisation_s=initialised - started, steps_s=clock.perf_counter() - initialised,
+                          steps_timed=max(n - 1, 0))
         return values()
     import numpy as np
 
@@ -142,6 +171,7 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
     # only after it: the first row is taken after that step and stamped with its end time.
     if not execution.step(1):
         _failed("failed its first step (the FMUs' initialisation and the step to t = {step:g} s)".format(step=step))
+    initialised = clock.perf_counter()
     rows, times, done = [], [], 1
     rows.append(values())
     times.append(done * step)
@@ -153,6 +183,9 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
         if on_progress is not None:
             on_progress(record_every)
         times.append(done * step)
+    if timing is not None:
+        timing.update(initialisation_s=initialised - started, steps_s=clock.perf_counter() - initialised,
+                      steps_timed=done - 1)
     out = {key: np.array([r[key] for r in rows], dtype=float) for key in (rows[0] if rows else {})}
     out["time"] = np.array(times)
     return out

@@ -20,6 +20,7 @@ messages for that purpose (``logging=True`` forwards every message to the
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import math
 from collections import deque
@@ -92,6 +93,8 @@ class FmuComponent:
         self._messages: deque[tuple[int, int, str]] = deque(maxlen=20)  # (number, status, text), warnings up
         self._logged = 0
         self._callbacks = None  # kept alive while the instance is
+        self._read_buffers: dict = {}
+        self._write_buffers: dict = {}
         for key in self.parameters:
             self._variable(key)
 
@@ -176,10 +179,45 @@ class FmuComponent:
         return [v.valueReference for v in vs] if all(v.type in ("Real", "Float64") for v in vs) else None
 
     def get_reals(self, references: list[int]) -> list[float]:
-        return self._call(self._fmi("GetReal"), self._get_reals, references)
+        return list(self.read_reals(references))
 
-    def set_reals(self, references: list[int], values: list[float]) -> None:
-        self._call(self._fmi("SetReal"), self._set_reals, references, values)
+    def _buffers(self, cache: dict, references: Sequence[int]):
+        """(value references, values, n): C arrays for ``references``, made at their first use."""
+        key = tuple(references)
+        entry = cache.get(key)
+        if entry is None:
+            if self.version == 2:
+                from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+                real, reference = fmi2Real, fmi2ValueReference
+            else:
+                from fmpy.fmi3 import fmi3Float64, fmi3ValueReference
+
+                real, reference = fmi3Float64, fmi3ValueReference
+            entry = cache[key] = ((reference * len(key))(*key), (real * len(key))(), len(key))
+        return entry
+
+    def read_reals(self, references: Sequence[int]):
+        """The Real values of ``references`` as a C array of doubles, the same array (overwritten)
+        at the next call with these references: copy what is kept."""
+        vr, values, n = self._buffers(self._read_buffers, references)
+        if self.version == 2:
+            self._call("fmi2GetReal", self.fmu.fmi2GetReal, self.fmu.component, vr, n, values)
+        else:
+            self._call("fmi3GetFloat64", self.fmu.fmi3GetFloat64, self.fmu.component, vr, n, values, n)
+        return values
+
+    def set_reals(self, references: Sequence[int], values) -> None:
+        """Set the Real ``references`` to ``values`` (a sequence of numbers, or a C array of
+        doubles as :meth:`read_reals` returns)."""
+        vr, buffer, n = self._buffers(self._write_buffers, references)
+        if not (isinstance(values, ctypes.Array) and len(values) == n and values._type_ is buffer._type_):
+            buffer[:] = [float(v) for v in values]
+            values = buffer
+        if self.version == 2:
+            self._call("fmi2SetReal", self.fmu.fmi2SetReal, self.fmu.component, vr, n, values)
+        else:
+            self._call("fmi3SetFloat64", self.fmu.fmi3SetFloat64, self.fmu.component, vr, n, values, n)
 
     def enter_initialization(self, start_time: float) -> None:
         mark = self._logged
@@ -250,42 +288,73 @@ class Master:
                 if name not in self.components:
                     raise ValueError(f"connection {c}: expected one of the components, got {name!r}")
 
-        # Per source: batched Real transfers (one get and one set per target FMU) and the
-        # connections left to pass one by one.
+        # Per source: batched Real transfers (one get and one set per target FMU, over the
+        # connections whose two ends are Real) and the connections left to pass one by one.
         self._plan: dict[str, tuple[list, list]] = {}
         for name in self.order:
             mine = [c for c in self.connections if c.source == name]
             batched, single = [], []
+            src = self.components[name]
             for target in dict.fromkeys(c.target for c in mine):
-                group = [c for c in mine if c.target == target]
-                src, dst = self.components[name], self.components[target]
-                refs = (src.real_references([c.source_variable for c in group])
-                        if hasattr(src, "real_references") else None)
-                drefs = (dst.real_references([c.target_variable for c in group])
-                         if hasattr(dst, "real_references") else None)
-                if refs is not None and drefs is not None:
+                dst = self.components[target]
+                group, refs, drefs = [], [], []
+                for c in mine:
+                    if c.target != target:
+                        continue
+                    ends = ((src.real_references([c.source_variable]), dst.real_references([c.target_variable]))
+                            if hasattr(src, "real_references") and hasattr(dst, "real_references") else (None, None))
+                    if ends[0] is not None and ends[1] is not None:
+                        refs += ends[0]
+                        drefs += ends[1]
+                    else:
+                        group.append(c)
+                if refs:
                     batched.append((dst, refs, drefs))
-                else:
-                    single.extend(group)
+                single.extend(group)
             self._plan[name] = (batched, single)
 
     def _transfer(self, source: str) -> None:
         batched, single = self._plan[source]
         src = self.components[source]
         for dst, refs, drefs in batched:
-            dst.set_reals(drefs, src.get_reals(refs))
+            dst.set_reals(drefs, src.read_reals(refs) if hasattr(src, "read_reals") else src.get_reals(refs))
         for c in single:
             self.components[c.target].set(c.target_variable, src.get(c.source_variable))
 
+    def _record_plan(self, record: Sequence[tuple[str, str]], out: dict[str, np.ndarray]) -> list:
+        """(read, columns) pairs: ``read()`` returns the values of ``columns`` (arrays of ``out``)
+        — one batched get per component for its Real variables, one get for each other."""
+        plan, reals = [], {}
+        for c, v in record:
+            component = self.components[c]
+            refs = component.real_references([v]) if hasattr(component, "real_references") else None
+            if refs is None:
+                plan.append(((lambda get=component.get, v=v: (get(v),)), [out[f"{c}.{v}"]]))
+            else:
+                reals.setdefault(c, ([], []))
+                reals[c][0].extend(refs)
+                reals[c][1].append(out[f"{c}.{v}"])
+        for c, (refs, columns) in reals.items():
+            component = self.components[c]
+            read = component.read_reals if hasattr(component, "read_reals") else component.get_reals
+            plan.append(((lambda read=read, refs=refs: read(refs)), columns))
+        return plan
+
     def run(self, stop_time: float, step: float, *, start_time: float = 0.0,
             record: Sequence[tuple[str, str]] = (), record_every: int = 1,
-            on_progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
+            on_progress: Callable[[int], None] | None = None,
+            timing: dict[str, float] | None = None) -> dict[str, np.ndarray]:
         """Simulate from ``start_time`` to ``stop_time`` [s] at communication step ``step`` [s].
 
         Returns ``time`` and each recorded ``"component.variable"`` at every
         ``record_every``-th communication point (start included). ``on_progress(n)`` is
         called every 1000 steps (and at the end) with the steps done since the last call.
+        ``timing``, a dict, receives ``initialisation_s`` (instantiation to the end of
+        initialisation) and ``steps_s`` (the steps, transfers and records after it) [s].
         """
+        import time as clock
+
+        started = clock.perf_counter()
         if not (step > 0 and math.isfinite(step)):
             raise ValueError(f"step: expected a finite number > 0 s, got {step!r}")
         if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
@@ -295,17 +364,21 @@ class Master:
             raise ValueError(f"stop_time: expected at least one step of {step:g} s after {start_time:g} s")
         kept = n // record_every + 1
         out = {f"{c}.{v}": np.empty(kept) for c, v in record}
+        reads = self._record_plan(record, out)
         times = start_time + step * np.arange(n + 1)
         for name in self.order:
             self.components[name].enter_initialization(start_time)
         for name in self.order:
             self.components[name].exit_initialization()
             self._transfer(name)
+        initialised = clock.perf_counter()
         try:
             for i in range(n + 1):
                 if i % record_every == 0:
-                    for c, v in record:
-                        out[f"{c}.{v}"][i // record_every] = self.components[c].get(v)
+                    row = i // record_every
+                    for read, columns in reads:
+                        for column, value in zip(columns, read()):
+                            column[row] = value
                 if i == n:
                     break
                 for name in self.order:
@@ -313,6 +386,8 @@ class Master:
                     self._transfer(name)
                 if on_progress is not None and ((i + 1) % 1000 == 0 or i + 1 == n):
                     on_progress((i + 1) - 1000 * (i // 1000))
+            if timing is not None:
+                timing.update(initialisation_s=initialised - started, steps_s=clock.perf_counter() - initialised)
         finally:
             for name in self.order:
                 self.components[name].terminate()

@@ -5,7 +5,7 @@
     stop_time = 10.0          # s
     step = 0.001              # s, the communication step
     engine = "python"         # or "libcosim" (``--engine`` overrides)
-    record = ["estimator.spin_frequency", "estimator.p_hat.x"]
+    record = ["estimator.spin_frequency", "estimator.p_hat.x"]   # "plant.z[*]": every index
 
     [[component]]
     name = "plant"
@@ -18,8 +18,8 @@
     parameters = { method = "kf" }
 
     [[connection]]
-    from = "plant.z[*]"       # [*]: every index the source has
-    to = "estimator.z[*]"
+    from = "plant.z[*]"       # [*]: every index the source has (z[1], z[2], …;
+    to = "estimator.z[*]"     #  also multi-indices, z_block[1,1], z_block[1,2], …)
 
 Components are stepped in the order listed (Python engine: :class:`mgrs_fmu.fmi.host.master.Master`,
 outputs handed on within the step; libcosim: :func:`mgrs_fmu.fmi.host.libcosim.run_libcosim`, one step
@@ -139,6 +139,16 @@ def load_system(path: str | Path) -> System:
         if variable not in variables[name]:
             raise ValueError(f"{where}: expected a variable of {name}, got {variable!r}")
 
+    def indices(name: str, stem: str, where: str) -> list[str]:
+        """The indices i of the variables stem[i] of component ``name`` (also multi-indices)."""
+        if name not in variables:
+            raise ValueError(f"{where}: expected a component of this file, got {name!r}")
+        found = [v[len(stem) + 1 : -1] for v in variables[name]
+                 if re.fullmatch(re.escape(stem) + r"\[\d+(?:,\d+)*\]", v)]
+        if not found:
+            raise ValueError(f"{where}: expected variables {stem}[i] of {name}, got none")
+        return found
+
     connections = []
     for i, con in enumerate(data.get("connection", [])):
         where = f"{path}: connection[{i}]"
@@ -149,13 +159,8 @@ def load_system(path: str | Path) -> System:
         if src_var.endswith("[*]") != dst_var.endswith("[*]"):
             raise ValueError(f"{where}: expected [*] on both ends or on neither")
         if src_var.endswith("[*]"):
-            if src not in variables:
-                raise ValueError(f"{where}: from: expected a component of this file, got {src!r}")
             stem, dstem = src_var[:-3], dst_var[:-3]
-            indices = [v[len(stem) + 1 : -1] for v in variables[src] if re.fullmatch(re.escape(stem) + r"\[\d+\]", v)]
-            if not indices:
-                raise ValueError(f"{where}: from: expected variables {stem}[i] of {src}, got none")
-            pairs = [(f"{stem}[{k}]", f"{dstem}[{k}]") for k in indices]
+            pairs = [(f"{stem}[{k}]", f"{dstem}[{k}]") for k in indices(src, stem, f"{where}: from")]
         else:
             pairs = [(src_var, dst_var)]
         for a, b in pairs:
@@ -165,8 +170,11 @@ def load_system(path: str | Path) -> System:
     record = []
     for i, item in enumerate(data.get("record", [])):
         name, variable = _split(item, f"{path}: record[{i}]")
-        check(name, variable, f"{path}: record[{i}]")
-        record.append((name, variable))
+        names = ([f"{variable[:-3]}[{k}]" for k in indices(name, variable[:-3], f"{path}: record[{i}]")]
+                 if variable.endswith("[*]") else [variable])
+        for one in names:
+            check(name, one, f"{path}: record[{i}]")
+            record.append((name, one))
     return System(path, stop_time, step, engine, components, connections, record)
 
 
