@@ -39,9 +39,9 @@ def screen_spikes(z: np.ndarray, previous: np.ndarray | None = None, *,
         ``(K,)`` bool, the sensors whose samples in ``marked`` are all finite.
 
     The usual block (every sample finite, no difference above its threshold) costs one
-    pass for the differences, a transposed copy of their magnitudes and a partition of each
-    sensor's row: the largest |Δz| of a sensor below its threshold means no spike, and
-    finite differences mean finite samples.
+    pass for the differences, a transposed copy of their magnitudes and a comparison of each
+    sensor's row with a level that bounds its median from below: the largest |Δz| of a
+    sensor below its threshold means no spike, and finite differences mean finite samples.
     """
     z = np.asarray(z, dtype=float)
     rows = z.shape[0] + (previous is not None)
@@ -59,7 +59,14 @@ def screen_spikes(z: np.ndarray, previous: np.ndarray | None = None, *,
     largest = magnitude.max(axis=1)
     if not np.isfinite(largest).all():  # a missing sample: the general path
         return _mark(z, previous, factor)
-    magnitude.partition(mid, axis=1)  # the usual case: a partition is 10x faster than a median
+    # No |Δz| above its threshold factor·1.4826·median is decided without the median when
+    # a level L with factor·1.4826·L >= the largest |Δz| is exceeded by at least half the
+    # |Δz| (the median is then >= L): one comparison instead of a partition.
+    level = largest / (factor * 1.4826)
+    if (factor * (1.4826 * level) >= largest).all() and \
+            ((magnitude >= level[:, None]).sum(axis=1) >= magnitude.shape[1] - mid).all():
+        return z, np.ones(z.shape[1], dtype=bool)
+    magnitude.partition(mid, axis=1)  # a partition is 10x faster than a median
     scatter = 1.4826 * magnitude[:, mid]
     threshold = factor * np.where(np.isfinite(scatter) & (scatter > 0), scatter, np.inf)
     if not (largest > threshold).any():

@@ -159,3 +159,32 @@ def test_the_package_exports_every_public_name():
         assert set(module.__all__) <= set(estimators.__all__), (name, set(module.__all__) - set(estimators.__all__))
     for name in estimators.__all__:
         assert getattr(estimators, name) is not None, name
+
+
+def test_screen_spikes_marks_as_mark_spikes_and_tells_the_complete_sensors():
+    """The estimators' glitch screen hands back the block itself when it has no spike, else
+    the marked copy, with which sensors have every sample: the same samples as mark_spikes."""
+    from estimators._robust import mark_spikes, screen_spikes
+
+    rng = np.random.default_rng(5)
+    for trial in range(600):
+        m, k = int(rng.integers(1, 60)), int(rng.integers(1, 4))
+        scale = 10.0 ** rng.integers(-12, 3)
+        z = rng.standard_normal((m, k)) * scale
+        kind = trial % 5
+        if kind == 1:  # a spike
+            z[rng.integers(0, m), rng.integers(0, k)] += rng.choice([1, -1]) * 10.0 ** rng.integers(-3, 4)
+        elif kind == 2:  # a constant sensor
+            z[:, 0] = 1.0
+        elif kind == 3:  # a missing sample
+            z[rng.integers(0, m), 0] = np.nan
+        elif kind == 4:  # a random walk with a step
+            z = np.cumsum(z, axis=0)
+            z[m // 2 :] += 5.0
+        previous = None if trial % 2 else rng.standard_normal(k) * scale
+        marked, good = screen_spikes(z, previous)
+        expected = mark_spikes(z, previous)
+        assert np.array_equal(marked, expected, equal_nan=True)
+        assert np.array_equal(good, np.all(np.isfinite(expected), axis=0))
+        if kind == 0:
+            assert marked is z  # white noise: no copy
