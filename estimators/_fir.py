@@ -34,8 +34,16 @@ class Decimator:
             return np.zeros(0, dtype=np.int64), np.zeros((0, u.shape[1]))
         centres = np.arange(self._next, last + 1, dtype=np.int64) * self.step
         first = int(centres[0]) - self.half - self._start
-        windows = np.lib.stride_tricks.sliding_window_view(buf, self.taps.size, axis=0)  # (n, K, L)
-        out = windows[first : first + self.step * (centres.size - 1) + 1 : self.step] @ self.taps
+        if buf.flags.c_contiguous:
+            # The windows of the outputs as a strided view (outputs, K, L) of the samples:
+            # those of sliding_window_view(buf, L, axis=0)[first::step], made directly.
+            rows, cols = buf.strides
+            windows = np.ndarray((centres.size, buf.shape[1], self.taps.size), dtype=buf.dtype, buffer=buf,
+                                 offset=first * rows, strides=(self.step * rows, cols, rows))
+        else:
+            windows = np.lib.stride_tricks.sliding_window_view(buf, self.taps.size, axis=0)  # (n, K, L)
+            windows = windows[first : first + self.step * (centres.size - 1) + 1 : self.step]
+        out = windows @ self.taps
         self._next = last + 1
         keep = self._next * self.step - self.half - self._start
         self._buffer = buf[keep:]

@@ -361,8 +361,14 @@ class KalmanEstimator(SensorLayout):
 
     def _centre_phase(self, i0: int) -> float:
         """Reference phase at the centre of the block starting at sample ``i0`` [rad]."""
-        return float(wrapped_phase(np.array([i0]), self._rate, offset=self._ref_offset)[0]) \
-            + _TWO_PI * self._rate * 0.5 * (self.block_samples - 1)
+        return self._centre_phases(i0, 1)[0]
+
+    def _centre_phases(self, i0: int, count: int) -> list[float]:
+        """:meth:`_centre_phase` of ``count`` consecutive blocks from sample ``i0`` [rad]
+        (the wrapped phase is elementwise: the same numbers one at a time or together)."""
+        starts = wrapped_phase(i0 + self.block_samples * np.arange(count), self._rate, offset=self._ref_offset)
+        half = _TWO_PI * self._rate * 0.5 * (self.block_samples - 1)
+        return [float(v) + half for v in starts]
 
     def _design(self, phi_c: float, delta: float) -> BlockDesign:
         """The block design for the phase φ_c + Δ·(j − (M−1)/2), j < M.
@@ -447,12 +453,12 @@ class KalmanEstimator(SensorLayout):
                 return self._empty()
             self._start(data[: self.acquisition_samples])
         blocks = data.shape[0] // m
-        for b in range(blocks):
-            self._block(data[b * m : (b + 1) * m])
+        for b, phase in enumerate(self._centre_phases(self._next_index, blocks)):
+            self._block(data[b * m : (b + 1) * m], phase)
         self._buffer = data[blocks * m :].copy()
         return self._emit()
 
-    def _block(self, zb: np.ndarray) -> None:
+    def _block(self, zb: np.ndarray, centre_phase: float) -> None:
         # Single-sample glitches become missing samples: that sensor sits out the block's
         # phase measurement, and its z0 rows around the glitch (offset-corrected S†).
         last = zb[-1].copy()
@@ -470,7 +476,7 @@ class KalmanEstimator(SensorLayout):
         theta, domega = float(x[0]), float(x[1])
         delta = _TWO_PI * self._rate + domega / fs
         zg = zb if complete else np.where(good[None, :], zb, 0.0)
-        design = self._design(self._centre_phase(i0) + theta, delta)
+        design = self._design(centre_phase + theta, delta)
         gram = design.gram
         coef = self._coef
         rhs = self._accumulate(design, zg, good)
