@@ -151,3 +151,36 @@ def test_pool_workers_start_with_one_thread_and_the_parent_keeps_its_environment
     sweep_module._run_on_pool(os.getenv, [(n,) for n in names], names, 1, got.__setitem__)
     assert got == sweep_module.ONE_THREAD_ENVIRON
     assert os.environ["OMP_NUM_THREADS"] == "3" and "NUMBA_NUM_THREADS" not in os.environ
+
+
+@pytest.mark.slow
+def test_the_sweep_benchmark_reports_rates_memory_and_the_floor(tmp_path, monkeypatch):
+    from mgrs_fmu.runs import bench_sweep as bench_module
+
+    small = load_scenario(ROOT / "scenarios" / "sweep_sensors.toml").replace("testmass", l_max=200)
+    (tmp_path / "small.toml").write_text(scenario_to_toml(small))
+    monkeypatch.setattr(bench_module, "CONFIG", tmp_path / "small.toml")
+    r = bench_module.bench_sweep(points=2, duration=25.0, backends=("pool",), methods=("kf",))
+    assert r["tables_identical"] and r["points"] == 2 and r["workers"] == 2
+    assert r["pool_rate_1_per_s"] > 0 and r["pool_rate_w_per_s"] > 0
+    assert r["pool_speedup"] == r["pool_rate_w_per_s"] / r["pool_rate_1_per_s"]
+    assert r["pool_floor_ratio"] == pytest.approx(2 / r["pool_speedup"])
+    assert 1 <= len(r["pool_worker_peak_rss_mb"]) <= 2
+    assert r["worker_peak_rss_mb"] == max(r["pool_worker_peak_rss_mb"].values()) and 50 < r["worker_peak_rss_mb"] < 8000
+    assert 0 <= r["pool_idle_fraction"] < 1 and r["pool_point_slowdown"] > 0
+    json.dumps(r)
+
+
+def test_the_sweep_benchmark_refuses_bad_input():
+    from mgrs_fmu.runs.bench_sweep import bench_sweep
+
+    with pytest.raises(ValueError, match="points.*an integer >= 2"):
+        bench_sweep(points=1)
+    with pytest.raises(ValueError, match="workers.*an integer >= 2"):
+        bench_sweep(workers=1)
+    with pytest.raises(ValueError, match="duration"):
+        bench_sweep(duration=10.0)
+    with pytest.raises(ValueError, match="backends"):
+        bench_sweep(backends=("slurm",))
+    with pytest.raises(ValueError, match="backends"):
+        bench_sweep(backends="pool")

@@ -295,7 +295,7 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
     -------
     dict
         ``points`` (total), ``run`` (now), ``skipped`` (finished before), ``where`` they ran,
-        ``n_workers``, ``wall_time_s`` (the whole call) [s], ``compute_time_s`` (from the
+        ``n_workers`` (pool processes, or the Dask workers' threads), ``wall_time_s`` (the whole call) [s], ``compute_time_s`` (from the
         first point handed out to the last one back) [s], ``points_per_second`` (``run`` over
         ``wall_time_s``) [1/s], ``workers`` (per worker that ran a point now: ``pid``,
         ``points``, ``busy_s`` [s], ``cpu_s`` [s], ``setup_s`` [s], ``peak_rss_mb`` [MB]),
@@ -313,6 +313,7 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
     todo = _costliest_first(spec, [p for p in points if not (points_dir / f"{p['key']}.json").is_file()])
     start = time.perf_counter()
     records: list[dict[str, Any]] = []
+    where, n_workers = "local process pool", workers or os.cpu_count() or 1
 
     def finished(point: dict[str, Any], record: dict[str, Any]) -> None:
         record["key"] = point["key"]
@@ -320,16 +321,17 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
         records.append(record)
         if on_point is not None:
             on_point(record)
+        if len(todo) - len(records) == n_workers - 1:  # a worker fell idle: nothing is left to hand out
+            _load_table_libraries()
 
     args = [(spec.scenario_toml, p["values"], p["seed"], spec.duration, _methods(spec, p["values"])) for p in todo]
-    where, n_workers = "local process pool", workers or os.cpu_count() or 1
     compute_start = time.perf_counter()
     if todo and scheduler is not None:
         from distributed import Client, as_completed
 
         where = f"dask scheduler {scheduler}"
         with Client(scheduler) as client:
-            n_workers = len(client.scheduler_info().get("workers", {}))
+            n_workers = sum(client.nthreads().values())  # the points that can run at once
             compute_start = time.perf_counter()
             # the costliest first: a higher priority runs earlier
             futures = {client.submit(run_point, *a, pure=False, priority=len(todo) - i): p
@@ -349,6 +351,21 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
             "points_per_second": len(todo) / wall, "workers": per_worker,
             "worker_peak_rss_mb": max((w["peak_rss_mb"] for w in per_worker.values()), default=None),
             "rows": rows, **paths, "plot": plot}
+
+
+def _load_table_libraries() -> None:
+    """Import what the table and the plot use (h5py, matplotlib with Agg), in this process.
+
+    Called at the sweep's tail, when the first worker has nothing left to do: the import
+    then takes the idle core's time instead of adding to the end of the run.
+    """
+    import h5py  # noqa: F401
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+
+    from . import plots  # noqa: F401
 
 
 def _costliest_first(spec: SweepSpec, todo: list[dict[str, Any]]) -> list[dict[str, Any]]:
