@@ -247,16 +247,31 @@ def cosim(args: argparse.Namespace) -> int:
 
 
 def dragfree(args: argparse.Namespace) -> int:
-    from ..runs.loop import format_report, load_dragfree, run_dragfree, run_dragfree_fmu
+    from ..runs.loop import (
+        fmu_block_samples,
+        format_report,
+        load_dragfree,
+        run_dragfree,
+        run_dragfree_fmu,
+    )
 
     plots = [args.output / name for name in ("bode.png", "residual_asd.png", "measurement_error_asd.png")]
     _refuse_overwrite("--output", plots, {"DRAGFREE.toml": args.config})
     cfg = load_dragfree(args.config)
     if args.duration is not None:
         cfg.duration = args.duration
+    if args.fmu:
+        try:  # refused here, before any output, with the options' names
+            fmu_block_samples(cfg, args.fmu_step, args.block_samples)
+        except ValueError as error:
+            text = str(error).replace("fmu_step", "--fmu-step").replace("block_samples", "--block-samples")
+            raise ValueError(text) from None
+    elif args.fmu_step != "block" or args.block_samples is not None:
+        raise ValueError("--fmu-step, --block-samples: expected with --fmu only")
     with _bar(round(cfg.duration), "dragfree", "s", args) as bar:
         if args.fmu:
-            s = run_dragfree_fmu(cfg, engine=args.engine, output=args.output, on_progress=checked(bar.update))
+            s = run_dragfree_fmu(cfg, engine=args.engine, output=args.output, on_progress=checked(bar.update),
+                                 fmu_step=args.fmu_step, block_samples=args.block_samples)
         else:
             s = run_dragfree(cfg, output=args.output, on_progress=checked(bar.update))
     if not args.json:
@@ -354,6 +369,14 @@ def bench(args: argparse.Namespace) -> int:
         result = bench.bench_plant()
     elif args.target == "fmu":
         result = bench.bench_fmu()
+    elif args.target == "loop":
+        from ..runs.bench_loop import bench_loop
+
+        result = bench_loop()
+    elif args.target == "sweep":
+        from ..runs.bench_sweep import bench_sweep
+
+        result = bench_sweep()
     else:
         from ..runs.bench_estimators import bench_estimate
 

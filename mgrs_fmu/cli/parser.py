@@ -308,6 +308,12 @@ def build_parser() -> argparse.ArgumentParser:
     dragfree.add_argument("--fmu", action="store_true", help="run the loop as a pure FMU co-simulation")
     dragfree.add_argument("--engine", choices=["python", "libcosim"], default="python",
                           help="with --fmu: the co-simulation engine (default python, the harness)")
+    dragfree.add_argument("--fmu-step", choices=["block", "sample"], default="block",
+                          help="with --fmu: 'block' (default) steps every FMU once per control period (or "
+                          "--block-samples samples), handing the samples over as blocks; 'sample' one sample a step")
+    dragfree.add_argument("--block-samples", type=_count, metavar="N",
+                          help="with --fmu --fmu-step block: samples a step, a divisor of the control period's "
+                          "(default all of them)")
     dragfree.set_defaults(handler="dragfree")
 
     bench = commands.add_parser(
@@ -315,7 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Time a component on one core and print the figures (real-time factors, set-up "
         "times), as one JSON line with --json.",
     )
-    bench.add_argument("target", choices=["plant", "estimate", "fmu"])
+    bench.add_argument("target", choices=["plant", "estimate", "fmu", "loop", "sweep"],
+                       help="plant, estimate (--method), fmu (the plant FMU at 1 ms), loop (60 s of the four-FMU "
+                       "drag-free loop, harness and libcosim), sweep (1 and 2 workers, local pool and Dask)")
     bench.add_argument("--method", default="ls", choices=["ls", "kf"],
                        help="estimator timed by 'bench estimate' (default: ls)")
     bench.add_argument("--json", action="store_true", help="print the figures as one JSON line")
