@@ -193,23 +193,35 @@ class Instance:
         try:
             recent = self._recent_get
             if recent[0] is references and recent[1] == kind:  # the native library's tuple again
-                return [value for read in recent[2] for value in read()]
+                return recent[2]()
             key = (kind, tuple(references))
-            getters = self._getters.get(key)
-            if getters is None:
-                getters = self._getters[key] = [self._reader(run)
-                                                for run in _runs(self._variables(references, kind, "get"))]
-            self._recent_get = (references, kind, getters)
-            return [value for read in getters for value in read()]
+            read = self._getters.get(key)
+            if read is None:
+                read = self._getters[key] = self._read_function(self._variables(references, kind, "get"))
+            self._recent_get = (references, kind, read)
+            return read()
         except _Refused as refusal:
             return self._fail(ERROR, str(refusal))
         except Exception as error:  # noqa: BLE001
             return self._fail(ERROR, f"get {kind} failed: {_text(error)}")
 
+    def _getter(self, variable: Variable):
+        return (lambda: self.time) if variable is _TIME else self.slave.getter(variable)
+
+    def _read_function(self, variables: list[Variable]):
+        """A function returning the values of ``variables`` as a list: a block (see
+        :func:`_runs`) as one slice, the other variables one by one."""
+        runs = _runs(variables)
+        if all(len(run) == 1 for run in runs):
+            getters = [self._getter(v) for v in variables]
+            return lambda: [get() for get in getters]
+        readers = [self._reader(run) for run in runs]
+        return lambda: _values(readers)
+
     def _reader(self, run: list[Variable]):
         """A function returning the values of ``run`` (see :func:`_runs`) as a list."""
         if len(run) == 1:
-            get = (lambda: self.time) if run[0] is _TIME else self.slave.getter(run[0])
+            get = self._getter(run[0])
             return lambda: [get()]
         slave, attribute, start, stop = self.slave, run[0].attribute, run[0].index, run[-1].index + 1
         return lambda: list(map(float, getattr(slave, attribute)[start:stop]))
@@ -230,22 +242,25 @@ class Instance:
         return put
 
     def _set(self, references, values, kind: str) -> int:
-        status = OK
         try:
             key = (kind, tuple(references))
             entries = self._setters.get(key)
             if entries is None:
-                entries = self._setters[key] = [
-                    (run, [(v, self.slave.setter(v)) for v in run], self._writer(run) if len(run) > 1 else None)
-                    for run in _runs(self._variables(references, kind, "set"))]
-            values = list(values)
-            at = 0
-            for run, singles, writer in entries:
-                part, at = values[at:at + len(run)], at + len(run)
-                variable = run[0]
-                if writer is not None and self.mode in _SETTABLE.get(variable.causality, ()) and writer(part):
-                    continue
-                status = max(status, self._set_each(singles, part))
+                variables = self._variables(references, kind, "set")
+                runs = _runs(variables)
+                entries = self._setters[key] = (
+                    [(v, self.slave.setter(v)) for v in variables] if all(len(run) == 1 for run in runs)
+                    else [(run, [(v, self.slave.setter(v)) for v in run], self._writer(run) if len(run) > 1 else None)
+                          for run in runs])
+            if not entries or len(entries[0]) == 2:  # no block: one by one
+                status = self._set_each(entries, values)
+            else:
+                status, values, at = OK, list(values), 0
+                for run, singles, writer in entries:
+                    part, at = values[at:at + len(run)], at + len(run)
+                    if writer is not None and self.mode in _SETTABLE.get(run[0].causality, ()) and writer(part):
+                        continue
+                    status = max(status, self._set_each(singles, part))
         except _Refused as refusal:
             return self._fail(ERROR, str(refusal))
         except Exception as error:  # noqa: BLE001
@@ -318,9 +333,24 @@ class _Refused(Exception):
     pass
 
 
+def _values(readers) -> list:
+    """The values the ``readers`` (see :meth:`Instance._reader`) return, in one list."""
+    if len(readers) == 1:
+        return readers[0]()
+    out = []
+    for read in readers:
+        out += read()
+    return out
+
+
+#: the fewest variables taken as a block by :func:`_runs` (fewer go one by one: faster so)
+BLOCK_RUN = 8
+
+
 def _runs(variables: list[Variable]) -> list[list[Variable]]:
-    """``variables`` in order, cut into runs: Real elements of one list attribute with
-    consecutive indices and the same causality and NaN rule (a block), or single variables."""
+    """``variables`` in order, cut into runs: at least :data:`BLOCK_RUN` Real elements of one
+    list attribute with consecutive indices and the same causality and NaN rule (a block),
+    or single variables."""
     runs: list[list[Variable]] = []
     for v in variables:
         last = runs[-1][-1] if runs else None
@@ -330,7 +360,7 @@ def _runs(variables: list[Variable]) -> list[list[Variable]]:
             runs[-1].append(v)
         else:
             runs.append([v])
-    return runs
+    return [part for run in runs for part in ([run] if len(run) >= BLOCK_RUN else [[v] for v in run])]
 
 
 def _text(error: BaseException) -> str:
