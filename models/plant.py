@@ -601,13 +601,18 @@ class SampleStepper:
         if zi is None:
             state.apply(np.zeros((0, 3)))  # creates the zero state
             zi = state._zi
-        out = np.empty((1, 3))
+        # The state as Python floats and back in one call each: the same IEEE operations as
+        # on NumPy's scalars, a fraction of their cost.
+        flat = zi.ravel().tolist()  # (section, delay, axis), C order
+        out = [0.0, 0.0, 0.0]
         for c in range(3):
             cur = x[c]
             for s, (b0, b1, b2, _, a1, a2) in enumerate(self._sections):
-                new = b0 * cur + zi[s, 0, c]
-                zi[s, 0, c] = b1 * cur - a1 * new + zi[s, 1, c]
-                zi[s, 1, c] = b2 * cur - a2 * new
+                at = 6 * s + c
+                new = b0 * cur + flat[at]
+                flat[at] = b1 * cur - a1 * new + flat[at + 3]
+                flat[at + 3] = b2 * cur - a2 * new
                 cur = new
-            out[0, c] = cur
-        return out
+            out[c] = cur
+        zi[...] = np.reshape(flat, zi.shape)
+        return np.array([out])
