@@ -37,3 +37,20 @@ def test_the_draws_are_made_in_calls_of_at_most_a_million():
     assert _floor.gaussian_seconds(2_500_001, repeats=1) > 0
     assert _floor.matmul_seconds(4, 6, 8, 3, repeats=1) > 0
     assert _floor.cpu_model()
+
+
+@pytest.mark.slow
+def test_the_fmu_figure_and_its_floor_are_of_one_run():
+    """bench fmu's ratios are its walls' (a few ulp of round-off apart); the floor, a
+    pass-through FMU through the same host, is timed too, in fmpy and in the C host."""
+    import shutil
+
+    from mgrs_fmu.runs.bench import bench_fmu
+
+    r = bench_fmu(duration=0.05)
+    assert r["steps"] == 50 and r["sensors"] == 12
+    assert r["floor_ratio"] == pytest.approx(r["floor_real_time_factor"] / r["real_time_factor"], rel=1e-14)
+    assert r["floor_us_per_step"] > 0 and r["core"] is not None
+    if shutil.which("cc") or shutil.which("gcc"):
+        assert r["c_host_floor_ratio"] == pytest.approx(
+            r["c_host_floor_real_time_factor"] / r["c_host_real_time_factor"], rel=1e-14)

@@ -163,53 +163,53 @@ def bench_plant(*, duration: float = 100.0, chunk: float = 10.0) -> dict[str, ob
 
 def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
     """Plant FMU through fmpy at a 1 ms communication step, K = 12 (the paper scenario), and
-    the same in the C host.
+    the same in the C host, each beside its floor.
 
     The master sets the six inputs, steps and reads the K + 1 outputs every step
-    (FMU2Slave, one core); the C host steps and reads the outputs. The library reference runs the same samples one at a time
-    (``Plant.sample_stepper``, what the FMU wraps) and in 10 s chunks (``Plant.step``).
-    Set-up (build, instantiation, initialisation) is not timed.
+    (FMU2Slave, one core); the C host steps and reads the outputs. The library reference
+    runs the same samples one at a time (``Plant.sample_stepper``, what the FMU wraps) and
+    in 10 s chunks (``Plant.step``). The floor is a trivial slave through the same host,
+    just before, on the same core: ``MgrsPassThrough`` (the same exporter, native library
+    and runtime) with K + 1 inputs and outputs, six inputs set, one step that copies them
+    and the K + 1 outputs read every step — the FMI calls and values the plant FMU costs
+    without its model. Set-up (build, instantiation, initialisation) is not timed.
+
+    Returns
+    -------
+    dict
+        ``real_time_factor`` and ``floor_ratio`` (wall time over the pass-through's in fmpy:
+        1 = at the floor), ``c_host_real_time_factor`` and ``c_host_floor_ratio`` (the same
+        in the C host; None without a C compiler), ``floor_real_time_factor`` (the
+        pass-through's in fmpy), per-step times, the ratios to the library and the ``cpu``
+        and ``core`` of the run.
     """
     import tempfile
 
     import numpy as np
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
 
     from models.scenario import load_scenario
 
-    from ..fmi.export.builder import build_plant_fmu
+    from ..fmi.export.builder import build_passthrough_fmu, build_plant_fmu
+    from ._floor import cpu_model, one_core
 
     root = Path(__file__).resolve().parents[2]
     paper = root / "scenarios" / "paper.toml"
     scenario = load_scenario(paper) if paper.is_file() else scenario_from_dict({})
-    with tempfile.TemporaryDirectory(prefix="mgrs_bench_fmu_") as tmp, threadpool_limits(limits=1):
+    step = 1.0 / float(scenario.sensors.sample_rate)
+    n = int(round(duration / step))
+    k = scenario.sensors.count
+    with tempfile.TemporaryDirectory(prefix="mgrs_bench_fmu_") as tmp, threadpool_limits(limits=1), \
+            one_core() as core:
+        tmp = Path(tmp)
+        trivial = str(build_passthrough_fmu(tmp / "trivial", period=step, width=k + 1))
+        trivial_io = ([f"u[{i}]" for i in range(1, 7)], [f"y[{i}]" for i in range(1, k + 2)])
+        floor_wall, _ = _fmpy_wall(trivial, tmp / "trivial_unzipped", *trivial_io, step, n)
         path = str(build_plant_fmu(tmp, scenario))
-        md = read_model_description(path)
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path, unzipdir=Path(tmp) / "unzipped"),
-                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
-        vr = {v.name: v.valueReference for v in md.modelVariables}
-        inputs = [vr[f"p.{a}"] for a in "xyz"] + [vr[f"attitude.{a}"] for a in "xyz"]
-        k = sum(1 for name in vr if name.startswith("z["))
-        outputs = [vr[f"z[{i}]"] for i in range(1, k + 1)] + [vr["spin_phase"]]
-        t0 = time.perf_counter()
-        fmu.instantiate()
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        setup = time.perf_counter() - t0
-        step = 1.0 / float(scenario.sensors.sample_rate)
-        n = int(round(duration / step))
-        zeros = [0.0] * 6
-        t0 = time.perf_counter()
-        for i in range(n):
-            fmu.setReal(inputs, zeros)
-            fmu.doStep(currentCommunicationPoint=i * step, communicationStepSize=step)
-            fmu.getReal(outputs)
-        fmu_wall = time.perf_counter() - t0
-        fmu.terminate()
-        fmu.freeInstance()
-        c_host = _c_host_wall(path, Path(tmp), step, n, k)
+        plant_io = ([f"p.{a}" for a in "xyz"] + [f"attitude.{a}" for a in "xyz"],
+                    [f"z[{i}]" for i in range(1, k + 1)] + ["spin_phase"])
+        fmu_wall, setup = _fmpy_wall(path, tmp / "unzipped", *plant_io, step, n)
+        c_floor = _c_host_wall(trivial, tmp / "c_trivial", step, n, trivial_io[1])
+        c_host = _c_host_wall(path, tmp / "c_plant", step, n, plant_io[1])
         stepper = Plant(scenario, attitude_input=True).sample_stepper()
         p = np.zeros(3)
         t0 = time.perf_counter()
@@ -226,29 +226,69 @@ def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
         "communication_step_s": step,
         "steps": n,
         "real_time_factor": n * step / fmu_wall,
+        "floor_ratio": fmu_wall / floor_wall,
+        "floor_real_time_factor": n * step / floor_wall,
         "fmu_us_per_step": 1e6 * fmu_wall / n,
+        "floor_us_per_step": 1e6 * floor_wall / n,
         "library_us_per_sample_one_at_a_time": 1e6 * one_wall / n,
         "overhead_ratio_vs_library": fmu_wall / one_wall,
         "overhead_ratio_vs_library_chunked": fmu_wall / chunk_wall,
         "fmu_setup_s": setup,
         "c_host_real_time_factor": None if c_host is None else n * step / c_host,
+        "c_host_floor_ratio": None if c_host is None else c_host / c_floor,
+        "c_host_floor_real_time_factor": None if c_floor is None else n * step / c_floor,
         "c_host_us_per_step": None if c_host is None else 1e6 * c_host / n,
         "threads": 1,
+        "cpu": cpu_model(),
+        "core": core,
     }
 
 
-def _c_host_wall(path: str, tmp: Path, step: float, n: int, k: int) -> float | None:
-    """Wall time [s] of ``n`` steps of the plant FMU in the C host (``mgrs_fmu.fmi.host.c_host``:
-    no Python of its own, started with an empty environment and one BLAS thread; the K + 1
-    outputs read after every step, the inputs held), or None without a C compiler."""
+def _fmpy_wall(path: str, unzip_dir: Path, inputs: list[str], outputs: list[str], step: float,
+               n: int) -> tuple[float, float]:
+    """Wall time [s] of ``n`` steps of the FMU at ``path`` through fmpy's FMU2Slave (zeros
+    set to ``inputs``, a step, ``outputs`` read, each step), and its set-up time [s]
+    (instantiation and initialisation)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(path)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path, unzipdir=unzip_dir),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    ins, outs = [vr[name] for name in inputs], [vr[name] for name in outputs]
+    t0 = time.perf_counter()
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    setup = time.perf_counter() - t0
+    zeros = [0.0] * len(ins)
+    t0 = time.perf_counter()
+    for i in range(n):
+        fmu.setReal(ins, zeros)
+        fmu.doStep(currentCommunicationPoint=i * step, communicationStepSize=step)
+        fmu.getReal(outs)
+    wall = time.perf_counter() - t0
+    fmu.terminate()
+    fmu.freeInstance()
+    return wall, setup
+
+
+def _c_host_wall(path: str, tmp: Path, step: float, n: int, outputs: list[str]) -> float | None:
+    """Wall time [s] of ``n`` steps of the FMU at ``path`` in the C host
+    (``mgrs_fmu.fmi.host.c_host``: no Python of its own, started with an empty environment
+    and one BLAS thread; ``outputs`` read after every step, the inputs held), or None
+    without a C compiler."""
     import shutil
 
     from ..fmi.host.c_host import compile_c_host, run_c_host, unzip_fmu
 
     if shutil.which("cc") is None and shutil.which("gcc") is None:
         return None
-    fmu, vr = unzip_fmu(path, tmp / "c_host_fmu")
-    fmu.outputs = [vr[f"z[{i}]"] for i in range(1, k + 1)] + [vr["spin_phase"]]
+    tmp.mkdir(parents=True, exist_ok=True)
+    fmu, vr = unzip_fmu(path, tmp / "fmu")
+    fmu.outputs = [vr[name] for name in outputs]
     run = run_c_host(compile_c_host(tmp), [fmu], step, n, quiet=True, environment={"OPENBLAS_NUM_THREADS": "1"})
     if run.returncode != 0 or run.step_wall is None:
         raise RuntimeError(f"the C host failed (exit {run.returncode}): {run.stderr[-500:]}")
