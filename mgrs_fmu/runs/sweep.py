@@ -295,15 +295,16 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
     -------
     dict
         ``points`` (total), ``run`` (now), ``skipped`` (finished before), ``where`` they ran,
-        ``n_workers`` (pool processes, or the Dask workers' threads), ``wall_time_s`` (the whole call) [s], ``compute_time_s`` (from the
-        first point handed out to the last one back) [s], ``points_per_second`` (``run`` over
-        ``wall_time_s``) [1/s], ``workers`` (per worker that ran a point now: ``pid``,
+        ``n_workers`` (pool processes, or the Dask workers' threads), ``wall_time_s`` (the
+        whole call) [s], ``compute_time_s`` (from the first point handed out to the last one
+        back) [s], ``points_per_second`` (``run`` over ``wall_time_s``) [1/s], ``workers`` (per worker that ran a point now: ``pid``,
         ``points``, ``busy_s`` [s], ``cpu_s`` [s], ``setup_s`` [s], ``peak_rss_mb`` [MB]),
         ``worker_peak_rss_mb`` (the largest over the workers, None when none ran) [MB],
         ``rows`` (the table as a list of dicts) and the paths ``csv``, ``hdf5``, ``plot``.
     """
     from models.validation import integer
 
+    start = time.perf_counter()
     if workers is not None:
         workers = integer("workers", workers, minimum=1)
     out_dir = Path(output)
@@ -311,7 +312,6 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
     points_dir.mkdir(parents=True, exist_ok=True)
     points = sweep_points(spec)
     todo = _costliest_first(spec, [p for p in points if not (points_dir / f"{p['key']}.json").is_file()])
-    start = time.perf_counter()
     records: list[dict[str, Any]] = []
     where, n_workers = "local process pool", workers or os.cpu_count() or 1
 
