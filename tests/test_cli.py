@@ -312,7 +312,7 @@ def test_bad_arguments_are_one_line(argv, match, capsys):
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["bench", "estimator"], "argument target: invalid choice: 'estimator' (choose from 'plant', 'estimate', 'fmu')"),
+        (["bench", "estimator"], "argument target: invalid choice: 'estimator' (choose from 'plant', 'estimate', 'fmu', 'loop', 'sweep')"),
         (["bench"], "the following arguments are required: target"),
     ],
 )

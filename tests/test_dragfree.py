@@ -120,6 +120,26 @@ def test_mgrs_dragfree_json_and_errors(tmp_path, capsys):
     assert err.count("\n") == 1 and "spacecraft.mas: unknown key" in err
 
 
+@pytest.mark.parametrize(("options", "message"), [
+    (["--fmu", "--block-samples", "7"], "--block-samples: expected a divisor of the control period's 100 samples "
+     "(0.1 s at 1000 Hz: 1, 2, 4, 5, 10, 20, 25, 50, 100), got 7"),
+    (["--fmu", "--fmu-step", "sample", "--block-samples", "10"],
+     "--block-samples: expected 1 (or none) with --fmu-step 'sample', got 10"),
+    (["--block-samples", "10"], "--fmu-step, --block-samples: expected with --fmu only"),
+])
+def test_mgrs_dragfree_refuses_bad_fmu_steps_before_any_output(options, message, tmp_path, capsys):
+    from pathlib import Path
+
+    from mgrs_fmu.cli import main
+
+    cfg = Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml"
+    out = tmp_path / "out"
+    assert main(["-q", "dragfree", str(cfg), "--duration", "1", "-o", str(out), *options]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err and "Traceback" not in err
+    assert not out.exists()
+
+
 def _paper_loop(duration, **loop):
     from mgrs_fmu.runs.loop import DragFreeConfig
     from models.scenario import load_scenario
