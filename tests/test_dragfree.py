@@ -121,8 +121,8 @@ def test_mgrs_dragfree_json_and_errors(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(("options", "message"), [
-    (["--fmu", "--block-samples", "7"], "--block-samples: expected a divisor of the control period's 100 samples "
-     "(0.1 s at 1000 Hz: 1, 2, 4, 5, 10, 20, 25, 50, 100), got 7"),
+    (["--fmu", "--block-samples", "7"], ("--block-samples: expected a divisor of the control period's 100 samples "
+                                         "(0.1 s at 1000 Hz: 1, 2, 4, 5, 10, 20, 25, 50, 100), got 7")),
     (["--fmu", "--fmu-step", "sample", "--block-samples", "10"],
      "--block-samples: expected 1 (or none) with --fmu-step 'sample', got 10"),
     (["--block-samples", "10"], "--fmu-step, --block-samples: expected with --fmu only"),
