@@ -175,8 +175,10 @@ def test_steps_as_masters_send_them(built, version):
     if version == 2:
         from fmpy.fmi2 import FMU2Slave
 
+        from _fmus import CALLBACKS  # not fmpy's defaults, whose logger may be freed (see _fmus)
+
         fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="MgrsPlant", instanceName="sliver")
-        fmu.instantiate()
+        fmu.instantiate(callbacks=CALLBACKS)
         fmu.setupExperiment(startTime=0.0, stopTime=0.002 + 1.09e-13)
         fmu.enterInitializationMode()
         get = fmu.getReal

@@ -250,15 +250,21 @@ def _fmpy_wall(path: str, unzip_dir: Path, inputs: list[str], outputs: list[str]
     set to ``inputs``, a step, ``outputs`` read, each step), and its set-up time [s]
     (instantiation and initialisation)."""
     from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
+    # Not fmpy's default callbacks: they log through one process-wide proxy that points at
+    # the logger of the latest simulate_fmu call, freed when that call returns.
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda *args: None)
+    callbacks.allocateMemory = defaultCallbacks.allocateMemory
+    callbacks.freeMemory = defaultCallbacks.freeMemory
     md = read_model_description(path)
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path, unzipdir=unzip_dir),
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
     vr = {v.name: v.valueReference for v in md.modelVariables}
     ins, outs = [vr[name] for name in inputs], [vr[name] for name in outputs]
     t0 = time.perf_counter()
-    fmu.instantiate()
+    fmu.instantiate(callbacks=callbacks)
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
