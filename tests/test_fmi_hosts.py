@@ -175,7 +175,8 @@ def test_steps_as_masters_send_them(built, version):
     if version == 2:
         from fmpy.fmi2 import FMU2Slave
 
-        from _fmus import CALLBACKS  # not fmpy's defaults, whose logger may be freed (see _fmus)
+        # not fmpy's default callbacks, whose logger may be freed by now (see _fmus)
+        from _fmus import CALLBACKS
 
         fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="MgrsPlant", instanceName="sliver")
         fmu.instantiate(callbacks=CALLBACKS)

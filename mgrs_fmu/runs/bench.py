@@ -250,7 +250,12 @@ def _fmpy_wall(path: str, unzip_dir: Path, inputs: list[str], outputs: list[str]
     set to ``inputs``, a step, ``outputs`` read, each step), and its set-up time [s]
     (instantiation and initialisation)."""
     from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        defaultCallbacks,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
 
     # Not fmpy's default callbacks: they log through one process-wide proxy that points at
     # the logger of the latest simulate_fmu call, freed when that call returns.
