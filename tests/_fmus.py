@@ -4,12 +4,9 @@ their FMUs are built for, and FMI 2.0 callbacks that stay alive for the whole ru
 from __future__ import annotations
 
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import (
-    FMU2Slave,
-    defaultCallbacks,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-)
+from fmpy.fmi2 import FMU2Slave
+
+from mgrs_fmu.fmi.host.master import fmi2_callbacks
 
 SCENARIO = """[testmass]
 l_max = 60
@@ -28,15 +25,10 @@ def _keep_message(env, instance, status, category, message):
     MESSAGES.append((status, message.decode(errors="replace").replace("%%", "%")))
 
 
-# fmpy's default callbacks log through one process-wide proxy that points at the logger of
-# the latest simulate_fmu call, freed when that call returns; an FMU that logs an error
-# through them afterwards calls freed memory. The tests' FMUs log through these instead,
+# Not fmpy's default callbacks (see fmi2_callbacks): the tests' FMUs log through these,
 # alive for the whole run (our FMUs double each % of the text they pass as the format).
 MESSAGES: list[tuple[int, str]] = []
-CALLBACKS = fmi2CallbackFunctions()
-CALLBACKS.logger = fmi2CallbackLoggerTYPE(_keep_message)
-CALLBACKS.allocateMemory = defaultCallbacks.allocateMemory
-CALLBACKS.freeMemory = defaultCallbacks.freeMemory
+CALLBACKS = fmi2_callbacks(_keep_message)
 
 
 def open_fmu(path, name="plant"):

@@ -208,8 +208,10 @@ def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
         plant_io = ([f"p.{a}" for a in "xyz"] + [f"attitude.{a}" for a in "xyz"],
                     [f"z[{i}]" for i in range(1, k + 1)] + ["spin_phase"])
         fmu_wall, setup = _fmpy_wall(path, tmp / "unzipped", *plant_io, step, n)
-        c_floor = _c_host_wall(trivial, tmp / "c_trivial", step, n, trivial_io[1])
-        c_host = _c_host_wall(path, tmp / "c_plant", step, n, plant_io[1])
+        program = _c_host_program(tmp)
+        c_floor = None if program is None else _c_host_wall(program, trivial, tmp / "c_trivial", step, n,
+                                                             trivial_io[1])
+        c_host = None if program is None else _c_host_wall(program, path, tmp / "c_plant", step, n, plant_io[1])
         stepper = Plant(scenario, attitude_input=True).sample_stepper()
         p = np.zeros(3)
         t0 = time.perf_counter()
@@ -250,19 +252,11 @@ def _fmpy_wall(path: str, unzip_dir: Path, inputs: list[str], outputs: list[str]
     set to ``inputs``, a step, ``outputs`` read, each step), and its set-up time [s]
     (instantiation and initialisation)."""
     from fmpy import extract, read_model_description
-    from fmpy.fmi2 import (
-        FMU2Slave,
-        defaultCallbacks,
-        fmi2CallbackFunctions,
-        fmi2CallbackLoggerTYPE,
-    )
+    from fmpy.fmi2 import FMU2Slave
 
-    # Not fmpy's default callbacks: they log through one process-wide proxy that points at
-    # the logger of the latest simulate_fmu call, freed when that call returns.
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(lambda *args: None)
-    callbacks.allocateMemory = defaultCallbacks.allocateMemory
-    callbacks.freeMemory = defaultCallbacks.freeMemory
+    from ..fmi.host.master import fmi2_callbacks
+
+    callbacks = fmi2_callbacks(lambda *args: None)
     md = read_model_description(path)
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path, unzipdir=unzip_dir),
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
@@ -286,21 +280,27 @@ def _fmpy_wall(path: str, unzip_dir: Path, inputs: list[str], outputs: list[str]
     return wall, setup
 
 
-def _c_host_wall(path: str, tmp: Path, step: float, n: int, outputs: list[str]) -> float | None:
-    """Wall time [s] of ``n`` steps of the FMU at ``path`` in the C host
-    (``mgrs_fmu.fmi.host.c_host``: no Python of its own, started with an empty environment
-    and one BLAS thread; ``outputs`` read after every step, the inputs held), or None
-    without a C compiler."""
+def _c_host_program(tmp: Path) -> Path | None:
+    """The C host (``mgrs_fmu.fmi.host.c_host``) compiled into ``tmp``, or None without a C
+    compiler."""
     import shutil
 
-    from ..fmi.host.c_host import compile_c_host, run_c_host, unzip_fmu
+    from ..fmi.host.c_host import compile_c_host
 
     if shutil.which("cc") is None and shutil.which("gcc") is None:
         return None
-    tmp.mkdir(parents=True, exist_ok=True)
+    return compile_c_host(tmp)
+
+
+def _c_host_wall(program: Path, path: str, tmp: Path, step: float, n: int, outputs: list[str]) -> float:
+    """Wall time [s] of ``n`` steps of the FMU at ``path`` (unzipped into ``tmp``) in the C
+    host ``program`` (no Python of its own, started with an empty environment and one BLAS
+    thread; ``outputs`` read after every step, the inputs held)."""
+    from ..fmi.host.c_host import run_c_host, unzip_fmu
+
     fmu, vr = unzip_fmu(path, tmp / "fmu")
     fmu.outputs = [vr[name] for name in outputs]
-    run = run_c_host(compile_c_host(tmp), [fmu], step, n, quiet=True, environment={"OPENBLAS_NUM_THREADS": "1"})
+    run = run_c_host(program, [fmu], step, n, quiet=True, environment={"OPENBLAS_NUM_THREADS": "1"})
     if run.returncode != 0 or run.step_wall is None:
         raise RuntimeError(f"the C host failed (exit {run.returncode}): {run.stderr[-500:]}")
     return run.step_wall

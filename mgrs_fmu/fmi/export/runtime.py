@@ -98,7 +98,7 @@ class Instance:
         if self.fmi_version == 3:  # the independent variable, value reference 0
             self._by_reference[0] = _TIME
         self._getters: dict[tuple, list] = {}
-        self._setters: dict[tuple, list] = {}
+        self._setters: dict[tuple, tuple[bool, list]] = {}
         self._recent_get: tuple = (None, None, None)  # (references, kind, getters) of the last get
 
     def set_debug_logging(self, on: int) -> int:
@@ -244,15 +244,16 @@ class Instance:
     def _set(self, references, values, kind: str) -> int:
         try:
             key = (kind, tuple(references))
-            entries = self._setters.get(key)
-            if entries is None:
+            plan = self._setters.get(key)
+            if plan is None:
                 variables = self._variables(references, kind, "set")
                 runs = _runs(variables)
-                entries = self._setters[key] = (
-                    [(v, self.slave.setter(v)) for v in variables] if all(len(run) == 1 for run in runs)
-                    else [(run, [(v, self.slave.setter(v)) for v in run], self._writer(run) if len(run) > 1 else None)
-                          for run in runs])
-            if not entries or len(entries[0]) == 2:  # no block: one by one
+                one_by_one = all(len(run) == 1 for run in runs)
+                plan = self._setters[key] = (one_by_one, [(v, self.slave.setter(v)) for v in variables] if one_by_one
+                                             else [(run, [(v, self.slave.setter(v)) for v in run],
+                                                    self._writer(run) if len(run) > 1 else None) for run in runs])
+            one_by_one, entries = plan
+            if one_by_one:  # no block
                 status = self._set_each(entries, values)
             else:
                 status, values, at = OK, list(values), 0

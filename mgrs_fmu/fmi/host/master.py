@@ -31,11 +31,33 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["Connection", "FmuComponent", "FmuError", "Master", "PythonComponent"]
+__all__ = ["Connection", "FmuComponent", "FmuError", "Master", "PythonComponent", "fmi2_callbacks"]
 
 log = logging.getLogger(__name__)
 
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+def fmi2_callbacks(logger: Callable[..., None]) -> Any:
+    """FMI 2.0 callbacks for fmpy's ``FMU2Slave.instantiate`` that log through ``logger``
+    ``(environment, instance, status, category, message)``, with fmpy's memory functions.
+
+    Not fmpy's default callbacks: they log through one process-wide proxy that points at the
+    logger of the latest ``simulate_fmu`` call, freed when that call returns, so an FMU that
+    logs through them afterwards calls freed memory. Keep the result alive as long as the
+    instance.
+    """
+    from fmpy.fmi2 import (
+        defaultCallbacks,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    callbacks.allocateMemory = defaultCallbacks.allocateMemory
+    callbacks.freeMemory = defaultCallbacks.freeMemory
+    return callbacks
 
 
 class FmuError(RuntimeError):
@@ -223,14 +245,8 @@ class FmuComponent:
         mark = self._logged
         try:
             if self.version == 2:
-                from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-
-                callbacks = fmi2CallbackFunctions()
-                callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-                callbacks.allocateMemory = defaultCallbacks.allocateMemory
-                callbacks.freeMemory = defaultCallbacks.freeMemory
-                self._callbacks = callbacks
-                self.fmu.instantiate(loggingOn=True, callbacks=callbacks)
+                self._callbacks = fmi2_callbacks(self._log)
+                self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks)
             else:
                 self.fmu.instantiate(loggingOn=True, logMessage=self._log3)
         except Exception as error:  # fmpy raises a plain Exception when instantiation returns NULL
