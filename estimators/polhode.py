@@ -36,7 +36,16 @@ contract):
    to the wrapped estimator; the rows it returns get the extras ``polhode_frequency``,
    ``polhode_frequency_std`` [Hz] and ``polhode_phase`` [rad] of the latest block at or
    before each row's data instant, and the attributes ``polhode_detected`` and the
-   acquisition's figures.
+   acquisition's figures. Their ``p_covariance`` carries, beside the estimator's own, what
+   the template's learning error adds to p̂ (:meth:`PolhodeCanceller.template_covariance`):
+   a line subtracted with the error δc puts 2 Re(δc e^{iΦ}) into the sensors, which p̂ sees
+   as 2 Re(H(f) S†δc e^{iΦ}) (H the output filter at the line's frequency f). The variance
+   of each line's S†δc is learnt from its block phasors projected by S† (the MC motion at
+   f, which one record cannot tell from a line, among it): from the scatter of their means
+   over groups of ``_GROUP`` blocks, since the 1 s blocks alias the MC motion at f ± 1 Hz,
+   2 Hz … onto f and their phasors are correlated from block to block; scaled by the
+   weight that the running mean / exponential memory gives its blocks. The lines (0, j) at
+   j f_p, just above the band, are what counts.
 
 Limits, in numbers in the README: a line closer to DC than about 1/T_block (T_block =
 ``block_duration``) is not learnt (the block's projection takes it with the MC motion: the
@@ -66,11 +75,13 @@ from ._polhode_search import (
 )
 from ._threads import one_blas_thread
 from .base import Estimates, Estimator
+from .equations import sensor_pseudo_inverse
 
 __all__ = ["POLHODE_MODES", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator"]
 
 POLHODE_MODES = ("auto", "on", "off")
 _TWO_PI = 2.0 * math.pi
+_GROUP = 8  # blocks per group mean of the template-covariance estimate (module notes, step 4)
 
 
 @dataclass(frozen=True)
@@ -140,6 +151,12 @@ def _signed_powers(phase: float, step: float, tau: np.ndarray, count: int) -> np
     return np.concatenate([np.conj(e[:0:-1]), e])
 
 
+def _weighted(response: np.ndarray, per_line: np.ndarray) -> np.ndarray:
+    """Σ over lines of |H|² times each line's (3, 3) covariance, symmetric to the bit [m²]."""
+    c = np.einsum("nj,njcd->cd", response, per_line)
+    return 0.5 * (c + c.T)
+
+
 def _kinematics(dt: float) -> np.ndarray:
     """F over ``dt`` of one phase's [ε, δω, ω̇] (constant acceleration)."""
     return np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
@@ -158,10 +175,13 @@ class PolhodeCanceller:
     acquisition_samples : int
         Samples of the acquisition [1] (its centre is the phases' origin).
     config : PolhodeConfig
+    sensor_direction : numpy.ndarray, optional
+        ``(K, 3)`` unit vectors ŝ^k [1]; with them each block also gives the covariance the
+        template's learning error adds to p̂ (:meth:`template_covariance`).
     """
 
     def __init__(self, search: PolhodeSearch, sample_rate: float, acquisition_samples: int,
-                 config: PolhodeConfig) -> None:
+                 config: PolhodeConfig, sensor_direction: np.ndarray | None = None) -> None:
         self.config = config
         fs = self.sample_rate = float(sample_rate)
         self.block_samples = m = check_block(config.block_duration, fs)
@@ -205,6 +225,21 @@ class PolhodeCanceller:
         # at 1–10 Hz, coloured noise, the anti-alias roll-off among it).
         self._dvar = (self.sigma2 / m)[None, None, :] / np.maximum(self._gain, 1e-3)[..., None]
         self._memory_blocks = max(1.0, config.memory / block)
+        # What the template's error adds to p̂: each line's block phasors projected by S†,
+        # G times the second moment Re E[q̄ q̄ᴴ] of their means q̄ over groups of G blocks
+        # (N+1, 2J_max+1, 3, 3) [m²] (a block phasor's variance if they are uncorrelated;
+        # white noise at first); the weight of the learnt mean, Σ g_b² over its blocks.
+        self._pinv = None if sensor_direction is None else sensor_pseudo_inverse(np.asarray(sensor_direction, float))
+        if self._pinv is not None:
+            self._qvar = np.einsum("ck,njk,dk->njcd", self._pinv, self._dvar, self._pinv)
+            self._qsum = np.zeros(self._qvar.shape[:3], complex)
+        self._qcount = self._groups = 0
+        self._weight2 = 1.0 / float(np.max(self.count))
+        self._line_cycles = n_grid * self._rate_s + j_grid * self._rate_p  # per sample
+        self._response: np.ndarray | None = None  # |H|² per line, once the output filter is known
+        self._pending: list[np.ndarray] = []  # per-line covariances of blocks before that
+        self.covariance_history: list[np.ndarray | None] = []  # (3, 3) [m²] per block
+        self._covariance_array = np.zeros((0, 3, 3))
         # Filter on [ε_s, δω_s, ω̇_s, ε_p, δω_p, ω̇_p] (rad, rad/s, rad/s²), zero at the reference.
         # f_p ∝ f_s (Eq. 3–4, θ_p fixed): a drift of the spin drifts the polhode by f_p/f_s of it.
         sd = _TWO_PI * config.drift_prior
@@ -341,6 +376,8 @@ class PolhodeCanceller:
         step[:, :, ~good] = 0.0
         coef[:, sl] += np.where(mask[..., None], step, 0.0)
         self.count = np.where(good, self.count + 1.0, self.count)
+        if self._pinv is not None:
+            self._learn_covariance(demod, mask, good, j)
         self._grow()
         # The block without its sidebands, at the updated phases.
         phases = self._phases(i0, x_post)
@@ -350,6 +387,71 @@ class PolhodeCanceller:
         f_std = math.sqrt(max(self._p[4, 4], 0.0)) / _TWO_PI
         self.history.append((t + self._t_ref, f_p, f_std, float(np.mod(phases[2] + math.pi, _TWO_PI) - math.pi)))
         return clean
+
+    def _learn_covariance(self, demod: np.ndarray, mask: np.ndarray, good: np.ndarray, j: int) -> None:
+        """Add this block's projected phasors to the group mean (a group of ``_GROUP`` blocks
+        without missing samples updates the lines' moments) and append the block's per-line
+        covariance of the template error in p̂ (before the output filter)."""
+        jm = self.j_max
+        sl = slice(jm - j, jm + j + 1)
+        g = 1.0 / min(float(np.max(self.count)), self._memory_blocks)
+        self._weight2 = (1.0 - g) ** 2 * self._weight2 + g * g
+        if not good.all():
+            self._qsum[:] = 0.0
+            self._qcount = 0
+        else:
+            self._qsum[:, sl] += np.einsum("ck,njk->njc", self._pinv, demod)
+            self._qcount += 1
+            if self._qcount == _GROUP:
+                mean = self._qsum / _GROUP
+                moment = _GROUP * np.einsum("njc,njd->njcd", mean, np.conj(mean)).real
+                self._groups += 1
+                gg = 1.0 / min(self._groups, self._memory_blocks / _GROUP)
+                live = self.mask & (np.abs(self._nj[1]) <= j)
+                self._qvar = np.where(live[..., None, None], (1.0 - gg) * self._qvar + gg * moment, self._qvar)
+                self._qsum[:] = 0.0
+                self._qcount = 0
+        # Subtracted lines only (j ≠ 0, |j| ≤ J, learnable), each weighted by its shrinkage
+        # factor (the positive-part shrinkage's error is about keep × var ĉ).
+        keep = self._keep().mean(axis=2)
+        live = self.mask & (np.abs(self._nj[1]) <= self.sidebands) & (self._nj[1] != 0)
+        per_line = (2.0 * self._weight2) * np.where(live, keep, 0.0)[..., None, None] * self._qvar
+        if self._response is None:
+            self._pending.append(per_line)
+            self.covariance_history.append(None)
+        else:
+            self.covariance_history.append(_weighted(self._response, per_line))
+
+    @property
+    def response(self) -> np.ndarray | None:
+        """|H(f)|² [1] of the output filter at every line, once :meth:`set_output_filter` is called."""
+        return self._response
+
+    def set_output_filter(self, taps: np.ndarray) -> None:
+        """The taps [1] at fs through which the estimator sees p: |H(f)|² at every line
+        (aliased where fs folds it) weights the lines' covariances, of the blocks so far too."""
+        taps = np.asarray(taps, dtype=float)
+        k = np.arange(taps.size)
+        response = np.empty(self._line_cycles.shape)
+        for row in range(response.shape[0]):
+            h = np.exp(-1j * _TWO_PI * np.multiply.outer(self._line_cycles[row], k)) @ taps
+            response[row] = np.abs(h) ** 2
+        self._response = response
+        hist = self.covariance_history
+        first = len(hist) - len(self._pending)
+        for i, per_line in enumerate(self._pending):
+            hist[first + i] = _weighted(response, per_line)
+        self._pending = []
+        self._covariance_array = np.zeros((0, 3, 3))
+
+    def template_covariance(self) -> np.ndarray:
+        """The covariance (blocks, 3, 3) [m²] the template's error adds to p̂, per block
+        (NaN for blocks before :meth:`set_output_filter`, or without ``sensor_direction``)."""
+        done, hist = self._covariance_array.shape[0], self.covariance_history
+        if done < len(hist):
+            more = np.array([np.full((3, 3), np.nan) if c is None else c for c in hist[done:]]).reshape(-1, 3, 3)
+            self._covariance_array = np.concatenate([self._covariance_array, more])
+        return self._covariance_array
 
     def history_array(self) -> np.ndarray:
         """:attr:`history` as a (blocks, 4) array, extended by the blocks since the last call."""
@@ -364,10 +466,13 @@ class PolhodeCanceller:
         noise is taken out whole, one that does not (fading with a decaying polhode, or never
         there) is not, and its learning noise — the MC motion near DC among it — is not
         added to the data; in between the factor moves smoothly, without a jump."""
+        return self._coef * self._keep()
+
+    def _keep(self) -> np.ndarray:
+        """The shrinkage factors max(0, 1 − var ĉ/|ĉ|²) (N+1, 2J_max+1, K) [1] of :meth:`_shrunk`."""
         var = self._dvar / np.minimum(self.count, self._memory_blocks)[None, None, :]
         power = np.abs(self._coef) ** 2
-        keep = np.clip(1.0 - var / np.maximum(power, 1e-300), 0.0, 1.0)
-        return self._coef * keep
+        return np.clip(1.0 - var / np.maximum(power, 1e-300), 0.0, 1.0)
 
     def _grow(self) -> None:
         """Widen the template by two sidebands while its outermost ones stand above their noise."""
@@ -479,7 +584,7 @@ class PolhodeEstimator:
             z = data
         if self.canceller is None:
             return self._decorate(self.core.step(z))
-        return self._decorate(self.core.step(self._clean(z)))
+        return self._cleaned(z)
 
     @one_blas_thread
     def finish(self) -> Estimates:
@@ -493,8 +598,11 @@ class PolhodeEstimator:
             parts.append(self._decorate(self.core.step(data)))
         elif self.canceller is not None and self._buffer.shape[0]:
             tail, self._buffer = self.canceller.tail(self._buffer), self._buffer[:0]
-            parts.append(self._decorate(self.core.step(tail)))
-        parts.append(self._decorate(self.core.finish()))
+            parts.append(self._core_step(tail))
+        final = self.core.finish()
+        if len(final) and self.canceller is not None and self.canceller.response is None:
+            self.canceller.set_output_filter(self.core.output_filter)
+        parts.append(self._decorate(final))
         return Estimates.concatenate(parts, parts[-1])
 
     def _decide(self, acquisition: np.ndarray) -> None:
@@ -511,15 +619,33 @@ class PolhodeEstimator:
         self._decided = True
         if self.search is not None and (self.search.detected or mode == "on"):
             self.canceller = PolhodeCanceller(self.search, self.sample_rate, self.acquisition_samples,
-                                              self.polhode_config)
+                                              self.polhode_config, self.sensor_direction)
 
-    def _clean(self, z: np.ndarray) -> np.ndarray:
+    def _cleaned(self, z: np.ndarray) -> Estimates:
+        """The estimator's rows from the blocks of ``z`` without their sidebands. Until the
+        estimator gives its first rows (its output filter is then settled) it gets one block
+        at a time, so the template covariance of every block is weighted by that filter."""
+        canceller = self.canceller
         buf = np.concatenate([self._buffer, z]) if self._buffer.size else z
-        m = self.canceller.block_samples
+        m = canceller.block_samples
         blocks = buf.shape[0] // m
-        out = [self.canceller.process(buf[b * m : (b + 1) * m]) for b in range(blocks)]
         self._buffer = buf[blocks * m :].copy()
-        return np.concatenate(out) if out else buf[:0]
+        parts, b = [], 0
+        while b < blocks and canceller.response is None:
+            parts.append(self._core_step(canceller.process(buf[b * m : (b + 1) * m])))
+            b += 1
+        if b < blocks:
+            out = [canceller.process(buf[i * m : (i + 1) * m]) for i in range(b, blocks)]
+            parts.append(self._core_step(np.concatenate(out)))
+        if not parts:
+            parts.append(self._core_step(buf[:0]))
+        return Estimates.concatenate(parts, parts[-1])
+
+    def _core_step(self, z: np.ndarray) -> Estimates:
+        est = self.core.step(z)
+        if len(est) and self.canceller.response is None:
+            self.canceller.set_output_filter(self.core.output_filter)
+        return self._decorate(est)
 
     def _decorate(self, est: Estimates) -> Estimates:
         """The rows with the polhode extras (when found) and the stage's attributes."""
@@ -535,5 +661,9 @@ class PolhodeEstimator:
                 rows = np.full((len(est), 4), np.nan)
             extras.update(polhode_frequency=rows[:, 1], polhode_frequency_std=rows[:, 2],
                           polhode_phase=rows[:, 3])
+            if hist.shape[0] and len(est):
+                added = self.canceller.template_covariance()[i]
+                cov = est.p_covariance + np.where(np.isfinite(added), added, 0.0)
+                return Estimates(est.time, est.p, cov, est.spin_frequency, est.spin_frequency_std, extras, attrs)
         return Estimates(est.time, est.p, est.p_covariance, est.spin_frequency, est.spin_frequency_std, extras,
                          attrs)

@@ -149,9 +149,36 @@ def test_with_the_stage_the_kalman_spin_frequency_is_that_of_the_damped_record(p
 def test_the_stage_gives_the_same_rows_whatever_the_chunking(polhode):
     _, one = _estimate(polhode, "kf", "auto")
     _, many = _estimate(polhode, "kf", "auto", chunks=[777, 3001, 5000, 999])
-    for name in ("time", "p", "spin_frequency", "spin_frequency_std"):
+    for name in ("time", "p", "p_covariance", "spin_frequency", "spin_frequency_std"):
         np.testing.assert_array_equal(getattr(one, name), getattr(many, name))
     np.testing.assert_array_equal(one.extras["polhode_frequency"], many.extras["polhode_frequency"])
+
+
+def test_the_stated_mc_covariance_carries_the_templates_learning_error(polhode, damped):
+    """The stage's own error in p̂ (the KF with the stage on the polhode record minus the KF
+    alone on the damped record: same seeds, same noise) against what the stage adds to the
+    stated covariance, over 20–40 s.
+
+    The error is a few coherent lines (the (0, j) lines at j f_p learnt through the MC
+    motion there): about 3 axes × 2 lines, six complex Gaussian draws, so the ratio of its
+    power to the stated is χ²₁₂/12, in [0.37, 1.94] at 95%; over the first 40 s the stated
+    is optimistic by up to 2× (the transient after the acquisition, README), hence [0.25, 4].
+    Measured: 2.28 (without the added term the ratio is that over zero).
+    """
+    est, on = _estimate(polhode, "kf", "auto")
+    _, ref = _estimate(damped, "kf", "off")
+    added = est.canceller.template_covariance()
+    assert added.shape == (len(est.canceller.history), 3, 3)
+    assert np.all(np.isfinite(added))
+    np.testing.assert_array_equal(added, np.swapaxes(added, 1, 2))
+    assert np.all(np.linalg.eigvalsh(added) >= -1e-12 * np.trace(added, axis1=1, axis2=2)[:, None])
+    assert on.time.tolist() == ref.time.tolist()
+    rows = (on.time > 20.0) & np.all(np.isfinite(on.p), axis=1)
+    stated_added = np.trace(on.p_covariance[rows] - ref.p_covariance[rows], axis1=1, axis2=2)
+    assert np.all(stated_added > 0)
+    diff = on.p[rows] - ref.p[rows]
+    ratio = np.sum(np.var(diff, axis=0)) / np.mean(stated_added)
+    assert 0.25 < ratio < 4.0, ratio
 
 
 def test_the_stage_is_an_estimator(polhode):
