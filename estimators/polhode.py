@@ -32,6 +32,15 @@ contract):
    template (n α + j β, which a phase offset also gives) is kept fixed, so the phases
    carry it and learning cannot feed on tracking errors. J starts at the acquisition's 2
    and grows by 2 (to ``max_sidebands``) while the outermost sidebands are significant.
+   The lines (0, j) at j f_p, next to the band, are learnt apart in the span of S (their
+   part S S†c, which p̂ would take for MC motion): the block projection leaves a share of
+   the MC motion at f − 1 Hz, f − 2 Hz … in every 1 s block's phasor at f, so the mean
+   over blocks learns that motion as a line at f. That part comes instead from S†r (the
+   residual before the projection) through a Butterworth high-pass at f_p/2, continuous
+   across blocks, demodulated over the block with its gain divided out, in a running mean
+   of its own from the first filtered block (the acquisition's, a 4 s fit with a cubic for
+   the MC motion, is left behind). What is left is the MC motion at f itself, which one
+   record cannot tell from a line: S(f)/(2 n) over n blocks.
 4. **Output**: the block minus its sidebands j ≠ 0 (n = 0 included) at the updated phases,
    to the wrapped estimator; the rows it returns get the extras ``polhode_frequency``,
    ``polhode_frequency_std`` [Hz] and ``polhode_phase`` [rad] of the latest block at or
@@ -60,6 +69,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+import scipy.signal
 from filterpy.kalman import predict, update
 
 from models.phase import wrapped_phase
@@ -82,6 +92,9 @@ __all__ = ["POLHODE_MODES", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimat
 POLHODE_MODES = ("auto", "on", "off")
 _TWO_PI = 2.0 * math.pi
 _GROUP = 8  # blocks per group mean of the template-covariance estimate (module notes, step 4)
+_HIGHPASS_ORDER = 4  # Butterworth high-pass of S†r for the lines (0, j) (module notes, step 3)
+_HIGHPASS_FRACTION = 0.5  # its corner over f_p
+_HIGHPASS_SETTLE = 3  # blocks after a (re)start before it is used
 
 
 @dataclass(frozen=True)
@@ -240,6 +253,19 @@ class PolhodeCanceller:
         self._pending: list[np.ndarray] = []  # per-line covariances of blocks before that
         self.covariance_history: list[np.ndarray | None] = []  # (3, 3) [m²] per block
         self._covariance_array = np.zeros((0, 3, 3))
+        # The span of S in the lines (0, j): S†r high-passed across blocks (module notes).
+        if self._pinv is not None:
+            self._sos = scipy.signal.butter(_HIGHPASS_ORDER, _HIGHPASS_FRACTION * self.f_p0, "highpass", fs=fs,
+                                            output="sos")
+            j_all = np.arange(-jm, jm + 1)
+            _, h = scipy.signal.sosfreqz(self._sos, worN=np.abs(j_all) * self.f_p0, fs=fs)
+            self._hp_gain = np.where(j_all > 0, h, np.where(j_all < 0, np.conj(h), 1.0))  # H(j f_p), H(−f) = H(f)*
+            self._hp_state: np.ndarray | None = None
+            self._hp_blocks = 0
+            self._span_count = 0.0  # blocks in the span part's mean
+            self._weight2_span = 1.0 / float(np.max(self.count))
+            self._direction = np.asarray(sensor_direction, float)
+            self._span = self._direction @ self._pinv  # S S† (K, K)
         # Filter on [ε_s, δω_s, ω̇_s, ε_p, δω_p, ω̇_p] (rad, rad/s, rad/s²), zero at the reference.
         # f_p ∝ f_s (Eq. 3–4, θ_p fixed): a drift of the spin drifts the polhode by f_p/f_s of it.
         sd = _TWO_PI * config.drift_prior
@@ -322,6 +348,7 @@ class PolhodeCanceller:
         zg = np.where(good[None, :], zb, 0.0)
         coef = self._coef
         resid = zg - self._evaluate(coef, e_s, e_p, j, sidebands_only=False)
+        span_phasors = self._span_phasors(resid, e_p, j, good) if self._pinv is not None else None
         resid -= self._basis @ (self._basis.T @ resid)
         # Residual phasors per line, the projection's loss divided out.
         sl = slice(jm - j, jm + j + 1)
@@ -359,6 +386,8 @@ class PolhodeCanceller:
         x_post = self._x[:, 0]
         ds, dp = x_post[0] - x_prior[0], x_post[3] - x_prior[3]
         rotation = n_w * ds + j_w * dp
+        if span_phasors is not None:  # the lines (0, j): their span of S from the high-passed S†r
+            demod[0] = np.where(mask[0][:, None], demod[0] + span_phasors - demod[0] @ self._span.T, demod[0])
         demod = demod - np.where(mask[..., None], 1j * rotation[..., None] * c, 0.0)
         # Noise and template learning (running mean, then exponential memory).
         dof = m - self._basis.shape[1]
@@ -375,6 +404,14 @@ class PolhodeCanceller:
             step = step - (alpha[0] * va + alpha[1] * vb)
         step[:, :, ~good] = 0.0
         coef[:, sl] += np.where(mask[..., None], step, 0.0)
+        if span_phasors is not None:
+            # The span part of the lines (0, j) is a running mean of its own from the first
+            # high-passed block on (the acquisition's, fitted over 4 s with a cubic for the
+            # MC motion, is left behind), then the same exponential memory.
+            self._span_count += 1.0
+            extra = 1.0 / min(self._span_count, self._memory_blocks) - gain_k
+            span_step = (demod[0] @ self._span.T) * extra[None, :]
+            coef[0, sl] += np.where(mask[0][:, None], span_step, 0.0)
         self.count = np.where(good, self.count + 1.0, self.count)
         if self._pinv is not None:
             self._learn_covariance(demod, mask, good, j)
@@ -388,6 +425,31 @@ class PolhodeCanceller:
         self.history.append((t + self._t_ref, f_p, f_std, float(np.mod(phases[2] + math.pi, _TWO_PI) - math.pi)))
         return clean
 
+    def _span_phasors(self, resid: np.ndarray, e_p: np.ndarray, j: int, good: np.ndarray) -> np.ndarray | None:
+        """Phasors (2j+1, K) [m] of the lines (0, j') in the span of S: S†r (r the residual
+        before the block's constant-and-slope projection) high-passed across blocks at
+        ``_HIGHPASS_FRACTION`` f_p, demodulated over the block, its gain divided out, mapped
+        back by S. None while the filter settles (after a block with missing samples).
+
+        The block projection takes the MC motion below ~1 Hz out of every line's phasor,
+        but not evenly: its share at f − 1 Hz, f − 2 Hz … is the same in every 1 s block,
+        so the mean over blocks learns the MC motion there as a line at f (the aliasing of
+        the module notes). The high-pass takes the motion below f_p out without it.
+        """
+        if not good.all():
+            self._hp_state, self._hp_blocks = None, 0
+            return None
+        y = resid @ self._pinv.T  # (M, 3)
+        if self._hp_state is None:
+            self._hp_state = np.zeros((self._sos.shape[0], 2, 3))
+        y, self._hp_state = scipy.signal.sosfilt(self._sos, y, axis=0, zi=self._hp_state)
+        self._hp_blocks += 1
+        if self._hp_blocks <= _HIGHPASS_SETTLE:
+            return None
+        jm = self.j_max
+        q = (np.conj(e_p) @ y) / (y.shape[0] * self._hp_gain[jm - j : jm + j + 1, None])  # (2j+1, 3)
+        return q @ self._direction.T  # S q of each line (2j+1, K)
+
     def _learn_covariance(self, demod: np.ndarray, mask: np.ndarray, good: np.ndarray, j: int) -> None:
         """Add this block's projected phasors to the group mean (a group of ``_GROUP`` blocks
         without missing samples updates the lines' moments) and append the block's per-line
@@ -396,6 +458,11 @@ class PolhodeCanceller:
         sl = slice(jm - j, jm + j + 1)
         g = 1.0 / min(float(np.max(self.count)), self._memory_blocks)
         self._weight2 = (1.0 - g) ** 2 * self._weight2 + g * g
+        if self._span_count:  # the lines (0, j), with the span part's own mean (in ``process``)
+            gs = 1.0 / min(self._span_count, self._memory_blocks)
+            self._weight2_span = (1.0 - gs) ** 2 * self._weight2_span + gs * gs
+        else:
+            self._weight2_span = self._weight2
         if not good.all():
             self._qsum[:] = 0.0
             self._qcount = 0
@@ -415,7 +482,9 @@ class PolhodeCanceller:
         # factor (the positive-part shrinkage's error is about keep × var ĉ).
         keep = self._keep().mean(axis=2)
         live = self.mask & (np.abs(self._nj[1]) <= self.sidebands) & (self._nj[1] != 0)
-        per_line = (2.0 * self._weight2) * np.where(live, keep, 0.0)[..., None, None] * self._qvar
+        weight2 = np.full(self._qvar.shape[0], self._weight2)
+        weight2[0] = self._weight2_span
+        per_line = 2.0 * (weight2[:, None] * np.where(live, keep, 0.0))[..., None, None] * self._qvar
         if self._response is None:
             self._pending.append(per_line)
             self.covariance_history.append(None)

@@ -118,8 +118,8 @@ def test_the_stage_takes_the_polhode_leak_out_of_the_batch_estimator(polhode, da
     """The LS estimate's MC error with a polhode, without and with the stage, over the
     damped record's (same seeds, same noise), RMS per axis over 10–40 s.
 
-    Measured here: without the stage [2.0, 3.1, 31.7], with it [2.0, 4.5, 2.2]. The leak
-    (z) is cut 14x; what is left is the stage's own error in its first 40 s, from the n = 0
+    Measured here: without the stage [2.0, 3.1, 31], with it [2.2, 3.0, 2.0]. The leak
+    (z) is cut 15x; what is left is the stage's own error in its first 40 s, from the n = 0
     lines j f_p learnt through the MC motion at 1.4 Hz (the README's limits).
     """
     est_off, off = _estimate(polhode, "ls", "off")
@@ -136,7 +136,7 @@ def test_the_stage_takes_the_polhode_leak_out_of_the_batch_estimator(polhode, da
 def test_with_the_stage_the_kalman_spin_frequency_is_that_of_the_damped_record(polhode, damped):
     """The KF's spin frequency on the polhode record with the stage against the same
     estimator on the damped record (same seeds): within 2 stated σ at 20 s and at the end
-    (measured: 3.0e-8 vs 3.3e-8 Hz at 20 s, −6.1e-8 vs −6.6e-8 Hz at 40 s)."""
+    (measured: 3.0e-8 vs 3.3e-8 Hz at 20 s, −6.2e-8 vs −6.6e-8 Hz at 40 s)."""
     _, on = _estimate(polhode, "kf", "auto")
     _, ref = _estimate(damped, "kf", "off")
     f0 = polhode[1].spin_frequency[0]
@@ -163,7 +163,7 @@ def test_the_stated_mc_covariance_carries_the_templates_learning_error(polhode, 
     motion there): about 3 axes × 2 lines, six complex Gaussian draws, so the ratio of its
     power to the stated is χ²₁₂/12, in [0.37, 1.94] at 95%; over the first 40 s the stated
     is optimistic by up to 2× (the transient after the acquisition, README), hence [0.25, 4].
-    Measured: 2.28 (without the added term the ratio is that over zero).
+    Measured: 1.30 (without the added term the ratio is that over zero).
     """
     est, on = _estimate(polhode, "kf", "auto")
     _, ref = _estimate(damped, "kf", "off")
