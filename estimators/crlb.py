@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+import scipy.linalg
 from scipy import signal
 
 from models.validation import InputShapeError, fail, integer, positive
@@ -111,7 +112,7 @@ class HarmonicInformation(NamedTuple):
 
     amplitudes : ``(K, N_h)`` peak amplitudes [m]; noise : ``(K, N_h)`` per-sample noise
     deviation at each harmonic, σ_{n,k} = √(S_k(n f)·fs/2) [m]; information : Σ n² a²/(2σ²)
-    [1]; sample_rate [Hz].
+    [1] (with a polhode, that of every line with f_p unknown); sample_rate [Hz].
     """
 
     amplitudes: np.ndarray
@@ -135,6 +136,8 @@ def harmonic_information(
     *,
     n_harmonics: int | None = None,
     segment: float = 1.0,
+    polhode_phase: npt.ArrayLike | None = None,
+    sidebands: int = 4,
 ) -> HarmonicInformation:
     """Harmonic amplitudes and the noise at each harmonic, for the spin-frequency bound.
 
@@ -144,6 +147,15 @@ def harmonic_information(
     with this coloured noise (each harmonic weighted by its own SNR) is then
     ``var f̂ ≥ 12 fs²/((2π)² N(N²−1) Σ_{k,n} n² a²_{n,k}/(2σ²_{n,k}))``. Sensors with
     non-finite samples are left out.
+
+    With an undamped polhode (``polhode_phase`` given) the record has lines at
+    n f + j f_p (Eq. 11–14): the sidebands |j| ≤ ``sidebands`` of every harmonic and the
+    lines j f_p are fitted too (with the polhode phase), so that they are not taken for
+    noise at the harmonics (at f_p ≈ 1.1–1.4 Hz they lie within the ±1 Hz average). Every
+    line then brings information along its gradient (n, j) in (f, f_p), and with f_p
+    unknown the information on f is J_ff − J_fp²/J_pp (J summed over lines and sensors);
+    the noise at a line is the residual's PSD there. ``amplitudes`` and ``noise`` stay
+    those of the harmonics (j = 0).
 
     Parameters
     ----------
@@ -157,6 +169,10 @@ def harmonic_information(
         Harmonics fitted (default all with n·f < fs/2 − 1 Hz).
     segment : float
         Welch segment [s].
+    polhode_phase : array_like, optional
+        ``(N,)`` true polhode phase φ_p [rad] (``truth/polhode_phase`` of a data file).
+    sidebands : int
+        Largest |j| fitted with a polhode [1].
     """
 
     fs = positive("sample_rate", sample_rate, "Hz")
@@ -173,17 +189,57 @@ def harmonic_information(
         fail("z", "a harmonic below Nyquist and a sensor with finite samples", "none", shown=True)
     m = x.shape[0]
     t = np.linspace(-1.0, 1.0, m)
-    h = np.arange(1, n_h + 1)
-    arg = np.outer(ph, h)
+    lines = np.column_stack([np.arange(1, n_h + 1), np.zeros(n_h, int)])  # (n, j)
+    if polhode_phase is None:
+        arg = np.outer(ph, lines[:, 0])
+    else:
+        pp = np.unwrap(np.asarray(polhode_phase, dtype=float))
+        if pp.shape != (x.shape[0],):
+            fail("polhode_phase", f"shape ({x.shape[0]},)", f"shape {pp.shape}", InputShapeError, shown=True)
+        f_p = abs(float(pp[-1] - pp[0])) / (2.0 * math.pi) * fs / max(m - 1, 1)
+        lines = _polhode_lines(f0, f_p, fs, n_h, integer("sidebands", sidebands, minimum=1), m / fs)
+        sign = 1.0 if pp[-1] >= pp[0] else -1.0
+        arg = np.outer(ph, lines[:, 0]) + np.outer(sign * pp, lines[:, 1])
     design = np.hstack([np.vander(t, 4, increasing=True), np.cos(arg), np.sin(arg)])
-    coef, *_ = np.linalg.lstsq(design, x, rcond=None)
+    if polhode_phase is None:
+        coef, *_ = np.linalg.lstsq(design, x, rcond=None)
+    else:  # ~10x the columns: the normal equations (lines ≥ 2/T apart, well conditioned)
+        coef = scipy.linalg.cho_solve(scipy.linalg.cho_factor(design.T @ design), design.T @ x)
     resid = x - design @ coef
-    amp = np.hypot(coef[4 : 4 + n_h], coef[4 + n_h :]).T  # (K, N_h)
+    nl = lines.shape[0]
+    amp = np.hypot(coef[4 : 4 + nl], coef[4 + nl :]).T  # (K, lines)
     nper = max(16, min(m, round(segment * fs)))
     freq, psd = signal.welch(resid, fs, nperseg=nper, axis=0)
     noise = np.empty_like(amp)
-    for j, n in enumerate(h):
-        band = np.abs(freq - n * f0) <= max(1.0, 1.5 * fs / nper)
-        noise[:, j] = np.sqrt(psd[band].mean(axis=0) * fs / 2.0)
-    info = float(np.sum((h[None, :] * amp) ** 2 / (2.0 * noise**2)))
-    return HarmonicInformation(amp, noise, info, fs)
+    f_p = 0.0 if polhode_phase is None else f_p
+    for i, (n, j) in enumerate(lines):
+        band = np.abs(freq - abs(n * f0 + j * f_p)) <= max(1.0, 1.5 * fs / nper)
+        noise[:, i] = np.sqrt(psd[band].mean(axis=0) * fs / 2.0)
+    if polhode_phase is None:
+        info = float(np.sum((lines[None, :, 0] * amp) ** 2 / (2.0 * noise**2)))
+    else:
+        snr = np.sum(amp**2 / (2.0 * noise**2), axis=0)  # per line, summed over sensors
+        n_l, j_l = lines[:, 0].astype(float), lines[:, 1].astype(float)
+        j_pp = float(np.sum(j_l**2 * snr))
+        info = float(np.sum(n_l**2 * snr)) - (float(np.sum(n_l * j_l * snr)) ** 2 / j_pp if j_pp > 0 else 0.0)
+    harmonic = lines[:, 1] == 0
+    return HarmonicInformation(amp[:, harmonic], noise[:, harmonic], info, fs)
+
+
+def _polhode_lines(f0: float, f_p: float, fs: float, n_h: int, sidebands: int, duration: float) -> np.ndarray:
+    """The lines (n, j) n = 0 … n_h, |j| ≤ ``sidebands`` (j > 0 at n = 0) of a record with a
+    polhode, below fs/2 − 1 Hz and above 2/``duration``, one of any two closer than
+    2/``duration`` [Hz] (a nearly commensurate f/f_p) kept, the harmonics first."""
+    n, j = np.meshgrid(np.arange(n_h + 1), np.arange(-sidebands, sidebands + 1), indexing="ij")
+    cand = np.column_stack([n.ravel(), j.ravel()])
+    cand = cand[(cand[:, 0] > 0) | (cand[:, 1] > 0)]
+    cand = cand[np.argsort(np.abs(cand[:, 1]), kind="stable")]  # j = 0 first, then |j| = 1 …
+    freq = np.abs(cand[:, 0] * f0 + cand[:, 1] * f_p)
+    ok = (freq < 0.5 * fs - 1.0) & (freq > 2.0 / duration)
+    kept: list[int] = []
+    taken = np.empty(0)
+    for i in np.flatnonzero(ok):
+        if taken.size == 0 or np.min(np.abs(taken - freq[i])) > 2.0 / duration:
+            kept.append(i)
+            taken = np.append(taken, freq[i])
+    return cand[kept]

@@ -545,6 +545,35 @@ def test_harmonic_information_matches_the_white_noise_bound() -> None:
     assert float(info.bound(n / fs)) == pytest.approx(white, rel=0.12)
 
 
+def test_harmonic_information_with_a_polhode_fits_its_lines_instead_of_counting_them_as_noise() -> None:
+    """Harmonics of f with polhode sidebands at n f ± f_p and a line at f_p (Eq. 11–14),
+    white noise: with the polhode phase the noise at the harmonics is the white σ (within
+    the Welch estimate's 8%, as above) and the information is that of every line with f_p
+    unknown, J_ff − J_fp²/J_pp (within 12%, as above); without it the sidebands within
+    ±1 Hz of the harmonics 1 and 2 are counted as noise (σ several times too large)."""
+    from estimators.metrics import harmonic_information
+
+    rng = np.random.default_rng(6)
+    fs, f0, fp, n = 1000.0, 9.3, 1.21, 40000
+    t = np.arange(n) / fs
+    phase, pphase = 2 * np.pi * f0 * t + 0.3, 2 * np.pi * fp * t - 1.1
+    lines = {(1, 0): [3e-10, 2e-10], (2, 0): [1e-10, 0.0], (3, 0): [5e-11, 1e-10],
+             (1, 1): [4e-10, 1e-10], (1, -1): [2e-10, 3e-10], (2, 1): [1e-10, 2e-10], (0, 1): [5e-10, 1e-10]}
+    z = sum(np.asarray(a)[None, :] * np.cos(nn * phase + jj * pphase)[:, None] for (nn, jj), a in lines.items())
+    sigma = np.array([67e-12, 90e-12])
+    z = z + rng.normal(size=(n, 2)) * sigma
+    wrapped = np.mod(pphase + np.pi, 2 * np.pi) - np.pi  # as truth/polhode_phase is stored
+    info = harmonic_information(z, phase, fs, f0, n_harmonics=3, polhode_phase=wrapped)
+    np.testing.assert_allclose(info.noise, np.broadcast_to(sigma[:, None], (2, 3)), rtol=0.08)
+    snr = {k: float(np.sum(np.square(a) / (2 * sigma**2))) for k, a in lines.items()}
+    j_ff = sum(nn * nn * v for (nn, _), v in snr.items())
+    j_fp = sum(nn * jj * v for (nn, jj), v in snr.items())
+    j_pp = sum(jj * jj * v for (_, jj), v in snr.items())
+    assert info.information == pytest.approx(j_ff - j_fp**2 / j_pp, rel=0.12)
+    blind = harmonic_information(z, phase, fs, f0, n_harmonics=3)
+    assert np.min(blind.noise[:, :2] / sigma[:, None]) > 2.0  # the harmonics with sidebands
+
+
 def test_filtered_truth_agrees_with_the_streaming_delayed_filter() -> None:
     from estimators._fir import DelayedDecimator, lowpass
     from estimators.metrics import filtered_truth

@@ -7,7 +7,8 @@ against the file's ``truth/`` group:
   ratio to the Cramér–Rao bound for that much data. The bound uses the file's own
   harmonic amplitudes and the noise at each harmonic (:func:`estimators.metrics.harmonic_information`
   on the first ``bound_span`` seconds, phases from ``truth/spin_phase``), so it holds for
-  coloured noise and data from any source.
+  coloured noise and data from any source; with ``truth/polhode_phase`` the polhode lines
+  are fitted too and bring their information (f_p unknown), instead of counting as noise.
 - MC: ASD of p̂ − p per decade over the noise floor √diag((SᵀS)⁻¹)·ASD_sensor (paper
   Eq. 25; the sensor ASD from the attribute ``noise_asd`` when the file states it, else
   the median noise at the harmonics). p is the truth seen through the method's output
@@ -76,7 +77,11 @@ def _bound_information(path: Path, fs: float, span: float):
         z = np.asarray(f["z"][:n], dtype=float)
         phase = np.asarray(f["truth"]["spin_phase"][:n], dtype=float)
         f0 = float(np.mean(f["truth"]["spin_frequency"][:n]))
-    return harmonic_information(z, np.unwrap(phase), fs, f0)
+        polhode = f["truth"].get("polhode_phase")
+        polhode = None if polhode is None else np.asarray(polhode[:n], dtype=float)
+    if polhode is not None and np.ptp(np.unwrap(polhode)) == 0.0:
+        polhode = None  # no polhode motion (θ_p = 0): the harmonics alone
+    return harmonic_information(z, np.unwrap(phase), fs, f0, polhode_phase=polhode)
 
 
 def _spin_scores(est, truth_f: np.ndarray, bound, checkpoints: Sequence[float]) -> dict[str, Any]:
