@@ -48,7 +48,9 @@ Writes ``mc_asd_theta_<θ>.png`` per θ_p (of the k1 = 0.1 cases) and ``damped.p
 prints the table, then the JSON object last.
 
 Run time here (2 cores shared with other runs, load ~6, ``--jobs 2``, the estimators'
-polhode mode off): full 1413 s (24 min), quick 273 s (4.5 min). A plant build at
+polhode mode off): full 1413 s (24 min), quick 273 s (4.5 min); with the polhode mode
+(``auto``) on an idle 2-vCPU AMD EPYC VM, full 2609 s (43.5 min; the stage runs at
+~15–30x real time, the 12000 s damped run alone 1245 s). A plant build at
 l_max = 1000 takes 40-50 s of one core (θ_p > 0), an 1100 s undamped run with both
 methods ~15 s, the damped full model from θ_0 = 1e-4 ~35x real time: ~30 core-minutes
 for the full mode.
