@@ -55,6 +55,19 @@ def damped():
     return _run(0.0)
 
 
+@pytest.fixture(scope="module")
+def kf_on(polhode):
+    """The KF with the stage over the polhode record (estimator, rows), shared by the tests
+    that only read it."""
+    return _estimate(polhode, "kf", "auto")
+
+
+@pytest.fixture(scope="module")
+def kf_ref(damped):
+    """The KF alone over the damped record (same seeds)."""
+    return _estimate(damped, "kf", "off")
+
+
 def _estimate(data, method: str, mode: str, chunks=None):
     plant, chunk, delay = data
     est = make_estimator(method, plant.sample_rate, plant.sensor_direction, delay=delay, polhode=mode)
@@ -101,9 +114,9 @@ def test_the_search_finds_no_polhode_in_a_damped_record_with_aliased_harmonics(d
     assert found.false_alarm_probability > 1e-3  # noise alone: a p-value, not a near miss
 
 
-def test_the_stage_finds_the_polhode_and_states_its_frequency(polhode):
+def test_the_stage_finds_the_polhode_and_states_its_frequency(polhode, kf_on):
     plant, _chunk, _ = polhode
-    est, out = _estimate(polhode, "kf", "auto")
+    est, out = kf_on
     assert est.detected is True
     assert out.attributes["polhode_detected"] is True
     f_true = plant.polhode_rate / (2.0 * math.pi)
@@ -133,12 +146,12 @@ def test_the_stage_takes_the_polhode_leak_out_of_the_batch_estimator(polhode, da
     assert np.max(leak_on) < 0.3 * np.max(leak_off)
 
 
-def test_with_the_stage_the_kalman_spin_frequency_is_that_of_the_damped_record(polhode, damped):
+def test_with_the_stage_the_kalman_spin_frequency_is_that_of_the_damped_record(polhode, kf_on, kf_ref):
     """The KF's spin frequency on the polhode record with the stage against the same
     estimator on the damped record (same seeds): within 2 stated σ at 20 s and at the end
     (measured: 3.0e-8 vs 3.3e-8 Hz at 20 s, −6.2e-8 vs −6.6e-8 Hz at 40 s)."""
-    _, on = _estimate(polhode, "kf", "auto")
-    _, ref = _estimate(damped, "kf", "off")
+    _, on = kf_on
+    _, ref = kf_ref
     f0 = polhode[1].spin_frequency[0]
     for i in (int(np.searchsorted(on.time, 20.0)), len(on) - 1):
         assert on.time[i] == ref.time[i]
@@ -146,15 +159,15 @@ def test_with_the_stage_the_kalman_spin_frequency_is_that_of_the_damped_record(p
         assert abs(on.spin_frequency[i] - f0) < 1e-8 * f0
 
 
-def test_the_stage_gives_the_same_rows_whatever_the_chunking(polhode):
-    _, one = _estimate(polhode, "kf", "auto")
+def test_the_stage_gives_the_same_rows_whatever_the_chunking(polhode, kf_on):
+    _, one = kf_on
     _, many = _estimate(polhode, "kf", "auto", chunks=[777, 3001, 5000, 999])
     for name in ("time", "p", "p_covariance", "spin_frequency", "spin_frequency_std"):
         np.testing.assert_array_equal(getattr(one, name), getattr(many, name))
     np.testing.assert_array_equal(one.extras["polhode_frequency"], many.extras["polhode_frequency"])
 
 
-def test_the_stated_mc_covariance_carries_the_templates_learning_error(polhode, damped):
+def test_the_stated_mc_covariance_carries_the_templates_learning_error(kf_on, kf_ref):
     """The stage's own error in p̂ (the KF with the stage on the polhode record minus the KF
     alone on the damped record: same seeds, same noise) against what the stage adds to the
     stated covariance, over 20–40 s.
@@ -165,8 +178,8 @@ def test_the_stated_mc_covariance_carries_the_templates_learning_error(polhode, 
     is optimistic by up to 2× (the transient after the acquisition, README), hence [0.25, 4].
     Measured: 1.30 (without the added term the ratio is that over zero).
     """
-    est, on = _estimate(polhode, "kf", "auto")
-    _, ref = _estimate(damped, "kf", "off")
+    est, on = kf_on
+    _, ref = kf_ref
     added = est.canceller.template_covariance()
     assert added.shape == (len(est.canceller.history), 3, 3)
     assert np.all(np.isfinite(added))
