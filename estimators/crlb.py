@@ -19,6 +19,7 @@ from scipy import signal
 from models.validation import InputShapeError, fail, integer, positive
 
 from ._inputs import per_channel
+from ._polhode_search import distinct_lines
 
 __all__ = ["HarmonicInformation", "crlb_from_asd", "harmonic_information", "spin_frequency_crlb"]
 
@@ -228,18 +229,10 @@ def harmonic_information(
 
 def _polhode_lines(f0: float, f_p: float, fs: float, n_h: int, sidebands: int, duration: float) -> np.ndarray:
     """The lines (n, j) n = 0 … n_h, |j| ≤ ``sidebands`` (j > 0 at n = 0) of a record with a
-    polhode, below fs/2 − 1 Hz and above 2/``duration``, one of any two closer than
-    2/``duration`` [Hz] (a nearly commensurate f/f_p) kept, the harmonics first."""
+    polhode below fs/2 − 1 Hz, 2/``duration`` [Hz] clear of DC and of each other (of two
+    closer, a nearly commensurate f/f_p, the one :func:`~estimators._polhode_search.distinct_lines`
+    prefers: the harmonic, then the lower |j|)."""
     n, j = np.meshgrid(np.arange(n_h + 1), np.arange(-sidebands, sidebands + 1), indexing="ij")
     cand = np.column_stack([n.ravel(), j.ravel()])
-    cand = cand[(cand[:, 0] > 0) | (cand[:, 1] > 0)]
-    cand = cand[np.argsort(np.abs(cand[:, 1]), kind="stable")]  # j = 0 first, then |j| = 1 …
-    freq = np.abs(cand[:, 0] * f0 + cand[:, 1] * f_p)
-    ok = (freq < 0.5 * fs - 1.0) & (freq > 2.0 / duration)
-    kept: list[int] = []
-    taken = np.empty(0)
-    for i in np.flatnonzero(ok):
-        if taken.size == 0 or np.min(np.abs(taken - freq[i])) > 2.0 / duration:
-            kept.append(i)
-            taken = np.append(taken, freq[i])
-    return cand[kept]
+    cand = cand[((cand[:, 0] > 0) | (cand[:, 1] > 0)) & (np.abs(cand[:, 0] * f0 + cand[:, 1] * f_p) < 0.5 * fs - 1.0)]
+    return distinct_lines(cand, f0, f_p, fs, 0.25 * duration)  # its tolerance 1/(2 · duration/4) = 2/duration

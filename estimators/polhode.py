@@ -188,13 +188,13 @@ class PolhodeCanceller:
     acquisition_samples : int
         Samples of the acquisition [1] (its centre is the phases' origin).
     config : PolhodeConfig
-    sensor_direction : numpy.ndarray, optional
-        ``(K, 3)`` unit vectors ŝ^k [1]; with them each block also gives the covariance the
-        template's learning error adds to p̂ (:meth:`template_covariance`).
+    sensor_direction : numpy.ndarray
+        ``(K, 3)`` unit vectors ŝ^k [1]: the span of S for the lines (0, j) and the
+        covariance the template's learning error adds to p̂ (:meth:`template_covariance`).
     """
 
     def __init__(self, search: PolhodeSearch, sample_rate: float, acquisition_samples: int,
-                 config: PolhodeConfig, sensor_direction: np.ndarray | None = None) -> None:
+                 config: PolhodeConfig, sensor_direction: np.ndarray) -> None:
         self.config = config
         fs = self.sample_rate = float(sample_rate)
         self.block_samples = m = check_block(config.block_duration, fs)
@@ -242,30 +242,27 @@ class PolhodeCanceller:
         # G times the second moment Re E[q̄ q̄ᴴ] of their means q̄ over groups of G blocks
         # (N+1, 2J_max+1, 3, 3) [m²] (a block phasor's variance if they are uncorrelated;
         # white noise at first); the weight of the learnt mean, Σ g_b² over its blocks.
-        self._pinv = None if sensor_direction is None else sensor_pseudo_inverse(np.asarray(sensor_direction, float))
-        if self._pinv is not None:
-            self._qvar = np.einsum("ck,njk,dk->njcd", self._pinv, self._dvar, self._pinv)
-            self._qsum = np.zeros(self._qvar.shape[:3], complex)
+        self._direction = np.asarray(sensor_direction, float)
+        self._pinv = sensor_pseudo_inverse(self._direction)
+        self._span = self._direction @ self._pinv  # S S† (K, K)
+        self._qvar = np.einsum("ck,njk,dk->njcd", self._pinv, self._dvar, self._pinv)
+        self._qsum = np.zeros(self._qvar.shape[:3], complex)
         self._qcount = self._groups = 0
-        self._weight2 = 1.0 / float(np.max(self.count))
+        self._weight2 = self._weight2_span = 1.0 / float(np.max(self.count))
         self._line_cycles = n_grid * self._rate_s + j_grid * self._rate_p  # per sample
         self._response: np.ndarray | None = None  # |H|² per line, once the output filter is known
         self._pending: list[np.ndarray] = []  # per-line covariances of blocks before that
         self.covariance_history: list[np.ndarray | None] = []  # (3, 3) [m²] per block
         self._covariance_array = np.zeros((0, 3, 3))
         # The span of S in the lines (0, j): S†r high-passed across blocks (module notes).
-        if self._pinv is not None:
-            self._sos = scipy.signal.butter(_HIGHPASS_ORDER, _HIGHPASS_FRACTION * self.f_p0, "highpass", fs=fs,
-                                            output="sos")
-            j_all = np.arange(-jm, jm + 1)
-            _, h = scipy.signal.sosfreqz(self._sos, worN=np.abs(j_all) * self.f_p0, fs=fs)
-            self._hp_gain = np.where(j_all > 0, h, np.where(j_all < 0, np.conj(h), 1.0))  # H(j f_p), H(−f) = H(f)*
-            self._hp_state: np.ndarray | None = None
-            self._hp_blocks = 0
-            self._span_count = 0.0  # blocks in the span part's mean
-            self._weight2_span = 1.0 / float(np.max(self.count))
-            self._direction = np.asarray(sensor_direction, float)
-            self._span = self._direction @ self._pinv  # S S† (K, K)
+        self._sos = scipy.signal.butter(_HIGHPASS_ORDER, _HIGHPASS_FRACTION * self.f_p0, "highpass", fs=fs,
+                                        output="sos")
+        j_all = np.arange(-jm, jm + 1)
+        _, h = scipy.signal.sosfreqz(self._sos, worN=np.abs(j_all) * self.f_p0, fs=fs)
+        self._hp_gain = np.where(j_all > 0, h, np.where(j_all < 0, np.conj(h), 1.0))  # H(j f_p), H(−f) = H(f)*
+        self._hp_state: np.ndarray | None = None
+        self._hp_blocks = 0
+        self._span_count = 0.0  # blocks in the span part's mean
         # Filter on [ε_s, δω_s, ω̇_s, ε_p, δω_p, ω̇_p] (rad, rad/s, rad/s²), zero at the reference.
         # f_p ∝ f_s (Eq. 3–4, θ_p fixed): a drift of the spin drifts the polhode by f_p/f_s of it.
         sd = _TWO_PI * config.drift_prior
@@ -348,7 +345,7 @@ class PolhodeCanceller:
         zg = np.where(good[None, :], zb, 0.0)
         coef = self._coef
         resid = zg - self._evaluate(coef, e_s, e_p, j, sidebands_only=False)
-        span_phasors = self._span_phasors(resid, e_p, j, good) if self._pinv is not None else None
+        span_phasors = self._span_phasors(resid, e_p, j, good)
         resid -= self._basis @ (self._basis.T @ resid)
         # Residual phasors per line, the projection's loss divided out.
         sl = slice(jm - j, jm + j + 1)
@@ -413,13 +410,13 @@ class PolhodeCanceller:
             span_step = (demod[0] @ self._span.T) * extra[None, :]
             coef[0, sl] += np.where(mask[0][:, None], span_step, 0.0)
         self.count = np.where(good, self.count + 1.0, self.count)
-        if self._pinv is not None:
-            self._learn_covariance(demod, mask, good, j)
+        keep = self._keep()
+        self._learn_covariance(demod, mask, good, j, keep)
         self._grow()
         # The block without its sidebands, at the updated phases.
         phases = self._phases(i0, x_post)
         e_s, e_p = self._exponentials(phases, self._tau, j)
-        clean = zb - self._evaluate(self._shrunk(), e_s, e_p, j, sidebands_only=True)
+        clean = zb - self._evaluate(self._coef * keep, e_s, e_p, j, sidebands_only=True)
         f_p = self.f_p0 + x_post[4] / _TWO_PI
         f_std = math.sqrt(max(self._p[4, 4], 0.0)) / _TWO_PI
         self.history.append((t + self._t_ref, f_p, f_std, float(np.mod(phases[2] + math.pi, _TWO_PI) - math.pi)))
@@ -450,10 +447,12 @@ class PolhodeCanceller:
         q = (np.conj(e_p) @ y) / (y.shape[0] * self._hp_gain[jm - j : jm + j + 1, None])  # (2j+1, 3)
         return q @ self._direction.T  # S q of each line (2j+1, K)
 
-    def _learn_covariance(self, demod: np.ndarray, mask: np.ndarray, good: np.ndarray, j: int) -> None:
+    def _learn_covariance(self, demod: np.ndarray, mask: np.ndarray, good: np.ndarray, j: int,
+                          keep: np.ndarray) -> None:
         """Add this block's projected phasors to the group mean (a group of ``_GROUP`` blocks
         without missing samples updates the lines' moments) and append the block's per-line
-        covariance of the template error in p̂ (before the output filter)."""
+        covariance of the template error in p̂ (before the output filter); ``keep`` the
+        shrinkage factors of :meth:`_keep`."""
         jm = self.j_max
         sl = slice(jm - j, jm + j + 1)
         g = 1.0 / min(float(np.max(self.count)), self._memory_blocks)
@@ -480,7 +479,7 @@ class PolhodeCanceller:
                 self._qcount = 0
         # Subtracted lines only (j ≠ 0, |j| ≤ J, learnable), each weighted by its shrinkage
         # factor (the positive-part shrinkage's error is about keep × var ĉ).
-        keep = self._keep().mean(axis=2)
+        keep = keep.mean(axis=2)
         live = self.mask & (np.abs(self._nj[1]) <= self.sidebands) & (self._nj[1] != 0)
         weight2 = np.full(self._qvar.shape[0], self._weight2)
         weight2[0] = self._weight2_span
@@ -515,7 +514,7 @@ class PolhodeCanceller:
 
     def template_covariance(self) -> np.ndarray:
         """The covariance (blocks, 3, 3) [m²] the template's error adds to p̂, per block
-        (NaN for blocks before :meth:`set_output_filter`, or without ``sensor_direction``)."""
+        (NaN for blocks before :meth:`set_output_filter`)."""
         done, hist = self._covariance_array.shape[0], self.covariance_history
         if done < len(hist):
             more = np.array([np.full((3, 3), np.nan) if c is None else c for c in hist[done:]]).reshape(-1, 3, 3)
@@ -668,10 +667,7 @@ class PolhodeEstimator:
         elif self.canceller is not None and self._buffer.shape[0]:
             tail, self._buffer = self.canceller.tail(self._buffer), self._buffer[:0]
             parts.append(self._core_step(tail))
-        final = self.core.finish()
-        if len(final) and self.canceller is not None and self.canceller.response is None:
-            self.canceller.set_output_filter(self.core.output_filter)
-        parts.append(self._decorate(final))
+        parts.append(self._core_step(None))
         return Estimates.concatenate(parts, parts[-1])
 
     def _decide(self, acquisition: np.ndarray) -> None:
@@ -710,9 +706,11 @@ class PolhodeEstimator:
             parts.append(self._core_step(buf[:0]))
         return Estimates.concatenate(parts, parts[-1])
 
-    def _core_step(self, z: np.ndarray) -> Estimates:
-        est = self.core.step(z)
-        if len(est) and self.canceller.response is None:
+    def _core_step(self, z: np.ndarray | None) -> Estimates:
+        """The estimator's rows from ``z`` (None: its ``finish``); its output filter goes to
+        the canceller with its first rows."""
+        est = self.core.finish() if z is None else self.core.step(z)
+        if len(est) and self.canceller is not None and self.canceller.response is None:
             self.canceller.set_output_filter(self.core.output_filter)
         return self._decorate(est)
 
