@@ -190,5 +190,6 @@ def test_a_rejected_step_names_z_and_leaves_no_trace(samples, kind, cut, data):
     first = est.step(z[:cut])
     with numpy_warnings_are_errors(), pytest.raises(ValueError, match=r"^z: expected .*, got "):
         est.step(bad)
-    # as the same two calls without the bad one between them
-    _same_outputs([first, est.step(z[cut:])], _steps(samples, kind, z, [cut]))
+    # as the same samples without the bad call between them: the whole record's outputs in
+    # one call (any chunking gives those, bit for bit: the test above)
+    _same_outputs([first, est.step(z[cut:])], [samples["reference"][kind, "missing"]])

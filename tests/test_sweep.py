@@ -44,9 +44,9 @@ def _check_workers(summary, n, prefix):
 def test_local_pool_and_local_cluster_give_the_same_table(tmp_path):
     from distributed import LocalCluster
 
-    spec = _spec()
+    spec = _spec(seeds=1)  # 80 s: the MC spectrum needs 64 rows of the batch estimator after its settling
     pool = run_sweep(spec, tmp_path / "pool", workers=2)
-    assert pool["points"] == 4 and pool["run"] == 4 and len(pool["rows"]) == 8
+    assert pool["points"] == 2 and pool["run"] == 2 and len(pool["rows"]) == 4
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         dask = run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address)
     assert dask["where"].startswith("dask scheduler tcp://")
@@ -57,7 +57,7 @@ def test_local_pool_and_local_cluster_give_the_same_table(tmp_path):
     assert 50 < point["worker_peak_rss_mb"] < 8000 and point["wall_time_s"] > 0
     assert (tmp_path / "pool" / "results.csv").read_text() == (tmp_path / "dask" / "results.csv").read_text()
     rows = pool["rows"]
-    assert [r["sensors.count"] for r in rows] == [6, 6, 6, 6, 12, 12, 12, 12]
+    assert [r["sensors.count"] for r in rows] == [6, 6, 12, 12]
     assert all(np.isfinite(r[m]) for r in rows for m in ("spin_rel_error", "crlb_ratio", "mc_floor_ratio_max"))
     # the Kalman filter is far nearer the bound than the batch estimator at 20 s
     kf = np.array([r["crlb_ratio"] for r in rows if r["estimator"] == "kf"])
@@ -65,7 +65,7 @@ def test_local_pool_and_local_cluster_give_the_same_table(tmp_path):
     assert np.sqrt(np.mean(kf**2)) < 3 and np.sqrt(np.mean(ls**2)) > 20
     with h5py.File(tmp_path / "pool" / "results.h5", "r") as f:
         assert json.loads(f.attrs["sweep"])["vary"] == {"sensors.count": [6, 12]}
-        np.testing.assert_array_equal(f["sensors.count"][...], [6, 6, 6, 6, 12, 12, 12, 12])
+        np.testing.assert_array_equal(f["sensors.count"][...], [6, 6, 12, 12])
         assert [v.decode() for v in f["estimator"][...]][:2] == ["kf", "ls"]
         np.testing.assert_array_equal(f["crlb_ratio"][...], [r["crlb_ratio"] for r in rows])
     assert Path(pool["plot"]).stat().st_size > 0
