@@ -22,7 +22,13 @@ contract):
    [ε, δω, ω̇] of each, measured every block from the template's residual phasors:
    for a phase error (δ_s, δ_p) the residual of line (n, j) is i(nδ_s + jδ_p) c_nj, and the
    least-squares (δ_s, δ_p) over all lines and sensors is the measurement, with its 2 × 2
-   covariance.
+   covariance. That covariance takes the lines for independent, which they are not (lines
+   nearer than 1/T_block share their noise within a block, the template's error persists
+   over blocks): on a development record (k1 = 0.127, θ_p = 1e-3) the polhode phase
+   measurements scatter 1.9× their stated σ about the truth, their 32-block means 2.4×.
+   So the stated σ of f_p is the filter's times √λ, λ the long-run variance of the
+   polhode phase's normalised innovations by batch means (:class:`InnovationScale`); the
+   filter itself is left as it is.
 3. **Template**, c_nj^k for the spin harmonics up to fs (those above Nyquist alias and are
    fitted where they land) and the sidebands |j| ≤ J of the harmonics below Nyquist: each
    block's residual, demodulated at every line (after the block's constant and slope are
@@ -87,7 +93,7 @@ from ._threads import one_blas_thread
 from .base import Estimates, Estimator
 from .equations import sensor_pseudo_inverse
 
-__all__ = ["POLHODE_MODES", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator"]
+__all__ = ["POLHODE_MODES", "InnovationScale", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator"]
 
 POLHODE_MODES = ("auto", "on", "off")
 _TWO_PI = 2.0 * math.pi
@@ -173,6 +179,36 @@ def _weighted(response: np.ndarray, per_line: np.ndarray) -> np.ndarray:
 def _kinematics(dt: float) -> np.ndarray:
     """F over ``dt`` of one phase's [ε, δω, ω̇] (constant acceleration)."""
     return np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+
+
+class InnovationScale:
+    """By how much a filter's normalised innovations u_k (unit variance, uncorrelated if its
+    measurement model holds) exceed that model: their long-run variance by batch means,
+    λ = max(1, mean over batches of (Σ_batch u)² / b), batches of b = ⌊√n⌋ of the n so far
+    (the batch-means rule: b grows without bound and n/b too, so correlations shorter than
+    a batch are counted, and a persistent bias as well, since the mean square is taken
+    about zero). A state that is a weighted sum of the measurements has its variance
+    scaled by λ when the excess is uniform in time."""
+
+    def __init__(self) -> None:
+        self._cumulative = np.zeros(64)  # Σ_{i<k} u_i at index k
+        self.count = 0
+
+    def add(self, u: float) -> None:
+        if self.count + 1 >= self._cumulative.size:
+            self._cumulative = np.concatenate([self._cumulative, np.zeros(self._cumulative.size)])
+        self._cumulative[self.count + 1] = self._cumulative[self.count] + u
+        self.count += 1
+
+    def factor(self) -> float:
+        """λ [1]; 1 before the first innovation."""
+        n = self.count
+        if n == 0:
+            return 1.0
+        b = math.isqrt(n)
+        groups = n // b
+        sums = np.diff(self._cumulative[: groups * b + 1 : b])
+        return max(1.0, float(sums @ sums) / (groups * b))
 
 
 class PolhodeCanceller:
@@ -276,6 +312,10 @@ class PolhodeCanceller:
         self._time: float | None = None
         self._index = 0  # global index of the next block's first sample
         self.history: list[tuple[float, float, float, float]] = []  # (t, f_p, σ f_p, φ_p) per block
+        # The phase measurements' errors exceed their stated covariance and are correlated
+        # over blocks (module notes, step 2): the stated σ of f_p is the filter's times √λ
+        # of its polhode-phase innovations.
+        self.innovation_scale = InnovationScale()
         self._history_array = np.zeros((0, 4))
 
     # ------------------------------------------------------------------ helpers
@@ -377,7 +417,10 @@ class PolhodeCanceller:
             terms = 2 * int(np.count_nonzero(w))
             chi2 = float(np.sum(w * np.abs(fit) ** 2)) / max(terms - 2, 1)
             meas = np.array([[x_prior[0] + delta[0]], [x_prior[3] + delta[1]]])
-            self._x, self._p = update(self._x, self._p, meas, cov * max(1.0, chi2), self._h)
+            r = cov * max(1.0, chi2)
+            s_pp = float(self._p[3, 3] + r[1, 1])  # the polhode phase's innovation variance (H P Hᵀ + R)
+            self.innovation_scale.add(float(delta[1]) / math.sqrt(s_pp))
+            self._x, self._p = update(self._x, self._p, meas, r, self._h)
         else:
             cov = None
         x_post = self._x[:, 0]
@@ -418,7 +461,7 @@ class PolhodeCanceller:
         e_s, e_p = self._exponentials(phases, self._tau, j)
         clean = zb - self._evaluate(self._coef * keep, e_s, e_p, j, sidebands_only=True)
         f_p = self.f_p0 + x_post[4] / _TWO_PI
-        f_std = math.sqrt(max(self._p[4, 4], 0.0)) / _TWO_PI
+        f_std = math.sqrt(self.innovation_scale.factor() * max(self._p[4, 4], 0.0)) / _TWO_PI
         self.history.append((t + self._t_ref, f_p, f_std, float(np.mod(phases[2] + math.pi, _TWO_PI) - math.pi)))
         return clean
 

@@ -20,7 +20,7 @@ from estimators._polhode_search import search_polhode
 from estimators.base import Estimates, Estimator
 from estimators.factory import make_estimator
 from estimators.metrics import filtered_truth
-from estimators.polhode import PolhodeConfig, PolhodeEstimator
+from estimators.polhode import InnovationScale, PolhodeConfig, PolhodeEstimator
 from mgrs_fmu.runs.estimate import estimate_file
 from mgrs_fmu.runs.simulate import simulate_to_file
 from models.plant import Plant
@@ -125,6 +125,36 @@ def test_the_stage_finds_the_polhode_and_states_its_frequency(polhode, kf_on):
     assert 0 < f_std < 1e-4
     assert abs(f_hat - f_true) < 5.0 * f_std
     assert np.all(np.abs(out.extras["polhode_phase"]) <= math.pi)
+
+
+def test_the_innovation_scale_is_the_long_run_variance():
+    """InnovationScale on seeded sequences of 10 000 (batches of 100, 100 batches: the
+    estimate's relative σ is about √(2/100) = 0.14, 0.04 with the bias below, so each
+    check is at 3σ or more, 0.42): white noise of
+    variance 4 gives 4; an AR(1) of unit marginal variance and ρ = 0.8 gives its long-run
+    variance (1 + ρ)/(1 − ρ) = 9 (less the batch-means bias 2ρ/((1 − ρ)² b) = 0.4); a
+    constant bias of 0.5 on unit white noise gives 1 + 0.5²·b = 26; unit white noise
+    gives no less than 1; no innovation gives 1."""
+    rng = np.random.default_rng(7)
+    n = 10_000
+
+    def scale(u):
+        s = InnovationScale()
+        for v in u:
+            s.add(float(v))
+        return s.factor()
+
+    assert InnovationScale().factor() == 1.0
+    assert abs(scale(2.0 * rng.standard_normal(n)) / 4.0 - 1.0) < 0.42
+    rho = 0.8
+    e = rng.standard_normal(n) * math.sqrt(1.0 - rho * rho)
+    ar = np.empty(n)
+    ar[0] = rng.standard_normal()
+    for i in range(1, n):
+        ar[i] = rho * ar[i - 1] + e[i]
+    assert abs(scale(ar) / (9.0 - 0.4) - 1.0) < 0.42
+    assert abs(scale(0.5 + rng.standard_normal(n)) / 26.0 - 1.0) < 0.42
+    assert scale(rng.standard_normal(n)) >= 1.0
 
 
 def test_the_stage_takes_the_polhode_leak_out_of_the_batch_estimator(polhode, damped):
