@@ -187,8 +187,8 @@ class InnovationScale:
     λ = max(1, mean over batches of (Σ_batch u)² / b), batches of b = ⌊√n⌋ of the n so far
     (the batch-means rule: b grows without bound and n/b too, so correlations shorter than
     a batch are counted, and a persistent bias as well, since the mean square is taken
-    about zero). A state that is a weighted sum of the measurements has its variance
-    scaled by λ when the excess is uniform in time."""
+    about zero). A state that is a weighted sum of the measurements, with weights smooth
+    over a batch, has its variance scaled by about λ when the excess is uniform in time."""
 
     def __init__(self) -> None:
         self._cumulative = np.zeros(64)  # Σ_{i<k} u_i at index k
