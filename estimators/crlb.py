@@ -191,6 +191,7 @@ def harmonic_information(
     m = x.shape[0]
     t = np.linspace(-1.0, 1.0, m)
     lines = np.column_stack([np.arange(1, n_h + 1), np.zeros(n_h, int)])  # (n, j)
+    f_p = 0.0
     if polhode_phase is None:
         arg = np.outer(ph, lines[:, 0])
     else:
@@ -212,7 +213,6 @@ def harmonic_information(
     nper = max(16, min(m, round(segment * fs)))
     freq, psd = signal.welch(resid, fs, nperseg=nper, axis=0)
     noise = np.empty_like(amp)
-    f_p = 0.0 if polhode_phase is None else f_p
     for i, (n, j) in enumerate(lines):
         band = np.abs(freq - abs(n * f0 + j * f_p)) <= max(1.0, 1.5 * fs / nper)
         noise[:, i] = np.sqrt(psd[band].mean(axis=0) * fs / 2.0)

@@ -73,8 +73,8 @@ def test_plant_runs_under_an_empty_environment_bit_for_bit(built, version):
 @pytest.mark.slow
 def test_all_kinds_together_and_no_crash_at_exit(built):
     """The four FMI 2.0 FMUs and the four FMI 3.0 ones in one process under env -i, 1000 steps,
-    four times (scenarios/fmu_hosts.py makes hundreds of such runs): every run exits 0 after every FMI call returned (no Py_Finalize at exit, the
-    crash of pythonfmu's FMUs). Outputs of each kind are the same in both versions. (The
+    four times (scenarios/fmu_hosts.py makes hundreds of such runs): every run exits 0 after
+    every FMI call returned (no Py_Finalize at exit, the crash of pythonfmu's FMUs). Outputs of each kind are the same in both versions. (The
     estimator's inputs are not connected here: its first batch, at 2 s, is not reached.)"""
     outputs = {"plant": ["z[1]"], "estimator": ["p_hat.x", "spin_frequency"], "controller": ["thrust.x"],
                "spacecraft": ["p.x", "attitude.y"]}

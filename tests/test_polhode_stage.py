@@ -130,8 +130,7 @@ def test_the_stage_finds_the_polhode_and_states_its_frequency(polhode, kf_on):
 def test_the_innovation_scale_is_the_long_run_variance():
     """InnovationScale on seeded sequences of 10 000 (batches of 100, 100 batches: the
     estimate's relative σ is about √(2/100) = 0.14, 0.04 with the bias below, so each
-    check is at 3σ or more, 0.42): white noise of
-    variance 4 gives 4; an AR(1) of unit marginal variance and ρ = 0.8 gives its long-run
+    check is at 3σ or more, 0.42): white noise of variance 4 gives 4; an AR(1) of unit marginal variance and ρ = 0.8 gives its long-run
     variance (1 + ρ)/(1 − ρ) = 9 (less the batch-means bias 2ρ/((1 − ρ)² b) = 0.4); a
     constant bias of 0.5 on unit white noise gives 1 + 0.5²·b = 26; unit white noise
     gives no less than 1; no innovation gives 1."""
