@@ -56,7 +56,7 @@ import scipy.linalg
 from models.validation import choice, integer, non_negative, positive
 
 from ._inputs import check_block, check_samples
-from ._robust import screen_spikes
+from ._robust import screen_blocks
 from ._threads import one_blas_thread
 from .base import Estimates, SensorLayout
 from .equations import (
@@ -353,8 +353,11 @@ class BatchLSEstimator(SensorLayout):
         m = self.batch_samples
         rows: list[tuple] = []
         batches = data.shape[0] // m
-        for b in range(batches):
-            self._batch(data[b * m : (b + 1) * m], rows)
+        # Single-sample glitches become missing samples: that sensor sits out the batch.
+        for batch, good in screen_blocks(data, m, self._last_row):
+            self._batch(batch, good, rows)
+        if batches:
+            self._last_row = data[batches * m - 1].copy()
         self._buffer = data[batches * m :].copy()
         return self._estimates(rows)
 
@@ -366,11 +369,8 @@ class BatchLSEstimator(SensorLayout):
         extras = {"z0": z0, "fit_frequency": fit_f, "first_harmonic": amp, **self.mode_extras(z0)}
         return Estimates(t, p, p_cov, f, f_std, extras, self.attributes)
 
-    def _batch(self, batch: np.ndarray, rows: list[tuple]) -> None:
-        # Single-sample glitches become missing samples: that sensor sits out the batch.
-        last = batch[-1].copy()
-        batch, good = screen_spikes(batch, self._last_row)
-        self._last_row = last
+    def _batch(self, batch: np.ndarray, good: np.ndarray, rows: list[tuple]) -> None:
+        """One batch (M, K) [m], screened (``good``: the sensors with every sample)."""
         if self._frequency is None:
             self._pending.append((batch.copy(), good))  # held past this call: a copy
             if len(self._pending) < self.config.acquisition_batches:

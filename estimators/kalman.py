@@ -107,7 +107,7 @@ from ._fir import Decimator as _Decimator
 from ._inputs import check_block, check_samples
 from ._kalman_config import KalmanConfig, output_filter_taps
 from ._mc_noise import McNoise, mc_positions
-from ._robust import screen_spikes
+from ._robust import screen_blocks
 from ._spin_models import ModelBank
 from ._template import (
     SLOPE_TOLERANCE,
@@ -453,17 +453,18 @@ class KalmanEstimator(SensorLayout):
                 return self._empty()
             self._start(data[: self.acquisition_samples])
         blocks = data.shape[0] // m
-        for b, phase in enumerate(self._centre_phases(self._next_index, blocks)):
-            self._block(data[b * m : (b + 1) * m], phase)
+        # Single-sample glitches become missing samples: that sensor sits out the block's
+        # phase measurement, and its z0 rows around the glitch (offset-corrected S†).
+        screened = screen_blocks(data, m, self._last_row)
+        for phase, (zb, good) in zip(self._centre_phases(self._next_index, blocks), screened, strict=True):
+            self._block(zb, good, phase)
+        if blocks:
+            self._last_row = data[blocks * m - 1].copy()
         self._buffer = data[blocks * m :].copy()
         return self._emit()
 
-    def _block(self, zb: np.ndarray, centre_phase: float) -> None:
-        # Single-sample glitches become missing samples: that sensor sits out the block's
-        # phase measurement, and its z0 rows around the glitch (offset-corrected S†).
-        last = zb[-1].copy()
-        zb, good = screen_spikes(zb, self._last_row)
-        self._last_row = last
+    def _block(self, zb: np.ndarray, good: np.ndarray, centre_phase: float) -> None:
+        """One block ``zb`` (M, K) [m], screened (``good``: the sensors with every sample)."""
         complete = bool(good.all())
         fs = self.sample_rate
         m = self.block_samples

@@ -164,6 +164,40 @@ def test_no_glitch_is_found_in_clean_data(data):
     assert np.isfinite(mark_spikes(step + 1e-12 * np.random.default_rng(0).normal(size=step.shape))).all()
 
 
+@pytest.mark.parametrize("first", ["none", "row"])
+def test_blocks_screened_together_are_those_screened_one_at_a_time(data, first):
+    # screen_blocks decides the usual blocks in groups of 64 and sends the others through
+    # screen_spikes: the marked blocks and the good sensors must be the same arrays as one
+    # screen_spikes call a block gives. 150 blocks of 200 samples (three groups, the last
+    # partial) of plant data with spikes of 1 um, a NaN run across a block boundary, a
+    # sensor dead in one block and a block whose largest |dz| sits at its threshold.
+    from estimators._robust import GLITCH_FACTOR, screen_blocks, screen_spikes
+
+    _, chunk = data
+    m = 200
+    z = chunk.z[: 150 * m + 77].copy()
+    rng = np.random.default_rng(4)
+    for i in rng.integers(1, z.shape[0] - 1, 12):
+        z[i, rng.integers(12)] += 1e-6
+    z[3 * m - 5 : 3 * m + 5, 2] = np.nan
+    z[70 * m : 71 * m, 9] = np.nan
+    b = 100 * m  # sensor 4 of block 100: |dz| of 1 at the threshold, the rest of unit median
+    z[b : b + m, 4] = np.cumsum(np.where(np.arange(m) % 2, 1.0, -1.0))
+    scale = np.median(np.abs(np.diff(z[b - 1 : b + m, 4])))
+    z[b + m // 2, 4] += GLITCH_FACTOR * 1.4826 * scale - 1.0
+    previous = None if first == "none" else chunk.z[-1]
+    together = list(screen_blocks(z, m, previous))
+    assert len(together) == 150
+    for j, (marked, good) in enumerate(together):
+        block = z[j * m : (j + 1) * m]
+        alone, alone_good = screen_spikes(block, previous if j == 0 else z[j * m - 1])
+        np.testing.assert_array_equal(marked, alone)
+        np.testing.assert_array_equal(good, alone_good)
+        assert np.shares_memory(marked, z) == np.shares_memory(alone, z)  # z itself when it has no spike
+    found = sum(int(np.isnan(marked).sum()) for marked, _ in together)
+    assert found >= 10 + 200 + 12 - 2  # the gaps and (nearly) every spike are missing samples
+
+
 @pytest.mark.parametrize("kind", ["ls", "kf"])
 @pytest.mark.parametrize("gap", [10.0, 100.0])
 def test_a_data_gap_keeps_the_cycle_count(kind, gap):
