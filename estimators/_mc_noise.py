@@ -97,10 +97,11 @@ class McNoise:
         if e.shape[0]:
             dev = e - self.mean
             energy = np.einsum("ij,ij->i", dev, dev / self.band_var)
+            # Means as sums over counts: what np.mean computes, without its wrapper.
             self.mean = self.mean + e.shape[0] / min(self._count + e.shape[0], self._outputs) \
-                * dev.mean(axis=0)
+                * (np.add.reduce(dev, axis=0) / e.shape[0])
         if extra is None:
-            sample = float(np.mean(energy)) / self.trace
+            sample = float(np.add.reduce(energy)) / energy.size / self.trace
         elif e.shape[0]:
             sample = float(np.mean(np.concatenate([energy / self.trace, extra])))
         else:

@@ -60,17 +60,16 @@ class _Model:
         """Update with the measurement ``z`` of θ of variance ``r``; return the innovation and
         its variance.
 
-        The innovation y = z − Hx and its variance S = HPHᵀ + R are formed here as filterpy's
-        ``update`` forms them (the same products, so the same numbers), and ``update`` is asked
-        for x and P alone: with ``return_all`` it also evaluates a multivariate-normal log
-        density through scipy (two thirds of its time), which the bank does not use.
+        The innovation y = z − Hx and its variance S = HPHᵀ + R are the numbers filterpy's
+        ``update`` forms: H = [1, 0(, 0)] picks θ, and its products with finite x and P add
+        exact zeros to x₀ and P₀₀. ``update`` is asked for x and P alone: with ``return_all``
+        it also evaluates a multivariate-normal log density through scipy (two thirds of its
+        time), which the bank does not use.
         """
-        zm, rm = np.array([[z]]), np.array([[r]])
-        h = self.H
-        y = zm - np.atleast_1d(np.dot(h, self.x))
-        s = np.dot(np.dot(h, self.P), h.T) + rm
-        self.x, self.P = update(self.x, self.P, zm, rm, h)
-        return float(y[0, 0]), float(s[0, 0])
+        y = z - float(self.x[0, 0])
+        s = float(self.P[0, 0]) + r
+        self.x, self.P = update(self.x, self.P, np.array([[z]]), np.array([[r]]), self.H)
+        return y, s
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         x = np.zeros(3)

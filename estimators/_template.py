@@ -154,24 +154,23 @@ class BlockDesign:
     """X = X_b·R and G̃ = Rᵀ G̃_b R for R the per-harmonic rotation by nφ_c
     (cos nφ_c, sin nφ_c = ``c``, ``s``), applied without forming X."""
 
-    __slots__ = ("_gram", "_gram_base", "_minus_s", "base", "c", "s")
+    __slots__ = ("_gram", "_gram_base", "base", "c", "s")
 
     def __init__(self, base: np.ndarray, gram_base: np.ndarray, c: np.ndarray, s: np.ndarray) -> None:
         self.base = base
         self._gram_base = gram_base
         self.c = c[:, None]
         self.s = s[:, None]
-        self._minus_s = -self.s
         self._gram: np.ndarray | None = None
 
     def _rt(self, y: np.ndarray) -> np.ndarray:
         """Rᵀ y for y (2N, ·): [c·a − s·b; s·a + c·b]."""
-        return _rotate(self.c, self.s, y)
+        return _rotate(self.c, self.s, y, inverse=False)
 
     def _r(self, y: np.ndarray) -> np.ndarray:
-        """R y: [c·a + s·b; −s·a + c·b], the rotation by −s (negation and the order of a
+        """R y: [c·a + s·b; c·b − s·a], the rotation by −s (negation and the order of a
         sum's terms change no bit)."""
-        return _rotate(self.c, self._minus_s, y)
+        return _rotate(self.c, self.s, y, inverse=True)
 
     def rhs(self, zp: np.ndarray) -> np.ndarray:
         """Xᵀ zp (2N, K)."""
@@ -183,15 +182,27 @@ class BlockDesign:
 
     @property
     def gram(self) -> np.ndarray:
+        """Rᵀ G_b R (G_b symmetric), column-major: the rotation of the rows of G_b, then of
+        the rows of its transpose, held column-major as that transpose is (a product's
+        rounding depends on its operands' order).
+
+        Both rotations run on C-order operands with the cosines and sines repeated along
+        the rows: products of operands of one shape run twice as fast as ones broadcast
+        from (N, 1), and the halves of a column-major array 1.5x slower; the two copies cost
+        less than that. The numbers are those of the elementwise formula either way."""
         if self._gram is None:
-            self._gram = self._rt(self._rt(self._gram_base).T)  # Rᵀ G_b R (G_b symmetric)
+            width = self._gram_base.shape[1]
+            c = np.repeat(self.c, width, axis=1)
+            s = np.repeat(self.s, width, axis=1)
+            once = _rotate(c, s, self._gram_base, inverse=False)
+            self._gram = np.asfortranarray(_rotate(c, s, np.ascontiguousarray(once.T), inverse=False))
         return self._gram
 
 
-def _rotate(c: np.ndarray, s: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """[c·a − s·b; s·a + c·b] for y = [a; b] (2N, ·) and c, s (N, 1), into a new array of y's
-    memory order (a product's rounding depends on its operands' order: G̃ is column-major, as
-    it was when it was stacked from the halves of a transposed product)."""
+def _rotate(c: np.ndarray, s: np.ndarray, y: np.ndarray, *, inverse: bool) -> np.ndarray:
+    """[c·a − s·b; s·a + c·b] (``inverse``: [c·a + s·b; c·b − s·a]) for y = [a; b] (2N, W)
+    and c, s (N, 1) or (N, W), into a new array of y's memory order (a product's rounding
+    depends on its operands' order)."""
     n = c.shape[0]
     a, b = y[:n], y[n:]
     out = np.empty_like(y)
@@ -199,10 +210,15 @@ def _rotate(c: np.ndarray, s: np.ndarray, y: np.ndarray) -> np.ndarray:
     tmp = np.empty(a.shape)
     np.multiply(c, a, out=top)
     np.multiply(s, b, out=tmp)
-    np.subtract(top, tmp, out=top)
-    np.multiply(s, a, out=bottom)
-    np.multiply(c, b, out=tmp)
-    np.add(bottom, tmp, out=bottom)
+    np.multiply(c, b, out=bottom)
+    if inverse:
+        np.add(top, tmp, out=top)
+        np.multiply(s, a, out=tmp)
+        np.subtract(bottom, tmp, out=bottom)
+    else:
+        np.subtract(top, tmp, out=top)
+        np.multiply(s, a, out=tmp)
+        np.add(bottom, tmp, out=bottom)
     return out
 
 

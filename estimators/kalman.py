@@ -298,7 +298,7 @@ class KalmanEstimator(SensorLayout):
         self.fir_delay = 0.5 * (self._taps.size - 1) / fs
         # Template from the acquisition blocks at the reference phase.
         k = self.n_sensors
-        self._gram_sum = np.zeros((2 * n, 2 * n))
+        self._gram_sum = np.zeros((2 * n, 2 * n), order="F")  # as each G̃ is: the sums run contiguous
         self._rhs_sum = np.zeros((2 * n, k))
         self._gram_missing: dict[int, np.ndarray] = {}
         blocks = acquisition.reshape(-1, m, k)
@@ -353,7 +353,7 @@ class KalmanEstimator(SensorLayout):
     def _set_noise(self, harm_var: np.ndarray) -> None:
         """The noise per harmonic and sensor (N, K) [m²] and its weights, kept until it changes."""
         self._harm_var = harm_var
-        self._weight = 1.0 / np.vstack([harm_var, harm_var])
+        self._weight = 1.0 / np.concatenate([harm_var, harm_var])
 
     def _project(self, x: np.ndarray) -> np.ndarray:
         q = self._basis
@@ -486,12 +486,12 @@ class KalmanEstimator(SensorLayout):
         c_d = self._coef_d
         g_cd = gram @ c_d
         w_cd = self._weight * c_d
-        if complete:
-            num = np.sum(w_cd * rho)
-            den = np.sum(w_cd * g_cd)
+        if complete:  # sums over all elements: what np.sum computes, without its wrapper
+            num = np.add.reduce(w_cd * rho, axis=None)
+            den = np.add.reduce(w_cd * g_cd, axis=None)
         else:
-            num = np.sum(np.where(good[None, :], w_cd * rho, 0.0))
-            den = np.sum(np.where(good[None, :], w_cd * g_cd, 0.0))
+            num = np.add.reduce(np.where(good[None, :], w_cd * rho, 0.0), axis=None)
+            den = np.add.reduce(np.where(good[None, :], w_cd * g_cd, 0.0), axis=None)
         if den > 0:
             y = num / den
             bank.update(theta + y, 1.0 / den)
@@ -503,7 +503,8 @@ class KalmanEstimator(SensorLayout):
         both = design.values(self._coef_both)
         template, deriv = both[:, : self.n_sensors], both[:, self.n_sensors :]
         correction = (x_post[0] - theta) + (x_post[1] - domega) * self._tau
-        u = zb - template - deriv * correction[:, None]
+        u = zb - template
+        u -= deriv * correction[:, None]
         self._blocks_since_solve += 1
         if self._blocks_since_solve >= self._solve_every:
             self._update_template()
@@ -516,7 +517,7 @@ class KalmanEstimator(SensorLayout):
         scale = 0.5 * self.block_samples
         count = self._harm_count
         gain = 1.0 / np.minimum(count + 1.0, self._noise_blocks)
-        gain2 = np.vstack([gain, gain])
+        gain2 = np.concatenate([gain, gain])
         dev = resid - self._harm_mean
         power = 0.5 * (dev[:n] ** 2 + dev[n:] ** 2) / scale
         new = (1.0 - gain) * self._harm_var + gain * power
