@@ -97,3 +97,16 @@ def test_blas_rate_of_given_shapes():
     assert np.isfinite(rate) and rate > 0
     with pytest.raises(ValueError, match="inner dimensions"):
         blas_rate([((7, 30), "C", (31, 3))], repeats=1, seconds=1e-4)
+
+
+@pytest.mark.parametrize("method", ["ls", "kf"])
+def test_the_figure_is_the_shortest_of_repeats_from_one_warmed_state(method):
+    # 4 s timed after the 100 s warm-up, five times from copies of the warmed estimator
+    # (the bench raises if their estimates differ in any bit): the figure is the shortest
+    # run's, so no slower than the median's, and the ratio is of that figure.
+    from mgrs_fmu.runs.bench_estimators import bench_estimate
+
+    r = bench_estimate(method=method, duration=104.0)
+    assert r["timed_repeats"] == 5 and r["timed_seconds_of_data"] == pytest.approx(4.0)
+    assert r["real_time_factor"] >= r["real_time_factor_median"] > 0
+    assert r["floor_ratio"] == pytest.approx(r["floor_real_time_factor"] / r["real_time_factor"], rel=1e-14)

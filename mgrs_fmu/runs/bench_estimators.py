@@ -28,11 +28,15 @@ thread, just before the timing:
   the ratio moves far less than either with the machine's speed.
 
 The process is pinned to one core for the rate and the timing (``core``, with the CPU model
-in ``cpu``).
+in ``cpu``). The timing is the shortest of ``timed_repeats`` runs over the same data, each
+from a copy of the warmed-up estimator (their estimates equal bit for bit, checked), as the
+rate is the shortest of its repeats (and the higher of the rates measured before and after
+the runs); ``real_time_factor_median`` is the median run's.
 """
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Sequence
 
@@ -48,6 +52,7 @@ __all__ = ["batch_ls_flops", "bench_estimate", "blas_rate", "floor_figures", "ka
 
 _RATE_REPEATS = 9  # timed repeats of the BLAS rate (the shortest is taken)
 _RATE_SECONDS = 0.03  # each repeat's length [s]
+_TIMED_REPEATS = 5  # timed runs of the estimator from copies of its warmed-up state (the shortest is taken)
 
 
 def bench_estimate(*, method: str = "ls", duration: float = 300.0, n_harmonics: int = 50) -> dict[str, object]:
@@ -79,7 +84,7 @@ def bench_estimate(*, method: str = "ls", duration: float = 300.0, n_harmonics: 
         n, m, k = est.n_harmonics, est.batch_samples, est.n_sensors
         return [((2 * n + 1, m), "C", (m, k))]
 
-    est, out, wall, timed, plant, refits, floor = _time_estimator(make, duration, shapes)
+    est, out, (wall, median), timed, plant, refits, floor = _time_estimator(make, duration, shapes)
     n, m, k = est.n_harmonics, est.batch_samples, est.n_sensors
     refits = est.refits - refits
     per_batch = sum(batch_ls_flops(m, k, n).values())
@@ -92,6 +97,8 @@ def bench_estimate(*, method: str = "ls", duration: float = 300.0, n_harmonics: 
         "block_duration_s": 1.0,
         "n_harmonics": n_harmonics,
         "real_time_factor": timed / wall,
+        "real_time_factor_median": timed / median,
+        "timed_repeats": _TIMED_REPEATS,
         "timed_seconds_of_data": timed,
         "batches": int(out.time.size),
         "refactorisations_while_timed": refits,
@@ -257,24 +264,40 @@ def blas_rate(shapes: Sequence[tuple[tuple[int, int], str, tuple[int, int]]], *,
     return rounds * flops_round / shortest(run, repeats)
 
 
-def _time_estimator(make, duration: float, shapes):
+def _time_estimator(make, duration: float, shapes, repeats: int = _TIMED_REPEATS):
     """Data from the K = 12 plant (not timed); the estimator warmed up on the first 100 s,
     the BLAS rate of its ``shapes(est)`` measured, and the estimator timed on the rest, all
-    on one thread and one core."""
+    on one thread and one core.
+
+    The timed part runs ``repeats`` times, each on a copy of the warmed-up estimator, and the
+    shortest wall time is the figure, as the BLAS rate is the shortest of its repeats: a
+    figure and its floor both from the least disturbed runs. The rate is measured before
+    and after the timed runs and the higher taken (a slow spell over one of them would
+    lower the floor). The median run is returned too. The copies' outputs are those of one
+    run, bit for bit (checked).
+    """
     sc = scenario_from_dict({"spin": {"frequency": 10.0037}, "sensors": {"layout": "icosahedral", "count": 12}})
     plant = Plant(sc)
     z = plant.step(round(duration * plant.sample_rate)).z
     warm = round(100.0 * plant.sample_rate)
+    walls, runs = [], []
     with threadpool_limits(limits=1), one_core() as core:
-        est = make(plant.sample_rate, plant.sensor_direction)
-        est.step(z[:warm])
-        refits = getattr(est, "refits", 0)
-        rate = blas_rate(shapes(est))
-        t0 = time.perf_counter()
-        out = est.step(z[warm:])
-        wall = time.perf_counter() - t0
+        warmed = make(plant.sample_rate, plant.sensor_direction)
+        warmed.step(z[:warm])
+        refits = getattr(warmed, "refits", 0)
+        rate = blas_rate(shapes(warmed))
+        for _ in range(repeats):
+            est = copy.deepcopy(warmed)
+            t0 = time.perf_counter()
+            runs.append(est.step(z[warm:]))
+            walls.append(time.perf_counter() - t0)
+        rate = max(rate, blas_rate(shapes(warmed)))  # the rate of the less disturbed spell
+    out = runs[0]
+    for run in runs[1:]:
+        if not (np.array_equal(run.p, out.p) and np.array_equal(run.spin_frequency, out.spin_frequency)):
+            raise RuntimeError("bench: the timed repeats' estimates differ; the estimator is not deterministic")
     timed = (z.shape[0] - warm) / plant.sample_rate
-    return est, out, wall, timed, plant, refits, {"rate": rate, "core": core}
+    return est, out, (min(walls), float(np.median(walls))), timed, plant, refits, {"rate": rate, "core": core}
 
 
 def _bench_kalman(duration: float) -> dict[str, object]:
@@ -287,7 +310,7 @@ def _bench_kalman(duration: float) -> dict[str, object]:
         m, k, n = est.block_samples, est.n_sensors, est.n_harmonics
         return [((2 * n, m), "T", (m, k)), ((m, 2 * n), "C", (2 * n, 2 * k))]
 
-    est, out, wall, timed, plant, _, floor = _time_estimator(KalmanEstimator, duration, shapes)
+    est, out, (wall, median), timed, plant, _, floor = _time_estimator(KalmanEstimator, duration, shapes)
     m, k, n = est.block_samples, est.n_sensors, est.n_harmonics
     blocks = round(timed * plant.sample_rate / m)
     basis = est.low_frequency_columns
@@ -304,6 +327,8 @@ def _bench_kalman(duration: float) -> dict[str, object]:
         "output_rate_hz": plant.sample_rate / est.decimation,
         "n_harmonics": est.n_harmonics,
         "real_time_factor": timed / wall,
+        "real_time_factor_median": timed / median,
+        "timed_repeats": _TIMED_REPEATS,
         "timed_seconds_of_data": timed,
         "rows": int(out.time.size),
         "base_rebuilds_while_timed": builds,
