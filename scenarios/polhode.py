@@ -413,6 +413,7 @@ def _summarise(case_rows: list[dict]) -> dict[str, object]:
             "asd_ratio_max_single_run": float(worst_run),
             "decades": [[{k: float(v) for k, v in d.items()} for d in axis] for axis in decades],
             "nees_p": sum(r[m]["nees_p_sum"] for r in runs) / ns, "nees_p_band": list(nees_band(3, ns)),
+            "nees_p_runs": [r[m]["nees_p_sum"] / r[m]["nees_p_samples"] for r in runs],
         }
         spin = []
         for c, t in enumerate(duration_ok):
@@ -436,6 +437,7 @@ def _summarise(case_rows: list[dict]) -> dict[str, object]:
         fe = [r[m]["polhode_frequency_error_hz"] / r[m]["polhode_frequency_std_hz"] for r in runs
               if "polhode_frequency_error_hz" in r[m] and r[m]["polhode_frequency_std_hz"] > 0]
         row["polhode_frequency_nees"] = float(np.mean(np.square(fe))) if fe else None
+        row["polhode_frequency_z_runs"] = [float(v) for v in fe]
         fa = [abs(r[m]["polhode_frequency_error_hz"]) for r in runs if "polhode_frequency_error_hz" in r[m]]
         row["polhode_frequency_error_max_hz"] = float(max(fa)) if fa else None
         s[m] = row
