@@ -59,8 +59,10 @@ contract):
    f, which one record cannot tell from a line, among it): from the scatter of their means
    over groups of ``_GROUP`` blocks, since the 1 s blocks alias the MC motion at f ± 1 Hz,
    2 Hz … onto f and their phasors are correlated from block to block; scaled by the
-   weight that the running mean / exponential memory gives its blocks. The lines (0, j) at
-   j f_p, just above the band, are what counts.
+   weight that the running mean / exponential memory gives its blocks, and by the shrunk
+   coefficient's error over that variance (:func:`shrinkage_risk`, Stein's unbiased risk
+   estimate: a weak line's subtracted k·ĉ errs by up to 2.2x more than k × var ĉ says). The
+   lines (0, j) at j f_p, just above the band, are what counts.
 
 Limits, in numbers in the README: a line closer to DC than about 1/T_block (T_block =
 ``block_duration``) is not learnt (the block's projection takes it with the MC motion: the
@@ -93,7 +95,7 @@ from ._threads import one_blas_thread
 from .base import Estimates, Estimator
 from .equations import sensor_pseudo_inverse
 
-__all__ = ["POLHODE_MODES", "InnovationScale", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator"]
+__all__ = ["POLHODE_MODES", "InnovationScale", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator", "shrinkage_risk"]
 
 POLHODE_MODES = ("auto", "on", "off")
 _TWO_PI = 2.0 * math.pi
@@ -174,6 +176,16 @@ def _weighted(response: np.ndarray, per_line: np.ndarray) -> np.ndarray:
     """Σ over lines of |H|² times each line's (3, 3) covariance, symmetric to the bit [m²]."""
     c = np.einsum("nj,njcd->cd", response, per_line)
     return 0.5 * (c + c.T)
+
+
+def shrinkage_risk(ratio: np.ndarray) -> np.ndarray:
+    """Stein's unbiased estimate of E|k·ĉ − c|² / v [1] for the positive-part shrinkage
+    k = max(0, 1 − v/|ĉ|²) of a complex normal ĉ about c of variance v = E|ĉ − c|², from
+    ``ratio`` = |ĉ|²/v: 1 + 1/ratio where ĉ is kept (ratio > 1), ratio − 1 where it is
+    dropped. Two real dimensions, so the shrinkage's divergence term vanishes where it
+    keeps ĉ. Unbiased, so negative for some draws: average before clipping."""
+    ratio = np.asarray(ratio, dtype=float)
+    return np.where(ratio > 1.0, 1.0 + 1.0 / np.maximum(ratio, 1.0), ratio - 1.0)
 
 
 def _kinematics(dt: float) -> np.ndarray:
@@ -454,7 +466,7 @@ class PolhodeCanceller:
             coef[0, sl] += np.where(mask[0][:, None], span_step, 0.0)
         self.count = np.where(good, self.count + 1.0, self.count)
         keep = self._keep()
-        self._learn_covariance(demod, mask, good, j, keep)
+        self._learn_covariance(demod, mask, good, j, self._risk())
         self._grow()
         # The block without its sidebands, at the updated phases.
         phases = self._phases(i0, x_post)
@@ -491,11 +503,11 @@ class PolhodeCanceller:
         return q @ self._direction.T  # S q of each line (2j+1, K)
 
     def _learn_covariance(self, demod: np.ndarray, mask: np.ndarray, good: np.ndarray, j: int,
-                          keep: np.ndarray) -> None:
+                          risk: np.ndarray) -> None:
         """Add this block's projected phasors to the group mean (a group of ``_GROUP`` blocks
         without missing samples updates the lines' moments) and append the block's per-line
-        covariance of the template error in p̂ (before the output filter); ``keep`` the
-        shrinkage factors of :meth:`_keep`."""
+        covariance of the template error in p̂ (before the output filter); ``risk`` the
+        shrunk coefficients' errors over their variances, :meth:`_risk`."""
         jm = self.j_max
         sl = slice(jm - j, jm + j + 1)
         g = 1.0 / min(float(np.max(self.count)), self._memory_blocks)
@@ -520,13 +532,13 @@ class PolhodeCanceller:
                 self._qvar = np.where(live[..., None, None], (1.0 - gg) * self._qvar + gg * moment, self._qvar)
                 self._qsum[:] = 0.0
                 self._qcount = 0
-        # Subtracted lines only (j ≠ 0, |j| ≤ J, learnable), each weighted by its shrinkage
-        # factor (the positive-part shrinkage's error is about keep × var ĉ).
-        keep = keep.mean(axis=2)
+        # Subtracted lines only (j ≠ 0, |j| ≤ J, learnable), each weighted by its shrunk
+        # coefficients' error over their variance (mean over the sensors, clipped at 0).
+        risk = np.maximum(risk.mean(axis=2), 0.0)
         live = self.mask & (np.abs(self._nj[1]) <= self.sidebands) & (self._nj[1] != 0)
         weight2 = np.full(self._qvar.shape[0], self._weight2)
         weight2[0] = self._weight2_span
-        per_line = 2.0 * (weight2[:, None] * np.where(live, keep, 0.0))[..., None, None] * self._qvar
+        per_line = 2.0 * (weight2[:, None] * np.where(live, risk, 0.0))[..., None, None] * self._qvar
         if self._response is None:
             self._pending.append(per_line)
             self.covariance_history.append(None)
@@ -584,6 +596,16 @@ class PolhodeCanceller:
         var = self._dvar / np.minimum(self.count, self._memory_blocks)[None, None, :]
         power = np.abs(self._coef) ** 2
         return np.clip(1.0 - var / np.maximum(power, 1e-300), 0.0, 1.0)
+
+    def _risk(self) -> np.ndarray:
+        """The error of each shrunk coefficient keep·ĉ over var ĉ (N+1, 2J_max+1, K) [1]:
+        Stein's unbiased risk estimate for ĉ complex normal about its line c, 1 + var/|ĉ|²
+        where the coefficient is kept and |ĉ|²/var − 1 where it is dropped (unbiased, so it
+        may be negative for one coefficient; its mean over the sensors is clipped at 0).
+        keep × var ĉ, what it replaces, is its limit for a strong line only: for a line of
+        power s·var ĉ the error is 1.5x that at s = 0, 2.2x at s = 0.5–2, 1.25x at s = 10."""
+        var = self._dvar / np.minimum(self.count, self._memory_blocks)[None, None, :]
+        return shrinkage_risk(np.abs(self._coef) ** 2 / np.maximum(var, 1e-300))
 
     def _grow(self) -> None:
         """Widen the template by two sidebands while its outermost ones stand above their noise."""

@@ -127,6 +127,28 @@ def test_the_stage_finds_the_polhode_and_states_its_frequency(polhode, kf_on):
     assert np.all(np.abs(out.extras["polhode_phase"]) <= math.pi)
 
 
+@pytest.mark.parametrize("power", [0.0, 0.5, 2.0, 10.0, 100.0])
+def test_the_stated_template_error_is_the_shrinkage_risk(power):
+    # The template subtracts k·ĉ, k = max(0, 1 − v/|ĉ|²), and states its error from
+    # shrinkage_risk(|ĉ|²/v)·v. For ĉ complex normal about a line c of |c|² = power·v,
+    # the risk's mean must be the Monte Carlo mean square error of k·ĉ (2e5 seeded draws;
+    # bound: 4 standard errors of the difference). keep × v, the statement it replaced, is
+    # 1.5-2.2x too low for such weak lines: checked too, so the test fails on it.
+    from estimators.polhode import shrinkage_risk
+
+    rng = np.random.default_rng(17)
+    n, v = 200_000, 1.0
+    c = math.sqrt(power * v)
+    c_hat = c + math.sqrt(v / 2) * (rng.standard_normal(n) + 1j * rng.standard_normal(n))
+    keep = np.clip(1.0 - v / np.abs(c_hat) ** 2, 0.0, 1.0)
+    error = np.abs(keep * c_hat - c) ** 2
+    risk = shrinkage_risk(np.abs(c_hat) ** 2 / v) * v
+    diff = risk - error
+    assert abs(diff.mean()) < 4 * diff.std() / math.sqrt(n)
+    if power <= 10.0:
+        assert error.mean() > 1.2 * keep.mean() * v
+
+
 def test_the_innovation_scale_is_the_long_run_variance():
     """InnovationScale on seeded sequences of 10 000 (batches of 100, 100 batches: the
     estimate's relative σ is about √(2/100) = 0.14, 0.04 with the bias below, so each
