@@ -19,8 +19,8 @@ with φ(t) = Φ_ref(t) + θ(t): Φ_ref = 2π f_0 (t − t_ref) an exact referenc
 1e5 s) and θ a small correction. The template (α, β) is the Eq. 22 fit generalised to the
 tracked phase.
 
-States and filters (filterpy's ``predict``/``update``, :mod:`estimators._spin_models`)
-----------------------------------------------
+States and filters (filterpy's ``predict``/``update`` arithmetic, :mod:`estimators._spin_models`)
+-------------------------------------------------------------------------------------------------
 - Constant-spin model: x = [θ, δω] (rad, rad/s) about the reference, F = [[1, Δt], [0, 1]],
   process noise from ``frequency_noise`` (a random walk of the frequency, default none).
 - Spin-down model: x = [θ, δω, ω̇], F the constant-acceleration matrix, prior

@@ -222,3 +222,29 @@ def test_short_blocks_reach_the_floor_at_a_whole_number_of_periods(frequency) ->
         late = out.time > 10.0
         errors[block] = np.std(out.p[late] - ref[late], axis=0)
     assert np.all(errors[0.1] < 1.3 * errors[1.0]), errors
+
+
+def test_the_spin_models_arithmetic_is_filterpys_bit_for_bit() -> None:
+    """The bank's predict and update (``estimators._spin_models``) form filterpy's products
+    without its argument handling: over states and covariances spanning 1e-8 … 1e2 in scale,
+    every x and P equals filterpy's ``predict``/``update``'s to the bit (sign of zero too)."""
+    from filterpy.kalman import predict, update
+
+    from estimators._spin_models import kf_predict, kf_update, process_noise, transition
+
+    rng = np.random.default_rng(7)
+    for trial in range(4000):
+        dim = 2 + trial % 2
+        a = rng.standard_normal((dim, dim)) * 10.0 ** rng.uniform(-6, 2, (dim, 1))
+        p = a @ a.T
+        x = rng.standard_normal((dim, 1)) * 10.0 ** rng.uniform(-8, 1)
+        z = float(rng.standard_normal()) * 10.0 ** rng.uniform(-8, 1)
+        r = 10.0 ** rng.uniform(-12, 0)
+        h = np.eye(1, dim)
+        dt = rng.uniform(0.1, 2.0)
+        f, q = transition(dim, dt), process_noise(dim, dt, 10.0 ** rng.uniform(-14, -8))
+        pairs = [(update(x, p, np.array([[z]]), np.array([[r]]), h), kf_update(x, p, z, r)),
+                 (predict(x, p, F=f, Q=q), kf_predict(x, p, f, q))]
+        for theirs, ours in pairs:
+            for u, v in zip(theirs, ours, strict=True):
+                assert u.shape == v.shape and u.tobytes() == v.tobytes(), trial
