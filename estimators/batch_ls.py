@@ -9,7 +9,8 @@ The combined algorithm of Sec. VII.C, streamed batch by batch (default 1 s at 1 
    z^k ≈ z_0^k + Σ_{n=1}^{N} A_n^k cos(nφ) + B_n^k sin(nφ), φ = 2π f̂ (t − t_ref), all K
    sensors in one solve with a precomputed QR factorisation of the (M × 2N+1) design.
 2. MC estimate p̂ = S† z_0 (Eq. 24–25, :func:`estimators.equations.mass_centre`), S† precomputed; covariance from the residuals:
-   var z_0^k = s_k² [(XᵀX)⁻¹]_00 with s_k² the residual variance, Cov p̂ = S† diag(var z_0) S†ᵀ.
+   var z_0^k = s_k² [(XᵀX)⁻¹]_00 with s_k² the residual variance, Cov p̂ = c·S† diag(var z_0) S†ᵀ,
+   c the in-band scale learnt from the cross-sensor residual (below).
 3. Spin phase of each sensor at t_ref from its first harmonic, ϑ^k = −atan2(−A_1^k, B_1^k)
    (Eq. 28, :func:`estimators.equations.first_harmonic_phase`, where the sign is explained;
    ϑ^k is φ_s(t_ref) plus a constant of the sensor, which cancels below).
@@ -33,6 +34,18 @@ Design choices beyond the paper, with the reasons measured in ``scenarios/paper_
 - ``n_harmonics``: by default every harmonic below Nyquist (n f̂ < fs/2 − 1/T), not only
   those below the anti-alias cut-off: a Butterworth filter passes lines between its cut-off
   and Nyquist at up to nanometres, and leaving them out of Eq. 22 leaks them into z_0.
+- The in-band scale c: the residual variance s_k² holds everything the fit leaves, at every
+  frequency, while z_0 sees only the noise near 0 Hz. Spin lines above Nyquist aliased
+  between the fitted harmonics (a shape to l = 1000 behind the anti-alias filter) are in s_k²
+  and not in z_0: with six sensors the residual statement was 3.4× the measured variance
+  of p̂ (NEES of p 1.1 against 3). With K > 3 sensors the cross-sensor residual
+  e = z_0 − S p̂ of a batch, about the sensors' static offsets (of the sensors with data
+  when some have none), is the noise of z_0 alone (the MC motion drops out): its energy Σ e_k²/var z_0^k has expectation
+  c·trace(H diag(var z_0) Hᵀ diag(1/var z_0)), H = I − S S†, K − 3 degrees of freedom a
+  batch; c is their average with the residual statement (c = 1) as one batch's prior and an
+  exponential memory of ``noise_memory``. Coloured noise, whose level near 0 Hz exceeds
+  the broadband residual's, gives c > 1 the same way. The estimates themselves do not
+  depend on c.
 - The estimate time is the batch mid-time minus the readout's anti-alias group delay when
   the data file states it (attribute ``antialias_group_delay``), so p̂ refers to the instant
   whose p it measures.
@@ -100,6 +113,8 @@ class BatchLSConfig:
     fit_frequency : str
         ``"long_baseline"`` (default, see the module notes) or ``"batch"`` (the paper's
         literal step 1: the fit uses the latest Eq. 27 estimate).
+    noise_memory : float
+        Memory of the in-band noise scale of Cov p̂ (see the module notes) [s].
 
     Raises
     ------
@@ -115,6 +130,7 @@ class BatchLSConfig:
     min_snr: float = 30.0
     initial_frequency: float | None = None
     fit_frequency: str = "long_baseline"
+    noise_memory: float = 200.0
 
     def __post_init__(self) -> None:
         positive("block_duration", self.block_duration, "s")
@@ -125,6 +141,7 @@ class BatchLSConfig:
         non_negative("refit_tolerance", self.refit_tolerance)
         positive("min_snr", self.min_snr)
         choice("fit_frequency", self.fit_frequency, ("long_baseline", "batch"))
+        positive("noise_memory", self.noise_memory, "s")
         if self.initial_frequency is not None:
             positive("initial_frequency", self.initial_frequency, "Hz")
 
@@ -260,6 +277,11 @@ class BatchLSEstimator(SensorLayout):
         self._fit_frequency: float | None = self._frequency
         self._offset_mean = np.zeros(self.n_sensors)
         self._offset_count = 0
+        # In-band scale of Cov p̂ (module notes): the residual statement as one batch's prior.
+        hat = np.eye(self.n_sensors) - self.sensor_direction @ self.s_pinv
+        self._hat_squared = hat * hat
+        self._noise_scale = 1.0
+        self._noise_batches = 1.0
         self._last_row: np.ndarray | None = None
         self.refits = 0
 
@@ -410,15 +432,23 @@ class BatchLSEstimator(SensorLayout):
             s_pinv = self.s_pinv
             p = mass_centre(s_pinv, coef[0])
             resid0 = coef[0] - self.sensor_direction @ p
-            self._offset_count += 1
-            self._offset_mean += (resid0 - self._offset_mean) / self._offset_count
+            dev, var_used, hat_squared = resid0 - self._offset_mean, var_z0, self._hat_squared
         else:
             if good.sum() < 3 or np.linalg.matrix_rank(self.sensor_direction[good]) < 3:
                 raise ValueError(f"batch at {t0:g} s: the sensors with data ({int(good.sum())} of "
                                  f"{self.n_sensors}) do not span 3-D; expected at least 3 independent directions")
             s_pinv = sensor_pseudo_inverse(self.sensor_direction[good])
-            p = mass_centre(s_pinv, coef[0, good] - self._offset_mean[good])
-        p_cov = (s_pinv * (var_z0 if complete else var_z0[good])[None, :]) @ s_pinv.T
+            z0_good = coef[0, good] - self._offset_mean[good]
+            p = mass_centre(s_pinv, z0_good)
+            hat = np.eye(s_pinv.shape[1]) - self.sensor_direction[good] @ s_pinv
+            dev, var_used, hat_squared = z0_good - self.sensor_direction[good] @ p, var_z0[good], hat * hat
+        # The in-band scale as the batches before this one left it: a batch's statement does
+        # not depend on its own residual. Then this batch's residual into the scale and the offsets.
+        p_cov = self._noise_scale * ((s_pinv * var_used[None, :]) @ s_pinv.T)
+        self._learn_noise_scale(dev, var_used, hat_squared)
+        if complete:
+            self._offset_count += 1
+            self._offset_mean += (resid0 - self._offset_mean) / self._offset_count
         # Spin phase per sensor from the first harmonic, at t_ref.
         a1, b1 = coef[1], coef[1 + n]
         amp = np.hypot(a1, b1)
@@ -430,6 +460,22 @@ class BatchLSEstimator(SensorLayout):
         phase = first_harmonic_phase(a1, b1)
         f_batch, f_std = self._frequency_update(phase, snr, t_ref)
         return t_mid - self.delay, p, p_cov, f_batch, f_std, z0, fit.frequency, amp
+
+    def _learn_noise_scale(self, dev: np.ndarray, var_z0: np.ndarray, hat_squared: np.ndarray) -> None:
+        """One batch's cross-sensor residual about the sensors' offsets, ``dev`` (k,) [m], into
+        the in-band scale of Cov p̂ (module notes): ``var_z0`` (k,) [m²] the residual statement
+        of the k sensors with data, ``hat_squared`` (k, k) the elementwise square of their
+        I − S S†. The offsets' mean over n batches adds 1/n of the residual's variance to dev's
+        (exact with every sensor, to O(1/n) without some)."""
+        n = self._offset_count  # batches in the offset mean before this one
+        if n == 0 or dev.size <= 3 or not np.all(var_z0 > 0):
+            return
+        inv = 1.0 / var_z0
+        energy = float(np.dot(dev * dev, inv)) * n / (n + 1)
+        sample = energy / float(np.dot(hat_squared @ var_z0, inv))
+        memory = max(1.0, self.config.noise_memory / self.block_duration)
+        self._noise_batches = min(self._noise_batches + 1.0, memory)
+        self._noise_scale += (sample - self._noise_scale) / self._noise_batches
 
     def _frequency_update(self, phase: np.ndarray, snr: np.ndarray, t_ref: float) -> tuple[float, float]:
         """Eq. 26–27 between this batch and the previous one, averaged over the sensors."""

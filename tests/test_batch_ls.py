@@ -64,9 +64,8 @@ def test_mc_estimate_and_its_covariance_are_consistent():
     # Constant p, no residual motion. z_0 = p·ŝ + c^k (Eq. 23) with c^k = −H_0^k, the spin-
     # symmetric shape; removing S† c, p̂ − p over 150 batches has NEES (3 dof) whose mean lies
     # in the 99% χ² band of 150 × 3 dof — the residual-based covariance means what it says.
-    # Shape to l = 40 and no filter, so that no spin line lies above Nyquist: aliased lines
-    # between the fitted harmonics would add to the residual variance and make the stated
-    # covariance conservative (by ~35% in the default plant, measured).
+    # Shape to l = 40 and no filter, so that no spin line lies above Nyquist and the residual
+    # statement holds as it is (the learnt in-band scale stays near 1; the next test has lines).
     sc = _scenario(motion={"residual_asd": 0.0}, testmass={"l_max": 40}, antialias={"enabled": False})
     plant = Plant(sc)
     n = 150_000
@@ -83,6 +82,35 @@ def test_mc_estimate_and_its_covariance_are_consistent():
     # and the stated σ is the sensor-noise floor of a 1 s batch: 3 pm/√Hz·√(3/K)/√2 per axis
     sigma = np.sqrt(np.diagonal(out.p_covariance[5:], axis1=1, axis2=2)).mean(axis=0)
     np.testing.assert_allclose(sigma, 3e-12 * np.sqrt(3 / 12) / np.sqrt(2.0), rtol=0.05)
+
+
+def test_the_mc_covariance_holds_with_spin_lines_aliased_into_the_residual():
+    # The default plant: a shape to l = 1000 behind the anti-alias filter puts spin lines above
+    # Nyquist, aliased between the fitted harmonics, into the residual variance s_k² but not
+    # into z_0. The residual statement alone is then 1.3-1.6x the variance of p̂ (12 sensors;
+    # NEES 2.2 over rows 100-300 before the in-band scale, below the band; 1.8-2.2 with 6 or
+    # 18 sensors, measured). The scale learnt from the cross-sensor residual brings the NEES
+    # (3 dof, rows after the first 20 s, when the scale has 20 batches) into its 99% χ² band.
+    sc = _scenario(motion={"residual_asd": 0.0}, testmass={"l_max": 1000})
+    plant = Plant(sc)
+    n = 300_000
+    p = np.tile([2e-9, -1e-9, 0.5e-9], (n, 1))
+    chunk = plant.step(n, p=p)
+    delay = plant.antialias.group_delay_at_dc()
+    est = BatchLSEstimator(plant.sample_rate, plant.sensor_direction, delay=delay)
+    out = est.step(chunk.z)
+    h0 = simplified_harmonics(plant.shape, plant.sensor_direction @ plant.frame.T, 0)[:, 0].real
+    err = out.p[20:] - p[0] - est.s_pinv @ (-h0)
+    nees = np.einsum("ni,nij,nj->n", err, np.linalg.inv(out.p_covariance[20:]), err)
+    lo, hi = stats.chi2.ppf([0.005, 0.995], 3 * nees.size) / nees.size
+    assert lo <= nees.mean() <= hi
+    # The scale changes the statement only: with another memory the estimates are the same to
+    # the bit and the covariance is not.
+    other = BatchLSEstimator(plant.sample_rate, plant.sensor_direction, delay=delay,
+                             config=BatchLSConfig(noise_memory=5.0)).step(chunk.z)
+    assert out.p.tobytes() == other.p.tobytes()
+    assert out.spin_frequency.tobytes() == other.spin_frequency.tobytes()
+    assert not np.array_equal(out.p_covariance, other.p_covariance)
 
 
 def test_chunking_does_not_change_the_estimates():
@@ -109,13 +137,17 @@ def test_sensors_on_the_spin_axis_give_no_phase_but_still_measure_p():
 def test_a_sensor_with_missing_samples_is_left_out_of_that_batch():
     sc = _scenario()
     plant = Plant(sc)
-    z = plant.step(4000).z
+    clean = plant.step(4000).z
+    z = clean.copy()
     z[2100:2200, 3] = np.nan
     out = BatchLSEstimator(1000.0, plant.sensor_direction).step(z)
     assert np.all(np.isfinite(out.p)) and np.all(np.isfinite(out.spin_frequency))
     assert np.isnan(out.extras["z0"][2, 3]) and np.isfinite(out.extras["z0"][1, 3])
-    # the covariance of that batch grows (11 sensors instead of 12)
-    assert np.trace(out.p_covariance[2]) > np.trace(out.p_covariance[1])
+    # the covariance of that batch grows over the same batch with every sensor (11 sensors
+    # instead of 12; the in-band scale it is stated with is learnt from the batches before)
+    ref = BatchLSEstimator(1000.0, plant.sensor_direction).step(clean)
+    assert np.array_equal(out.p_covariance[:2], ref.p_covariance[:2])
+    assert np.trace(out.p_covariance[2]) > np.trace(ref.p_covariance[2])
 
 
 def test_science_and_calibration_modes():
@@ -141,6 +173,8 @@ def test_bad_configuration_is_reported():
         BatchLSConfig(phase_reference="end")
     with pytest.raises(ValueError, match=r"block_duration: expected a number > 0 \[s\], got 0.0"):
         BatchLSConfig(block_duration=0.0)
+    with pytest.raises(ValueError, match=r"noise_memory: expected a number > 0 \[s\], got -1.0"):
+        BatchLSConfig(noise_memory=-1.0)
     est = BatchLSEstimator(1000.0, np.eye(3))
     with pytest.raises(ValueError, match=r"z: expected shape \(n, 3\), got shape \(10, 4\)"):
         est.step(np.zeros((10, 4)))

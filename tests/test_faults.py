@@ -95,14 +95,18 @@ def test_a_lost_sensor_grows_the_stated_covariance_by_the_layout_factor(data, ki
     assert np.all(growth[gap | dead] > 1.05)
     if kind == "ls":
         # The batch estimator takes each sensor's variance of z0 from the batch's own
-        # residuals, the same ones in both runs: the rows with all sensors are those of
-        # the clean run (to 4e-6: the fit frequency moved a little during the gap), and
-        # a row without sensor k grows by its factor, within the scatter of the estimated
-        # variances over the sensors (single batches 3 % off here, the mean 1 %).
-        assert np.all(np.abs(growth[full] - 1) < 1e-4)
+        # residuals, the same ones in both runs, times the in-band scale it learns from the
+        # cross-sensor residual of every batch, through the sensors with data during an
+        # outage. Before the gap the rows are the clean run's to the bit; a row without
+        # sensor k grows by its factor, within the scatter of the estimated variances over
+        # the sensors (single batches 3 % off here, the mean 1 %) and the two runs' scales,
+        # which differ by the batches learnt without a sensor (1.0-1.7 % on the rows with all
+        # sensors after the gap here; 4e-6 before the scale, the fit frequency's move).
+        assert np.all(growth[full & (t < 15)] == 1.0)
+        assert np.all(np.abs(growth[full & (t > 25)] - 1) < 0.03)
         for rows, k in ((gap, 5), (dead, 7)):
             assert np.all(np.abs(growth[rows] / factor[k] - 1) < 0.08)
-            assert abs(np.mean(growth[rows]) / factor[k] - 1) < 0.03
+            assert abs(np.mean(growth[rows]) / factor[k] - 1) < 0.04
     else:
         # The Kalman filter learns the scale of its in-band noise from the cross-sensor
         # residuals of every row, those without a sensor through the residual of the
