@@ -8,7 +8,10 @@ does: ``OPENBLAS_CORETYPE=Haswell`` and ``=Sandybridge`` against the native Skyl
 moved the recorded values by at most, relative to the array's largest magnitude, 1.2e-15
 (plant), 1.5e-14 (estimates), 2.5e-12 (loop) and 2.8e-10 (batch-LS covariance, from a
 near-singular normal matrix). Each bound below is about a thousandfold of that, room for
-other CPUs, and still fails on any change of model.
+other CPUs, and still fails on any change of model. The record was then made anew on an AMD
+EPYC (OpenBLAS's Haswell kernel; commit 6d4dfc9, the batch-LS covariance's in-band scale):
+its rows and the Intel record's differ by at most 1.2e-15 (plant), 1.3e-15 (estimates),
+3.1e-13 (Kalman covariance) and 1.2e-12 (loop), within the same bounds.
 """
 
 import json
