@@ -282,6 +282,7 @@ class BatchLSEstimator(SensorLayout):
         self._hat_squared = hat * hat
         self._noise_scale = 1.0
         self._noise_batches = 1.0
+        self._noise_memory_batches = max(1.0, self.config.noise_memory / self.block_duration)
         self._last_row: np.ndarray | None = None
         self.refits = 0
 
@@ -448,7 +449,7 @@ class BatchLSEstimator(SensorLayout):
         self._learn_noise_scale(dev, var_used, hat_squared)
         if complete:
             self._offset_count += 1
-            self._offset_mean += (resid0 - self._offset_mean) / self._offset_count
+            self._offset_mean += dev / self._offset_count  # dev = resid0 − the mean before
         # Spin phase per sensor from the first harmonic, at t_ref.
         a1, b1 = coef[1], coef[1 + n]
         amp = np.hypot(a1, b1)
@@ -468,13 +469,11 @@ class BatchLSEstimator(SensorLayout):
         I − S S†. The offsets' mean over n batches adds 1/n of the residual's variance to dev's
         (exact with every sensor, to O(1/n) without some)."""
         n = self._offset_count  # batches in the offset mean before this one
-        if n == 0 or dev.size <= 3 or not np.all(var_z0 > 0):
+        if n == 0 or dev.size <= 3 or var_z0.min() <= 0.0:
             return
         inv = 1.0 / var_z0
-        energy = float(np.dot(dev * dev, inv)) * n / (n + 1)
-        sample = energy / float(np.dot(hat_squared @ var_z0, inv))
-        memory = max(1.0, self.config.noise_memory / self.block_duration)
-        self._noise_batches = min(self._noise_batches + 1.0, memory)
+        sample = float(dev @ (dev * inv)) * n / ((n + 1) * float(hat_squared @ var_z0 @ inv))
+        self._noise_batches = min(self._noise_batches + 1.0, self._noise_memory_batches)
         self._noise_scale += (sample - self._noise_scale) / self._noise_batches
 
     def _frequency_update(self, phase: np.ndarray, snr: np.ndarray, t_ref: float) -> tuple[float, float]:
