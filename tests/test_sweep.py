@@ -2,7 +2,10 @@
 
 import json
 import os
+import platform
 import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import h5py
@@ -184,3 +187,58 @@ def test_the_sweep_benchmark_refuses_bad_input():
         bench_sweep(backends=("slurm",))
     with pytest.raises(ValueError, match="backends"):
         bench_sweep(backends="pool")
+
+
+_HEAP_PROBE = """
+import ctypes, json
+import numpy as np
+from mgrs_fmu.runs._malloc import point_heap
+
+libc = ctypes.CDLL("libc.so.6")
+class Info(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                               "fsmblks", "uordblks", "fordblks", "keepcost")]
+libc.mallinfo2.restype = Info
+
+def mapped(nbytes):
+    before = libc.mallinfo2().hblkhd
+    a = np.ones(nbytes // 8)
+    return libc.mallinfo2().hblkhd - before
+
+out = {"outside": mapped(2**21)}
+with point_heap():
+    out["inside"] = mapped(2**21)
+    held = [np.ones(2**17) for _ in range(48)]  # 48 MiB from the heap
+    del held
+    out["heap_inside"] = libc.mallinfo2().arena  # kept for the point's next arrays
+out["heap_after"] = libc.mallinfo2().arena
+out["after"] = mapped(2**21)
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.skipif(platform.system() != "Linux" or platform.libc_ver()[0] != "glibc", reason="glibc's malloc")
+def test_a_point_keeps_its_arrays_in_the_heap_where_the_worker_fixed_glibcs_thresholds():
+    # Dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which turns off glibc's
+    # dynamic mmap threshold: each array above 128 KiB is mapped afresh, a point 29-37 % slower
+    # (measured; mgrs_fmu/runs/_malloc.py). In such a process a 2 MiB array is mapped outside
+    # point_heap and comes from the heap inside it; after it, the thresholds are the
+    # environment's again and the heap the point grew (48 MiB, kept for reuse while the point
+    # runs) is handed back (malloc_trim).
+    env = {**os.environ, "MALLOC_TRIM_THRESHOLD_": "65536"}
+    run = subprocess.run([sys.executable, "-c", _HEAP_PROBE], env=env, capture_output=True, text=True, check=True)
+    out = json.loads(run.stdout)
+    assert out["outside"] >= 2**21 and out["after"] >= 2**21
+    assert out["inside"] == 0
+    assert out["heap_inside"] >= 48 * 2**20 and out["heap_after"] < out["heap_inside"] - 40 * 2**20
+
+
+def test_the_point_heap_reads_the_thresholds_the_environment_sets(monkeypatch):
+    from mgrs_fmu.runs import _malloc
+
+    for name in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_", "GLIBC_TUNABLES"):
+        monkeypatch.delenv(name, raising=False)
+    assert _malloc._set_thresholds() == {}  # glibc dynamic: point_heap leaves it alone
+    monkeypatch.setenv("GLIBC_TUNABLES", "glibc.malloc.mmap_threshold=0x40000:glibc.malloc.arena_max=2")
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")
+    assert _malloc._set_thresholds() == {"MALLOC_TRIM_THRESHOLD_": 65536, "MALLOC_MMAP_THRESHOLD_": 0x40000}

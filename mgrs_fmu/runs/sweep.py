@@ -239,13 +239,14 @@ def run_point(scenario_toml: str, values: dict[str, Any], seed: int, duration: f
     point [MB] and library set-up time [s] (non-zero only for a process's first point).
     """
     setup = _load_libraries()
+    from ._malloc import point_heap
     from .compare import compare_file
     from .simulate import simulate_to_file
 
     start, cpu_start = time.perf_counter(), time.process_time()
     scenario = _scenario(scenario_toml, values, seed, duration)
     checkpoint = 20.0
-    with _one_thread(), tempfile.TemporaryDirectory(prefix="mgrs_sweep_") as tmp:
+    with point_heap(), _one_thread(), tempfile.TemporaryDirectory(prefix="mgrs_sweep_") as tmp:
         data = simulate_to_file(scenario, Path(tmp) / "data.h5")
         scores = compare_file(data, methods=tuple(methods), output_dir=tmp, checkpoints=(checkpoint,), plots=False)
     rows = []
