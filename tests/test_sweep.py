@@ -156,6 +156,24 @@ def test_pool_workers_start_with_one_thread_and_the_parent_keeps_its_environment
     assert os.environ["OMP_NUM_THREADS"] == "3" and "NUMBA_NUM_THREADS" not in os.environ
 
 
+def test_the_sweep_benchmark_says_where_two_tables_differ():
+    import math
+
+    from mgrs_fmu.runs.bench_sweep import table_difference
+
+    x = 0.1 + 0.2
+    first = f"sensors.count,seed,estimator,spin_rel_error\n12,100,kf,{x!r}\n12,100,ls,{1.5e-7!r}\n".encode()
+    nudged = first.replace(repr(x).encode(), repr(math.nextafter(x, 1.0)).encode())
+    d = table_difference(first, nudged)
+    # one value one ulp away: one row, its column, the relative size of an ulp of 0.3
+    assert d["rows"] == 1 and d["columns"] == ["spin_rel_error"]
+    assert d["largest_relative_difference"] == (math.nextafter(x, 1.0) - x) / math.nextafter(x, 1.0)
+    short = table_difference(first, first.rsplit(b"\n", 2)[0] + b"\n")
+    assert short["rows"] == 1 and short["columns"] == [] and math.isnan(short["largest_relative_difference"])
+    nan = table_difference(first, first.replace(b"1.5e-07", b"nan"))
+    assert nan["rows"] == 1 and math.isnan(nan["largest_relative_difference"])
+
+
 @pytest.mark.slow
 def test_the_sweep_benchmark_reports_rates_memory_and_the_floor(tmp_path, monkeypatch):
     from mgrs_fmu.runs import bench_sweep as bench_module
@@ -164,7 +182,7 @@ def test_the_sweep_benchmark_reports_rates_memory_and_the_floor(tmp_path, monkey
     (tmp_path / "small.toml").write_text(scenario_to_toml(small))
     monkeypatch.setattr(bench_module, "CONFIG", tmp_path / "small.toml")
     r = bench_module.bench_sweep(points=2, duration=25.0, backends=("pool",), methods=("kf",))
-    assert r["tables_identical"] and r["points"] == 2 and r["workers"] == 2
+    assert r["tables_identical"] and r["tables_differing"] == {} and r["points"] == 2 and r["workers"] == 2
     assert r["pool_rate_1_per_s"] > 0 and r["pool_rate_w_per_s"] > 0
     assert r["pool_speedup"] == r["pool_rate_w_per_s"] / r["pool_rate_1_per_s"]
     assert r["pool_floor_ratio"] == pytest.approx(2 / r["pool_speedup"])

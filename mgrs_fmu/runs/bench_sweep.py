@@ -9,14 +9,14 @@ libraries loaded in each worker, the points, and the table and plot written at t
 Dask cluster's own start-up is not in it: a cluster outlives a sweep).
 
 The floor. The w-worker run does the same points as the 1-worker run, with the same results
-(its table is compared bit for bit, ``tables_identical``), so the same work. The 1-worker
-run does that work back to back on one core, with nothing idle but the start-up and the
-final table, and w workers have w cores: they cannot do better than w times its rate
-unless a point runs faster beside another one, which on a shared memory system it does
-not (it can only slow down: caches, memory bandwidth, clock). So ``w × rate_1`` is the
-ideal, and ``*_floor_ratio = w × rate_1 / rate_w`` (= w / speedup) is how far a run is
-above the floor, 1 at it; a speedup of 1.8 on 2 workers is a floor ratio of 1.11. What
-the rest is made of:
+(its table is compared bit for bit, ``tables_identical``; ``tables_differing`` says where a
+run's is not), so the same work. The 1-worker run does that work back to back on one core,
+with nothing idle but the start-up and the final table, and w workers have w cores: they
+cannot do better than w times its rate unless a point runs faster beside another one, which
+on a shared memory system it does not (it can only slow down: caches, memory bandwidth,
+clock). So ``w × rate_1`` is the ideal, and ``*_floor_ratio = w × rate_1 / rate_w``
+(= w / speedup) is how far a run is above the floor, 1 at it; a speedup of 1.8 on 2 workers
+is a floor ratio of 1.11. What the rest is made of:
 
 - ``*_point_slowdown``: the points' summed wall time on w workers over that on one (1 if a
   point runs as fast beside another one; above 1 from contention, or another program on
@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["bench_sweep"]
+__all__ = ["bench_sweep", "table_difference"]
 
 CONFIG = Path(__file__).resolve().parents[2] / "scenarios" / "sweep_sensors.toml"
 BACKENDS = ("pool", "dask")
@@ -97,7 +97,9 @@ def bench_sweep(*, points: int = 24, duration: float = 25.0, workers: int = 2,
         w-worker runs) [s], ``b_load_average`` (the 1-minute load before and after each
         run) [1], ``b_worker_peak_rss_mb`` (per worker of the parallel run) [MB];
         ``dask_cluster_start_s`` [s]; ``worker_peak_rss_mb`` (the largest of all) [MB];
-        ``tables_identical`` (every run's table equal to the first's, byte for byte); and
+        ``tables_identical`` (every run's table equal to the first's, byte for byte),
+        ``tables_differing`` (per run ``b_1`` or ``b_w`` whose table is not, where it
+        differs: :func:`table_difference`; empty when they all are); and
         ``points``, ``duration``, ``workers``, ``methods``, ``cpu_count``.
     """
     from models.scenario import load_scenario, scenario_to_toml
@@ -116,12 +118,13 @@ def bench_sweep(*, points: int = 24, duration: float = 25.0, workers: int = 2,
                      duration)
     out: dict[str, Any] = {"points": points, "duration": duration, "workers": workers, "methods": list(methods),
                            "cpu_count": os.cpu_count()}
-    tables = []
+    tables, names = [], []
     with tempfile.TemporaryDirectory(prefix="mgrs_bench_sweep_") as tmp:
         for b in backends:
             one = _run(spec, b, 1, Path(tmp) / f"{b}_1")
             many = _run(spec, b, workers, Path(tmp) / f"{b}_{workers}")
             tables += [one.pop("table"), many.pop("table")]
+            names += [f"{b}_1", f"{b}_{workers}"]
             speedup = many["rate_per_s"] / one["rate_per_s"]
             out.update({f"{b}_rate_1_per_s": one["rate_per_s"], f"{b}_rate_w_per_s": many["rate_per_s"],
                         f"{b}_speedup": speedup, f"{b}_floor_ratio": workers / speedup,
@@ -133,5 +136,41 @@ def bench_sweep(*, points: int = 24, duration: float = 25.0, workers: int = 2,
             if b == "dask":
                 out["dask_cluster_start_s"] = [one["cluster_start_s"], many["cluster_start_s"]]
     out["worker_peak_rss_mb"] = max(v for b in backends for v in out[f"{b}_worker_peak_rss_mb"].values())
-    out["tables_identical"] = all(t == tables[0] for t in tables)
+    out["tables_identical"] = all(t == tables[0] for t in tables[1:])
+    out["tables_differing"] = {name: table_difference(tables[0], t) for name, t in zip(names[1:], tables[1:])
+                               if t != tables[0]}
     return out
+
+
+def table_difference(first: bytes, other: bytes) -> dict[str, Any]:
+    """Where the sweep table ``other`` differs from ``first`` (both ``results.csv``'s bytes).
+
+    Returns ``rows`` (how many rows differ, or are in one table only), ``columns`` (the
+    columns with a difference) and ``largest_relative_difference`` (|a − b| / max(|a|, |b|)
+    over the differing numbers; NaN where only one is NaN, or the rows do not pair up).
+    """
+    import csv
+    import io
+    import math
+
+    a, b = (list(csv.reader(io.StringIO(t.decode()))) for t in (first, other))
+    header = a[0] if a else []
+    rows = abs(len(a) - len(b))
+    columns: set[str] = set()
+    largest = 0.0 if len(a) == len(b) else math.nan
+    for ra, rb in zip(a[1:], b[1:]):
+        diff = [i for i, (x, y) in enumerate(zip(ra, rb)) if x != y]
+        if not diff and len(ra) == len(rb):
+            continue
+        rows += 1
+        columns.update(header[i] if i < len(header) else str(i) for i in diff)
+        for i in diff:
+            try:
+                x, y = float(ra[i]), float(rb[i])
+            except ValueError:
+                largest = math.nan
+                continue
+            scale = max(abs(x), abs(y))
+            rel = abs(x - y) / scale if scale > 0 else 0.0
+            largest = math.nan if math.isnan(rel) or math.isnan(largest) else max(largest, rel)
+    return {"rows": rows, "columns": sorted(columns), "largest_relative_difference": largest}
