@@ -27,6 +27,7 @@ import functools
 import itertools
 import math
 import os
+import sys
 from types import ModuleType
 from typing import Final, Literal, NamedTuple, TypedDict
 
@@ -59,7 +60,7 @@ _MAX_LAG: Final[int] = 12  # neighbours searched for correlated spectral estimat
 
 @functools.cache
 def _speckit() -> ModuleType:
-    """Import speckit once, undoing its process-wide BLAS thread settings."""
+    """Import speckit once, undoing its process-wide BLAS thread settings, its kernels compiled afresh."""
     saved = {key: os.environ.get(key) for key in _BLAS_THREADS}
     try:
         import speckit
@@ -69,7 +70,33 @@ def _speckit() -> ModuleType:
                 os.environ.pop(key, None)
             else:
                 os.environ[key] = value
+    _compile_afresh("speckit")
     return speckit
+
+
+def _compile_afresh(package: str) -> int:
+    """Keep ``package``'s Numba kernels out of Numba's on-disk cache; returns how many.
+
+    speckit's kernels are compiled with ``fastmath`` and ``cache=True``, and a kernel loaded
+    from the cache rounds otherwise than the same kernel compiled in the process: the same
+    LPSD gave 10–31 of 69–129 values different by ~1e-16 relative depending on whether the
+    process found the cache (so a sweep's table changed with which worker compiled first).
+    Compiled in every process (~3 s, once), the same input gives the same bits in each.
+    A kernel already compiled in this process is left as it is.
+    """
+    try:
+        from numba.core.caching import NullCache
+        from numba.core.dispatcher import Dispatcher
+    except ImportError:  # speckit without Numba runs its kernels as Python
+        return 0
+    count = 0
+    for name, module in list(sys.modules.items()):
+        if name == package or name.startswith(package + "."):
+            for kernel in vars(module).values():
+                if isinstance(kernel, Dispatcher) and not kernel.overloads:
+                    kernel._cache = NullCache()
+                    count += 1
+    return count
 
 
 class _WindowProps(NamedTuple):

@@ -8,7 +8,11 @@ false-alarm level of the test for a correct implementation (what a failure would
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -32,6 +36,8 @@ from models.noise import (
     sensor_noise_psd,
 )
 from models.sensors import geometry_matrix, layout, mc_noise_floor, pseudo_inverse
+
+ROOT = Path(__file__).resolve().parents[1]
 
 ASD = 3e-12  # [m/sqrt(Hz)], paper Sec. IV
 FS = 1.0  # [Hz] spectra tests: the 1 s batch rate (Sec. VII); 1e5 samples reach 2e-5 Hz
@@ -189,9 +195,53 @@ def test_ratio_std_matches_scatter() -> None:
     assert np.all(np.abs(ratios.mean(axis=0) - 1.0) <= 4.0 * np.mean(sds, axis=0) / math.sqrt(n_records))
 
 
+_LPSD_BYTES = """
+import sys
+import numpy as np
+{call}
+out = []
+for seed in range(4):
+    x = np.random.default_rng(seed).standard_normal(145 + 40 * seed)
+    out.append(np.asarray(spectrum(x)).tobytes())
+sys.stdout.write(b"".join(out).hex())
+"""
+_SPECKIT_ITSELF = """
+import speckit
+def spectrum(x):
+    return speckit.compute_spectrum(x, fs=10.0, Jdes=500, Kdes=100, win="hann", olap=0.5, bmin=2.0, Lmin=1,
+                                    order=0, scheduler="ltf", band=(1e-4, 5.0)).psd
+"""
+_OURS = """
+from estimators.spectra import asd_log
+def spectrum(x):
+    return asd_log(x, 10.0, f_min=1e-4, detrend="mean")[1]
+"""
+
+
+def _lpsd_hex(call: str, cache: Path) -> str:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    done = subprocess.run([sys.executable, "-c", _LPSD_BYTES.format(call=call)], env=env, cwd=ROOT,
+                          capture_output=True, text=True, check=True)
+    return done.stdout
+
+
+def test_asd_log_gives_the_same_bits_with_numba_s_disk_cache_and_without(tmp_path) -> None:
+    """speckit's fastmath kernels round otherwise when Numba loads them from its disk cache
+    than when it compiles them (10–31 of 69–129 values, ~1e-16 relative, on the machine
+    this was found on), so a process that found the cache and one that did not gave
+    different ASDs; asd_log compiles them in every process. Bit for bit: same machine,
+    same input."""
+    cache, empty = tmp_path / "numba", tmp_path / "empty"
+    _lpsd_hex(_SPECKIT_ITSELF, cache)  # speckit as it is: compiles and writes the cache
+    assert any(cache.rglob("*.nbc"))
+    with_cache, without = _lpsd_hex(_OURS, cache), _lpsd_hex(_OURS, empty)
+    assert with_cache and with_cache == without
+    assert not any(empty.rglob("*.nbc"))  # and it writes none
+
+
 def test_asd_log_is_fast_enough_for_long_records() -> None:
     x = _white(200_000, 1, 9)[:, 0]
-    asd_log(x[:1000], FS, f_min=0.0)  # JIT compilation happens once per process (cached on disk)
+    asd_log(x[:1000], FS, f_min=0.0)  # JIT compilation happens once per process
     start = time.perf_counter()
     f, _, _ = asd_log(x, FS)
     elapsed = time.perf_counter() - start
