@@ -172,6 +172,7 @@ def test_the_sweep_benchmark_says_where_two_tables_differ():
     assert short["rows"] == 1 and short["columns"] == [] and math.isnan(short["largest_relative_difference"])
     nan = table_difference(first, first.replace(b"1.5e-07", b"nan"))
     assert nan["rows"] == 1 and math.isnan(nan["largest_relative_difference"])
+    assert math.isnan(table_difference(first.replace(b"1.5e-07", b"nan"), first)["largest_relative_difference"])
 
 
 @pytest.mark.slow

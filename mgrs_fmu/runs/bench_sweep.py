@@ -136,9 +136,9 @@ def bench_sweep(*, points: int = 24, duration: float = 25.0, workers: int = 2,
             if b == "dask":
                 out["dask_cluster_start_s"] = [one["cluster_start_s"], many["cluster_start_s"]]
     out["worker_peak_rss_mb"] = max(v for b in backends for v in out[f"{b}_worker_peak_rss_mb"].values())
-    out["tables_identical"] = all(t == tables[0] for t in tables[1:])
     out["tables_differing"] = {name: table_difference(tables[0], t) for name, t in zip(names[1:], tables[1:])
                                if t != tables[0]}
+    out["tables_identical"] = not out["tables_differing"]
     return out
 
 
@@ -168,9 +168,9 @@ def table_difference(first: bytes, other: bytes) -> dict[str, Any]:
             try:
                 x, y = float(ra[i]), float(rb[i])
             except ValueError:
-                largest = math.nan
-                continue
-            scale = max(abs(x), abs(y))
-            rel = abs(x - y) / scale if scale > 0 else 0.0
-            largest = math.nan if math.isnan(rel) or math.isnan(largest) else max(largest, rel)
+                x = y = math.nan
+            if math.isnan(x) or math.isnan(y):
+                largest = math.nan  # and stays: max(nan, r) is nan
+            else:
+                largest = max(largest, abs(x - y) / (max(abs(x), abs(y)) or 1.0))
     return {"rows": rows, "columns": sorted(columns), "largest_relative_difference": largest}
