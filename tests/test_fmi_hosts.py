@@ -167,11 +167,12 @@ def test_steps_as_masters_send_them(built, version):
     assert z == list(lib.z[:, 0])
 
     # with a stop time, as OMSimulator sends its last step (1.09e-13 s)
-    from fmpy import extract, read_model_description
+    from _fmus import unzip
+    from fmpy import read_model_description
 
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    unzipped = extract(str(path))
+    unzipped = unzip(path)
     if version == 2:
         from fmpy.fmi2 import FMU2Slave
 

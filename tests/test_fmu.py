@@ -7,8 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-from _fmus import SCENARIO, open_fmu
-from fmpy import extract, read_model_description, simulate_fmu
+from _fmus import SCENARIO, open_fmu, unzip
+from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
@@ -78,7 +78,7 @@ def test_a_wrong_step_is_refused_with_a_message(plant_fmu):
     # The master is told why, through the FMI logger.
     messages = []
     with pytest.raises(FMICallException, match="status 3"):
-        simulate_fmu(str(path), stop_time=0.01, step_size=2e-3, output_interval=2e-3, debug_logging=True,
+        simulate_fmu(unzip(path), stop_time=0.01, step_size=2e-3, output_interval=2e-3, debug_logging=True,
                      logger=lambda *args: messages.append(args[-1].decode()))
     assert any("communication step 0.002 s refused" in m and "period 0.001 s" in m for m in messages)
 
@@ -185,7 +185,7 @@ def test_a_non_finite_input_refuses_the_step_and_the_instance_goes_on(plant_fmu)
                                               messages.append((status, message.decode())))
     callbacks.allocateMemory = defaultCallbacks.allocateMemory
     callbacks.freeMemory = defaultCallbacks.freeMemory
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip(path), modelIdentifier=md.coSimulation.modelIdentifier,
                     instanceName="nan")
     fmu.instantiate(loggingOn=True, callbacks=callbacks)
     fmu.setupExperiment(startTime=0.0)
@@ -226,7 +226,7 @@ from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2Ca
 path = sys.argv[1]
 md = read_model_description(path)
 vr = {v.name: v.valueReference for v in md.modelVariables}
-unzipped = extract(path)
+unzipped = extract(path, unzipdir=sys.argv[2])
 messages = {}
 
 def instance(name):
@@ -294,7 +294,8 @@ def test_a_step_before_initialisation_and_bad_parameters_are_refused_and_the_hos
     path, scenario = plant_fmu
     script = tmp_path / "host.py"
     script.write_text(_HOST)
-    run = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True, timeout=300)
+    run = subprocess.run([sys.executable, str(script), str(path), str(tmp_path / "unzipped")], capture_output=True,
+                         text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-3000:]
     out = json.loads(run.stdout.strip().splitlines()[-1])
     for rep in range(2):
@@ -335,3 +336,63 @@ def test_harness_and_libcosim_report_the_fmus_reason(plant_fmu, capfd):
     with pytest.raises(FmuError, match="libcosim failed its first step"):  # a refused step: libcosim's own error
         run_libcosim([LibcosimFmu(path, "plant")], [], 0.01, 2e-3, record=[("plant", "z[1]")], record_every=1)
     assert "communication step 0.002 s refused" in capfd.readouterr().out
+
+
+def test_fmu_components_leave_no_unzipped_fmu(plant_fmu, tmp_path, monkeypatch, capfd):
+    """Every FmuComponent removes the FMU it unzipped: after a run, after an initialisation
+    that failed (once the component is dropped) and after a libcosim run (which checks the
+    initialisation through FmuComponents first). Without that, each `mgrs cosim` or
+    `mgrs dragfree --fmu` left one unzipped FMU per component in the temporary directory."""
+    import gc
+    import tempfile
+
+    from mgrs_fmu.fmi.host.libcosim import LibcosimFmu, run_libcosim
+    from mgrs_fmu.fmi.host.master import FmuComponent, FmuError, Master
+
+    path, _ = plant_fmu
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))  # where fmpy.extract unzips
+    plant = FmuComponent(path, "plant")
+    assert plant.unzip_directory.parent == temp and plant.unzip_directory.is_dir()
+    Master([plant], []).run(0.01, 1e-3)
+    assert list(temp.iterdir()) == []
+    refused = FmuComponent(path, "plant", {"noise_asd": -1.0})
+    with pytest.raises(FmuError, match="noise_asd"):
+        Master([refused], []).run(0.01, 1e-3)
+    assert any(temp.iterdir())  # not terminated: the failed component still holds its FMU
+    del refused
+    gc.collect()
+    assert list(temp.iterdir()) == []
+    run_libcosim([LibcosimFmu(path, "plant")], [], 0.01, 1e-3, record=[("plant", "z[1]")], record_every=1)
+    capfd.readouterr()
+    assert list(temp.iterdir()) == []
+
+
+def test_check_of_a_failing_fmu_gives_its_reason_and_leaves_nothing(plant_fmu, tmp_path, monkeypatch):
+    """`mgrs fmu check` (check_fmu) on an FMU that fails its initialisation reports the FMU's
+    reason and removes the FMU it unzipped (fmpy's simulate_fmu keeps its copy on failure)."""
+    import tempfile
+    import zipfile
+
+    from mgrs_fmu.fmi.export.builder import check_fmu
+
+    path, _ = plant_fmu
+    broken = tmp_path / "broken.fmu"
+    with zipfile.ZipFile(path) as good, zipfile.ZipFile(broken, "w", zipfile.ZIP_DEFLATED) as out:
+        for item in good.infolist():
+            data = good.read(item)
+            if item.filename == "resources/scenario.toml":
+                assert b"noise_asd = 3e-12" in data
+                data = data.replace(b"noise_asd = 3e-12", b"noise_asd = -3e-12")
+            out.writestr(item, data)
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    problems, summary = check_fmu(broken, duration=0.01)
+    assert problems[0].startswith("simulation failed") and summary.endswith("failed")
+    assert any("noise_asd" in p and "expected a number >= 0" in p for p in problems)
+    assert list(temp.iterdir()) == []
+    problems, summary = check_fmu(path, duration=0.01)
+    assert problems == [] and "valid FMI 2.0" in summary
+    assert list(temp.iterdir()) == []

@@ -283,7 +283,7 @@ def check_fmu(path: str | Path, *, duration: float = 0.1) -> tuple[list[str], st
     import math
 
     import numpy as np
-    from fmpy import read_model_description, simulate_fmu
+    from fmpy import extract, read_model_description, simulate_fmu
     from fmpy.validation import validate_fmu
 
     path = Path(path)
@@ -312,11 +312,15 @@ def check_fmu(path: str | Path, *, duration: float = 0.1) -> tuple[list[str], st
         text = args[-1]
         messages.append(text.decode(errors="replace") if isinstance(text, bytes) else str(text))
 
-    try:
-        result = simulate_fmu(str(path), stop_time=duration, step_size=step, output_interval=step, logger=logger,
-                              fmi_call_logger=None)
-    except Exception as error:
-        return [f"simulation failed: {error}"] + [f"FMU said: {m}" for m in messages], f"{path}: failed"
+    # Unzipped here, not by simulate_fmu: it removes its own unzipped copy only when the
+    # simulation succeeds.
+    with tempfile.TemporaryDirectory(prefix="mgrs_check_", ignore_cleanup_errors=True) as unzipped:
+        extract(str(path), unzipdir=unzipped)
+        try:
+            result = simulate_fmu(unzipped, stop_time=duration, step_size=step, output_interval=step, logger=logger,
+                                  fmi_call_logger=None)
+        except Exception as error:
+            return [f"simulation failed: {error}"] + [f"FMU said: {m}" for m in messages], f"{path}: failed"
     expected = int(round(duration / step)) + 1
     if result.shape[0] < expected:
         problems.append(f"simulation stopped after {result.shape[0]} of {expected} communication points")

@@ -23,6 +23,8 @@ from __future__ import annotations
 import ctypes
 import logging
 import math
+import shutil
+import weakref
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -83,6 +85,11 @@ class FmuComponent:
     ``parameters`` (name → value) are set before initialisation (Real/Float64,
     Integer/Int32, Boolean or String by the variable's type). The FMI calls are named as
     the FMU's version names them (fmi2DoStep, fmi3DoStep…) in errors.
+
+    The FMU is unzipped into a temporary directory (``unzip_directory``), removed by
+    :meth:`terminate` once the instance is freed, or when the component is collected (or
+    the interpreter exits) without it: runs, sweeps and failed initialisations leave no
+    unzipped FMUs behind.
     """
 
     def __init__(self, path: str | Path, name: str, parameters: dict[str, Any] | None = None,
@@ -98,6 +105,7 @@ class FmuComponent:
         self.version = 3 if md.fmiVersion.startswith("3") else 2
         self.variables = {v.name: v for v in md.modelVariables}
         self._dir = extract(str(self.path))
+        self._remove_dir = weakref.finalize(self, shutil.rmtree, self._dir, True)
         if self.version == 2:
             from fmpy.fmi2 import FMU2Slave
 
@@ -275,9 +283,19 @@ class FmuComponent:
     def step(self, time: float, step: float) -> None:
         self._call(self._fmi("DoStep"), self.fmu.doStep, time, step, time=time, step=step)
 
+    @property
+    def unzip_directory(self) -> Path:
+        """Where the FMU is unzipped while the component lives."""
+        return Path(self._dir)
+
     def terminate(self) -> None:
-        self.fmu.terminate()
-        self.fmu.freeInstance()
+        """Terminate and free the instance (which unloads the FMU's library), then remove
+        the unzipped FMU."""
+        try:
+            self.fmu.terminate()
+            self.fmu.freeInstance()
+        finally:
+            self._remove_dir()
 
 
 @dataclass(frozen=True)
