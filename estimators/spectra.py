@@ -46,6 +46,7 @@ __all__ = [
     "asd_ratio_by_decade",
     "batch_average_floor",
     "mc_noise_floor_asd",
+    "shortest_record",
 ]
 
 Window = Literal["hann", "kaiser"]
@@ -240,6 +241,15 @@ def asd_log(
 
 
 # ---------------------------------------------------------------------------- floors
+def shortest_record(sample_rate: float, f_max: float, *, window: Window = "hann") -> int:
+    """The fewest samples at ``sample_rate`` [Hz] for which :func:`asd_log` (default
+    ``min_bin``) reaches ``f_max`` [Hz]: its lowest frequency is ``min_bin·fs/N``, the
+    window's half main-lobe width in bins (2 for Hann), and must lie below ``f_max``."""
+    fs = positive("sample_rate", sample_rate, "Hz")
+    high = positive("f_max", f_max, "Hz")
+    return math.floor(_window_props(check_window(window)).half_width * fs / high) + 1
+
+
 def mc_noise_floor_asd(sensor_direction: npt.ArrayLike, sensor_asd: float | npt.ArrayLike) -> np.ndarray:
     """Per-axis mass-centre floor ``asd·√diag((SᵀS)⁻¹)`` of ``p̂ = S† z₀`` (Eq. 25) [m/√Hz].
 

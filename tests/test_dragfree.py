@@ -126,6 +126,8 @@ def test_mgrs_dragfree_json_and_errors(tmp_path, capsys):
     (["--fmu", "--fmu-step", "sample", "--block-samples", "10"],
      "--block-samples: expected 1 (or none) with --fmu-step 'sample', got 10"),
     (["--block-samples", "10"], "--fmu-step, --block-samples: expected with --fmu only"),
+    ([], "--duration: expected at least 5.06 s (the measurement-error ASD needs 2.2 s of estimator rows"),
+    (["--fmu"], "--duration: expected at least 5.06 s"),
 ])
 def test_mgrs_dragfree_refuses_bad_fmu_steps_before_any_output(options, message, tmp_path, capsys):
     from pathlib import Path
@@ -138,6 +140,33 @@ def test_mgrs_dragfree_refuses_bad_fmu_steps_before_any_output(options, message,
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err and "Traceback" not in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("name", ["dragfree.toml", "dragfree_ls.toml"])
+def test_the_shortest_loop_runs_and_a_shorter_one_is_refused(name):
+    """At shortest_duration the loop forms every figure (before it, a run of a few seconds
+    ended in NumPy's 'need at least one array to concatenate' or an ASD's f_max); 1% shorter
+    is refused up front, naming the duration and the minimum."""
+    from mgrs_fmu.runs.loop import load_dragfree, run_dragfree, shortest_duration
+
+    cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / name)
+    cfg.duration = shortest_duration(cfg)
+    s = run_dragfree(cfg)
+    assert np.all(np.isfinite(s["measurement_error_asd_m_rthz"])) and np.all(np.isfinite(s["residual_rms_m"]))
+    cfg.duration *= 0.99
+    with pytest.raises(ValueError, match=r"^duration: expected at least [0-9.]+ s .* got [0-9.]+ s$"):
+        run_dragfree(cfg)
+
+
+def test_the_shortest_loop_runs_in_libcosim(tmp_path):
+    """libcosim adds three steps of latency to the loop (0.3 s in blocks): the shortest run
+    still forms every figure there."""
+    from mgrs_fmu.runs.loop import load_dragfree, run_dragfree_fmu, shortest_duration
+
+    cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml")
+    cfg.duration = shortest_duration(cfg)
+    s = run_dragfree_fmu(cfg, engine="libcosim", fmu_dir=tmp_path / "fmus")
+    assert np.all(np.isfinite(s["measurement_error_asd_m_rthz"])) and np.all(np.isfinite(s["residual_rms_m"]))
 
 
 def _paper_loop(duration, **loop):

@@ -248,6 +248,7 @@ def cosim(args: argparse.Namespace) -> int:
 
 def dragfree(args: argparse.Namespace) -> int:
     from ..runs.loop import (
+        check_duration,
         fmu_block_samples,
         format_report,
         load_dragfree,
@@ -268,6 +269,10 @@ def dragfree(args: argparse.Namespace) -> int:
             raise ValueError(text) from None
     elif args.fmu_step != "block" or args.block_samples is not None:
         raise ValueError("--fmu-step, --block-samples: expected with --fmu only")
+    try:
+        check_duration(cfg)
+    except ValueError as error:
+        raise ValueError(("--" if args.duration is not None else "") + str(error)) from None
     with _bar(round(cfg.duration), "dragfree", "s", args) as bar:
         if args.fmu:
             s = run_dragfree_fmu(cfg, engine=args.engine, output=args.output, on_progress=checked(bar.update),

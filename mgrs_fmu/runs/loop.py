@@ -36,6 +36,7 @@ from estimators.dropouts import DropoutSchedule
 from estimators.factory import estimator_config, make_estimator
 from estimators.kalman import output_filter_taps
 from estimators.metrics import asd_log
+from estimators.spectra import shortest_record
 from models.controller import HeldController
 from models.dragfree import _loop, design
 from models.plant import Plant
@@ -59,6 +60,7 @@ __all__ = [
     "FMU_STEPS",
     "DragFreeConfig",
     "build_dragfree_system",
+    "check_duration",
     "fmu_block_samples",
     "format_report",
     "load_dragfree",
@@ -67,6 +69,7 @@ __all__ = [
     "loop_estimator",
     "run_dragfree",
     "run_dragfree_fmu",
+    "shortest_duration",
 ]
 
 
@@ -93,6 +96,37 @@ def loop_design(cfg: DragFreeConfig):
     return latency, design(cfg.spacecraft, control_rate=cfg.control_rate, delay=latency, crossover=cfg.crossover)
 
 
+def _shortest(cfg: DragFreeConfig) -> tuple[float, float, float]:
+    """:func:`shortest_duration`, the estimator's latency and the span of rows needed [s]."""
+    latency, _ = loop_design(cfg)
+    rate = cfg.control_rate
+    rows = (shortest_record(rate, min(1.0, 0.4 * rate)) + 1) / rate
+    if latency + rows <= cfg.settle:  # the settle time is half the run
+        return 2.0 * (latency + rows), latency, rows
+    return cfg.settle + latency + rows, latency, rows
+
+
+def shortest_duration(cfg: DragFreeConfig) -> float:
+    """The shortest run [s] whose figures can be formed (:func:`check_duration`): the
+    measurement-error ASD up to min(1 Hz, 0.4 × the row rate) needs
+    :func:`estimators.spectra.shortest_record` rows, plus one for the row grid, after the
+    settle time (``loop.settle``, at most half the run), and the last row refers at worst
+    to the estimator's latency before the end. A bound: the Kalman loop of
+    ``scenarios/dragfree.toml`` runs at 4.5 s and not at 4 s (bound 5.05 s), the batch-LS
+    loop of ``dragfree_ls.toml`` at 13 s and not at 11 s (bound 15 s)."""
+    return _shortest(cfg)[0]
+
+
+def check_duration(cfg: DragFreeConfig) -> None:
+    """Refuse a ``duration`` shorter than :func:`shortest_duration`, naming it and the minimum."""
+    shortest, latency, rows = _shortest(cfg)
+    if not cfg.duration >= shortest:
+        raise ValueError(f"duration: expected at least {math.ceil(shortest * 100) / 100:g} s (the measurement-error "
+                         f"ASD needs {rows:.3g} s of estimator rows after the settle time, "
+                         f"{min(cfg.settle, 0.5 * shortest):.3g} s, and the latency, {latency:.3g} s), "
+                         f"got {cfg.duration:g} s")
+
+
 def loop_controller(cfg: DragFreeConfig):
     """The discrete controller of the loop (:func:`loop_design`), as the controller FMU of
     ``mgrs fmu build controller --dragfree`` and :func:`build_dragfree_system` carry it."""
@@ -115,6 +149,7 @@ def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
     (``t_p``, ``p``), the estimator rows (``t_hat``, ``p_hat``) and the applied thrust at the
     end of each control period (``t_control``, ``thrust``), numpy arrays. ``on_progress(s)``
     is called with the simulated seconds done, every 10 s."""
+    check_duration(cfg)
     scenario = cfg.scenario
     plant = Plant(scenario, attitude_input=True)
     fs = plant.sample_rate
@@ -406,6 +441,7 @@ def run_dragfree_fmu(cfg: DragFreeConfig, *, engine: str = "python", output: str
 
     if engine not in ("python", "libcosim"):
         raise ValueError(f"engine: expected 'python' or 'libcosim', got {engine!r}")
+    check_duration(cfg)
     with tempfile.TemporaryDirectory(prefix="mgrs_dragfree_") as tmp:
         where = Path(fmu_dir) if fmu_dir else (Path(output) / "fmus" if output is not None else Path(tmp))
         system = load_system(system if system is not None else build_dragfree_system(
