@@ -36,6 +36,7 @@ from .metrics import (
     mc_noise_floor_asd,
     nees,
     nees_band,
+    shortest_record,
     spin_frequency_crlb,
     truth_batch_average,
 )
@@ -82,6 +83,7 @@ __all__ = [
     "output_filter_taps",
     "quinn_second",
     "sensor_pseudo_inverse",
+    "shortest_record",
     "spin_frequency_crlb",
     "spin_rate",
     "truth_batch_average",

@@ -27,6 +27,7 @@ from .spectra import (
     asd_ratio_by_decade,
     batch_average_floor,
     mc_noise_floor_asd,
+    shortest_record,
 )
 
 __all__ = [
@@ -41,6 +42,7 @@ __all__ = [
     "mc_noise_floor_asd",
     "nees",
     "nees_band",
+    "shortest_record",
     "spin_frequency_crlb",
     "truth_batch_average",
 ]

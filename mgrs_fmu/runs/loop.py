@@ -35,8 +35,7 @@ import numpy as np
 from estimators.dropouts import DropoutSchedule
 from estimators.factory import estimator_config, make_estimator
 from estimators.kalman import output_filter_taps
-from estimators.metrics import asd_log
-from estimators.spectra import shortest_record
+from estimators.metrics import asd_log, shortest_record
 from models.controller import HeldController
 from models.dragfree import _loop, design
 from models.plant import Plant
@@ -109,7 +108,7 @@ def _shortest(cfg: DragFreeConfig) -> tuple[float, float, float]:
 def shortest_duration(cfg: DragFreeConfig) -> float:
     """The shortest run [s] whose figures can be formed (:func:`check_duration`): the
     measurement-error ASD up to min(1 Hz, 0.4 × the row rate) needs
-    :func:`estimators.spectra.shortest_record` rows, plus one for the row grid, after the
+    :func:`estimators.metrics.shortest_record` rows, plus one for the row grid, after the
     settle time (``loop.settle``, at most half the run), and the last row refers at worst
     to the estimator's latency before the end. A bound: the Kalman loop of
     ``scenarios/dragfree.toml`` runs at 4.5 s and not at 4 s (bound 5.05 s), the batch-LS
