@@ -680,7 +680,15 @@ class PolhodeEstimator:
 
     @property
     def samples_needed(self) -> int:
+        """Samples before :meth:`step` can give a row: the acquisition is held until decided."""
         return max(self.core.samples_needed, self.acquisition_samples)
+
+    @property
+    def record_samples_needed(self) -> int:
+        """Samples of the shortest record that gives a row (:meth:`step`, then
+        :meth:`finish`): a record shorter than the acquisition goes to the estimator
+        undecided (:meth:`finish`), so the estimator's own need."""
+        return self.core.samples_needed
 
     @property
     def detected(self) -> bool | None:

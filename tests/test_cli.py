@@ -277,6 +277,28 @@ def test_duration_shorter_than_a_sample_is_one_line(steps, scenario_file, tmp_pa
     assert steps.sizes == [] and not (tmp_path / "d.h5").exists()
 
 
+@pytest.mark.parametrize("method", ["ls", "kf"])
+def test_a_record_too_short_for_an_estimate_names_the_estimators_need(method, scenario_file, tmp_path, capsys):
+    """The error gives the samples a record needs (the estimator's own: shorter than the
+    polhode stage's 4 s acquisition, a record goes to it undecided; the message said 4000)
+    and a record that long gives estimates."""
+    from estimators.factory import make_estimator
+
+    plant = Plant(load_scenario(scenario_file))
+    need = make_estimator(method, plant.sample_rate, plant.sensor_direction, polhode="off").samples_needed
+    assert need < 4000
+    short, enough = tmp_path / "short.h5", tmp_path / "enough.h5"
+    assert _simulate(scenario_file, short, "--duration", str((need - 1) / plant.sample_rate)) == 0
+    assert _simulate(scenario_file, enough, "--duration", str(need / plant.sample_rate)) == 0
+    capsys.readouterr()
+    assert cli.main(["estimate", str(short), "-o", str(tmp_path / "e.h5"), "--method", method]) == 2
+    assert _error_line(capsys.readouterr().err) == (
+        f"mgrs: error: {short}: z: expected at least {need} samples for one estimate with method {method!r}, "
+        f"got {need - 1}")
+    assert not (tmp_path / "e.h5").exists()
+    assert cli.main(["estimate", str(enough), "-o", str(tmp_path / "e.h5"), "--method", method]) == 0
+
+
 def test_output_errors_are_one_line(steps, scenario_file, tmp_path, capsys):
     nowhere = tmp_path / "nowhere" / "d.h5"
     assert _simulate(scenario_file, nowhere) == 2

@@ -86,7 +86,7 @@ def estimate_file(
         if final is not None:
             n_out += _append(writer, final)
         if n_out == 0:
-            need = estimator.samples_needed if estimator is not None else "?"
+            need = "?" if estimator is None else getattr(estimator, "record_samples_needed", estimator.samples_needed)
             raise ValueError(
                 f"{data_path}: z: expected at least {need} samples for one estimate "
                 f"with method {method!r}, got {total}"
