@@ -93,6 +93,15 @@ def test_cli_builds_and_checks(tmp_path, capsys):
     fmu = tmp_path / "MgrsPlant.fmu"
     assert main(["fmu", "check", str(fmu)]) == 0
     assert "valid FMI 2.0 co-simulation" in capsys.readouterr().out
+    # The duration is a whole number of the FMU's 1 ms steps: 1.5 ms had been a false
+    # "simulation stopped after 2 of 3 communication points", 0.1 ms "1 steps" of none.
+    assert main(["fmu", "check", str(fmu), "--duration", "0.003"]) == 0
+    assert "over 4 points at step 0.001 s (3 steps)" in capsys.readouterr().out
+    for bad in ("0.0015", "0.0001"):
+        assert main(["fmu", "check", str(fmu), "--duration", bad]) == 2
+        out, err = capsys.readouterr()
+        assert out == "" and err == (f"mgrs: error: --duration: expected a whole number of the FMU's steps of "
+                                     f"0.001 s, at least one, got {bad} s\n")
     # A copy whose model description lost its ModelStructure fails the check.
     broken = tmp_path / "broken.fmu"
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(broken, "w") as dst:

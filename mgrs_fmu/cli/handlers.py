@@ -200,7 +200,10 @@ def fmu_build(args: argparse.Namespace) -> int:
 def fmu_check(args: argparse.Namespace) -> int:
     from ..fmi.export.builder import check_fmu
 
-    problems, summary = check_fmu(args.fmu, duration=args.duration)
+    try:
+        problems, summary = check_fmu(args.fmu, duration=args.duration)
+    except ValueError as error:
+        raise ValueError(f"--{error}") from None
     if args.json:
         _print_json({"fmu": str(args.fmu), "problems": problems, "summary": summary, "valid": not problems})
         return 1 if problems else 0

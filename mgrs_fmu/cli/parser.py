@@ -270,8 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
         "problem, printing each.",
     )
     fmu_check.add_argument("fmu", metavar="FILE.fmu", type=Path)
-    fmu_check.add_argument("--duration", type=_positive_float, default=0.1, metavar="S",
-                           help="simulated time of the check [s] (default 0.1)")
+    fmu_check.add_argument("--duration", type=_positive_float, metavar="S",
+                           help="simulated time of the check [s], a whole number of the FMU's steps (default "
+                                "0.1 s rounded up to whole steps)")
     fmu_check.add_argument("--json", action="store_true", help="print the result as one JSON line")
     fmu_check.set_defaults(handler="fmu_check")
 

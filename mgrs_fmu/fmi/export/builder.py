@@ -272,13 +272,14 @@ def build_passthrough_fmu(output: str | Path, *, period: float = 1e-3, width: in
                      step=float(period))
 
 
-def check_fmu(path: str | Path, *, duration: float = 0.1) -> tuple[list[str], str]:
+def check_fmu(path: str | Path, *, duration: float | None = None) -> tuple[list[str], str]:
     """Validate an FMI 2.0 or 3.0 Co-Simulation FMU with fmpy and simulate it for ``duration`` [s].
 
     The step is ``block_samples``/``sample_rate`` (1/``sample_rate`` without
     ``block_samples``) when the FMU has that parameter, else its default
-    experiment's step, else 1 ms. Returns the problems found (empty when none) and a
-    one-line summary.
+    experiment's step, else 1 ms. ``duration`` must be a whole number of steps (a
+    ValueError names it otherwise); by default 0.1 s rounded up to whole steps. Returns
+    the problems found (empty when none) and a one-line summary.
     """
     import math
 
@@ -306,6 +307,13 @@ def check_fmu(path: str | Path, *, duration: float = 0.1) -> tuple[list[str], st
     elif md.defaultExperiment is not None and md.defaultExperiment.stepSize is not None:
         step = float(md.defaultExperiment.stepSize)
     step = step or 1e-3
+    if duration is None:
+        duration = max(1, math.ceil(0.1 / step - 1e-9)) * step
+    steps = duration / step
+    # a whole number of steps up to the round-off of a decimal duration over a decimal step
+    if not (steps > 0.5 and abs(steps - round(steps)) <= 1e-9 * steps):
+        raise ValueError(f"duration: expected a whole number of the FMU's steps of {step:g} s, at least one, "
+                         f"got {duration:g} s")
     messages: list[str] = []
 
     def logger(*args) -> None:
@@ -321,7 +329,7 @@ def check_fmu(path: str | Path, *, duration: float = 0.1) -> tuple[list[str], st
                                   fmi_call_logger=None)
         except Exception as error:
             return [f"simulation failed: {error}"] + [f"FMU said: {m}" for m in messages], f"{path}: failed"
-    expected = int(round(duration / step)) + 1
+    expected = round(steps) + 1
     if result.shape[0] < expected:
         problems.append(f"simulation stopped after {result.shape[0]} of {expected} communication points")
     for name in result.dtype.names[1:]:
@@ -330,4 +338,4 @@ def check_fmu(path: str | Path, *, duration: float = 0.1) -> tuple[list[str], st
     outputs = len(result.dtype.names) - 1
     return problems, (f"{path}: valid FMI {md.fmiVersion} co-simulation, {len(md.modelVariables)} variables, "
                       f"{outputs} outputs finite over {result.shape[0]} points at step {step:g} s "
-                      f"({math.ceil(duration / step)} steps)")
+                      f"({round(steps)} steps)")
