@@ -169,6 +169,9 @@ def test_cosim_cli_runs_a_system_file(plant_fmu, estimator_fmu, tmp_path, capsys
     (lambda t: t.replace('to = "estimator.z[*]"', 'to = "estimator.q[*]"'), "expected a variable of estimator, got 'q[1]'"),
     (lambda t: "stepsize = 1\n" + t, "unknown key 'stepsize'"),
     (lambda t: t + "extra = 1\n", "connection[0]: expected the keys from and to"),
+    # between steps the Python master took the nearest step and libcosim the next
+    (lambda t: t.replace("stop_time = 4.0", "stop_time = 4.0005"),
+     "stop_time: expected a whole number of steps of 0.001 s, at least one, got 4.0005 s"),
 ])
 def test_cosim_cli_bad_system_is_one_line(plant_fmu, estimator_fmu, tmp_path, capsys, edit, message):
     from mgrs_fmu.cli import main
@@ -178,6 +181,31 @@ def test_cosim_cli_bad_system_is_one_line(plant_fmu, estimator_fmu, tmp_path, ca
     assert main(["-q", "cosim", str(system)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
+
+
+@pytest.mark.parametrize("engine", ["python", "libcosim"])
+def test_cosim_cli_stop_time_is_whole_steps(plant_fmu, estimator_fmu, tmp_path, capsys, engine):
+    """--stop-time between steps is refused before anything runs or is written; on whole
+    steps both engines stop there (libcosim had stepped past a stop time between steps)."""
+    import json
+
+    from mgrs_fmu.cli import main
+    from mgrs_fmu.fmi.host.libcosim import LibcosimFmu, run_libcosim
+
+    system = _system(tmp_path, plant_fmu[0], estimator_fmu)
+    out = tmp_path / "series.csv"
+    assert main(["-q", "cosim", str(system), "--engine", engine, "--stop-time", "0.0025", "--output", str(out)]) == 2
+    assert capsys.readouterr().err == ("mgrs: error: --stop-time: expected a whole number of steps of 0.001 s, at "
+                                       "least one, got 0.0025 s\n")
+    assert not out.exists()
+    assert main(["-q", "cosim", str(system), "--engine", engine, "--stop-time", "0.003", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["stop_time"] == 0.003
+    # the library call rounds to whole steps as the Python master does: 2.4 steps are 2
+    last = run_libcosim([LibcosimFmu(system.parent / "MgrsPlant.fmu", "plant")], [], 0.0024, 0.001,
+                        record=[("plant", "z[1]")])
+    series = run_libcosim([LibcosimFmu(system.parent / "MgrsPlant.fmu", "plant")], [], 0.002, 0.001,
+                          record=[("plant", "z[1]")], record_every=1)
+    assert last["plant.z[1]"] == series["plant.z[1]"][-1]
 
 
 def test_ssp_runs_in_libcosim_and_fmpy(plant_fmu, estimator_fmu, tmp_path):

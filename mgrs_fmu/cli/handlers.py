@@ -214,13 +214,14 @@ def fmu_check(args: argparse.Namespace) -> int:
 
 
 def cosim(args: argparse.Namespace) -> int:
-    from ..fmi.host.system import export_ssp, load_system, run_system
+    from ..fmi.host.system import export_ssp, load_system, run_system, whole_steps
     from ..io import atomic_path
 
     _refuse_overwrite("--output", [args.output], {"SYSTEM.toml": args.system})
     _refuse_overwrite("--export-ssp", [args.export_ssp], {"SYSTEM.toml": args.system, "--output": args.output})
     system = load_system(args.system)
     if args.stop_time is not None:
+        whole_steps(args.stop_time, system.step, "--stop-time")
         system.stop_time = args.stop_time
     if args.export_ssp is not None:
         export_ssp(system, args.export_ssp)

@@ -381,7 +381,7 @@ def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path, *, fmu_ste
                 else [f'"spacecraft.p_block.{a}[*]"' for a in axes])
     what = "one sample a step" if block == 1 else f"blocks of {block} samples a step"
     lines = [f"# The drag-free loop as four FMUs (mgrs dragfree --fmu), stepped in this order, {what}.",
-             f"stop_time = {cfg.duration!r}", f"step = {block / fs!r}",
+             f"stop_time = {round(cfg.duration * fs / block) * block / fs!r}", f"step = {block / fs!r}",
              "record = [" + ", ".join(p_record + [f'"estimator.p_hat.{a}"' for a in axes]
                                       + ['"estimator.estimate_time"', '"estimator.estimates"']
                                       + [f'"controller.thrust.{a}"' for a in axes]

@@ -150,11 +150,14 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
 
     if record_every is None:
         n = round(stop_time / step)
+        if n < 1:
+            raise ValueError(f"stop_time: expected at least one step of {step:g} s")
         if timing is not None:  # the first step apart: libcosim initialises the FMUs in it
             if not execution.step(1):
                 _failed(f"failed its first step (the FMUs' initialisation and the step to t = {step:g} s)")
             initialised = clock.perf_counter()
-        if (timing is None or n > 1) and not execution.simulate_until(target_time=int(round(stop_time * 1e9))):
+        # n steps, as the Python master takes them (libcosim would step past a stop time between steps)
+        if (timing is None or n > 1) and not execution.simulate_until(target_time=n * step_ns):
             _failed("stopped before the end time")
         if timing is not None:
             timing.update(initialisation_s=initialised - started, steps_s=clock.perf_counter() - initialised,

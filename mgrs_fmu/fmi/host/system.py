@@ -2,7 +2,7 @@
 
 ::
 
-    stop_time = 10.0          # s
+    stop_time = 10.0          # s, a whole number of steps
     step = 0.001              # s, the communication step
     engine = "python"         # or "libcosim" (``--engine`` overrides)
     record = ["estimator.spin_frequency", "estimator.p_hat.x"]   # "plant.z[*]": every index
@@ -58,7 +58,7 @@ from pathlib import Path
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["System", "export_ssp", "load_system", "run_ssp", "run_system"]
+__all__ = ["System", "export_ssp", "load_system", "run_ssp", "run_system", "whole_steps"]
 
 _TOP = {"stop_time", "step", "engine", "record", "component", "connection"}
 _ENGINES = ("python", "libcosim")
@@ -97,6 +97,17 @@ def _positive(data: dict, key: str, path: Path) -> float:
     return float(value)
 
 
+def whole_steps(stop_time: float, step: float, field: str = "stop_time") -> int:
+    """The number of communication steps of ``step`` [s] in ``stop_time`` [s]; a ValueError
+    naming ``field`` unless that is a whole number (up to the round-off of decimal times),
+    at least one: the Python master would round it and libcosim step past it."""
+    steps = stop_time / step
+    n = round(steps)
+    if not (n >= 1 and abs(steps - n) <= 1e-9 * n):
+        raise ValueError(f"{field}: expected a whole number of steps of {step:g} s, at least one, got {stop_time:g} s")
+    return n
+
+
 def load_system(path: str | Path) -> System:
     """Read and check a system file; FMU paths are resolved against its directory."""
     from fmpy import read_model_description
@@ -108,6 +119,7 @@ def load_system(path: str | Path) -> System:
     refuse_unknown(data, _TOP, path)
     stop_time = _positive(data, "stop_time", path)
     step = _positive(data, "step", path)
+    whole_steps(stop_time, step, f"{path}: stop_time")
     engine = data.get("engine", "python")
     if engine not in _ENGINES:
         raise ValueError(f"{path}: engine: expected one of {', '.join(_ENGINES)}, got {engine!r}")
