@@ -46,6 +46,15 @@ Design choices beyond the paper, with the reasons measured in ``scenarios/paper_
   exponential memory of ``noise_memory``. Coloured noise, whose level near 0 Hz exceeds
   the broadband residual's, gives c > 1 the same way. The estimates themselves do not
   depend on c.
+- The stated σ of Eq. 27's f̂: the scatter of the sensors' rates about their weighted mean
+  misses the part of the phase error the sensors share (on the paper's configuration f̂ − f
+  was 2.3× that statement, NEES 7.5). Each f̂_i is a difference of two batch phases fitted
+  on disjoint data, so with independent phase errors consecutive estimates differ by
+  d_i = f̂_i − f̂_{i−1} of variance 3 var f̂ (errors of successive f̂ correlate at −½). The
+  statement is the running mean of (d_i − d̄)²/3 over the batches at the batch cadence
+  (d̄, the spin-down's step, with the same memory), with the first cross-sensor statement
+  as one batch's prior and the memory of ``noise_memory``; a batch after a gap of k batch
+  lengths states it × 1/k² (the phase errors divided by a k times longer baseline).
 - The estimate time is the batch mid-time minus the readout's anti-alias group delay when
   the data file states it (attribute ``antialias_group_delay``), so p̂ refers to the instant
   whose p it measures.
@@ -114,7 +123,8 @@ class BatchLSConfig:
         ``"long_baseline"`` (default, see the module notes) or ``"batch"`` (the paper's
         literal step 1: the fit uses the latest Eq. 27 estimate).
     noise_memory : float
-        Memory of the in-band noise scale of Cov p̂ (see the module notes) [s].
+        Memory of the in-band noise scale of Cov p̂ and of the stated σ of f̂ (see the
+        module notes) [s].
 
     Raises
     ------
@@ -283,6 +293,12 @@ class BatchLSEstimator(SensorLayout):
         self._noise_scale = 1.0
         self._noise_batches = 1.0
         self._noise_memory_batches = max(1.0, self.config.noise_memory / self.block_duration)
+        # Stated σ of f̂ (module notes): the last f̂ at the batch cadence and the running
+        # moments of consecutive differences.
+        self._spin_previous: float | None = None
+        self._spin_var: float | None = None
+        self._spin_step = 0.0
+        self._spin_batches = 1.0
         self._last_row: np.ndarray | None = None
         self.refits = 0
 
@@ -476,6 +492,22 @@ class BatchLSEstimator(SensorLayout):
         self._noise_batches = min(self._noise_batches + 1.0, self._noise_memory_batches)
         self._noise_scale += (sample - self._noise_scale) / self._noise_batches
 
+    def _spin_std(self, f_batch: float, cross_std: float, dt: float) -> float:
+        """The stated σ of ``f_batch`` (module notes), from consecutive estimates; the
+        cross-sensor statement ``cross_std`` is the first batch's prior."""
+        if self._spin_var is None:
+            self._spin_var = cross_std * cross_std
+        ratio = dt / self.block_duration
+        cadence = abs(ratio - 1.0) <= 1e-9
+        if cadence and self._spin_previous is not None:
+            step = f_batch - self._spin_previous
+            self._spin_batches = min(self._spin_batches + 1.0, self._noise_memory_batches)
+            self._spin_step += (step - self._spin_step) / self._spin_batches
+            sample = (step - self._spin_step) ** 2 / 3.0
+            self._spin_var += (sample - self._spin_var) / self._spin_batches
+        self._spin_previous = f_batch if cadence else None
+        return math.sqrt(self._spin_var) / max(ratio, 1.0)
+
     def _frequency_update(self, phase: np.ndarray, snr: np.ndarray, t_ref: float) -> tuple[float, float]:
         """Eq. 26–27 between this batch and the previous one, averaged over the sensors."""
         use = snr >= self.config.min_snr
@@ -519,6 +551,7 @@ class BatchLSEstimator(SensorLayout):
         else:
             f_std = math.sqrt(2.0) / (snr[use][0] * dt) / (2.0 * np.pi)
         self._frequency = f_batch
+        f_std = self._spin_std(f_batch, f_std, dt)
         # Fit frequency: slope of a straight-line fit to each sensor's unwrapped phase over
         # all batches so far (running, centred sums), the sensors weighted by their
         # accumulated SNR². It converges as T^-3/2 and moves little from batch to batch, so

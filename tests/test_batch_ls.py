@@ -26,6 +26,22 @@ def _run(sc, seconds, **config):
     return plant, chunk, est, est.step(chunk.z)
 
 
+def test_stated_spin_error_is_consistent():
+    """The stated σ of Eq. 27's f̂ (module notes) against the truth on 12 sensors, 300 s:
+    the NEES of rows 50–300. The cross-sensor statement alone gave 7.5 on the paper's
+    configuration. Successive errors correlate at about −0.45 (two batch phases each), so
+    the χ² band is taken for half the rows."""
+    from estimators.scores import nees, nees_band
+
+    plant, chunk, _, out = _run(_scenario(), 300.0)
+    assert plant.sensor_direction.shape[0] == 12
+    late = out.time >= 50.0
+    err = out.spin_frequency[late] - np.interp(out.time[late], chunk.time, chunk.spin_frequency)
+    value = float(np.mean(nees(err, out.spin_frequency_std[late] ** 2)))
+    low, high = nees_band(1, int(late.sum()) // 2)
+    assert low < value < high, (value, low, high)
+
+
 def test_harmonic_fit_is_exact_on_noise_free_harmonics():
     # Eq. 22 with the right frequency reproduces a sum of harmonics to rounding.
     fs, f, n = 1000.0, 10.0037, 12
@@ -56,7 +72,7 @@ def test_spin_frequency_converges_like_fig4_with_six_sensors():
     # kernels (the QR of the 1000 × (2N+1) design, N ~ 50), ~2e-13 of f̂/f: so an absolute
     # 1e-12 on the relative errors, and on the ratio of RMS values of ~4e-7 a relative 1e-5.
     assert rel[-1] == pytest.approx(-1.8575956517837797e-07, rel=0, abs=1e-12)
-    assert ratio == pytest.approx(1.7158344665053087, rel=1e-5)
+    assert ratio == pytest.approx(1.2300620812822942, rel=1e-5)
     assert fit_rel == pytest.approx(-1.5491104816348626e-08, rel=0, abs=1e-12)
 
 
