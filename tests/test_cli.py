@@ -299,6 +299,20 @@ def test_a_record_too_short_for_an_estimate_names_the_estimators_need(method, sc
     assert cli.main(["estimate", str(enough), "-o", str(tmp_path / "e.h5"), "--method", method]) == 0
 
 
+@pytest.mark.parametrize(("options", "message"), [
+    (["--block-duration", "0.0005"], "--block-duration: expected at least 16 samples per block at 1000 Hz, got 0 "
+                                     "samples (0.0005 s)"),
+    (["--method", "kf", "--rate", "7"], "--rate: expected a rate dividing the sample rate 1000 Hz, got 7.0"),
+])
+def test_estimate_settings_are_named_as_options(options, message, scenario_file, tmp_path, capsys):
+    data = tmp_path / "d.h5"
+    assert _simulate(scenario_file, data) == 0
+    capsys.readouterr()
+    assert cli.main(["estimate", str(data), "-o", str(tmp_path / "e.h5"), *options]) == 2
+    assert _error_line(capsys.readouterr().err) == f"mgrs: error: {message}"
+    assert not (tmp_path / "e.h5").exists()
+
+
 def test_output_errors_are_one_line(steps, scenario_file, tmp_path, capsys):
     nowhere = tmp_path / "nowhere" / "d.h5"
     assert _simulate(scenario_file, nowhere) == 2

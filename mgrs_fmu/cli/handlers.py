@@ -122,9 +122,17 @@ def estimate(args: argparse.Namespace) -> int:
 
     _refuse_overwrite("--output", [args.output], {"DATA.h5": args.data})
     meta = read_sensor_data(args.data, load=False)
-    with _bar(meta.n_samples, "estimate", "sample", args) as bar:
-        summary = estimate_file(args.data, args.output, method=args.method, block_duration=args.block_duration,
-                                output_rate=args.rate, on_progress=checked(bar.update), polhode=args.polhode)
+    try:
+        with _bar(meta.n_samples, "estimate", "sample", args) as bar:
+            summary = estimate_file(args.data, args.output, method=args.method, block_duration=args.block_duration,
+                                    output_rate=args.rate, on_progress=checked(bar.update), polhode=args.polhode)
+    except ValueError as error:  # the estimator's settings, named as the options that gave them
+        text = str(error)
+        for field, option, given in (("block_duration", "--block-duration", args.block_duration),
+                                     ("output_rate", "--rate", args.rate)):
+            if given is not None and text.startswith(f"{field}:"):
+                raise ValueError(option + text[len(field):]) from None
+        raise
     if args.json:
         _print_json(summary)
     else:
