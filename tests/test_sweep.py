@@ -113,6 +113,18 @@ def test_bad_sweeps_are_refused_before_anything_runs(tmp_path, capsys):
     assert "sensors.cont" in err and err.count("\n") == 1
     assert not (tmp_path / "x").exists()
     assert len(sweep_points(_spec(seeds=3))) == 6
+    # settings named as the options that gave them; no scheduler at the address
+    assert main(["-q", "sweep", str(scenario), "--duration", "10", "-o", str(tmp_path / "x")]) == 2
+    assert capsys.readouterr().err == "mgrs: error: --duration: expected a number in [25, inf) [s], got 10.0\n"
+    import dask
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        assert main(["-q", "sweep", str(scenario), "--scheduler", "tcp://127.0.0.1:1", "--duration", "25",
+                     "-o", str(tmp_path / "y")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mgrs: error: --scheduler: expected the address of a running Dask scheduler, got "
+                          "'tcp://127.0.0.1:1' (") and err.count("\n") == 1
+    assert not (tmp_path / "y" / "results.csv").exists()
 
 
 @pytest.mark.slow

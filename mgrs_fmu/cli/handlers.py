@@ -363,12 +363,19 @@ def sweep(args: argparse.Namespace) -> int:
         if key in vary:
             raise ValueError(f"--vary {key}: expected each key once, got it twice")
         vary[key] = values
-    spec = SweepSpec(scenario_to_toml(load_scenario(args.scenario)), vary, args.seeds, tuple(args.methods),
-                     args.duration)
-    with _bar(len(sweep_points(spec)), "sweep", "point", args) as bar:
-        update = checked(bar.update)
-        s = run_sweep(spec, args.output, scheduler=args.scheduler, workers=args.workers,
-                      on_point=lambda _: update(1))
+    try:
+        spec = SweepSpec(scenario_to_toml(load_scenario(args.scenario)), vary, args.seeds, tuple(args.methods),
+                         args.duration)
+        with _bar(len(sweep_points(spec)), "sweep", "point", args) as bar:
+            update = checked(bar.update)
+            s = run_sweep(spec, args.output, scheduler=args.scheduler, workers=args.workers,
+                          on_point=lambda _: update(1))
+    except ValueError as error:  # the sweep's settings, named as the options that gave them
+        text = str(error)
+        for field in ("duration", "scheduler"):
+            if text.startswith(f"{field}:"):
+                raise ValueError(f"--{text}") from None
+        raise
     rows = s.pop("rows")
     if args.json:
         _print_json(s)

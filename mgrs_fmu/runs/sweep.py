@@ -331,7 +331,12 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
         from distributed import Client, as_completed
 
         where = f"dask scheduler {scheduler}"
-        with Client(scheduler) as client:
+        try:
+            client = Client(scheduler)
+        except OSError as error:  # nothing there, or not a scheduler: before any point is handed out
+            raise ValueError(f"scheduler: expected the address of a running Dask scheduler, got {scheduler!r} "
+                             f"({error})") from None
+        with client:
             n_workers = sum(client.nthreads().values())  # the points that can run at once
             compute_start = time.perf_counter()
             # the costliest first: a higher priority runs earlier
