@@ -158,6 +158,21 @@ def test_the_shortest_loop_runs_and_a_shorter_one_is_refused(name):
         run_dragfree(cfg)
 
 
+def test_a_drag_free_file_too_short_is_named(tmp_path, capsys):
+    from mgrs_fmu.cli import main
+
+    text = (Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml").read_text()
+    assert "duration = 10000.0" in text
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(text.replace("duration = 10000.0", "duration = 3.0").replace(
+        'plant_scenario = "paper.toml"', f'plant_scenario = "{Path(__file__).resolve().parents[1]}/scenarios/paper.toml"'))
+    out = tmp_path / "out"
+    assert main(["-q", "dragfree", str(cfg), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"mgrs: error: {cfg}: duration: expected at least 5.06 s") and err.count("\n") == 1
+    assert not out.exists()
+
+
 def test_the_shortest_loop_runs_in_libcosim(tmp_path):
     """libcosim adds three steps of latency to the loop (0.3 s in blocks): the shortest run
     still forms every figure there."""

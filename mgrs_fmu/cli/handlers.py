@@ -284,7 +284,7 @@ def dragfree(args: argparse.Namespace) -> int:
     try:
         check_duration(cfg)
     except ValueError as error:
-        raise ValueError(("--" if args.duration is not None else "") + str(error)) from None
+        raise ValueError(("--" if args.duration is not None else f"{args.config}: ") + str(error)) from None
     with _bar(round(cfg.duration), "dragfree", "s", args) as bar:
         if args.fmu:
             s = run_dragfree_fmu(cfg, engine=args.engine, output=args.output, on_progress=checked(bar.update),
