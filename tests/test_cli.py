@@ -299,10 +299,9 @@ def test_a_record_too_short_for_an_estimate_names_the_estimators_need(method, sc
     assert cli.main(["estimate", str(enough), "-o", str(tmp_path / "e.h5"), "--method", method]) == 0
 
 
-@pytest.mark.parametrize(("options", "message"), [
+@pytest.mark.parametrize(("options", "message"), [  # --rate: tests/test_estimate_cli.py
     (["--block-duration", "0.0005"], "--block-duration: expected at least 16 samples per block at 1000 Hz, got 0 "
                                      "samples (0.0005 s)"),
-    (["--method", "kf", "--rate", "7"], "--rate: expected a rate dividing the sample rate 1000 Hz, got 7.0"),
 ])
 def test_estimate_settings_are_named_as_options(options, message, scenario_file, tmp_path, capsys):
     data = tmp_path / "d.h5"

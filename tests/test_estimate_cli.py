@@ -110,7 +110,7 @@ def test_estimate_kf_bad_rate_is_one_line(data_file, tmp_path, capsys):
     out = tmp_path / "bad.h5"
     assert main(["-q", "estimate", str(data_file), "--method", "kf", "--rate", "7", "--output", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "output_rate: expected a rate dividing the sample rate 1000 Hz, got 7.0" in err
+    assert err.count("\n") == 1 and "mgrs: error: --rate: expected a rate dividing the sample rate 1000 Hz, got 7.0" in err
     assert not out.exists()
 
 
