@@ -54,7 +54,7 @@ Design choices beyond the paper, with the reasons measured in ``scenarios/paper_
   statement is the running mean of (d_i − d̄)²/3 over the batches at the batch cadence
   (d̄, the spin-down's step, with the same memory), with the first cross-sensor statement
   as one batch's prior and the memory of ``noise_memory``; a batch after a gap of k batch
-  lengths states it × 1/k² (the phase errors divided by a k times longer baseline).
+  lengths states σ/k (the phase errors divided by a k times longer baseline).
 - The estimate time is the batch mid-time minus the readout's anti-alias group delay when
   the data file states it (attribute ``antialias_group_delay``), so p̂ refers to the instant
   whose p it measures.
