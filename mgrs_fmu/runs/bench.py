@@ -8,6 +8,7 @@ Timed figures belong here, not in the test suite. Each benchmark builds its plan
 
 from __future__ import annotations
 
+import math
 import platform
 import time
 from pathlib import Path
@@ -168,7 +169,7 @@ def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
     The master sets the six inputs, steps and reads the K + 1 outputs every step
     (FMU2Slave, one core); the C host steps and reads the outputs. The library reference
     runs the same samples one at a time (``Plant.sample_stepper``, what the FMU wraps) and
-    in 10 s chunks (``Plant.step``). The floor is a trivial slave through the same host,
+    in 10 s chunks (``Plant.step``), the shortest of three runs each. The floor is a trivial slave through the same host,
     just before, on the same core: ``MgrsPassThrough`` (the same exporter, native library
     and runtime) with K + 1 inputs and outputs, six inputs set, one step that copies them
     and the K + 1 outputs read every step — the FMI calls and values the plant FMU costs
@@ -212,16 +213,20 @@ def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
         c_floor = None if program is None else _c_host_wall(program, trivial, tmp / "c_trivial", step, n,
                                                              trivial_io[1])
         c_host = None if program is None else _c_host_wall(program, path, tmp / "c_plant", step, n, plant_io[1])
-        stepper = Plant(scenario, attitude_input=True).sample_stepper()
+        # The library references: the shortest of three runs, each from a fresh plant (a
+        # single run moved 2x between runs on an idle machine).
         p = np.zeros(3)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            stepper.step(p, p)
-        one_wall = time.perf_counter() - t0
-        plant = Plant(scenario)
-        t0 = time.perf_counter()
-        plant.step(n)
-        chunk_wall = time.perf_counter() - t0
+        one_wall = chunk_wall = math.inf
+        for _ in range(3):
+            stepper = Plant(scenario, attitude_input=True).sample_stepper()
+            t0 = time.perf_counter()
+            for _ in range(n):
+                stepper.step(p, p)
+            one_wall = min(one_wall, time.perf_counter() - t0)
+            plant = Plant(scenario)
+            t0 = time.perf_counter()
+            plant.step(n)
+            chunk_wall = min(chunk_wall, time.perf_counter() - t0)
     return {
         "benchmark": "fmu",
         "sensors": k,
