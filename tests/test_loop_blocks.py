@@ -191,6 +191,10 @@ def test_the_pass_through_fmu_copies_its_input(tmp_path):
         assert trivial_fmu_wall(host, 3, 0.1, 20, tmp_path) > 0
     with pytest.raises(ValueError, match=r"host: expected one of 'harness', 'python', 'libcosim', got 'c'"):
         trivial_fmu_wall("c", 1, 0.1, 1, tmp_path)
+    from mgrs_fmu.runs.bench_loop import bench_loop
+
+    with pytest.raises(ValueError, match=r"^repeats: expected an integer >= 1, got 0$"):
+        bench_loop(duration=1.0, repeats=0)
 
 
 @pytest.mark.slow

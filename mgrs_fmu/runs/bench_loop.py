@@ -115,10 +115,11 @@ def _same_figures(a: dict[str, Any], b: dict[str, Any]) -> bool:
     return all(a[key] == b[key] for key in _FIGURES)
 
 
-def bench_loop(*, duration: float = 60.0) -> dict[str, Any]:
+def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
     """Time ``duration`` [s] of the four-FMU drag-free loop (``scenarios/dragfree.toml``, its
     default FMU step: blocks of one control period) in the harness and in libcosim, and the
     floor of each host (:func:`trivial_fmu_wall` at the same FMUs × steps); BLAS on one thread.
+    Each host's figures and floor are the shortest of ``repeats`` runs.
 
     Returns
     -------
@@ -155,6 +156,8 @@ def bench_loop(*, duration: float = 60.0) -> dict[str, Any]:
                                           and abs(periods - round(periods)) < 1e-9 * periods):
         raise ValueError(f"duration: expected a whole number >= 1 of control periods of {1 / cfg.control_rate:g} s, "
                          f"got {duration!r}")
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise ValueError(f"repeats: expected an integer >= 1, got {repeats!r}")
     cfg.duration = float(duration)
     block = fmu_block_samples(cfg)
     fs = cfg.scenario.sensors.sample_rate
@@ -162,19 +165,24 @@ def bench_loop(*, duration: float = 60.0) -> dict[str, Any]:
     n_steps = round(duration / step)
     out: dict[str, Any] = {"duration_s": cfg.duration, "step_s": step, "block_samples": block, "n_fmus": 4}
     with threadpool_limits(limits=1), tempfile.TemporaryDirectory(prefix="mgrs_bench_loop_") as tmp:
-        library = run_dragfree(cfg)
-        out["library_real_time_factor"] = library["real_time_factor"]
+        runs = [run_dragfree(cfg) for _ in range(repeats)]
+        library = runs[0]
+        out["library_real_time_factor"] = max(r["real_time_factor"] for r in runs)
         system = build_dragfree_system(cfg, Path(tmp) / "fmus", fmu_step="block")
         for host, engine in (("harness", "python"), ("libcosim", "libcosim")):
-            timing: dict[str, float] = {}
-            start = time.perf_counter()
-            summary = run_dragfree_fmu(cfg, engine=engine, system=system, timing=timing)
-            out[f"{host}_wall_s"] = time.perf_counter() - start
-            steps = int(timing.get("steps_timed", n_steps))
-            per_step = timing["steps_s"] / steps
-            out[f"{host}_setup_s"] = timing["initialisation_s"]
+            per_step = floor = setup = wall = math.inf
+            for _ in range(repeats):  # the shortest of the runs: one run moved by a third on an idle VM
+                timing: dict[str, float] = {}
+                start = time.perf_counter()
+                summary = run_dragfree_fmu(cfg, engine=engine, system=system, timing=timing)
+                wall = min(wall, time.perf_counter() - start)
+                steps = int(timing.get("steps_timed", n_steps))
+                per_step = min(per_step, timing["steps_s"] / steps)
+                setup = min(setup, timing["initialisation_s"])
+                floor = min(floor, trivial_fmu_wall(host, 4, step, steps, tmp) / steps)
+            out[f"{host}_wall_s"] = wall
+            out[f"{host}_setup_s"] = setup
             out[f"{host}_real_time_factor"] = step / per_step
-            floor = trivial_fmu_wall(host, 4, step, steps, tmp) / steps
             out[f"{host}_floor_real_time_factor"] = step / floor
             out[f"{host}_floor_ratio"] = per_step / floor
             out[f"{host}_library_slowdown"] = out["library_real_time_factor"] / out[f"{host}_real_time_factor"]
