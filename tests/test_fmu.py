@@ -369,13 +369,31 @@ def test_fmu_components_leave_no_unzipped_fmu(plant_fmu, tmp_path, monkeypatch, 
     refused = FmuComponent(path, "plant", {"noise_asd": -1.0})
     with pytest.raises(FmuError, match="noise_asd"):
         Master([refused], []).run(0.01, 1e-3)
-    assert any(temp.iterdir())  # not terminated: the failed component still holds its FMU
-    del refused
+    assert list(temp.iterdir()) == []  # the failed run frees its components too
+    dropped = FmuComponent(path, "plant")  # never run: removed when collected
+    assert any(temp.iterdir())
+    del dropped
     gc.collect()
     assert list(temp.iterdir()) == []
     run_libcosim([LibcosimFmu(path, "plant")], [], 0.01, 1e-3, record=[("plant", "z[1]")], record_every=1)
     capfd.readouterr()
     assert list(temp.iterdir()) == []
+
+
+def test_a_failed_run_frees_every_component(plant_fmu):
+    """A component that fails its initialisation (a parameter the FMU cannot take, after
+    instantiation) ends the run with its error; every component is freed, the one already
+    initialised and the failed one, and a second terminate does nothing."""
+    from mgrs_fmu.fmi.host.master import FmuComponent, Master
+
+    path, _ = plant_fmu
+    good = FmuComponent(path, "good")
+    bad = FmuComponent(path, "bad", {"seed": "not a number"})
+    with pytest.raises(ValueError, match="not a number"):
+        Master([good, bad], []).run(0.01, 1e-3)
+    assert good._state == "freed" and bad._state == "freed"
+    assert not good.unzip_directory.exists() and not bad.unzip_directory.exists()
+    good.terminate()  # nothing left to free
 
 
 def test_check_of_a_failing_fmu_gives_its_reason_and_leaves_nothing(plant_fmu, tmp_path, monkeypatch):

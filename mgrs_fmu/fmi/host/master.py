@@ -67,7 +67,9 @@ class FmuError(RuntimeError):
 
 
 class PythonComponent(Protocol):
-    """What the master needs of a Python component."""
+    """What the master needs of a Python component. ``terminate`` is called once for every
+    component when a run ends, also when it failed, whatever state the component is in
+    (not initialised, or after a failed call)."""
 
     name: str
 
@@ -123,6 +125,9 @@ class FmuComponent:
         self._messages: deque[tuple[int, int, str]] = deque(maxlen=20)  # (number, status, text), warnings up
         self._logged = 0
         self._callbacks = None  # kept alive while the instance is
+        # What terminate() may call: "loaded" (the library only), "instantiated",
+        # "initialised", "error" (an fmiError: free only), "fatal" (nothing), "freed".
+        self._state = "loaded"
         self._read_buffers: dict = {}
         self._write_buffers: dict = {}
         for key in self.parameters:
@@ -164,6 +169,8 @@ class FmuComponent:
         try:
             return function(*args)
         except FMICallException as error:
+            if error.status >= 3 and self._state != "freed":
+                self._state = "fatal" if error.status >= 4 else "error"
             reasons = self._logged_since(mark) or ["the FMU logged no reason"]
             size = "" if step is None else f" (step {step:g} s)"
             at = "" if time is None else f" at t = {time:g} s"
@@ -261,6 +268,7 @@ class FmuComponent:
             reasons = self._logged_since(mark) or [str(error)]
             raise FmuError(f"{self.name} ({self.path.name}): {self._fmi('Instantiate')} failed: "
                            f"{'; '.join(reasons)}") from None
+        self._state = "instantiated"
         if self.version == 2:
             self._call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=start_time), time=start_time)
         for key, value in self.parameters.items():
@@ -275,6 +283,7 @@ class FmuComponent:
         mark = self._logged
         call = self._fmi("ExitInitializationMode")
         self._call(call, self.fmu.exitInitializationMode)
+        self._state = "initialised"
         # An FMU that cannot return an error status there (pythonfmu's, for one) may log it instead.
         errors = self._logged_since(mark, worst=3)  # fmi2Error or worse
         if errors:
@@ -289,13 +298,23 @@ class FmuComponent:
         return Path(self._dir)
 
     def terminate(self) -> None:
-        """Terminate and free the instance (which unloads the FMU's library), then remove
-        the unzipped FMU."""
+        """End the component in whatever state it is: terminate an initialised instance,
+        free any instance (which unloads the FMU's library; after an fmiError only that, as
+        FMI allows; after fmiFatal nothing), unload the library of one never instantiated,
+        then remove the unzipped FMU. A second call does nothing. A failed terminate is an
+        :class:`FmuError`, raised after the rest is done."""
+        state, self._state = self._state, "freed"
         try:
-            self.fmu.terminate()
-            self.fmu.freeInstance()
+            if state == "initialised":
+                self._call(self._fmi("Terminate"), self.fmu.terminate)
         finally:
-            self._remove_dir()
+            try:
+                if state in ("instantiated", "initialised", "error"):
+                    self.fmu.freeInstance()
+                elif state == "loaded":
+                    self.fmu.freeLibrary()
+            finally:
+                self._remove_dir()
 
 
 @dataclass(frozen=True)
@@ -400,13 +419,13 @@ class Master:
         out = {f"{c}.{v}": np.empty(kept) for c, v in record}
         reads = self._record_plan(record, out)
         times = start_time + step * np.arange(n + 1)
-        for name in self.order:
-            self.components[name].enter_initialization(start_time)
-        for name in self.order:
-            self.components[name].exit_initialization()
-            self._transfer(name)
-        initialised = clock.perf_counter()
         try:
+            for name in self.order:
+                self.components[name].enter_initialization(start_time)
+            for name in self.order:
+                self.components[name].exit_initialization()
+                self._transfer(name)
+            initialised = clock.perf_counter()
             for i in range(n + 1):
                 if i % record_every == 0:
                     row = i // record_every
@@ -422,8 +441,25 @@ class Master:
                     on_progress((i + 1) - 1000 * (i // 1000))
             if timing is not None:
                 timing.update(initialisation_s=initialised - started, steps_s=clock.perf_counter() - initialised)
-        finally:
-            for name in self.order:
-                self.components[name].terminate()
+        except BaseException:
+            self._terminate_all(quiet=True)  # the run's own error is the one to raise
+            raise
+        self._terminate_all(quiet=False)
         out["time"] = times[::record_every]
         return out
+
+    def _terminate_all(self, *, quiet: bool) -> None:
+        """Terminate every component, whatever its state (after a failure too, so that no
+        instance is left alive); the first failure is raised after all are done, or with
+        ``quiet`` logged as a warning."""
+        first = None
+        for name in self.order:
+            try:
+                self.components[name].terminate()
+            except Exception as error:
+                if quiet:
+                    log.warning("%s: terminate after the failed run: %s", name, error)
+                elif first is None:
+                    first = error
+        if first is not None:
+            raise first
