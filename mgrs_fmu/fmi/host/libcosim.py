@@ -64,8 +64,8 @@ def _check_initialisation(fmus: Sequence[LibcosimFmu]) -> None:
 
     for fmu in fmus:
         component = FmuComponent(fmu.path, fmu.name, fmu.parameters)
-        component.enter_initialization(0.0)
         try:
+            component.enter_initialization(0.0)
             component.exit_initialization()
         finally:
             component.terminate()
