@@ -124,7 +124,7 @@ def test_bad_sweeps_are_refused_before_anything_runs(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("mgrs: error: --scheduler: expected the address of a running Dask scheduler, got "
                           "'tcp://127.0.0.1:1' (") and err.count("\n") == 1
-    assert not (tmp_path / "y" / "results.csv").exists()
+    assert not (tmp_path / "y").exists()  # nor the directories it would have filled
 
 
 @pytest.mark.slow

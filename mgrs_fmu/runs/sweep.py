@@ -310,6 +310,7 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
         workers = integer("workers", workers, minimum=1)
     out_dir = Path(output)
     points_dir = out_dir / "points"
+    created = [d for d in (out_dir, points_dir) if not d.exists()]
     points_dir.mkdir(parents=True, exist_ok=True)
     points = sweep_points(spec)
     todo = _costliest_first(spec, [p for p in points if not (points_dir / f"{p['key']}.json").is_file()])
@@ -334,6 +335,8 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
         try:
             client = Client(scheduler)
         except OSError as error:  # nothing there, or not a scheduler: before any point is handed out
+            for d in reversed(created):  # the directories this call made, still empty
+                d.rmdir()
             raise ValueError(f"scheduler: expected the address of a running Dask scheduler, got {scheduler!r} "
                              f"({error})") from None
         with client:
