@@ -11,6 +11,7 @@ included), so a slip such as ``mgrs estimate X.h5 -o X.h5`` loses nothing.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
@@ -64,6 +65,20 @@ def _refuse_overwrite(option: str, outputs: Iterable[Path | None], inputs: Mappi
             if given is not None and _same_file(Path(out), Path(given)):
                 raise InputValueError(option, f"a file other than the input {label} ({given})",
                                       f"{out}, the same file")
+
+
+@contextlib.contextmanager
+def _named_as_options(options: Mapping[str, str | None]):
+    """A ValueError raised inside about a field of ``options`` (field → the option that
+    gave it, None when none did) names the option instead of the field."""
+    try:
+        yield
+    except ValueError as error:
+        text = str(error)
+        for field, option in options.items():
+            if option is not None and text.startswith(f"{field}:"):
+                raise ValueError(option + text[len(field):]) from None
+        raise
 
 
 def _with_simulation(scenario: Any, **overrides: Any) -> Any:
@@ -122,17 +137,11 @@ def estimate(args: argparse.Namespace) -> int:
 
     _refuse_overwrite("--output", [args.output], {"DATA.h5": args.data})
     meta = read_sensor_data(args.data, load=False)
-    try:
-        with _bar(meta.n_samples, "estimate", "sample", args) as bar:
-            summary = estimate_file(args.data, args.output, method=args.method, block_duration=args.block_duration,
-                                    output_rate=args.rate, on_progress=checked(bar.update), polhode=args.polhode)
-    except ValueError as error:  # the estimator's settings, named as the options that gave them
-        text = str(error)
-        for field, option, given in (("block_duration", "--block-duration", args.block_duration),
-                                     ("output_rate", "--rate", args.rate)):
-            if given is not None and text.startswith(f"{field}:"):
-                raise ValueError(option + text[len(field):]) from None
-        raise
+    given = {"block_duration": None if args.block_duration is None else "--block-duration",
+             "output_rate": None if args.rate is None else "--rate"}
+    with _named_as_options(given), _bar(meta.n_samples, "estimate", "sample", args) as bar:
+        summary = estimate_file(args.data, args.output, method=args.method, block_duration=args.block_duration,
+                                output_rate=args.rate, on_progress=checked(bar.update), polhode=args.polhode)
     if args.json:
         _print_json(summary)
     else:
@@ -208,10 +217,8 @@ def fmu_build(args: argparse.Namespace) -> int:
 def fmu_check(args: argparse.Namespace) -> int:
     from ..fmi.export.builder import check_fmu
 
-    try:
+    with _named_as_options({"duration": "--duration"}):
         problems, summary = check_fmu(args.fmu, duration=args.duration)
-    except ValueError as error:
-        raise ValueError(f"--{error}") from None
     if args.json:
         _print_json({"fmu": str(args.fmu), "problems": problems, "summary": summary, "valid": not problems})
         return 1 if problems else 0
@@ -363,19 +370,13 @@ def sweep(args: argparse.Namespace) -> int:
         if key in vary:
             raise ValueError(f"--vary {key}: expected each key once, got it twice")
         vary[key] = values
-    try:
+    with _named_as_options({"duration": "--duration", "scheduler": "--scheduler"}):
         spec = SweepSpec(scenario_to_toml(load_scenario(args.scenario)), vary, args.seeds, tuple(args.methods),
                          args.duration)
         with _bar(len(sweep_points(spec)), "sweep", "point", args) as bar:
             update = checked(bar.update)
             s = run_sweep(spec, args.output, scheduler=args.scheduler, workers=args.workers,
                           on_point=lambda _: update(1))
-    except ValueError as error:  # the sweep's settings, named as the options that gave them
-        text = str(error)
-        for field in ("duration", "scheduler"):
-            if text.startswith(f"{field}:"):
-                raise ValueError(f"--{text}") from None
-        raise
     rows = s.pop("rows")
     if args.json:
         _print_json(s)

@@ -287,6 +287,8 @@ def check_fmu(path: str | Path, *, duration: float | None = None) -> tuple[list[
     from fmpy import extract, read_model_description, simulate_fmu
     from fmpy.validation import validate_fmu
 
+    from ..host.system import whole_steps
+
     path = Path(path)
     if not path.is_file():
         return [f"{path}: no such file"], "not checked"
@@ -309,11 +311,7 @@ def check_fmu(path: str | Path, *, duration: float | None = None) -> tuple[list[
     step = step or 1e-3
     if duration is None:
         duration = max(1, math.ceil(0.1 / step - 1e-9)) * step
-    steps = duration / step
-    # a whole number of steps up to the round-off of a decimal duration over a decimal step
-    if not (steps > 0.5 and abs(steps - round(steps)) <= 1e-9 * steps):
-        raise ValueError(f"duration: expected a whole number of the FMU's steps of {step:g} s, at least one, "
-                         f"got {duration:g} s")
+    steps = whole_steps(duration, step, "duration", steps="the FMU's steps")
     messages: list[str] = []
 
     def logger(*args) -> None:
@@ -329,7 +327,7 @@ def check_fmu(path: str | Path, *, duration: float | None = None) -> tuple[list[
                                   fmi_call_logger=None)
         except Exception as error:
             return [f"simulation failed: {error}"] + [f"FMU said: {m}" for m in messages], f"{path}: failed"
-    expected = round(steps) + 1
+    expected = steps + 1
     if result.shape[0] < expected:
         problems.append(f"simulation stopped after {result.shape[0]} of {expected} communication points")
     for name in result.dtype.names[1:]:
@@ -338,4 +336,4 @@ def check_fmu(path: str | Path, *, duration: float | None = None) -> tuple[list[
     outputs = len(result.dtype.names) - 1
     return problems, (f"{path}: valid FMI {md.fmiVersion} co-simulation, {len(md.modelVariables)} variables, "
                       f"{outputs} outputs finite over {result.shape[0]} points at step {step:g} s "
-                      f"({round(steps)} steps)")
+                      f"({steps} steps)")

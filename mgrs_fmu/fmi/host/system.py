@@ -97,14 +97,16 @@ def _positive(data: dict, key: str, path: Path) -> float:
     return float(value)
 
 
-def whole_steps(stop_time: float, step: float, field: str = "stop_time") -> int:
+def whole_steps(stop_time: float, step: float, field: str = "stop_time", *, steps: str = "steps") -> int:
     """The number of communication steps of ``step`` [s] in ``stop_time`` [s]; a ValueError
-    naming ``field`` unless that is a whole number (up to the round-off of decimal times),
-    at least one: the Python master would round it and libcosim step past it."""
-    steps = stop_time / step
-    n = round(steps)
-    if not (n >= 1 and abs(steps - n) <= 1e-9 * n):
-        raise ValueError(f"{field}: expected a whole number of steps of {step:g} s, at least one, got {stop_time:g} s")
+    naming ``field`` (and the ``steps``) unless that is a whole number (up to the round-off
+    of decimal times), at least one: the Python master would round it and libcosim step
+    past it."""
+    ratio = stop_time / step
+    n = round(ratio)
+    if not (n >= 1 and abs(ratio - n) <= 1e-9 * n):
+        raise ValueError(f"{field}: expected a whole number of {steps} of {step:g} s, at least one, "
+                         f"got {stop_time:g} s")
     return n
 
 
