@@ -126,8 +126,8 @@ def test_mgrs_dragfree_json_and_errors(tmp_path, capsys):
     (["--fmu", "--fmu-step", "sample", "--block-samples", "10"],
      "--block-samples: expected 1 (or none) with --fmu-step 'sample', got 10"),
     (["--block-samples", "10"], "--fmu-step, --block-samples: expected with --fmu only"),
-    ([], "--duration: expected at least 5.06 s (the measurement-error ASD needs 2.2 s of estimator rows"),
-    (["--fmu"], "--duration: expected at least 5.06 s"),
+    ([], "--duration: expected at least 5.1 s (the measurement-error ASD needs 2.2 s of estimator rows"),
+    (["--fmu"], "--duration: expected at least 5.1 s"),
 ])
 def test_mgrs_dragfree_refuses_bad_fmu_steps_before_any_output(options, message, tmp_path, capsys):
     from pathlib import Path
@@ -158,6 +158,22 @@ def test_the_shortest_loop_runs_and_a_shorter_one_is_refused(name):
         run_dragfree(cfg)
 
 
+@pytest.mark.parametrize("options", [[], ["--fmu"], ["--fmu", "--fmu-step", "sample"]])
+def test_a_duration_between_control_periods_is_refused(options, tmp_path, capsys):
+    """The library loop steps whole control periods and the FMU loop whole FMU steps: at
+    5.15 s (half a 0.1 s period past 5.1 s) they would run 5.2 s and 5.15 s, and each report
+    5.15. Refused before any output, naming the periods on either side."""
+    from mgrs_fmu.cli import main
+
+    cfg = Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml"
+    out = tmp_path / "out"
+    assert main(["-q", "dragfree", str(cfg), "--duration", "5.15", "-o", str(out), *options]) == 2
+    err = capsys.readouterr().err
+    assert err == ("mgrs: error: --duration: expected a whole number of control periods (0.1 s at 10 Hz: 5.1 or "
+                   "5.2 s), got 5.15 s\n")
+    assert not out.exists()
+
+
 def test_a_drag_free_file_too_short_is_named(tmp_path, capsys):
     from mgrs_fmu.cli import main
 
@@ -169,7 +185,7 @@ def test_a_drag_free_file_too_short_is_named(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["-q", "dragfree", str(cfg), "-o", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"mgrs: error: {cfg}: duration: expected at least 5.06 s") and err.count("\n") == 1
+    assert err.startswith(f"mgrs: error: {cfg}: duration: expected at least 5.1 s") and err.count("\n") == 1
     assert not out.exists()
 
 

@@ -101,8 +101,11 @@ def _shortest(cfg: DragFreeConfig) -> tuple[float, float, float]:
     rate = cfg.control_rate
     rows = (shortest_record(rate, min(1.0, 0.4 * rate)) + 1) / rate
     if latency + rows <= cfg.settle:  # the settle time is half the run
-        return 2.0 * (latency + rows), latency, rows
-    return cfg.settle + latency + rows, latency, rows
+        shortest = 2.0 * (latency + rows)
+    else:
+        shortest = cfg.settle + latency + rows
+    # in whole control periods (check_duration), to round-off below the next
+    return math.ceil(shortest * rate - 1e-9) / rate, latency, rows
 
 
 def shortest_duration(cfg: DragFreeConfig) -> float:
@@ -110,20 +113,29 @@ def shortest_duration(cfg: DragFreeConfig) -> float:
     measurement-error ASD up to min(1 Hz, 0.4 × the row rate) needs
     :func:`estimators.metrics.shortest_record` rows, plus one for the row grid, after the
     settle time (``loop.settle``, at most half the run), and the last row refers at worst
-    to the estimator's latency before the end. A bound: the Kalman loop of
-    ``scenarios/dragfree.toml`` runs at 4.5 s and not at 4 s (bound 5.05 s), the batch-LS
-    loop of ``dragfree_ls.toml`` at 13 s and not at 11 s (bound 15 s)."""
+    to the estimator's latency before the end; rounded up to whole control periods. A bound:
+    the Kalman loop of ``scenarios/dragfree.toml`` runs at 4.5 s and not at 4 s (bound 5.1 s),
+    the batch-LS loop of ``dragfree_ls.toml`` at 13 s and not at 11 s (bound 15 s)."""
     return _shortest(cfg)[0]
 
 
 def check_duration(cfg: DragFreeConfig) -> None:
-    """Refuse a ``duration`` shorter than :func:`shortest_duration`, naming it and the minimum."""
+    """Refuse a ``duration`` shorter than :func:`shortest_duration`, naming it and the minimum,
+    or not a whole number of control periods: the library loop steps whole periods, the FMU
+    loop whole FMU steps (a sample, or a divisor of the period), so only then do they run the
+    same time."""
     shortest, latency, rows = _shortest(cfg)
     if not cfg.duration >= shortest:
-        raise ValueError(f"duration: expected at least {math.ceil(shortest * 100) / 100:g} s (the measurement-error "
+        raise ValueError(f"duration: expected at least {shortest:.10g} s (the measurement-error "
                          f"ASD needs {rows:.3g} s of estimator rows after the settle time, "
                          f"{min(cfg.settle, 0.5 * shortest):.3g} s, and the latency, {latency:.3g} s), "
                          f"got {cfg.duration:g} s")
+    rate = cfg.control_rate
+    periods = cfg.duration * rate
+    if abs(periods - round(periods)) > 1e-9 * periods:
+        raise ValueError(f"duration: expected a whole number of control periods ({1 / rate:.10g} s at {rate:.10g} "
+                         f"Hz: {math.floor(periods) / rate:.10g} or {math.ceil(periods) / rate:.10g} s), "
+                         f"got {cfg.duration!r} s")
 
 
 def loop_controller(cfg: DragFreeConfig):
