@@ -48,13 +48,22 @@ Design choices beyond the paper, with the reasons measured in ``scenarios/paper_
   depend on c.
 - The stated σ of Eq. 27's f̂: the scatter of the sensors' rates about their weighted mean
   misses the part of the phase error the sensors share (on the paper's configuration f̂ − f
-  was 2.3× that statement, NEES 7.5). Each f̂_i is a difference of two batch phases fitted
-  on disjoint data, so with independent phase errors consecutive estimates differ by
-  d_i = f̂_i − f̂_{i−1} of variance 3 var f̂ (errors of successive f̂ correlate at −½). The
-  statement is the running mean of (d_i − d̄)²/3 over the batches at the batch cadence
-  (d̄, the spin-down's step, with the same memory), with the first cross-sensor statement
-  as one batch's prior and the memory of ``noise_memory``; a batch after a gap of k batch
-  lengths states σ/k (the phase errors divided by a k times longer baseline).
+  was 2.3× that statement, NEES 7.5): the MC motion at the spin harmonics, the drag-free
+  residual of ``paper_six_sensors.toml`` (5 pm/√Hz at 10 Hz), makes 3.5× the error without
+  it. Each f̂_i is a difference of two batch phases fitted on disjoint data, so its error
+  correlates with the next one's and no other (ρ = −½ for independent batch phases), and
+  consecutive estimates differ by d_i = f̂_i − f̂_{i−1} with var f̂ = var d + cov(d_i,
+  d_{i−1}): var d / 3 at ρ = −½. The batch phases are not quite independent (the MC
+  motion and the lines aliased between the fitted harmonics carry over; ρ = −0.41 … −0.48
+  measured, where var d / 3 states 0.8–0.9 of the variance on six sensors). The statement
+  is the running mean of (d_i − d̄)² (d̄, the spin-down's step over the batches before,
+  with the same memory) times 1/3 + x̄ / that mean, x̄ the mean of x_i = (d_i − d̄)
+  (d_{i−1} − d̄) + ⅔ (d_i − d̄)² (0 at ρ = −½), the factor held in [1/3, 1] (ρ from −½
+  to ½). x̄ has the memory of ``noise_memory`` from 0, so the statement begins at ρ = −½
+  and learns ρ over that memory; the mean of (d_i − d̄)² has the same memory with the
+  first cross-sensor statement as one batch's prior. Only batches at the batch cadence
+  count; a batch after a gap of k batch lengths states σ/k (the phase errors divided by a
+  k times longer baseline).
 - The estimate time is the batch mid-time minus the readout's anti-alias group delay when
   the data file states it (attribute ``antialias_group_delay``), so p̂ refers to the instant
   whose p it measures.
@@ -296,7 +305,9 @@ class BatchLSEstimator(SensorLayout):
         # Stated σ of f̂ (module notes): the last f̂ at the batch cadence and the running
         # moments of consecutive differences.
         self._spin_previous: float | None = None
-        self._spin_var: float | None = None
+        self._spin_second: float | None = None  # running mean of (d − d̄)²
+        self._spin_excess = 0.0  # of (d − d̄)(d' − d̄) + ⅔(d − d̄)², 0 for independent batch phases
+        self._spin_deviation: float | None = None  # the last d − d̄ at the batch cadence
         self._spin_step = 0.0
         self._spin_batches = 1.0
         self._last_row: np.ndarray | None = None
@@ -495,18 +506,25 @@ class BatchLSEstimator(SensorLayout):
     def _spin_std(self, f_batch: float, cross_std: float, dt: float) -> float:
         """The stated σ of ``f_batch`` (module notes), from consecutive estimates; the
         cross-sensor statement ``cross_std`` is the first batch's prior."""
-        if self._spin_var is None:
-            self._spin_var = cross_std * cross_std
+        if self._spin_second is None:  # independent batch phases: var d = 3σ²
+            self._spin_second = 3.0 * cross_std * cross_std
         ratio = dt / self.block_duration
         cadence = abs(ratio - 1.0) <= 1e-9
         if cadence and self._spin_previous is not None:
-            step = f_batch - self._spin_previous
+            deviation = f_batch - self._spin_previous - self._spin_step  # about d̄ of the batches before
             self._spin_batches = min(self._spin_batches + 1.0, self._noise_memory_batches)
-            self._spin_step += (step - self._spin_step) / self._spin_batches
-            sample = (step - self._spin_step) ** 2 / 3.0
-            self._spin_var += (sample - self._spin_var) / self._spin_batches
+            self._spin_step += deviation / self._spin_batches
+            self._spin_second += (deviation * deviation - self._spin_second) / self._spin_batches
+            if self._spin_deviation is not None:
+                excess = deviation * self._spin_deviation + 2.0 / 3.0 * deviation * deviation
+                self._spin_excess += (excess - self._spin_excess) / self._noise_memory_batches
+            self._spin_deviation = deviation
+        else:
+            self._spin_deviation = None
         self._spin_previous = f_batch if cadence else None
-        return math.sqrt(self._spin_var) / max(ratio, 1.0)
+        second = self._spin_second
+        var = second * min(max(1.0 / 3.0 + self._spin_excess / second, 1.0 / 3.0), 1.0) if second > 0 else 0.0
+        return math.sqrt(var) / max(ratio, 1.0)
 
     def _frequency_update(self, phase: np.ndarray, snr: np.ndarray, t_ref: float) -> tuple[float, float]:
         """Eq. 26–27 between this batch and the previous one, averaged over the sensors."""

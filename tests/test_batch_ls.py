@@ -42,6 +42,27 @@ def test_stated_spin_error_is_consistent():
     assert low < value < high, (value, low, high)
 
 
+def test_stated_spin_error_holds_from_the_first_rows_on_six_sensors():
+    """The stated σ of f̂ over rows 5–30 s of eight 30 s runs (six sensors, seeds not used
+    in development): the statement that took the spin-down step d̄ with each batch's own
+    difference, and the batch phases for independent, gave NEES 1.5 over 5–20 s (16 runs
+    of paper_six_sensors.toml, README). Successive errors correlate at about −0.45, so the
+    χ² band is taken for half the rows."""
+    from estimators.scores import nees, nees_band
+
+    sc = _scenario(sensors={"layout": "octahedral", "count": 6}, spin={"axis": [1.0, 1.0, 1.0]})
+    values, rows = [], 0
+    for seed in range(31, 39):
+        _, chunk, _, out = _run(sc.replace("simulation", seed=seed), 30.0)
+        early = out.time >= 5.0
+        err = out.spin_frequency[early] - np.interp(out.time[early], chunk.time, chunk.spin_frequency)
+        values.append(nees(err, out.spin_frequency_std[early] ** 2))
+        rows += int(early.sum())
+    value = float(np.mean(np.concatenate(values)))
+    low, high = nees_band(1, rows // 2)
+    assert low < value < high, (value, low, high)
+
+
 def test_harmonic_fit_is_exact_on_noise_free_harmonics():
     # Eq. 22 with the right frequency reproduces a sum of harmonics to rounding.
     fs, f, n = 1000.0, 10.0037, 12
@@ -72,7 +93,7 @@ def test_spin_frequency_converges_like_fig4_with_six_sensors():
     # kernels (the QR of the 1000 × (2N+1) design, N ~ 50), ~2e-13 of f̂/f: so an absolute
     # 1e-12 on the relative errors, and on the ratio of RMS values of ~4e-7 a relative 1e-5.
     assert rel[-1] == pytest.approx(-1.8575956517837797e-07, rel=0, abs=1e-12)
-    assert ratio == pytest.approx(1.2300620812822942, rel=1e-5)
+    assert ratio == pytest.approx(0.9935397825546018, rel=1e-5)
     assert fit_rel == pytest.approx(-1.5491104816348626e-08, rel=0, abs=1e-12)
 
 
