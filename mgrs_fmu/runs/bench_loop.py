@@ -140,10 +140,12 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
     Raises
     ------
     ValueError
-        ``duration`` not a whole number of control periods > 0.
+        ``duration`` not a whole number of control periods, or shorter than the loop's
+        figures need (:func:`mgrs_fmu.runs.loop.check_duration`); ``repeats`` below 1.
     """
     from .loop import (
         build_dragfree_system,
+        check_duration,
         fmu_block_samples,
         load_dragfree,
         run_dragfree,
@@ -151,14 +153,12 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
     )
 
     cfg = load_dragfree(_ROOT / "scenarios" / "dragfree.toml")
-    periods = duration * cfg.control_rate if isinstance(duration, (int, float)) else float("nan")
-    if isinstance(duration, bool) or not (math.isfinite(periods) and periods >= 1
-                                          and abs(periods - round(periods)) < 1e-9 * periods):
-        raise ValueError(f"duration: expected a whole number >= 1 of control periods of {1 / cfg.control_rate:g} s, "
-                         f"got {duration!r}")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise ValueError(f"repeats: expected an integer >= 1, got {repeats!r}")
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration):
+        raise ValueError(f"duration: expected a number of seconds, got {duration!r}")
     cfg.duration = float(duration)
+    check_duration(cfg)  # the loop's own rule: whole control periods, enough for its figures
     block = fmu_block_samples(cfg)
     fs = cfg.scenario.sensors.sample_rate
     step = block / fs
