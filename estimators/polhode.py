@@ -19,7 +19,10 @@ contract):
 2. **Tracking**, :class:`PolhodeCanceller`, in blocks of ``block_duration``: both phases
    φ_s(t) = 2π f_s0 t + ε_s and φ_p(t) = 2π f_p0 t + ε_p (exact references of integer
    cycles, :func:`models.phase.wrapped_phase`), a Kalman filter (filterpy) on
-   [ε, δω, ω̇] of each, measured every block from the template's residual phasors:
+   [ε, δω, ω̇] of each (no process noise: the weighted least-squares fit of the phase
+   measurements, ``phase_measurements``, with the acquisition's prior ``prior_covariance``
+   at its centre, where the phases are zero: t = 0, not the first block's time),
+   measured every block from the template's residual phasors:
    for a phase error (δ_s, δ_p) the residual of line (n, j) is i(nδ_s + jδ_p) c_nj, and the
    least-squares (δ_s, δ_p) over all lines and sensors is the measurement, with its 2 × 2
    covariance. That covariance takes the lines for independent, which they are not (lines
@@ -319,11 +322,18 @@ class PolhodeCanceller:
         self._p = np.diag([1e-8, (_TWO_PI * 3.0 * search.spin_frequency_std) ** 2, sd * sd,
                            1e-6, (_TWO_PI * 3.0 * search.polhode_frequency_std + 0.01 / acquisition_samples * fs) ** 2,
                            sd_p * sd_p])
+        self.prior_covariance = self._p.copy()
         self._h = np.zeros((2, 6))
         self._h[0, 0] = self._h[1, 3] = 1.0
-        self._time: float | None = None
+        # The prior holds where the phases are zero, at the acquisition's centre (t = 0), not at
+        # the first block: the first block is predicted from there, so that its phases carry
+        # the frequency prior's spread over the time between (a 3.6 mHz error of f_p from the
+        # acquisition is 0.03 rad 1.5 s away, 30x a prior of 1 mrad held at the block).
+        self._time = 0.0
         self._index = 0  # global index of the next block's first sample
         self.history: list[tuple[float, float, float, float]] = []  # (t, f_p, σ f_p, φ_p) per block
+        # (t [s] from the acquisition's centre, ε_s, ε_p [rad], R_ss, R_sp, R_pp [rad²]) per block measured
+        self.phase_measurements: list[tuple[float, float, float, float, float, float]] = []
         # The phase measurements' errors exceed their stated covariance and are correlated
         # over blocks (module notes, step 2): the stated σ of f_p is the filter's times √λ
         # of its polhode-phase innovations.
@@ -384,11 +394,9 @@ class PolhodeCanceller:
         i0 = self._index
         self._index += m
         t = (i0 + 0.5 * (m - 1)) / fs - self._t_ref
-        if self._time is not None:
-            dt = t - self._time
-            f = np.zeros((6, 6))
-            f[:3, :3] = f[3:, 3:] = _kinematics(dt)
-            self._x, self._p = predict(self._x, self._p, F=f, Q=np.zeros((6, 6)))
+        f = np.zeros((6, 6))
+        f[:3, :3] = f[3:, 3:] = _kinematics(t - self._time)
+        self._x, self._p = predict(self._x, self._p, F=f, Q=np.zeros((6, 6)))
         self._time = t
         x_prior = self._x[:, 0].copy()
         phases = self._phases(i0, x_prior)
@@ -433,6 +441,8 @@ class PolhodeCanceller:
             s_pp = float(self._p[3, 3] + r[1, 1])  # the polhode phase's innovation variance (H P Hᵀ + R)
             self.innovation_scale.add(float(delta[1]) / math.sqrt(s_pp))
             self._x, self._p = update(self._x, self._p, meas, r, self._h)
+            self.phase_measurements.append((t, float(meas[0, 0]), float(meas[1, 0]), float(r[0, 0]), float(r[0, 1]),
+                                            float(r[1, 1])))
         else:
             cov = None
         x_post = self._x[:, 0]
@@ -631,10 +641,9 @@ class PolhodeCanceller:
         fs = self.sample_rate
         t = (self._index + 0.5 * (self.block_samples - 1)) / fs - self._t_ref
         x, _ = self._state()
-        if self._time is not None:
-            f = np.zeros((6, 6))
-            f[:3, :3] = f[3:, 3:] = _kinematics(t - self._time)
-            x = f @ x
+        f = np.zeros((6, 6))
+        f[:3, :3] = f[3:, 3:] = _kinematics(t - self._time)
+        x = f @ x
         phases = self._phases(self._index, x)
         tau = self._tau[:m]
         e_s, e_p = self._exponentials(phases, tau, self.sidebands)

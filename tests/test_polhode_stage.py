@@ -127,6 +127,45 @@ def test_the_stage_finds_the_polhode_and_states_its_frequency(polhode, kf_on):
     assert np.all(np.abs(out.extras["polhode_phase"]) <= math.pi)
 
 
+def test_the_phase_tracker_is_the_fit_of_its_measurements_with_the_prior_at_the_acquisition_centre(kf_on):
+    # The tracker's Kalman filter has no process noise, so its state is the weighted
+    # least-squares fit of its phase measurements (each block's (ε_s, ε_p) with its 2 × 2
+    # covariance) with the acquisition's prior on [ε, δω, ω̇] of either phase, which holds
+    # at the acquisition's centre t = 0, where the phases are zero. Held at the first
+    # block's time instead (t = −1.5 s), the prior forced that block's phase to within
+    # 1 mrad of zero, where an f_p error of the acquisition of a few mHz puts it 0.03 rad
+    # away, and biased f̂_p over the whole run (by 1.9–2.4σ at 1100 s in three of four
+    # runs of scenarios/polhode.py at θ_p = 1e-4). The fit is solved here from the
+    # information form; the two agree to round-off: 1e-9 of the fit's σ of f_p (measured
+    # here 1e-14 of it; holding the prior at the first block instead moves the fit's f̂_p
+    # by 0.26σ and its σ by 0.6%).
+    est, _ = kf_on
+    can = est.canceller
+    rows = np.array(can.phase_measurements)  # (t, ε_s, ε_p, R_ss, R_sp, R_pp)
+    assert rows.shape[0] == len(can.history) > 30
+
+    def transition(t):
+        f = np.zeros((6, 6))
+        f[:3, :3] = f[3:, 3:] = [[1.0, t, 0.5 * t * t], [0.0, 1.0, t], [0.0, 0.0, 1.0]]
+        return f
+
+    h = np.zeros((2, 6))
+    h[0, 0] = h[1, 3] = 1.0
+    info = np.linalg.inv(can.prior_covariance)  # the prior x = 0 at t = 0
+    vector = np.zeros(6)
+    for t, e_s, e_p, r_ss, r_sp, r_pp in rows:
+        a = h @ transition(t)
+        r_inv = np.linalg.inv([[r_ss, r_sp], [r_sp, r_pp]])
+        info += a.T @ r_inv @ a
+        vector += a.T @ r_inv @ np.array([e_s, e_p])
+    x_end = transition(rows[-1, 0]) @ np.linalg.solve(info, vector)
+    cov_end = transition(rows[-1, 0]) @ np.linalg.inv(info) @ transition(rows[-1, 0]).T
+    sigma = math.sqrt(cov_end[4, 4])  # of δω_p [rad/s]
+    f_p = can.f_p0 + x_end[4] / (2.0 * math.pi)
+    assert abs(f_p - can.history[-1][1]) < 1e-9 * sigma / (2.0 * math.pi)
+    assert abs(math.sqrt(can._p[4, 4]) / sigma - 1.0) < 1e-9
+
+
 @pytest.mark.parametrize("power", [0.0, 0.5, 2.0, 10.0, 100.0])
 def test_the_stated_template_error_is_the_shrinkage_risk(power):
     # The template subtracts k·ĉ, k = max(0, 1 − v/|ĉ|²), and states its error from
