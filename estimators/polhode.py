@@ -64,7 +64,12 @@ contract):
    2 Hz … onto f and their phasors are correlated from block to block; scaled by the
    weight that the running mean / exponential memory gives its blocks, and by the shrunk
    coefficient's error over that variance (:func:`shrinkage_risk`, Stein's unbiased risk
-   estimate: a weak line's subtracted k·ĉ errs by up to 2.2x more than k × var ĉ says). The
+   estimate: a weak line's subtracted k·ĉ errs by up to 2.2x more than k × var ĉ says), and
+   by ν/(ν − 2) (:func:`predictive_factor`): the learnt variance is itself a draw of ν = 2/Σw²
+   real degrees of freedom (w the weights of the group moments in it, two a complex group
+   mean), and an error whose variance is so estimated has the predictive variance ν/(ν − 2)
+   times the estimate (Student's t): 1.5 after 3 groups (24 s), 1.04 after 25 (200 s, the
+   memory) and 1.02 in the memory's steady state. The
    lines (0, j) at j f_p, just above the band, are what counts.
 
 Limits, in numbers in the README: a line closer to DC than about 1/T_block (T_block =
@@ -98,7 +103,8 @@ from ._threads import one_blas_thread
 from .base import Estimates, Estimator
 from .equations import sensor_pseudo_inverse
 
-__all__ = ["POLHODE_MODES", "InnovationScale", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator", "shrinkage_risk"]
+__all__ = ["POLHODE_MODES", "InnovationScale", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator",
+           "predictive_factor", "shrinkage_risk"]
 
 POLHODE_MODES = ("auto", "on", "off")
 _TWO_PI = 2.0 * math.pi
@@ -189,6 +195,15 @@ def shrinkage_risk(ratio: np.ndarray) -> np.ndarray:
     keeps ĉ. Unbiased, so negative for some draws: average before clipping."""
     ratio = np.asarray(ratio, dtype=float)
     return np.where(ratio > 1.0, 1.0 + 1.0 / np.maximum(ratio, 1.0), ratio - 1.0)
+
+
+def predictive_factor(weight2: float) -> float:
+    """ν/(ν − 2) for a variance learnt as a weighted mean of complex-normal second moments of
+    Σw² = ``weight2`` (ν = 2/Σw² real degrees of freedom): the predictive variance of an error
+    over that estimate (its Student-t variance) [1]. Infinite for ν <= 2 (one group): held
+    at 3 (ν = 3) there, which only the blocks between the first and the second group (8–16 s)
+    see."""
+    return 1.0 / max(1.0 - float(weight2), 1.0 / 3.0)
 
 
 def _kinematics(dt: float) -> np.ndarray:
@@ -299,6 +314,7 @@ class PolhodeCanceller:
         self._qvar = np.einsum("ck,njk,dk->njcd", self._pinv, self._dvar, self._pinv)
         self._qsum = np.zeros(self._qvar.shape[:3], complex)
         self._qcount = self._groups = 0
+        self._qweight2 = 1.0  # Σw² of the group moments in _qvar (module notes, step 4)
         self._weight2 = self._weight2_span = 1.0 / float(np.max(self.count))
         self._line_cycles = n_grid * self._rate_s + j_grid * self._rate_p  # per sample
         self._response: np.ndarray | None = None  # |H|² per line, once the output filter is known
@@ -540,6 +556,7 @@ class PolhodeCanceller:
                 gg = 1.0 / min(self._groups, self._memory_blocks / _GROUP)
                 live = self.mask & (np.abs(self._nj[1]) <= j)
                 self._qvar = np.where(live[..., None, None], (1.0 - gg) * self._qvar + gg * moment, self._qvar)
+                self._qweight2 = (1.0 - gg) ** 2 * self._qweight2 + gg * gg
                 self._qsum[:] = 0.0
                 self._qcount = 0
         # Subtracted lines only (j ≠ 0, |j| ≤ J, learnable), each weighted by its shrunk
@@ -548,7 +565,8 @@ class PolhodeCanceller:
         live = self.mask & (np.abs(self._nj[1]) <= self.sidebands) & (self._nj[1] != 0)
         weight2 = np.full(self._qvar.shape[0], self._weight2)
         weight2[0] = self._weight2_span
-        per_line = 2.0 * (weight2[:, None] * np.where(live, risk, 0.0))[..., None, None] * self._qvar
+        predictive = predictive_factor(self._qweight2) if self._groups else 1.0  # the white prior before
+        per_line = 2.0 * predictive * (weight2[:, None] * np.where(live, risk, 0.0))[..., None, None] * self._qvar
         if self._response is None:
             self._pending.append(per_line)
             self.covariance_history.append(None)

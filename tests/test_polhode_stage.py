@@ -188,6 +188,33 @@ def test_the_stated_template_error_is_the_shrinkage_risk(power):
         assert error.mean() > 1.2 * keep.mean() * v
 
 
+@pytest.mark.parametrize("groups", [3, 10, 25, "memory"])
+def test_the_template_error_is_stated_with_the_predictive_variance_of_a_learnt_variance(groups):
+    # The stage learns each line's variance v as a mean of complex-normal group moments |q|²
+    # (running mean over the first 25 groups, then an exponential memory of 25) and states
+    # the template error with it: a normal error e of variance v over v̂ has E[e²/v̂] =
+    # ν/(ν − 2), ν = 2/Σw² (1.5 at 3 groups). Times predictive_factor(Σw²), the mean of
+    # e²/(factor·v̂) must be 1: 4e5 seeded draws, bound 4 standard errors of the mean;
+    # without the factor the mean is checked to exceed 1 by more than that bound (it did
+    # without the factor: NEES of p 3.10 / 3.12 at θ_p = 1e-4 / 1e-3, README).
+    from estimators.polhode import predictive_factor
+
+    rng = np.random.default_rng(29)
+    n, v = 400_000, 2.0
+    count = 200 if groups == "memory" else groups
+    weights = np.array([1.0 / min(g, 25) for g in range(1, count + 1)])  # the gain of each group
+    w = weights * np.append(np.cumprod((1.0 - weights)[::-1])[::-1][1:], 1.0)  # its final weight
+    assert abs(w.sum() - 1.0) < 1e-12
+    moments = v * 0.5 * (rng.standard_normal((n, count)) ** 2 + rng.standard_normal((n, count)) ** 2)
+    v_hat = moments @ w
+    e = math.sqrt(v) * rng.standard_normal(n)
+    ratio = e * e / (predictive_factor(float(w @ w)) * v_hat)
+    bound = 4.0 * ratio.std() / math.sqrt(n)
+    assert abs(ratio.mean() - 1.0) < bound
+    if groups != "memory":
+        assert np.mean(e * e / v_hat) - 1.0 > bound
+
+
 def test_the_innovation_scale_is_the_long_run_variance():
     """InnovationScale on seeded sequences of 10 000 (batches of 100, 100 batches: the
     estimate's relative σ is about √(2/100) = 0.14, 0.04 with the bias below, so each
