@@ -135,10 +135,13 @@ def bad_directions(draw) -> Any:
         d[draw(st.integers(0, d.shape[0] - 1))] *= draw(st.sampled_from([0.0, 0.5, 1.0 + 1e-5, 2.0, -3.0]))
         return d
     if kind == "plane":  # unit vectors, all perpendicular to one normal: rank 2
-        normal = _unit_rows(rng, 1)[0]
-        d = rng.normal(size=(k, 3))
-        d -= np.outer(d @ normal, normal)
-        return d / np.linalg.norm(d, axis=1, keepdims=True)
+        # A coordinate plane, its axes permuted and signed (exact operations), so the rank is
+        # exactly 2. Random rows projected onto a random plane were not: a row nearly along the
+        # normal kept mostly round-off and, normalised, left the plane by up to ~1e-10, which
+        # spans 3-D by matrix_rank (1.3% of such draws; one failed this test in CI).
+        angle = rng.uniform(0.0, 2.0 * np.pi, size=k)
+        d = np.column_stack([np.cos(angle), np.sin(angle), np.zeros(k)])
+        return d[:, rng.permutation(3)] * rng.choice([-1.0, 1.0], size=3)
     if kind == "line":
         return np.outer(rng.choice([-1.0, 1.0], size=k), _unit_rows(rng, 1)[0])
     return draw(st.sampled_from(["icosahedral", None, [[1, 0, 0], [0, 1, 0], [0, 0]],
