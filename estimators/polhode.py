@@ -211,6 +211,13 @@ def _kinematics(dt: float) -> np.ndarray:
     return np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
 
 
+def _transition(dt: float) -> np.ndarray:
+    """F over ``dt`` of both phases' [ε_s, δω_s, ω̇_s, ε_p, δω_p, ω̇_p] (block diagonal)."""
+    f = np.zeros((6, 6))
+    f[:3, :3] = f[3:, 3:] = _kinematics(dt)
+    return f
+
+
 class InnovationScale:
     """By how much a filter's normalised innovations u_k (unit variance, uncorrelated if its
     measurement model holds) exceed that model: their long-run variance by batch means,
@@ -314,7 +321,7 @@ class PolhodeCanceller:
         self._qvar = np.einsum("ck,njk,dk->njcd", self._pinv, self._dvar, self._pinv)
         self._qsum = np.zeros(self._qvar.shape[:3], complex)
         self._qcount = self._groups = 0
-        self._qweight2 = 1.0  # Σw² of the group moments in _qvar (module notes, step 4)
+        self._qweight2 = 0.0  # Σw² of the group moments in _qvar, 0 for the white prior (module notes, step 4)
         self._weight2 = self._weight2_span = 1.0 / float(np.max(self.count))
         self._line_cycles = n_grid * self._rate_s + j_grid * self._rate_p  # per sample
         self._response: np.ndarray | None = None  # |H|² per line, once the output filter is known
@@ -364,9 +371,6 @@ class PolhodeCanceller:
         proj = u @ self._basis  # (..., 2)
         return 1.0 - np.sum(np.abs(proj) ** 2, axis=-1) / self._tau.size
 
-    def _state(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._x[:, 0].copy(), self._p.copy()
-
     def _phases(self, i0: int, x: np.ndarray) -> tuple[float, float, float, float]:
         """Centre phases and per-sample steps of the block starting at ``i0`` [rad]."""
         m = self.block_samples
@@ -410,9 +414,7 @@ class PolhodeCanceller:
         i0 = self._index
         self._index += m
         t = (i0 + 0.5 * (m - 1)) / fs - self._t_ref
-        f = np.zeros((6, 6))
-        f[:3, :3] = f[3:, 3:] = _kinematics(t - self._time)
-        self._x, self._p = predict(self._x, self._p, F=f, Q=np.zeros((6, 6)))
+        self._x, self._p = predict(self._x, self._p, F=_transition(t - self._time), Q=np.zeros((6, 6)))
         self._time = t
         x_prior = self._x[:, 0].copy()
         phases = self._phases(i0, x_prior)
@@ -565,8 +567,7 @@ class PolhodeCanceller:
         live = self.mask & (np.abs(self._nj[1]) <= self.sidebands) & (self._nj[1] != 0)
         weight2 = np.full(self._qvar.shape[0], self._weight2)
         weight2[0] = self._weight2_span
-        predictive = predictive_factor(self._qweight2) if self._groups else 1.0  # the white prior before
-        per_line = 2.0 * predictive * (weight2[:, None] * np.where(live, risk, 0.0))[..., None, None] * self._qvar
+        per_line = 2.0 * predictive_factor(self._qweight2) * (weight2[:, None] * np.where(live, risk, 0.0))[..., None, None] * self._qvar
         if self._response is None:
             self._pending.append(per_line)
             self.covariance_history.append(None)
@@ -658,10 +659,7 @@ class PolhodeCanceller:
         m = zb.shape[0]
         fs = self.sample_rate
         t = (self._index + 0.5 * (self.block_samples - 1)) / fs - self._t_ref
-        x, _ = self._state()
-        f = np.zeros((6, 6))
-        f[:3, :3] = f[3:, 3:] = _kinematics(t - self._time)
-        x = f @ x
+        x = _transition(t - self._time) @ self._x[:, 0]
         phases = self._phases(self._index, x)
         tau = self._tau[:m]
         e_s, e_p = self._exponentials(phases, tau, self.sidebands)
