@@ -218,12 +218,13 @@ class RelativeMotion:
     (any chunking gives the same numbers). Starts at rest at ``p0`` [m]."""
 
     def __init__(self, parameters: SpacecraftParameters, sample_rate: float, p0: np.ndarray | None = None) -> None:
-        import control
         from scipy import signal
 
-        g = control.c2d(control.tf([1.0], [1.0, 0.0, parameters.stiffness]), 1.0 / sample_rate, method="zoh")
-        self._b = np.asarray(g.num[0][0], dtype=float)
-        self._a = np.asarray(g.den[0][0], dtype=float)
+        # scipy's zero-order hold directly (what control.c2d calls): the stepper, and the
+        # spacecraft FMU, need no python-control
+        num, den, _ = signal.cont2discrete(([1.0], [1.0, 0.0, parameters.stiffness]), 1.0 / sample_rate, method="zoh")
+        self._b = np.trim_zeros(np.atleast_2d(np.asarray(num, dtype=float))[0], "f")
+        self._a = np.asarray(den, dtype=float)
         self._b = np.concatenate([np.zeros(self._a.size - self._b.size), self._b])
         p0 = np.zeros(3) if p0 is None else np.asarray(p0, dtype=float)
         # initial conditions for a constant p0 with zero input
