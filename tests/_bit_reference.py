@@ -8,8 +8,10 @@ on) and ``tests/data/bit_reference.npz`` (every 25th row, for another machine);
 change (``python tests/_bit_reference.py CASE …`` records those cases alone), and say so in
 the commit; the record keeps the commit each case was recorded at.
 
-Bits are promised on one machine only: the machine key is what decides them here (CPU model,
-NumPy and its BLAS build with the kernel it chose, FINUFFT, Python).
+Bits are promised on one machine only: the machine key is what decides them here (the CPU's
+vendor, family, model, stepping and feature flags, the C library, Python, NumPy, SciPy and
+its BLAS build with the kernel it chose, the OpenBLAS settings, FINUFFT). Where any of these
+differs from the record's, only the round-off bounds are checked.
 """
 
 from __future__ import annotations
@@ -29,24 +31,47 @@ NPZ = DATA / "bit_reference.npz"
 ROW_STRIDE = 25
 
 
+def _cpu() -> dict[str, str]:
+    """The processor as /proc/cpuinfo names it: vendor, family, model, stepping and a digest
+    of its feature flags (the vector units NumPy, OpenBLAS, libm and FINUFFT dispatch on).
+    The marketing name alone does not tell two processors apart: an "AMD EPYC" of family 25
+    (AVX2) and one of family 26 (AVX-512) give different bits."""
+    fields = {"model name": "cpu", "vendor_id": "vendor", "cpu family": "family", "model": "model",
+              "stepping": "stepping", "flags": "flags"}
+    found: dict[str, str] = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            name = fields.get(key.strip())
+            if name and name not in found:
+                found[name] = value.strip()
+            if not line.strip() and found:
+                break  # the first processor's block
+    except OSError:
+        pass
+    if "flags" in found:
+        found["flags"] = hashlib.sha256(" ".join(sorted(found["flags"].split())).encode()).hexdigest()[:16]
+    return {"cpu": found.pop("cpu", platform.processor()), **found}
+
+
 def machine_key() -> dict[str, str]:
-    """What the bits of a run depend on, as far as this process can tell."""
+    """What the bits of a run depend on, as far as this process can tell: the processor and
+    its features, the C library, Python, NumPy, SciPy and FINUFFT, the BLAS build with the
+    kernel it chose and the OpenBLAS settings of the environment."""
+    import os
+
     import finufft
+    import scipy
     import scipy.linalg  # noqa: F401  (its BLAS loaded too, so the key does not depend on what ran before)
     from threadpoolctl import threadpool_info
 
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     blas = [f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')}" for i in threadpool_info()
             if i.get("user_api") == "blas"]
-    return {"cpu": cpu, "machine": platform.machine(), "python": platform.python_version(),
-            "numpy": np.__version__, "blas": "; ".join(sorted(blas)), "finufft": getattr(finufft, "__version__", "?")}
+    openblas = {k: v for k, v in sorted(os.environ.items()) if k.startswith("OPENBLAS_")}
+    return {**_cpu(), "machine": platform.machine(), "libc": " ".join(platform.libc_ver()),
+            "python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
+            "blas": "; ".join(sorted(blas)), "openblas_env": " ".join(f"{k}={v}" for k, v in openblas.items()),
+            "finufft": getattr(finufft, "__version__", "?")}
 
 
 def _plant(model: str, **spin) -> dict[str, np.ndarray]:
