@@ -183,6 +183,7 @@ def fmu_build(args: argparse.Namespace) -> int:
     inputs = {"--scenario": args.scenario, "--dragfree": args.dragfree, "--controller": args.controller}
     _refuse_overwrite("--output", [args.output], inputs)
     version = args.fmi_version
+    runtime = {"self_contained": not args.linked}
     if args.kind == "spacecraft":
         if args.dragfree is not None:
             from ..runs.loop import load_dragfree
@@ -190,13 +191,13 @@ def fmu_build(args: argparse.Namespace) -> int:
             cfg = load_dragfree(args.dragfree)
             path = builder.build_spacecraft_fmu(args.output, cfg.spacecraft,
                                                 sample_rate=cfg.scenario.sensors.sample_rate,
-                                                seed=cfg.scenario.simulation.seed + 1000, fmi_version=version)
+                                                seed=cfg.scenario.simulation.seed + 1000, fmi_version=version, **runtime)
         else:
-            path = builder.build_spacecraft_fmu(args.output, seed=1000, fmi_version=version)
+            path = builder.build_spacecraft_fmu(args.output, seed=1000, fmi_version=version, **runtime)
     elif args.kind == "plant":
-        path = builder.build_plant_fmu(args.output, args.scenario, fmi_version=version)
+        path = builder.build_plant_fmu(args.output, args.scenario, fmi_version=version, **runtime)
     elif args.kind == "estimator":
-        path = builder.build_estimator_fmu(args.output, args.scenario, method=args.method, fmi_version=version)
+        path = builder.build_estimator_fmu(args.output, args.scenario, method=args.method, fmi_version=version, **runtime)
     elif (args.controller is None) == (args.dragfree is None):
         given = "both" if args.controller is not None else "neither"
         raise InputValueError("--controller/--dragfree", "one of them for 'fmu build controller'", given)
@@ -204,13 +205,18 @@ def fmu_build(args: argparse.Namespace) -> int:
         from ..runs.loop import load_dragfree, loop_controller
 
         path = builder.build_controller_fmu(args.output, loop_controller(load_dragfree(args.dragfree)),
-                                            hold_without_new_input=True, fmi_version=version)
+                                            hold_without_new_input=True, fmi_version=version, **runtime)
     else:
-        path = builder.build_controller_fmu(args.output, args.controller, fmi_version=version)
+        path = builder.build_controller_fmu(args.output, args.controller, fmi_version=version, **runtime)
+    info = builder.fmu_runtime(path)
+    size = path.stat().st_size
     if args.json:
-        _print_json({"kind": args.kind, "fmi_version": version, "output": path})
+        _print_json({"kind": args.kind, "fmi_version": version, "output": path, "bytes": size, **info})
+    elif info["runtime"] == "self-contained":
+        print(f"wrote {path} ({size / 1e6:.1f} MB, self-contained: Python {info['python']}, needs glibc >= "
+              f"{info['glibc']})")
     else:
-        print(f"wrote {path}")
+        print(f"wrote {path} ({size / 1e3:.0f} kB, linked to the Python at {info['python_home']})")
     return 0
 
 

@@ -262,7 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
                            help="directory (or .fmu path) to write")
     fmu_build.add_argument("--scenario", type=Path, metavar="SCENARIO.toml",
                            help=f"scenario baked into the FMU (default {PAPER_SCENARIO.name})")
-    fmu_build.add_argument("--json", action="store_true", help="print the path written as one JSON line")
+    fmu_build.add_argument("--linked", action="store_true",
+                           help="a small FMU that runs on this machine's Python and site-packages (for work "
+                           "on the build machine); by default the FMU is self-contained: it carries the "
+                           "Python runtime and the packages it imports and runs on a Linux x86-64 machine "
+                           "with no Python installed")
+    fmu_build.add_argument("--json", action="store_true",
+                           help="print the path written, its size and runtime as one JSON line")
     fmu_build.set_defaults(handler="fmu_build")
     fmu_check = fmu_commands.add_parser(
         "check", parents=[common], help="validate an FMU and run it briefly",

@@ -11,13 +11,16 @@ An FMU written here holds:
   (``mgrs_<kind>_<hash>``; the copies' imports of ``models``/``estimators`` point into it),
   so two FMUs in one process, or a host that imported its own ``models``, cannot swap code;
   ``fmu.json`` beside them holds the kind, the build's settings, the token and the
-  site-packages the FMU imports third-party packages from;
+  site-packages a linked FMU imports third-party packages from (the distributions a
+  self-contained one carries);
 - the kind's data files in ``resources/`` (the scenario, the controller).
 
-What a target machine needs: the Python the FMU was built with, at the same path, with the
-project's third-party packages (numpy, scipy, finufft…) in the recorded site-packages —
-in practice the machine it was built on, or one set up the same way
-(``MGRS_FMU_LIBPYTHON``/``MGRS_FMU_PYTHONHOME`` point the FMU at another copy).
+A *self-contained* FMU (``self_contained=True``, what ``mgrs fmu build`` writes) also holds
+``resources/python/``: the Python runtime and the packages the kind imports
+(:mod:`.standalone`), so it runs on a Linux x86-64 machine with no Python installed. A
+*linked* FMU (the default here, the project's own co-simulations) needs the Python it was
+built with, at the same path, with the project's third-party packages in the recorded
+site-packages (``MGRS_FMU_LIBPYTHON``/``MGRS_FMU_PYTHONHOME`` point it at another copy).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import importlib
 import json
 import platform
 import re
+import shutil
 import site
 import sys
 import sysconfig
@@ -40,12 +44,12 @@ from typing import Any
 from models.plant import Plant
 from models.scenario import Scenario, load_scenario, scenario_from_dict, scenario_to_toml
 
-from . import native
+from . import native, standalone
 from .description import model_description
 from .slaves import SLAVES
 
 __all__ = ["build_controller_fmu", "build_estimator_fmu", "build_fmu", "build_passthrough_fmu", "build_plant_fmu",
-           "build_spacecraft_fmu", "check_fmu", "python_record", "CONTROLLER_MODEL", "ESTIMATOR_MODEL", "FMI_VERSIONS", "KINDS",
+           "build_spacecraft_fmu", "check_fmu", "fmu_runtime", "python_record", "CONTROLLER_MODEL", "ESTIMATOR_MODEL", "FMI_VERSIONS", "KINDS",
            "PLANT_MODEL", "SPACECRAFT_MODEL"]
 
 PLANT_MODEL, ESTIMATOR_MODEL, CONTROLLER_MODEL, SPACECRAFT_MODEL = (SLAVES[k][2] for k in
@@ -57,6 +61,8 @@ _EXPORT = Path(__file__).resolve().parent
 _VERSION = "0.1.0"
 # lines importing the project's core packages, pointed into the bundle
 _CORE_IMPORT = re.compile(r"^(\s*)(from|import) (models|estimators)\b", re.M)
+#: the runtime found for a bundle in this process (a bundle's name carries its content's hash)
+_RUNTIMES: dict[str, standalone.Runtime] = {}
 
 
 def _bundle_files(kind: str) -> dict[str, str]:
@@ -69,6 +75,9 @@ def _bundle_files(kind: str) -> dict[str, str]:
     for package in ("models", "estimators"):
         for path in sorted((_ROOT / package).glob("*.py")):
             files[f"{package}/{path.name}"] = path.read_text()
+        # The slaves import submodules by name: a package __init__ that imports every submodule
+        # would make each FMU import (and a self-contained one carry) what only others need.
+        files[f"{package}/__init__.py"] = f'"""The project\'s ``{package}``, its submodules imported by name."""\n'
     return files
 
 
@@ -92,14 +101,17 @@ def _site_paths() -> list[str]:
 
 
 def build_fmu(kind: str, output: str | Path, config: dict[str, Any], *, resources: dict[str, str] | None = None,
-              fmi_version: int = 2, step: float | None = None) -> Path:
+              fmi_version: int = 2, step: float | None = None, self_contained: bool = False) -> Path:
     """Build the FMU of ``kind`` (plant, estimator, controller, spacecraft) into ``output``
     (a directory, or a path ending in ``.fmu``).
 
     ``config``: the slave's settings (JSON data: start values, layout…); ``resources``: data
     files (name → text) the slave reads from its resource directory; ``step``: the default
-    experiment's step [s]. Returns the FMU's path. The archive is written to a hidden file
-    beside it and renamed into place, so a failed build leaves no half-written FMU.
+    experiment's step [s]; ``self_contained``: carry the Python runtime and the packages the
+    kind imports (:mod:`.standalone`), so the FMU runs where no Python is installed; False (a
+    *linked* FMU) uses this machine's Python and site-packages. Returns the FMU's path. The
+    archive is written to a hidden file beside it and renamed into place, so a failed build
+    leaves no half-written FMU.
     """
     if kind not in SLAVES:
         raise ValueError(f"kind: expected one of {', '.join(KINDS)}, got {kind!r}")
@@ -119,34 +131,83 @@ def build_fmu(kind: str, output: str | Path, config: dict[str, Any], *, resource
     bundle = f"mgrs_{kind}_{digest}"
     token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"mgrs-fmu:{bundle}")) + "}"
     spec = {"kind": module_name, "class": class_name, "model": model, "token": token, "digest": digest,
-            "config": config, "site": _site_paths()}
-    record = {**python_record(), "bundle": bundle}
+            "config": config, "site": _site_paths(), "runtime": "linked"}
     library = native.library(fmi_version)
 
     with tempfile.TemporaryDirectory(prefix="mgrs_fmu_") as tmp:
-        staging = Path(tmp)
+        staging = Path(tmp) / "fmu"
+        res = staging / "resources"
+        (res / bundle).mkdir(parents=True)
         for name, text in resources.items():
-            (staging / name).write_text(text)
+            (res / name).write_text(text)
         cls = getattr(importlib.import_module(f"{__package__}.slaves.{module_name}"), class_name)
-        slave = cls(json.loads(json.dumps(config)), staging)  # the declaration the FMU will make
+        slave = cls(json.loads(json.dumps(config)), res)  # the declaration the FMU will make
         xml = model_description(slave, fmi_version=fmi_version, model_name=model, token=token, version=_VERSION,
                                 step=step)
+        (staging / "modelDescription.xml").write_bytes(xml if isinstance(xml, bytes) else xml.encode())
+        binaries = staging / "binaries" / native.binary_dir(fmi_version)
+        binaries.mkdir(parents=True)
+        shutil.copyfile(library, binaries / f"{model}.so")
+        for name, text in sorted(files.items()):
+            (res / bundle / name).parent.mkdir(parents=True, exist_ok=True)
+            (res / bundle / name).write_text(_CORE_IMPORT.sub(rf"\1\2 {bundle}.\3", text))
+        (res / bundle / "fmu.json").write_text(json.dumps(spec, indent=1, sort_keys=True))
+        if self_contained:
+            runtime = _RUNTIMES.get(bundle)  # the same bundle imports the same in both versions
+            if runtime is None:
+                runtime = _RUNTIMES[bundle] = standalone.collect_runtime(
+                    standalone.discover(res, bundle, fmi_version),
+                    exclude=[_ROOT / "models", _ROOT / "estimators", _ROOT / "mgrs_fmu", staging])
+            standalone.write_runtime(runtime, res / "python")
+            spec.update(site=[], runtime="self-contained", distributions=runtime.distributions,
+                        python=standalone.python_dir())
+            (res / bundle / "fmu.json").write_text(json.dumps(spec, indent=1, sort_keys=True))
+            standalone.compile_tree(res / bundle)
+            soname = sysconfig.get_config_var("INSTSONAME")
+            record = {"runtime": "self-contained", "libpython": f"python/lib/{soname}", "home": "python",
+                      "executable": f"python/bin/python{sys.version_info.major}.{sys.version_info.minor}",
+                      "version": platform.python_version(), "preload": ":".join(f"python/{p}" for p in runtime.preload),
+                      "glibc": runtime.glibc}
+        else:
+            record = {**python_record(), "runtime": "linked"}
+        (res / "mgrs_python.txt").write_text("".join(f"{k}={v}\n" for k, v in {**record, "bundle": bundle}.items()))
         dest.parent.mkdir(parents=True, exist_ok=True)
         part = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.part")
         try:
-            with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as fmu:
-                fmu.writestr("modelDescription.xml", xml)
-                fmu.write(library, f"binaries/{native.binary_dir(fmi_version)}/{model}.so")
-                fmu.writestr("resources/mgrs_python.txt", "".join(f"{k}={v}\n" for k, v in record.items()))
-                for name, text in resources.items():
-                    fmu.writestr(f"resources/{name}", text)
-                fmu.writestr(f"resources/{bundle}/fmu.json", json.dumps(spec, indent=1, sort_keys=True))
-                for name, text in sorted(files.items()):
-                    fmu.writestr(f"resources/{bundle}/{name}", _CORE_IMPORT.sub(rf"\1\2 {bundle}.\3", text))
+            _zip_tree(staging, part)
             part.replace(dest)
         finally:
             part.unlink(missing_ok=True)
     return dest
+
+
+def fmu_runtime(path: str | Path) -> dict[str, str]:
+    """What the FMU at ``path`` runs on (its ``resources/mgrs_python.txt``): ``runtime``
+    (self-contained or linked), ``python`` (its version), ``glibc`` (the oldest glibc a
+    self-contained FMU runs with) or ``python_home`` (the Python a linked FMU needs)."""
+    with zipfile.ZipFile(path) as fmu:
+        text = fmu.read("resources/mgrs_python.txt").decode()
+    record = dict(line.split("=", 1) for line in text.splitlines() if "=" in line)
+    info = {"runtime": record.get("runtime", "linked"), "python": record.get("version", "")}
+    if info["runtime"] == "self-contained":
+        info["glibc"] = record.get("glibc", "")
+    else:
+        info["python_home"] = record.get("home", "")
+    return info
+
+
+def _zip_tree(root: Path, archive: Path) -> None:
+    """Zip the files under ``root`` (sorted, executables keeping their mode) into ``archive``."""
+    with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as fmu:
+        for path in sorted(p for p in root.rglob("*") if p.is_file()):
+            name = path.relative_to(root).as_posix()
+            if "__pycache__/" in name and not name.endswith(f".{sys.implementation.cache_tag}.pyc"):
+                continue
+            info = zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = (0o755 if path.stat().st_mode & 0o111 else 0o644) << 16
+            with path.open("rb") as f:
+                fmu.writestr(info, f.read())
 
 
 def _block_samples(block_samples: int) -> int:
@@ -165,7 +226,7 @@ def _scenario(scenario: str | Path | Scenario | None) -> Scenario:
 
 
 def build_plant_fmu(output: str | Path, scenario: str | Path | Scenario | None = None, *,
-                    fmi_version: int = 2, block_samples: int = 1) -> Path:
+                    fmi_version: int = 2, block_samples: int = 1, self_contained: bool = False) -> Path:
     """Build ``MgrsPlant.fmu`` (:mod:`.slaves.plant_slave`) into ``output``.
 
     ``scenario``: a TOML path or :class:`~models.scenario.Scenario` (default: the paper's
@@ -181,13 +242,13 @@ def build_plant_fmu(output: str | Path, scenario: str | Path | Scenario | None =
              "sample_rate": scenario.sensors.sample_rate}
     config = {"start": start, "n_sensors": plant.n_sensors, **({"block_samples": block} if block > 1 else {})}
     return build_fmu("plant", output, config, resources={"scenario.toml": scenario_to_toml(scenario)},
-                     fmi_version=fmi_version, step=block / scenario.sensors.sample_rate)
+                     fmi_version=fmi_version, step=block / scenario.sensors.sample_rate, self_contained=self_contained)
 
 
 def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | None = None, *,
                         method: str = "kf", output_rate: float = 10.0, block_duration: float = 1.0,
                         attenuation: float = 100.0, dropouts: str = "", fmi_version: int = 2,
-                        block_samples: int = 1) -> Path:
+                        block_samples: int = 1, self_contained: bool = False) -> Path:
     """Build ``MgrsEstimator.fmu`` (:mod:`.slaves.estimator_slave`) into ``output``.
 
     The sensor layout (K, directions) and the start values of ``sample_rate`` and ``delay``
@@ -214,12 +275,12 @@ def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | No
     directions = [[float(c) for c in row] for row in plant.sensor_direction]
     config = {"start": start, "directions": directions, **({"block_samples": block} if block > 1 else {})}
     return build_fmu("estimator", output, config, fmi_version=fmi_version,
-                     step=block / scenario.sensors.sample_rate)
+                     step=block / scenario.sensors.sample_rate, self_contained=self_contained)
 
 
 def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[str, str]] | None = None,
                          outputs: list[tuple[str, str]] | None = None, hold_without_new_input: bool = False,
-                         fmi_version: int = 2) -> Path:
+                         fmi_version: int = 2, self_contained: bool = False) -> Path:
     """Build ``MgrsController.fmu`` (:mod:`.slaves.controller_slave`) around a
     :class:`models.controller.DiscreteController` (or a JSON file of one, or a discrete
     python-control ``StateSpace``).
@@ -240,11 +301,11 @@ def build_controller_fmu(output: str | Path, controller, *, inputs: list[tuple[s
                          f"got {controller.n_inputs} and {controller.n_outputs}")
     config = {"inputs": inputs, "outputs": outputs, "period": controller.dt, "hold": bool(hold_without_new_input)}
     return build_fmu("controller", output, config, resources={"controller.json": controller.to_json()},
-                     fmi_version=fmi_version, step=controller.dt)
+                     fmi_version=fmi_version, step=controller.dt, self_contained=self_contained)
 
 
 def build_spacecraft_fmu(output: str | Path, parameters=None, *, sample_rate: float = 1000.0, seed: int = 0,
-                         fmi_version: int = 2, block_samples: int = 1) -> Path:
+                         fmi_version: int = 2, block_samples: int = 1, self_contained: bool = False) -> Path:
     """Build ``MgrsSpacecraft.fmu`` (:mod:`.slaves.spacecraft_slave`) into ``output``; start values
     from ``parameters`` (a ``SpacecraftParameters``), ``sample_rate`` [Hz] and ``seed``;
     ``block_samples`` [1]: samples per communication step (N > 1: block outputs, as
@@ -258,10 +319,12 @@ def build_spacecraft_fmu(output: str | Path, parameters=None, *, sample_rate: fl
     start = {**asdict(prm), "srp_direction": [float(v) for v in prm.srp_direction], "seed": int(seed),
              "sample_rate": float(sample_rate)}
     config = {"start": start, **({"block_samples": block} if block > 1 else {})}
-    return build_fmu("spacecraft", output, config, fmi_version=fmi_version, step=block / sample_rate)
+    return build_fmu("spacecraft", output, config, fmi_version=fmi_version, step=block / sample_rate,
+                     self_contained=self_contained)
 
 
-def build_passthrough_fmu(output: str | Path, *, period: float = 1e-3, width: int = 1, fmi_version: int = 2) -> Path:
+def build_passthrough_fmu(output: str | Path, *, period: float = 1e-3, width: int = 1, fmi_version: int = 2,
+                          self_contained: bool = False) -> Path:
     """Build ``MgrsPassThrough.fmu`` (:mod:`.slaves.passthrough_slave`) into ``output``: a
     step of ``period`` [s] copies the ``width`` inputs ``u[i]`` to the outputs ``y[i]``."""
     if not (isinstance(period, (int, float)) and period > 0):
@@ -269,7 +332,7 @@ def build_passthrough_fmu(output: str | Path, *, period: float = 1e-3, width: in
     if isinstance(width, bool) or not isinstance(width, int) or width < 1:
         raise ValueError(f"width: expected an integer >= 1, got {width!r}")
     return build_fmu("passthrough", output, {"period": float(period), "width": width}, fmi_version=fmi_version,
-                     step=float(period))
+                     step=float(period), self_contained=self_contained)
 
 
 def check_fmu(path: str | Path, *, duration: float | None = None) -> tuple[list[str], str]:

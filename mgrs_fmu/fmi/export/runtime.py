@@ -42,7 +42,7 @@ from typing import Any
 
 from .slave import Slave, StepRefused, Variable
 
-__all__ = ["Instance", "instantiate", "SLIVER"]
+__all__ = ["Instance", "instantiate", "record_digest", "SLIVER"]
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 LOG_PENDING = 0x100
@@ -382,6 +382,55 @@ def _use_site(paths: list[str], own_python: bool) -> None:
         sys.path[:] = added + [p for p in sys.path if p not in added]
 
 
+def _use_runtime(root: Path, spec: dict, own_python: bool) -> str:
+    """A self-contained FMU's runtime (``resources/python``): the interpreter this FMU started
+    from it has it on sys.path already; a Python that was running before (the host's, or
+    one another FMU started) serves the FMU when it would import every package the FMU
+    carries in the same build (``.dist-info/RECORD``) or lacks it, and then gets the FMU's
+    standard library and packages after its own paths. What it says is the log line."""
+    home = root / "python"
+    if own_python:
+        return f"runs in process, in the Python {sys.version.split()[0]} it carries (self-contained)"
+    differ = _host_distributions_differ(spec.get("distributions", {}))
+    if differ:
+        raise RuntimeError(f"the Python running in this process ({sys.executable or 'the host'}) imports "
+                           f"other builds of packages this FMU carries: {', '.join(differ)}")
+    lib = home / spec["python"]
+    for path in (lib, lib / "lib-dynload", lib / "site-packages"):
+        if str(path) not in sys.path:
+            sys.path.append(str(path))
+    return (f"runs in process, in the running Python {sys.version.split()[0]} (its packages are the builds this "
+            "FMU carries; what it lacks comes from the FMU)")
+
+
+def record_digest(dist) -> str:
+    """A digest of a distribution's RECORD (its files and their hashes): equal for one build."""
+    import hashlib
+
+    return hashlib.sha256((dist.read_text("RECORD") or dist.version).encode()).hexdigest()[:16]
+
+
+def _host_distributions_differ(distributions: dict) -> list[str]:
+    """The carried ``distributions`` this Python would import in another build (RECORD
+    digest differs), as text; one the Python lacks is no difference."""
+    import importlib.metadata
+    import importlib.util
+
+    differ = []
+    for name, info in sorted(distributions.items()):
+        try:
+            dist = importlib.metadata.distribution(name)
+        except importlib.metadata.PackageNotFoundError:
+            if any(t in sys.modules or importlib.util.find_spec(t) is not None for t in info.get("top", [])):
+                differ.append(f"{name} (a package of that name without its metadata)")
+            continue
+        if record_digest(dist) != info["record"]:
+            differ.append(f"{name} {dist.version} (the FMU carries {info['version']} of another build)"
+                          if dist.version == info["version"] else f"{name} {dist.version} (the FMU carries "
+                          f"{info['version']})")
+    return differ
+
+
 def _repoint(bundle: str, root: Path) -> None:
     """A bundle imported before from an FMU directory since removed (hosts unpack to
     temporary directories) is the same code — its name carries its hash — but what it has
@@ -410,7 +459,12 @@ def instantiate(bundle: str, name: str, token: str, resources: str, fmi_version:
         if token and token != spec["token"]:
             raise RuntimeError(f"instantiation token: expected {spec['token']!r} (this FMU's model description), "
                                f"got {token!r}")
-        _use_site(spec["site"], bool(own_python))
+        if spec.get("runtime") == "self-contained":
+            instance.message(OK, _use_runtime(root, spec, bool(own_python)))
+        else:
+            _use_site(spec["site"], bool(own_python))
+            instance.message(OK, f"runs in process, in {'the Python it started' if own_python else 'the host Python'} "
+                                 f"{sys.version.split()[0]} with the build's site-packages (a linked FMU)")
         try:
             module = importlib.import_module(f"{bundle}.slaves.{spec['kind']}")
         except ImportError as error:

@@ -11,6 +11,9 @@
  *   in the process when a Python is already running there (fmpy, libcosimpy, a second
  *   FMU of ours), else in the libpython recorded at build time (resources/mgrs_python.txt),
  *   opened with RTLD_GLOBAL so that Python's own extension modules find its symbols.
+ * - A self-contained FMU records its runtime relative to the resource directory
+ *   (resources/python: libpython, home, the system libraries it carries): those libraries
+ *   are loaded first, so that extension modules find them by soname, then its libpython.
  * - A Python it starts gets the recorded home and ignores the host's environment
  *   (PYTHONHOME, PYTHONPATH of another Python); the bundle puts the recorded site-packages
  *   first on sys.path. MGRS_FMU_LIBPYTHON and MGRS_FMU_PYTHONHOME override the record.
@@ -286,15 +289,45 @@ static void major_minor(const char *version, char *out, size_t size) {
     snprintf(out, size, "%d.%d", major, minor);
 }
 
+/* A recorded path as an absolute one: a relative path (a self-contained FMU's runtime) is
+ * under the resource directory. */
+static void recorded_path(const char *resources, const char *key, char *out, size_t size) {
+    char value[4096];
+    record_value(resources, key, value, sizeof value);
+    if (value[0] && value[0] != '/') snprintf(out, size, "%s/%s", resources, value);
+    else snprintf(out, size, "%s", value);
+}
+
+/* A self-contained FMU carries the system libraries its runtime links beyond glibc and the
+ * GCC runtime (resources/mgrs_python.txt: preload=a:b:..., dependencies first). Loaded here,
+ * before any extension module that needs them, the loader finds them by soname. */
+static int preload_libraries(const char *resources, char *why, size_t size) {
+    char list[8192];
+    record_value(resources, "preload", list, sizeof list);
+    for (char *item = strtok(list, ":"); item; item = strtok(NULL, ":")) {
+        char path[8192];
+        snprintf(path, sizeof path, "%s/%s", resources, item);
+        if (!dlopen(path, RTLD_NOW | RTLD_LOCAL)) {
+            snprintf(why, size, "a library this FMU carries cannot be loaded (%s): %s", path, dlerror());
+            return 0;
+        }
+    }
+    return 1;
+}
+
 static int start_python(const char *resources, char *why, size_t size) {
-    char libpython[4096], home[4096], executable[4096], version[64], want[16], have[16];
+    char libpython[4096], home[4096], executable[4096], version[64], want[16], have[16], runtime[64];
     const char *env_lib = getenv("MGRS_FMU_LIBPYTHON"), *env_home = getenv("MGRS_FMU_PYTHONHOME");
-    record_value(resources, "libpython", libpython, sizeof libpython);
-    record_value(resources, "home", home, sizeof home);
-    record_value(resources, "executable", executable, sizeof executable);
+    record_value(resources, "runtime", runtime, sizeof runtime);
+    recorded_path(resources, "libpython", libpython, sizeof libpython);
+    recorded_path(resources, "home", home, sizeof home);
+    recorded_path(resources, "executable", executable, sizeof executable);
     record_value(resources, "version", version, sizeof version);
-    if (env_lib && env_lib[0]) snprintf(libpython, sizeof libpython, "%s", env_lib);
-    if (env_home && env_home[0]) snprintf(home, sizeof home, "%s", env_home);
+    if (strcmp(runtime, "self-contained") != 0) { /* a linked FMU may be pointed at another Python */
+        if (env_lib && env_lib[0]) snprintf(libpython, sizeof libpython, "%s", env_lib);
+        if (env_home && env_home[0]) snprintf(home, sizeof home, "%s", env_home);
+    }
+    if (!preload_libraries(resources, why, size)) return 0;
     if (!version[0]) {
         snprintf(why, size, "%s/mgrs_python.txt is missing or has no version: the FMU is incomplete; "
                  "rebuild it with mgrs fmu build", resources);
@@ -330,6 +363,7 @@ static int start_python(const char *resources, char *why, size_t size) {
         char probe[4352];
         struct stat st;
         snprintf(probe, sizeof probe, "%s/lib/python%s/encodings/__init__.py", home, want);
+        if (stat(probe, &st) != 0) snprintf(probe, sizeof probe, "%s/lib/python%s/encodings/__init__.pyc", home, want);
         if (stat(probe, &st) != 0) {
             snprintf(why, size, "the standard library of Python %s is not under %s (no %s): rebuild the FMU "
                      "with `mgrs fmu build` where it is to run, or set MGRS_FMU_PYTHONHOME to the prefix of "

@@ -24,7 +24,7 @@
 #include "fmi2Functions.h"
 #include "fmi3Functions.h"
 
-#define MAX_FMUS 8
+#define MAX_FMUS 16
 #define MAX_VRS 64
 
 typedef struct {
