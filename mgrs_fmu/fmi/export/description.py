@@ -55,13 +55,13 @@ def model_description(slave: Slave, *, fmi_version: int, model_name: str, token:
             "canHandleVariableCommunicationStepSize": "false", "canInterpolateInputs": "false",
             "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false",
             "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "true",
-            "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "false",
+            "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
             "providesDirectionalDerivative": "false"})
     else:
         SubElement(root, "CoSimulation", {
             "modelIdentifier": model_name, "needsExecutionTool": "false",
             "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
-            "canSerializeFMUState": "false", "providesDirectionalDerivatives": "false",
+            "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
             "providesAdjointDerivatives": "false", "providesPerElementDependencies": "false",
             "maxOutputDerivativeOrder": "0", "providesIntermediateUpdate": "false",
             "mightReturnEarlyFromDoStep": "false", "canReturnEarlyAfterIntermediateUpdate": "false",

@@ -18,7 +18,10 @@ The rules, the same for every slave:
 - **Inputs** set to a non-finite value (NaN is a missing sample where the input allows it)
   are not taken: the set returns Warning and the next step is refused (Discard); the
   instance goes on once the input is valid again.
-- **Steps**: the slave's step rule (one sample period up to rounding, relative 1e-9, or a
+- **Steps** start where the FMU is: a ``currentCommunicationPoint`` other than the time
+  reached (the start time, the end of the last step, a restored state's time) beyond
+  rounding (1e-9 s, or 1e-12 of the time) is refused with an Error naming both times.
+  The slave's step rule (one sample period up to rounding, relative 1e-9, or a
   divisor of its period) is checked by the slave; a refused step returns Error with the
   reason. A step shorter than 1e-9 s that ends at the stop time (a master's rounding of the
   stop time: OMSimulator's last step is 1.09e-13 s), or anywhere when the master gave no
@@ -26,16 +29,22 @@ The rules, the same for every slave:
   step elsewhere is refused. A step that raised returns Error, and so does every later one
   (the model's state is unknown).
 - **FMI 3.0's ``time``** (value reference 0) reads the communication point reached.
-- **FMU state** (get/set) covers the slave and these rules' own state.
+- **FMU state** (get/set) covers the slave and these rules' own state. A serialised state
+  (:meth:`Instance.serialize_state`) names its kind and build and carries the SHA-256 of
+  its payload: another kind's, another build's, a cut or an altered state is refused with
+  an Error; it unpickles only the classes an FMU state holds.
 
 Only the standard library is imported here (see :mod:`.slave`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import io
 import json
 import math
+import pickle
 import sys
 from pathlib import Path
 from typing import Any
@@ -73,6 +82,8 @@ class Instance:
         self._bad_inputs: list[str] = []
         self._log: list[tuple[int, str, str]] = []
         self._by_reference: dict[int, Any] = {}
+        self.kind = self.digest = self.bundle = ""  # what a serialised state must name (set at instantiation)
+        self._serialized: tuple[Any, bytes] | None = None  # the last state serialised, and its bytes
 
     # ---- messages ----
     def message(self, status: int, text: str) -> None:
@@ -148,6 +159,7 @@ class Instance:
 
     def free(self) -> None:
         self.slave = None
+        self._serialized = None
 
     # ---- steps ----
     def do_step(self, time: float, step: float) -> int:
@@ -156,6 +168,10 @@ class Instance:
         if self.mode != "step":
             return self._fail(ERROR, f"doStep at t = {time!r} s refused: the instance is not initialised "
                                      "(expected exitInitializationMode before the first step)")
+        if abs(time - self.time) > max(SLIVER, 1e-12 * abs(time)):
+            return self._fail(ERROR, f"doStep at t = {time!r} s refused: the FMU is at t = {self.time!r} s "
+                                     "(currentCommunicationPoint must be the time the last step, the start time "
+                                     "or a restored state reached)")
         if self._bad_inputs:
             names, self._bad_inputs = ", ".join(dict.fromkeys(self._bad_inputs)), []
             return self._fail(DISCARD, f"step at t = {time!r} s refused: non-finite value set on {names}")
@@ -330,6 +346,80 @@ class Instance:
         return self._done(OK)
 
 
+    # ---- serialised FMU state ----
+    def serialize_state(self, state) -> bytes | int:
+        """The bytes of ``state`` (from :meth:`get_state`): :data:`STATE_MAGIC`, a JSON header
+        (kind, build digest, payload length and SHA-256) and the pickled state."""
+        cached = self._serialized
+        if cached is not None and cached[0] is state:
+            return cached[1]
+        try:
+            payload = pickle.dumps(state, protocol=5)
+            header = json.dumps({"kind": self.kind, "digest": self.digest, "bytes": len(payload),
+                                 "sha256": hashlib.sha256(payload).hexdigest()}).encode()
+            data = STATE_MAGIC + len(header).to_bytes(4, "little") + header + payload
+        except Exception as error:  # noqa: BLE001
+            return self._fail(ERROR, f"SerializeFMUState failed: {_text(error)}")
+        self._serialized = (state, data)
+        return data
+
+    def deserialize_state(self, data: bytes):
+        """A state for :meth:`set_state` from bytes of :meth:`serialize_state`, or an Error
+        that says why not: not such bytes, another kind's or another build's state, cut
+        short or altered."""
+        try:
+            return self._state_of(bytes(data))
+        except _Refused as refusal:
+            return self._fail(ERROR, f"DeserializeFMUState refused: {refusal}")
+        except Exception as error:  # noqa: BLE001
+            return self._fail(ERROR, f"DeserializeFMUState failed: {_text(error)}")
+
+    def _state_of(self, data: bytes):
+        if not data.startswith(STATE_MAGIC):
+            raise _Refused(f"these {len(data)} bytes are not a serialised state of an mgrs-fmu FMU")
+        at = len(STATE_MAGIC) + 4
+        size = int.from_bytes(data[len(STATE_MAGIC):at], "little")
+        try:
+            header = json.loads(data[at:at + size])
+            kind, digest, length, digest_payload = header["kind"], header["digest"], header["bytes"], header["sha256"]
+        except (ValueError, KeyError, TypeError):
+            raise _Refused(f"the state's header is cut short or unreadable ({len(data)} bytes)") from None
+        if kind != self.kind:
+            raise _Refused(f"a state of the {kind} FMU, this FMU is the {self.kind}")
+        if digest != self.digest:
+            raise _Refused(f"a state of another build of the {kind} FMU (build {digest}, this FMU's {self.digest})")
+        payload = data[at + size:]
+        if len(payload) != length:
+            raise _Refused(f"the state is cut short or extended: {len(payload)} bytes of payload, its header says "
+                           f"{length}")
+        if hashlib.sha256(payload).hexdigest() != digest_payload:
+            raise _Refused("the state's bytes were altered (their SHA-256 is not the one recorded)")
+        return _StateUnpickler(io.BytesIO(payload), self.bundle).load()
+
+
+#: the first bytes of a serialised state
+STATE_MAGIC = b"MGRSFMU\x01"
+
+
+class _StateUnpickler(pickle.Unpickler):
+    """Unpickles only what FMU states hold: numpy arrays and generators, containers, and the
+    classes of this FMU's bundle and of the packages it runs on (no other callable)."""
+
+    _MODULES = ("numpy", "scipy", "filterpy", "collections", "copyreg", "datetime")
+    _BUILTINS = frozenset({"complex", "set", "frozenset", "slice", "range", "bytearray", "object", "dict", "list",
+                           "tuple", "float", "int", "bool", "str", "bytes"})
+
+    def __init__(self, file, bundle: str) -> None:
+        super().__init__(file)
+        self._bundle = bundle
+
+    def find_class(self, module: str, name: str):
+        top = module.split(".")[0]
+        if (module == "builtins" and name in self._BUILTINS) or top in self._MODULES or top == self._bundle:
+            return super().find_class(module, name)
+        raise _Refused(f"the state names {module}.{name}, which no state of this FMU holds")
+
+
 class _Refused(Exception):
     pass
 
@@ -473,6 +563,7 @@ def instantiate(bundle: str, name: str, token: str, resources: str, fmi_version:
                                f"the FMU looks in {', '.join(spec['site']) or 'no site-packages'} (recorded at build) "
                                f"after {sys.executable or 'the host'}'s own paths: install {missing!r} there, "
                                "or rebuild the FMU with `mgrs fmu build` in a Python that has it") from None
+        instance.kind, instance.digest, instance.bundle = spec["model"], spec["digest"], bundle
         instance.open(getattr(module, spec["class"])(spec["config"], root))  # parsed afresh: its own
     except Exception as error:  # noqa: BLE001 - reported through the host's logger
         instance.failure = f"{_text(error)}"

@@ -767,6 +767,89 @@ static Status free_state(Instance *c, void **state) {
     return S_OK;
 }
 
+/* Serialised FMU states: the bundle's Instance.serialize_state gives the bytes of a state
+ * (kept by the Instance for the next call with the same state, so the size call and the
+ * copy call make them once), Instance.deserialize_state makes a state of bytes or refuses
+ * them with a logged reason. */
+static Status state_bytes(Instance *c, void *state, PyObject **bytes, const char *call) {
+    *bytes = NULL;
+    CHECK_INSTANCE(c);
+    if (!state) { log_error(c, "%s: no FMU state given", call); return S_ERROR; }
+    PyObject *result = py.CallMethod(c->obj, "serialize_state", "(O)", (PyObject *)state);
+    char *data;
+    Py_ssize_t_ n;
+    if (result && py.BytesAsStringAndSize(result, &data, &n) == 0) {
+        *bytes = result;
+        return S_OK;
+    }
+    if (result) clear_error();
+    return to_status(c, result, call); /* a status the Instance returned, or the exception */
+}
+
+static Status serialized_size(Instance *c, void *state, size_t *size) {
+    CHECK_INSTANCE(c);
+    if (!size) { log_error(c, "SerializedFMUStateSize: no place for the size given"); return S_ERROR; }
+    GIL_BEGIN;
+    PyObject *bytes;
+    Status status = state_bytes(c, state, &bytes, "SerializedFMUStateSize");
+    if (bytes) {
+        char *data;
+        Py_ssize_t_ n;
+        py.BytesAsStringAndSize(bytes, &data, &n);
+        *size = (size_t)n;
+        py.DecRef(bytes);
+    }
+    GIL_END;
+    return status;
+}
+
+static Status serialize(Instance *c, void *state, unsigned char *out, size_t size) {
+    CHECK_INSTANCE(c);
+    if (!out && size) { log_error(c, "SerializeFMUState: no buffer given"); return S_ERROR; }
+    GIL_BEGIN;
+    PyObject *bytes;
+    Status status = state_bytes(c, state, &bytes, "SerializeFMUState");
+    if (bytes) {
+        char *data;
+        Py_ssize_t_ n;
+        py.BytesAsStringAndSize(bytes, &data, &n);
+        if ((size_t)n > size) {
+            log_error(c, "SerializeFMUState: the buffer holds %zu bytes, the state needs %zu (ask "
+                      "SerializedFMUStateSize first)", size, (size_t)n);
+            status = S_ERROR;
+        } else {
+            memcpy(out, data, (size_t)n);
+        }
+        py.DecRef(bytes);
+    }
+    GIL_END;
+    return status;
+}
+
+static Status deserialize(Instance *c, const unsigned char *data, size_t size, void **state) {
+    CHECK_INSTANCE(c);
+    if (!state || (!data && size)) { log_error(c, "DeserializeFMUState: no bytes or no place for the state given"); return S_ERROR; }
+    Status status = S_OK;
+    GIL_BEGIN;
+    PyObject *bytes = py.BytesFromStringAndSize((const char *)(data ? data : (const unsigned char *)""), (Py_ssize_t_)size);
+    PyObject *result = bytes ? py.CallMethod(c->obj, "deserialize_state", "(O)", bytes) : NULL;
+    if (bytes) py.DecRef(bytes);
+    if (!result) {
+        status = to_status(c, NULL, "DeserializeFMUState");
+    } else {
+        PyObject *type = py.GetAttrString(result, "__class__");
+        if (type == py.LongType) {
+            status = to_status(c, result, "DeserializeFMUState");
+        } else {
+            if (*state) py.DecRef((PyObject *)*state);
+            *state = result;
+        }
+        if (type) py.DecRef(type);
+    }
+    GIL_END;
+    return status;
+}
+
 /* ================================ FMI 2.0 ================================ */
 #if MGRS_FMI_VERSION == 2
 
@@ -845,13 +928,13 @@ static fmi2Status unsupported(fmi2Component c, const char *what) {
     return fmi2Error;
 }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
-    (void)s; (void)n; return unsupported(c, "fmi2SerializedFMUstateSize (canSerializeFMUstate is false)");
+    return serialized_size((Instance *)c, s, n);
 }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
-    (void)s; (void)b; (void)n; return unsupported(c, "fmi2SerializeFMUstate (canSerializeFMUstate is false)");
+    return serialize((Instance *)c, s, (unsigned char *)b, n);
 }
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
-    (void)s; (void)b; (void)n; return unsupported(c, "fmi2DeSerializeFMUstate (canSerializeFMUstate is false)");
+    return deserialize((Instance *)c, (const unsigned char *)b, n, s);
 }
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
@@ -1047,13 +1130,13 @@ fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state) { return get_sta
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState state) { return set_state((Instance *)c, state); }
 fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) { return free_state((Instance *)c, state); }
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState s, size_t *n) {
-    (void)s; (void)n; return unsupported(c, "fmi3SerializedFMUStateSize (canSerializeFMUState is false)");
+    return serialized_size((Instance *)c, s, n);
 }
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState s, fmi3Byte b[], size_t n) {
-    (void)s; (void)b; (void)n; return unsupported(c, "fmi3SerializeFMUState (canSerializeFMUState is false)");
+    return serialize((Instance *)c, s, (unsigned char *)b, n);
 }
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte b[], size_t n, fmi3FMUState *s) {
-    (void)s; (void)b; (void)n; return unsupported(c, "fmi3DeserializeFMUState (canSerializeFMUState is false)");
+    return deserialize((Instance *)c, (const unsigned char *)b, n, s);
 }
 
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
