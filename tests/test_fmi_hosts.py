@@ -291,3 +291,28 @@ def test_a_python_home_without_its_standard_library_is_refused_not_fatal(built):
     assert run.returncode == 1 and run.freed and len(run.rows) == 4, run.stderr[-2000:]
     line = next(x for x in run.stderr.splitlines() if x.startswith("[logStatusError] fmu0"))
     assert "is not under /nowhere" in line and "MGRS_FMU_PYTHONHOME" in line
+
+
+@pytest.mark.parametrize("out_of_process", [False, True], ids=["in_process", "out_of_process"])
+def test_instances_in_threads_at_once_give_the_numbers_of_one_thread(built, out_of_process):
+    """Six plant instances (three seeds, both versions), the estimator and the spacecraft, each
+    created, stepped 400 times and freed in a thread of its own, all at once (the C host's
+    -t, as libcosim's worker pool and OMSimulator's parallel mode call FMUs): every output
+    line equals the sequential run's, bit for bit; so with each instance in a child process."""
+    seeds = {}
+    fmus = []
+    for version in (2, 3):
+        for seed in (5, 6, 7):
+            fmu, vr = _hosted(built, "plant", version, ["z[1]", "z[6]"], tag=f"t{seed}")
+            fmu.set_integers = {vr["seed"]: seed}
+            seeds[seed] = vr["seed"]
+            fmus.append(fmu)
+    fmus.append(_hosted(built, "estimator", 2, ["p_hat.x", "spin_frequency"], tag="t")[0])
+    fmus.append(_hosted(built, "spacecraft", 3, ["p.x", "attitude.y"], tag="t")[0])
+    environment = {"MGRS_FMU_OUT_OF_PROCESS": "1"} if out_of_process else None
+    one = run_c_host(built["host"], fmus, 1e-3, 400, environment=environment)
+    many = run_c_host(built["host"], fmus, 1e-3, 400, environment=environment, threads=True)
+    assert one.returncode == 0 and one.freed, one.stderr[-2000:]
+    assert many.returncode == 0 and many.freed, many.stderr[-2000:]
+    assert len(one.rows) == 401 and many.rows == one.rows
+    assert one.rows[-1][0] != one.rows[-1][2]  # the seeds differ: the instances are not one

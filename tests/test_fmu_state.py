@@ -135,3 +135,31 @@ def test_a_step_from_another_time_is_refused_naming_both(fmus, version, capsys):
     assert "the FMU is at t = 0.001 s" in capsys.readouterr().out
     run.run(1, 1)
     run.close()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("kind", KINDS)
+def test_out_of_process_the_numbers_and_states_are_those_in_process(fmus, kind, version, monkeypatch):
+    """MGRS_FMU_OUT_OF_PROCESS=1: the instance is served by the FMU's Python in a child process
+    (every FMI call over a socket). Its outputs equal the in-process run's bit for bit; a state
+    serialised in process restores out of process and goes on the same, and one serialised out
+    of process restores in process."""
+    before, after = BEFORE.get(kind, 60), AFTER.get(kind, 60)
+    here = Driven(fmus[kind, version], "here")
+    first = here.run(0, before)
+    data = here.save()
+    rest = here.run(before, after)
+    more = here.run(before + after, 5)
+    here.close()
+    monkeypatch.setenv("MGRS_FMU_OUT_OF_PROCESS", "1")
+    child = Driven(fmus[kind, version], "child")
+    assert np.array_equal(child.run(0, before), first)
+    child.restore(data)
+    assert np.array_equal(child.run(before, after), rest)
+    saved_there = child.save()
+    child.close()
+    monkeypatch.delenv("MGRS_FMU_OUT_OF_PROCESS")
+    back = Driven(fmus[kind, version], "back", initialise=False)
+    back.restore(saved_there)
+    assert np.array_equal(back.run(before + after, 5), more)
+    back.close()

@@ -117,7 +117,8 @@ def _hidden() -> list[str]:
     return [p for p in hide if not any(Path(p).is_relative_to(q) and p != q for q in hide)]  # outermost only
 
 
-def _namespace_run(built, fmus, steps: int, *, quiet: bool = False) -> subprocess.CompletedProcess:
+def _namespace_run(built, fmus, steps: int, *, quiet: bool = False,
+                   environment: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     """The C host on ``fmus`` under env -i in a private mount namespace with _hidden() covered
     (an empty tmpfs over a directory, /dev/null over a file); pytest skips where the process
     may not create one."""
@@ -128,7 +129,8 @@ def _namespace_run(built, fmus, steps: int, *, quiet: bool = False) -> subproces
     for path in _hidden():
         kind = "-t tmpfs none" if Path(path).is_dir() else "--bind /dev/null"
         lines.append(f"mount {kind} '{path}'")
-    kept = " ".join(f"{k}={os.environ[k]}" for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE") if k in os.environ)
+    kept = " ".join([f"{k}={os.environ[k]}" for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE") if k in os.environ]
+                    + [f"{k}={v}" for k, v in (environment or {}).items()])
     command = " ".join([str(built["host"]), "-q" if quiet else "", "0.001", str(steps)]
                        + [f"'{f.spec()}'" for f in fmus])
     lines.append(f"exec env -i {kept} {command}")
@@ -151,11 +153,14 @@ def test_the_plant_runs_on_another_machine_bit_for_bit(built, version):
     assert np.array_equal(rows, lib.z)
 
 
-def test_every_kind_runs_on_another_machine_in_one_process(built):
+@pytest.mark.parametrize("out_of_process", [False, True], ids=["in_process", "out_of_process"])
+def test_every_kind_runs_on_another_machine_in_one_process(built, out_of_process):
     """All ten FMUs in one C host process under the same hiding: the first starts the Python it
     carries, the others join it and take what it lacks (filterpy, the estimator's stdlib
-    modules) from their own runtime. Every instantiation succeeds, every output is finite,
-    FMI 2.0 and 3.0 give the same numbers, and the process exits after every FMI call."""
+    modules) from their own runtime; or, with MGRS_FMU_OUT_OF_PROCESS=1, each instance is
+    served by its FMU's own Python in a child process. Every instantiation succeeds, every
+    output is finite, FMI 2.0 and 3.0 give the same numbers, and the process exits after
+    every FMI call."""
     outputs = {"plant": ["z[1]"], "estimator": ["p_hat.x", "spin_frequency"], "controller": ["thrust.x"],
                "spacecraft": ["p.x"], "passthrough": ["y[1]"]}
     fmus = []
@@ -164,7 +169,8 @@ def test_every_kind_runs_on_another_machine_in_one_process(built):
             fmu, vr = built["unzipped"][kind, version]
             fmu.outputs = [vr[n] for n in names]
             fmus.append(fmu)
-    done = _namespace_run(built, fmus, 1200, quiet=True)
+    done = _namespace_run(built, fmus, 1200, quiet=True,
+                          environment={"MGRS_FMU_OUT_OF_PROCESS": "1"} if out_of_process else None)
     assert done.returncode == 0 and done.stdout.splitlines()[-1] == "freed", done.stderr[-3000:]
     last = [float(x) for x in done.stdout.splitlines()[-2].split()]
     half = len(last) // 2
@@ -193,3 +199,37 @@ def test_in_this_python_it_runs_in_process_with_the_same_numbers(built):
     assert any("runs in process, in the running Python" in m for _, m in MESSAGES), MESSAGES[:5]
     lib = Plant(built["scenario"], attitude_input=True).step(201, p=np.zeros((201, 3)), attitude=np.zeros((201, 3)))
     assert np.array_equal(np.array(rows), lib.z)
+
+
+def _python(minor: str) -> str | None:
+    """An interpreter of Python ``minor`` on this machine (pyenv's, or on PATH), or None."""
+    versions = Path(sys.base_prefix).parent
+    if versions.name == "versions":
+        for exe in sorted(versions.glob(f"{minor}.*/bin/python{minor}")):
+            return str(exe)
+    return shutil.which(f"python{minor}")
+
+
+@pytest.mark.parametrize("minor", ["3.12", "3.13"])
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_host_running_another_python_gets_it_out_of_process_bit_for_bit(built, minor, version):
+    """A host process that runs Python 3.12 or 3.13 (a few lines of ctypes, no package
+    installed there, env -i) loads the self-contained plant: one process holds one CPython,
+    so the FMU serves the instance from its own Python in a child process, says so in its
+    log, and its 201 outputs equal Plant.step's bit for bit."""
+    exe = _python(minor)
+    if exe is None:
+        pytest.skip(f"no Python {minor} on this machine")
+    fmu, vr = built["unzipped"]["plant", version]
+    refs = ",".join(str(vr[f"z[{k + 1}]"]) for k in range(6))
+    kept = [f"{k}={os.environ[k]}" for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE") if k in os.environ]
+    done = subprocess.run(["env", "-i", *kept, exe, str(Path(__file__).with_name("_ctypes_host.py")), str(version),
+                           str(fmu.directory), fmu.model, fmu.token, "0.001", "200", refs],
+                          capture_output=True, text=True, timeout=300)
+    lines = done.stdout.splitlines()
+    log = [line for line in lines if line.startswith("log: ")]
+    assert done.returncode == 0, (done.stderr[-2000:], log)
+    assert any("runs out of process" in m and f"this process runs Python {minor}" in m for m in log), log
+    rows = np.array([[float(x) for x in line.split()] for line in lines if not line.startswith("log: ")])
+    lib = Plant(built["scenario"], attitude_input=True).step(201, p=np.zeros((201, 3)), attitude=np.zeros((201, 3)))
+    assert np.array_equal(rows, lib.z)

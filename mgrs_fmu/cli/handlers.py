@@ -399,7 +399,7 @@ def bench(args: argparse.Namespace) -> int:
     if args.target == "plant":
         result = bench.bench_plant()
     elif args.target == "fmu":
-        result = bench.bench_fmu()
+        result = bench.bench_fmu(mode=args.mode)
     elif args.target == "loop":
         from ..runs.bench_loop import bench_loop
 

@@ -333,6 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "drag-free loop, harness and libcosim), sweep (1 and 2 workers, local pool and Dask)")
     bench.add_argument("--method", default="ls", choices=["ls", "kf"],
                        help="estimator timed by 'bench estimate' (default: ls)")
+    bench.add_argument("--mode", default="linked", choices=["linked", "self-contained", "out-of-process"],
+                       help="for 'bench fmu': linked FMUs (default), self-contained ones in process, or "
+                       "self-contained ones served by their own Python in a child process")
     bench.add_argument("--json", action="store_true", help="print the figures as one JSON line")
     bench.set_defaults(handler="bench")
     return parser

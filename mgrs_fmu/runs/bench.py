@@ -8,7 +8,9 @@ Timed figures belong here, not in the test suite. Each benchmark builds its plan
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import platform
 import time
 from pathlib import Path
@@ -162,9 +164,15 @@ def bench_plant(*, duration: float = 100.0, chunk: float = 10.0) -> dict[str, ob
     }
 
 
-def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
+#: how ``mgrs bench fmu`` runs the FMUs: linked, self-contained (both in process), or
+#: self-contained and served out of process (MGRS_FMU_OUT_OF_PROCESS=1)
+FMU_MODES = ("linked", "self-contained", "out-of-process")
+
+
+def bench_fmu(*, duration: float = 10.0, mode: str = "linked") -> dict[str, object]:
     """Plant FMU through fmpy at a 1 ms communication step, K = 12 (the paper scenario), and
-    the same in the C host, each beside its floor.
+    the same in the C host, each beside its floor; the FMUs built and run as ``mode`` says
+    (:data:`FMU_MODES`; the floor the same way).
 
     The master sets the six inputs, steps and reads the K + 1 outputs every step
     (FMU2Slave, one core); the C host steps and reads the outputs. The library reference
@@ -193,6 +201,10 @@ def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
     from ..fmi.export.builder import build_passthrough_fmu, build_plant_fmu
     from ._floor import cpu_model, one_core
 
+    if mode not in FMU_MODES:
+        raise ValueError(f"mode: expected one of {', '.join(FMU_MODES)}, got {mode!r}")
+    built = {"self_contained": mode != "linked"}
+    remote = {"MGRS_FMU_OUT_OF_PROCESS": "1"} if mode == "out-of-process" else {}
     root = Path(__file__).resolve().parents[2]
     paper = root / "scenarios" / "paper.toml"
     scenario = load_scenario(paper) if paper.is_file() else scenario_from_dict({})
@@ -202,17 +214,19 @@ def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
     with tempfile.TemporaryDirectory(prefix="mgrs_bench_fmu_") as tmp, threadpool_limits(limits=1), \
             one_core() as core:
         tmp = Path(tmp)
-        trivial = str(build_passthrough_fmu(tmp / "trivial", period=step, width=k + 1))
+        trivial = str(build_passthrough_fmu(tmp / "trivial", period=step, width=k + 1, **built))
         trivial_io = ([f"u[{i}]" for i in range(1, 7)], [f"y[{i}]" for i in range(1, k + 2)])
-        floor_wall, _ = _fmpy_wall(trivial, tmp / "trivial_unzipped", *trivial_io, step, n)
-        path = str(build_plant_fmu(tmp, scenario))
+        path = str(build_plant_fmu(tmp, scenario, **built))
         plant_io = ([f"p.{a}" for a in "xyz"] + [f"attitude.{a}" for a in "xyz"],
                     [f"z[{i}]" for i in range(1, k + 1)] + ["spin_phase"])
-        fmu_wall, setup = _fmpy_wall(path, tmp / "unzipped", *plant_io, step, n)
+        with _environment(remote):
+            floor_wall, _ = _fmpy_wall(trivial, tmp / "trivial_unzipped", *trivial_io, step, n)
+            fmu_wall, setup = _fmpy_wall(path, tmp / "unzipped", *plant_io, step, n)
         program = _c_host_program(tmp)
         c_floor = None if program is None else _c_host_wall(program, trivial, tmp / "c_trivial", step, n,
-                                                             trivial_io[1])
-        c_host = None if program is None else _c_host_wall(program, path, tmp / "c_plant", step, n, plant_io[1])
+                                                             trivial_io[1], remote)
+        c_host = None if program is None else _c_host_wall(program, path, tmp / "c_plant", step, n, plant_io[1],
+                                                           remote)
         # The library references: the shortest of three runs, each from a fresh plant (a
         # single run moved 2x between runs on an idle machine).
         p = np.zeros(3)
@@ -229,6 +243,7 @@ def bench_fmu(*, duration: float = 10.0) -> dict[str, object]:
             chunk_wall = min(chunk_wall, time.perf_counter() - t0)
     return {
         "benchmark": "fmu",
+        "mode": mode,
         "sensors": k,
         "communication_step_s": step,
         "steps": n,
@@ -285,6 +300,22 @@ def _fmpy_wall(path: str, unzip_dir: Path, inputs: list[str], outputs: list[str]
     return wall, setup
 
 
+@contextlib.contextmanager
+def _environment(values: dict[str, str]):
+    """This process's environment with ``values`` set for the block (an FMU reads
+    MGRS_FMU_OUT_OF_PROCESS at instantiation)."""
+    before = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _c_host_program(tmp: Path) -> Path | None:
     """The C host (``mgrs_fmu.fmi.host.c_host``) compiled into ``tmp``, or None without a C
     compiler."""
@@ -297,15 +328,17 @@ def _c_host_program(tmp: Path) -> Path | None:
     return compile_c_host(tmp)
 
 
-def _c_host_wall(program: Path, path: str, tmp: Path, step: float, n: int, outputs: list[str]) -> float:
+def _c_host_wall(program: Path, path: str, tmp: Path, step: float, n: int, outputs: list[str],
+                 environment: dict[str, str] | None = None) -> float:
     """Wall time [s] of ``n`` steps of the FMU at ``path`` (unzipped into ``tmp``) in the C
-    host ``program`` (no Python of its own, started with an empty environment and one BLAS
-    thread; ``outputs`` read after every step, the inputs held)."""
+    host ``program`` (no Python of its own, started with an empty environment, one BLAS
+    thread and ``environment``; ``outputs`` read after every step, the inputs held)."""
     from ..fmi.host.c_host import run_c_host, unzip_fmu
 
     fmu, vr = unzip_fmu(path, tmp / "fmu")
     fmu.outputs = [vr[name] for name in outputs]
-    run = run_c_host(program, [fmu], step, n, quiet=True, environment={"OPENBLAS_NUM_THREADS": "1"})
+    run = run_c_host(program, [fmu], step, n, quiet=True,
+                     environment={"OPENBLAS_NUM_THREADS": "1", **(environment or {})})
     if run.returncode != 0 or run.step_wall is None:
         raise RuntimeError(f"the C host failed (exit {run.returncode}): {run.stderr[-500:]}")
     return run.step_wall

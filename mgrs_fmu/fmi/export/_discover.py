@@ -1,9 +1,10 @@
 """Run an FMU's bundle the way a host does and print what it loaded (``python -m`` by the
 builder of self-contained FMUs, :mod:`.standalone`).
 
-``python _discover.py RESOURCES BUNDLE FMI_VERSION`` instantiates the bundle found in the
-staged resource directory RESOURCES, initialises it, takes a few seconds of steps at its
-own period, saves, serialises and restores its state, resets and frees it, then prints one
+``python _discover.py RESOURCES BUNDLE FMI_VERSION`` imports the bundle found in the
+staged resource directory RESOURCES with its child-process server, instantiates it,
+initialises it, takes a few seconds of steps at its own period, saves, serialises and
+restores its state, resets and frees it, then prints one
 JSON object: ``modules`` (module name → file, for every module in ``sys.modules`` that has
 one) and ``libraries`` (every shared object mapped into the process). What an FMU carries is
 found from this: the imports the kind really makes, not a hand list.
@@ -23,6 +24,7 @@ MAX_STEPS = 3000
 def main(resources: str, bundle: str, fmi_version: int) -> dict:
     sys.path.insert(0, resources)
     entry = __import__(bundle)
+    __import__(f"{bundle}.child")  # what serving an instance out of process imports
     instance = entry.instantiate("discover", "", resources, fmi_version, 0, 0)
     if instance.failure:
         raise SystemExit(f"the FMU's bundle does not instantiate: {instance.failure}")

@@ -70,6 +70,7 @@ def _bundle_files(kind: str) -> dict[str, str]:
     files = {"__init__.py": (_EXPORT / "_entry.py").read_text(),
              "slave.py": (_EXPORT / "slave.py").read_text(),
              "runtime.py": (_EXPORT / "runtime.py").read_text(),
+             "child.py": (_EXPORT / "child.py").read_text(),
              "slaves/__init__.py": (_EXPORT / "slaves" / "__init__.py").read_text(),
              f"slaves/{SLAVES[kind][0]}.py": (_EXPORT / "slaves" / f"{SLAVES[kind][0]}.py").read_text()}
     for package in ("models", "estimators"):

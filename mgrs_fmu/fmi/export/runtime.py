@@ -73,6 +73,7 @@ class Instance:
         self.fmi_version = fmi_version
         self.logging_on = bool(logging_on)
         self.failure: str | None = None  # why instantiation failed
+        self.out_of_process = ""  # why this interpreter cannot serve the FMU (the native library starts a child)
         self.slave: Slave | None = None
         self.mode = "instantiated"
         self.start_time = 0.0
@@ -472,25 +473,26 @@ def _use_site(paths: list[str], own_python: bool) -> None:
         sys.path[:] = added + [p for p in sys.path if p not in added]
 
 
-def _use_runtime(root: Path, spec: dict, own_python: bool) -> str:
+def _use_runtime(root: Path, spec: dict, own_python: bool) -> tuple[str, str]:
     """A self-contained FMU's runtime (``resources/python``): the interpreter this FMU started
     from it has it on sys.path already; a Python that was running before (the host's, or
     one another FMU started) serves the FMU when it would import every package the FMU
     carries in the same build (``.dist-info/RECORD``) or lacks it, and then gets the FMU's
-    standard library and packages after its own paths. What it says is the log line."""
+    standard library and packages after its own paths. Returns the log line, and why the
+    FMU must run out of process instead (empty when it need not)."""
     home = root / "python"
     if own_python:
-        return f"runs in process, in the Python {sys.version.split()[0]} it carries (self-contained)"
+        return f"runs in process, in the Python {sys.version.split()[0]} it carries (self-contained)", ""
     differ = _host_distributions_differ(spec.get("distributions", {}))
     if differ:
-        raise RuntimeError(f"the Python running in this process ({sys.executable or 'the host'}) imports "
-                           f"other builds of packages this FMU carries: {', '.join(differ)}")
+        return "", (f"the Python running in this process ({sys.executable or 'the host'}) imports other builds "
+                    f"of packages this FMU carries: {', '.join(differ)}")
     lib = home / spec["python"]
     for path in (lib, lib / "lib-dynload", lib / "site-packages"):
         if str(path) not in sys.path:
             sys.path.append(str(path))
     return (f"runs in process, in the running Python {sys.version.split()[0]} (its packages are the builds this "
-            "FMU carries; what it lacks comes from the FMU)")
+            "FMU carries; what it lacks comes from the FMU)"), ""
 
 
 def record_digest(dist) -> str:
@@ -550,7 +552,11 @@ def instantiate(bundle: str, name: str, token: str, resources: str, fmi_version:
             raise RuntimeError(f"instantiation token: expected {spec['token']!r} (this FMU's model description), "
                                f"got {token!r}")
         if spec.get("runtime") == "self-contained":
-            instance.message(OK, _use_runtime(root, spec, bool(own_python)))
+            said, elsewhere = _use_runtime(root, spec, bool(own_python))
+            if elsewhere:
+                instance.out_of_process = elsewhere
+                return instance
+            instance.message(OK, said)
         else:
             _use_site(spec["site"], bool(own_python))
             instance.message(OK, f"runs in process, in {'the Python it started' if own_python else 'the host Python'} "

@@ -31,7 +31,7 @@ def compile_c_host(directory: str | Path) -> Path:
         raise OSError("C compiler: expected cc or gcc on PATH to compile the C host")
     program = Path(directory) / "fmi_host"
     subprocess.run([cc, "-O2", "-I", str(Path(fmpy.__file__).parent / "c-code"), str(SOURCE), "-o", str(program),
-                    "-ldl"], check=True, capture_output=True, text=True)
+                    "-ldl", "-lpthread"], check=True, capture_output=True, text=True)
     return program
 
 
@@ -82,12 +82,15 @@ class CHostRun:
 
 
 def run_c_host(program: str | Path, fmus: list[HostedFmu], step: float, steps: int, *, empty_environment: bool = True,
-               quiet: bool = False, timeout: float = 300.0, environment: dict[str, str] | None = None) -> CHostRun:
+               quiet: bool = False, timeout: float = 300.0, environment: dict[str, str] | None = None,
+               threads: bool = False) -> CHostRun:
     """Run ``program`` on ``fmus`` for ``steps`` steps of ``step`` [s]; with
     ``empty_environment`` under ``env -i`` plus ``environment``, if given, and this
     process's OpenBLAS kernel choice (``OPENBLAS_CORETYPE``, ``OPENBLAS_L2_SIZE``, where
-    set), so that the host's numbers come from the same kernels as this process's."""
-    command = [str(program)] + (["-q"] if quiet else []) + [repr(float(step)), str(int(steps))]
+    set), so that the host's numbers come from the same kernels as this process's. With
+    ``threads`` each FMU lives in a thread of its own, all at once (see the host's notes)."""
+    command = [str(program)] + (["-q"] if quiet else []) + (["-t"] if threads else []) + [repr(float(step)),
+                                                                                       str(int(steps))]
     command += [f.spec() for f in fmus]
     if empty_environment:
         kept = {k: os.environ[k] for k in _KERNEL_CHOICE if k in os.environ}

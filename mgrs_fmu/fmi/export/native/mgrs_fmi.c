@@ -24,13 +24,25 @@
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <errno.h>
+#include <fcntl.h>
 #include <pthread.h>
+#include <spawn.h>
+#include <stdint.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <stddef.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <time.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
 #include <wchar.h>
+
+extern char **environ;
 
 #if MGRS_FMI_VERSION == 2
 #include "fmi2Functions.h"
@@ -187,7 +199,14 @@ typedef struct {
 } RefSlot;
 
 typedef struct {
+    pid_t pid;               /* the child process serving an instance out of process, 0 if none */
+    int fd;                  /* its end of the socket pair */
+    unsigned char *strings;  /* the reply whose texts the last string get handed out */
+} Child;
+
+typedef struct {
     PyObject *obj;           /* the bundle's Instance */
+    Child child;             /* or the child process that holds it */
     PyObject *strings;       /* keeps the text of the last string get alive */
     RefSlot refs[REF_SLOTS];
     int next_slot;
@@ -315,7 +334,29 @@ static int preload_libraries(const char *resources, char *why, size_t size) {
     return 1;
 }
 
-static int start_python(const char *resources, char *why, size_t size) {
+/* A lock for the whole process, shared by every copy of this library (each FMU, each unzipped
+ * directory has its own copy, with its own statics): an abstract Unix socket name that one
+ * holder at a time can bind; it is gone when the holder closes it, or exits. Starting or
+ * joining Python happens under it, so that two FMUs instantiated in two threads at once do
+ * not both start an interpreter. -1 if no socket can be had (then only this copy's mutex). */
+static int process_lock(void) {
+    struct sockaddr_un address = {.sun_family = AF_UNIX};
+    int n = snprintf(address.sun_path + 1, sizeof address.sun_path - 1, "mgrs-fmu-python-%ld", (long)getpid());
+    socklen_t length = (socklen_t)(offsetof(struct sockaddr_un, sun_path) + 1 + (size_t)n);
+    for (int tries = 0; tries < 600000; tries++) { /* 10 minutes */
+        int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+        if (fd < 0) return -1;
+        if (bind(fd, (struct sockaddr *)&address, length) == 0) return fd;
+        int error = errno;
+        close(fd);
+        if (error != EADDRINUSE) return -1;
+        struct timespec wait = {0, 1000000};
+        nanosleep(&wait, NULL);
+    }
+    return -1;
+}
+
+static int start_python(const char *resources, char *why, size_t size, int *foreign) {
     char libpython[4096], home[4096], executable[4096], version[64], want[16], have[16], runtime[64];
     const char *env_lib = getenv("MGRS_FMU_LIBPYTHON"), *env_home = getenv("MGRS_FMU_PYTHONHOME");
     record_value(resources, "runtime", runtime, sizeof runtime);
@@ -353,8 +394,8 @@ static int start_python(const char *resources, char *why, size_t size) {
     if (!resolve_api(lib, where, why, size)) return 0;
     major_minor(py.GetVersion(), have, sizeof have);
     if (strcmp(have, want) != 0) {
-        snprintf(why, size, "%s runs Python %s, this FMU was built for Python %s: rebuild it with that "
-                 "Python's `mgrs fmu build`, or load it in a process without Python", where, have, want);
+        snprintf(why, size, "%s runs Python %s, this FMU was built for Python %s", where, have, want);
+        *foreign = 1; /* served out of process, by the FMU's own Python */
         return 0;
     }
     if (!py.IsInitialized()) {
@@ -527,6 +568,339 @@ static int is_list_of(Instance *c, PyObject *result, size_t n, Status *status, c
     return 1;
 }
 
+/* ================== out of process: the FMU's own Python in a child ==================
+ *
+ * Where the process runs a Python that cannot serve the FMU (another version, or other
+ * builds of the packages the FMU carries) or MGRS_FMU_OUT_OF_PROCESS=1 is set, an instance
+ * is served by a child process: the FMU's interpreter (resources/python/bin for a
+ * self-contained FMU, the build's for a linked one) running the bundle's child module
+ * (resources/<bundle>/child.py). Each FMI call is one request and one reply over a socket
+ * pair (MSG_NOSIGNAL: a child that died is an Error, never a SIGPIPE in the host). A frame
+ * is a 4-byte length and items, each a tag and its data: i int64, d double, s text, y bytes,
+ * U uint32 array, D double array, I int64 array, S text array (lengths as uint32, texts
+ * NUL-terminated). A reply is: i status, i number of messages, each (i status, s category,
+ * s text), then the call's values. The child exits when its socket closes. */
+
+typedef struct { unsigned char *data; size_t n, cap; } Buf;
+typedef struct { const unsigned char *p, *end; } Rd;
+
+static int buf_put(Buf *b, const void *src, size_t n) {
+    if (b->n + n > b->cap) {
+        size_t cap = b->cap ? b->cap : 256;
+        while (cap < b->n + n) cap *= 2;
+        unsigned char *grown = realloc(b->data, cap);
+        if (!grown) return 0;
+        b->data = grown;
+        b->cap = cap;
+    }
+    memcpy(b->data + b->n, src, n);
+    b->n += n;
+    return 1;
+}
+static void put_tag(Buf *b, char tag) { buf_put(b, &tag, 1); }
+static void put_u32(Buf *b, uint32_t v) { buf_put(b, &v, 4); }
+static void put_i(Buf *b, long long v) { int64_t x = v; put_tag(b, 'i'); buf_put(b, &x, 8); }
+static void put_d(Buf *b, double v) { put_tag(b, 'd'); buf_put(b, &v, 8); }
+static void put_text(Buf *b, const char *text) { size_t n = strlen(text); put_u32(b, (uint32_t)n); buf_put(b, text, n); }
+static void put_s(Buf *b, const char *text) { put_tag(b, 's'); put_text(b, text ? text : ""); }
+static void put_y(Buf *b, const void *data, size_t n) { put_tag(b, 'y'); put_u32(b, (uint32_t)n); buf_put(b, data, n); }
+static void put_U(Buf *b, const unsigned int *vr, size_t n) {
+    put_tag(b, 'U'); put_u32(b, (uint32_t)n);
+    for (size_t i = 0; i < n; i++) { uint32_t v = vr[i]; buf_put(b, &v, 4); }
+}
+static void put_D(Buf *b, const double *v, size_t n) { put_tag(b, 'D'); put_u32(b, (uint32_t)n); buf_put(b, v, 8 * n); }
+static void put_I(Buf *b, const void *v, size_t n, int width) { /* width 4: int, 1: bool byte */
+    put_tag(b, 'I'); put_u32(b, (uint32_t)n);
+    for (size_t i = 0; i < n; i++) {
+        int64_t x = width == 1 ? ((const unsigned char *)v)[i] : ((const int *)v)[i];
+        buf_put(b, &x, 8);
+    }
+}
+static void put_S(Buf *b, const char *const *v, size_t n) {
+    put_tag(b, 'S'); put_u32(b, (uint32_t)n);
+    for (size_t i = 0; i < n; i++) put_text(b, v[i] ? v[i] : "");
+}
+
+static int rd_tag(Rd *r, char tag) { if (r->p >= r->end || *r->p != tag) return 0; r->p++; return 1; }
+static int rd_u32(Rd *r, uint32_t *v) { if (r->end - r->p < 4) return 0; memcpy(v, r->p, 4); r->p += 4; return 1; }
+static int rd_i(Rd *r, long long *v) {
+    int64_t x;
+    if (!rd_tag(r, 'i') || r->end - r->p < 8) return 0;
+    memcpy(&x, r->p, 8); r->p += 8; *v = x; return 1;
+}
+static int rd_text(Rd *r, const char **text) { /* NUL-terminated in the frame */
+    uint32_t n;
+    if (!rd_u32(r, &n) || (size_t)(r->end - r->p) < (size_t)n + 1) return 0;
+    *text = (const char *)r->p; r->p += n + 1; return 1;
+}
+static int rd_s(Rd *r, const char **text) { return rd_tag(r, 's') && rd_text(r, text); }
+static int rd_array(Rd *r, char tag, size_t want, size_t width, void *out) {
+    uint32_t n;
+    if (!rd_tag(r, tag) || !rd_u32(r, &n) || n != want || (size_t)(r->end - r->p) < width * n) return 0;
+    memcpy(out, r->p, width * n); r->p += width * n; return 1;
+}
+
+static int send_all(int fd, const void *data, size_t n) {
+    const unsigned char *p = data;
+    while (n) {
+        ssize_t k = send(fd, p, n, MSG_NOSIGNAL);
+        if (k < 0 && errno == EINTR) continue;
+        if (k <= 0) return 0;
+        p += k; n -= (size_t)k;
+    }
+    return 1;
+}
+static int recv_all(int fd, void *data, size_t n) {
+    unsigned char *p = data;
+    while (n) {
+        ssize_t k = recv(fd, p, n, 0);
+        if (k < 0 && errno == EINTR) continue;
+        if (k <= 0) return 0;
+        p += k; n -= (size_t)k;
+    }
+    return 1;
+}
+
+/* Send the request in `req` (freed here) and read the reply into *frame (the caller frees
+ * it); the status, with the messages handed to the host's logger; *r is left at the values. */
+static Status remote(Instance *c, Buf *req, unsigned char **frame, Rd *r, const char *call) {
+    *frame = NULL;
+    uint32_t n = (uint32_t)req->n, size;
+    int sent = send_all(c->child.fd, &n, 4) && send_all(c->child.fd, req->data, req->n);
+    free(req->data);
+    req->data = NULL;
+    if (!sent || !recv_all(c->child.fd, &size, 4) || !(*frame = malloc(size ? size : 1))
+        || !recv_all(c->child.fd, *frame, size)) {
+        int status = 0;
+        pid_t done = waitpid(c->child.pid, &status, WNOHANG);
+        log_error(c, "%s failed: the child process serving this FMU (pid %d) %s", call, (int)c->child.pid,
+                  done == c->child.pid ? (WIFSIGNALED(status) ? "was killed by a signal" : "ended")
+                                       : "does not answer");
+        free(*frame);
+        *frame = NULL;
+        return S_ERROR;
+    }
+    r->p = *frame;
+    r->end = *frame + size;
+    long long status, count;
+    if (!rd_i(r, &status) || !rd_i(r, &count)) {
+        log_error(c, "%s failed: the child process sent a reply that cannot be read", call);
+        return S_ERROR;
+    }
+    for (long long k = 0; k < count; k++) {
+        long long level;
+        const char *category, *text;
+        if (!rd_i(r, &level) || !rd_s(r, &category) || !rd_s(r, &text)) break;
+        host_log(c, (Status)level, category, text);
+    }
+    return status > S_FATAL || status < 0 ? S_ERROR : (Status)status;
+}
+
+static Status remote_simple(Instance *c, Buf *req, const char *call) {
+    unsigned char *frame;
+    Rd r;
+    Status status = remote(c, req, &frame, &r, call);
+    free(frame);
+    return status;
+}
+
+static Buf request(const char *op) { Buf b = {0}; put_s(&b, op); return b; }
+
+/* Start the child for instance `c`; 1 on success, 0 with the reason in why. */
+static int spawn_child(Instance *c, const char *resources, char *why, size_t size) {
+    char exe[4096], bundle[256], runtime[64], library_path[8192], code[512];
+    recorded_path(resources, "executable", exe, sizeof exe);
+    record_value(resources, "bundle", bundle, sizeof bundle);
+    record_value(resources, "runtime", runtime, sizeof runtime);
+    struct stat st;
+    if (!exe[0] || stat(exe, &st) != 0) {
+        snprintf(why, size, "no Python to serve it out of process: the FMU's interpreter %s is not there%s",
+                 exe[0] ? exe : "(none recorded)",
+                 strcmp(runtime, "self-contained") ? " (a linked FMU: rebuild it self-contained with mgrs fmu build)" : "");
+        return 0;
+    }
+    if (access(exe, X_OK) != 0) chmod(exe, st.st_mode | 0111); /* unzipping may drop the mode */
+    int pair[2];
+    if (socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, pair) != 0) {
+        snprintf(why, size, "no socket pair for the child process: %s", strerror(errno));
+        return 0;
+    }
+    int high = fcntl(pair[1], F_DUPFD_CLOEXEC, 10); /* clear of 3, which the child gets */
+    close(pair[1]);
+    snprintf(code, sizeof code, "import sys; sys.path.insert(0, sys.argv[1]); "
+             "__import__(sys.argv[2] + '.child', fromlist=['serve']).serve(3, sys.argv[1])");
+    char *argv[] = {exe, "-I", "-c", code, (char *)resources, bundle, NULL};
+    /* the host's environment, with the FMU's own libraries first on the library path */
+    size_t count = 0;
+    while (environ[count]) count++;
+    char **env = calloc(count + 2, sizeof *env);
+    if (!env || high < 0) {
+        snprintf(why, size, "no memory or descriptor for the child process");
+        free(env); close(pair[0]); if (high >= 0) close(high);
+        return 0;
+    }
+    const char *old = getenv("LD_LIBRARY_PATH");
+    int own_libraries = strcmp(runtime, "self-contained") == 0;
+    snprintf(library_path, sizeof library_path, "LD_LIBRARY_PATH=%s/python/lib%s%s", resources,
+             old && old[0] ? ":" : "", old ? old : "");
+    size_t k = 0;
+    for (size_t i = 0; i < count; i++)
+        if (!own_libraries || strncmp(environ[i], "LD_LIBRARY_PATH=", 16) != 0) env[k++] = environ[i];
+    if (own_libraries) env[k++] = library_path;
+    env[k] = NULL;
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, high, 3);
+    pid_t pid;
+    int failed = posix_spawn(&pid, exe, &actions, NULL, argv, env);
+    posix_spawn_file_actions_destroy(&actions);
+    free(env);
+    close(high);
+    if (failed) {
+        close(pair[0]);
+        snprintf(why, size, "the child process %s could not be started: %s", exe, strerror(failed));
+        return 0;
+    }
+    c->child.pid = pid;
+    c->child.fd = pair[0];
+    return 1;
+}
+
+static Instance *remote_instantiate(Instance *c, const char *token, const char *resources, int fmi_version,
+                                    int logging_on, const char *reason) {
+    char why[8192];
+    if (!spawn_child(c, resources, why, sizeof why)) {
+        log_error(c, "instantiation failed: the Python in this process cannot serve this FMU (%s), and %s", reason, why);
+        return NULL;
+    }
+    Buf req = request("instantiate");
+    put_s(&req, c->name);
+    put_s(&req, token ? token : "");
+    put_i(&req, fmi_version);
+    put_i(&req, logging_on);
+    put_s(&req, reason);
+    if (remote_simple(c, &req, "instantiation") > S_WARNING) {
+        close(c->child.fd); /* the child reads the end of its socket and exits */
+        int status;
+        waitpid(c->child.pid, &status, 0);
+        c->child.pid = 0;
+        return NULL;
+    }
+    return c;
+}
+
+static void remote_free(Instance *c) {
+    Buf req = request("free");
+    remote_simple(c, &req, "free");
+    close(c->child.fd);
+    int status;
+    waitpid(c->child.pid, &status, 0);
+    free(c->child.strings);
+}
+
+static Status remote_call(Instance *c, const char *method, int kind, double a, double b, int i) {
+    Buf req = request("call");
+    put_s(&req, method);
+    if (kind == 1) { put_d(&req, a); put_d(&req, b); }
+    else if (kind == 2) put_i(&req, i);
+    return remote_simple(c, &req, method);
+}
+
+static Status remote_get(Instance *c, const char *op, const unsigned int *vr, size_t n, char tag, void *out,
+                         int width, const char *call) {
+    Buf req = request(op);
+    put_U(&req, vr, n);
+    unsigned char *frame;
+    Rd r;
+    Status status = remote(c, &req, &frame, &r, call);
+    if (status <= S_WARNING && frame) {
+        int ok;
+        if (tag == 'D') {
+            ok = rd_array(&r, 'D', n, 8, out);
+        } else if (tag == 'I') {
+            int64_t *tmp = malloc(8 * (n ? n : 1));
+            ok = tmp && rd_array(&r, 'I', n, 8, tmp);
+            for (size_t i = 0; ok && i < n; i++) {
+                if (width == 1) ((unsigned char *)out)[i] = (unsigned char)(tmp[i] != 0);
+                else ((int *)out)[i] = (int)tmp[i];
+            }
+            free(tmp);
+        } else { /* S: texts that live in the frame until the next string get */
+            uint32_t m;
+            ok = rd_tag(&r, 'S') && rd_u32(&r, &m) && m == n;
+            for (size_t i = 0; ok && i < n; i++) ok = rd_text(&r, &((const char **)out)[i]);
+            if (ok) { free(c->child.strings); c->child.strings = frame; frame = NULL; }
+        }
+        if (!ok) { log_error(c, "%s failed: the child process sent values that cannot be read", call); status = S_ERROR; }
+    }
+    free(frame);
+    return status;
+}
+
+static Status remote_set(Instance *c, const char *op, const unsigned int *vr, size_t n, char tag, const void *values,
+                         int width) {
+    Buf req = request(op);
+    put_U(&req, vr, n);
+    if (tag == 'D') put_D(&req, values, n);
+    else if (tag == 'I') put_I(&req, values, n, width);
+    else put_S(&req, values, n);
+    return remote_simple(c, &req, op);
+}
+
+/* states out of process are numbers the child keeps its states under (from 1) */
+static Status remote_state_op(Instance *c, const char *op, long long id, long long *out_id) {
+    Buf req = request(op);
+    if (id) put_i(&req, id);
+    unsigned char *frame;
+    Rd r;
+    Status status = remote(c, &req, &frame, &r, op);
+    if (out_id && status <= S_WARNING && frame && !rd_i(&r, out_id)) {
+        log_error(c, "%s failed: the child process sent no state", op);
+        status = S_ERROR;
+    }
+    free(frame);
+    return status;
+}
+
+static Status remote_serialize(Instance *c, long long id, unsigned char *out, size_t size, size_t *needed) {
+    Buf req = request("serialize_state");
+    put_i(&req, id);
+    unsigned char *frame;
+    Rd r;
+    Status status = remote(c, &req, &frame, &r, "SerializeFMUState");
+    uint32_t n = 0;
+    if (status <= S_WARNING && frame) {
+        if (!rd_tag(&r, 'y') || !rd_u32(&r, &n) || (size_t)(r.end - r.p) < n) {
+            log_error(c, "SerializeFMUState failed: the child process sent no bytes");
+            status = S_ERROR;
+        } else if (needed) {
+            *needed = n;
+        } else if (n > size) {
+            log_error(c, "SerializeFMUState: the buffer holds %zu bytes, the state needs %zu (ask "
+                      "SerializedFMUStateSize first)", size, (size_t)n);
+            status = S_ERROR;
+        } else {
+            memcpy(out, r.p, n);
+        }
+    }
+    free(frame);
+    return status;
+}
+
+static Status remote_deserialize(Instance *c, const unsigned char *data, size_t size, long long *id) {
+    Buf req = request("deserialize_state");
+    put_y(&req, data, size);
+    unsigned char *frame;
+    Rd r;
+    Status status = remote(c, &req, &frame, &r, "DeserializeFMUState");
+    if (status <= S_WARNING && frame && !rd_i(&r, id)) {
+        log_error(c, "DeserializeFMUState failed: the child process sent no state");
+        status = S_ERROR;
+    }
+    free(frame);
+    return status;
+}
+
 #define GIL_BEGIN int gil_ = py.GILStateEnsure()
 #define GIL_END py.GILStateRelease(gil_)
 #define CHECK_INSTANCE(c)                                      \
@@ -535,6 +909,7 @@ static int is_list_of(Instance *c, PyObject *result, size_t n, Status *status, c
     if ((n) > 0 && !(vr)) { log_error(c, "no value references given"); return S_ERROR; }
 
 static Status get_reals(Instance *c, const unsigned int *vr, size_t n, double *value, const char *call) {
+    if (c && c->child.pid) return remote_get(c, "get_real", vr, n, 'D', value, 8, call);
     CHECK_INSTANCE(c);
     CHECK_VR(vr, n);
     if (n == 0) return S_OK;
@@ -550,6 +925,7 @@ static Status get_reals(Instance *c, const unsigned int *vr, size_t n, double *v
 }
 
 static Status get_integers(Instance *c, const unsigned int *vr, size_t n, int *value, const char *call) {
+    if (c && c->child.pid) return remote_get(c, "get_integer", vr, n, 'I', value, 4, call);
     CHECK_INSTANCE(c);
     CHECK_VR(vr, n);
     if (n == 0) return S_OK;
@@ -566,6 +942,7 @@ static Status get_integers(Instance *c, const unsigned int *vr, size_t n, int *v
 
 /* booleans as ints (FMI 2.0 fmi2Boolean) or as bytes (FMI 3.0 bool): width 4 or 1 */
 static Status get_booleans(Instance *c, const unsigned int *vr, size_t n, void *value, int width, const char *call) {
+    if (c && c->child.pid) return remote_get(c, "get_boolean", vr, n, 'I', value, width, call);
     CHECK_INSTANCE(c);
     CHECK_VR(vr, n);
     if (n == 0) return S_OK;
@@ -585,6 +962,7 @@ static Status get_booleans(Instance *c, const unsigned int *vr, size_t n, void *
 }
 
 static Status get_strings(Instance *c, const unsigned int *vr, size_t n, const char **value, const char *call) {
+    if (c && c->child.pid) return remote_get(c, "get_string", vr, n, 'S', value, 0, call);
     CHECK_INSTANCE(c);
     CHECK_VR(vr, n);
     if (n == 0) return S_OK;
@@ -613,15 +991,19 @@ static Status get_strings(Instance *c, const unsigned int *vr, size_t n, const c
     return status
 
 static Status set_reals(Instance *c, const unsigned int *vr, size_t n, const double *value) {
+    if (c && c->child.pid) return remote_set(c, "set_real", vr, n, 'D', value, 8);
     SET_BODY(M_SET_REAL, py.FloatFromDouble(value[i]));
 }
 static Status set_integers(Instance *c, const unsigned int *vr, size_t n, const int *value) {
+    if (c && c->child.pid) return remote_set(c, "set_integer", vr, n, 'I', value, 4);
     SET_BODY(M_SET_INTEGER, py.LongFromLong(value[i]));
 }
 static Status set_booleans(Instance *c, const unsigned int *vr, size_t n, const void *value, int width) {
+    if (c && c->child.pid) return remote_set(c, "set_boolean", vr, n, 'I', value, width);
     SET_BODY(M_SET_BOOLEAN, py.BoolFromLong(width == 1 ? ((const unsigned char *)value)[i] : ((const int *)value)[i]));
 }
 static Status set_strings(Instance *c, const unsigned int *vr, size_t n, const char *const *value) {
+    if (c && c->child.pid) return remote_set(c, "set_string", vr, n, 'S', value, 0);
     SET_BODY(M_SET_STRING, py.UnicodeFromString(value[i] ? value[i] : ""));
 }
 
@@ -634,9 +1016,19 @@ static Instance *instantiate(const char *name, const char *token, const char *lo
         log_error(c, "instantiation failed: no resource directory (given %s)", location ? location : "nothing");
         return NULL;
     }
+    const char *forced = getenv("MGRS_FMU_OUT_OF_PROCESS");
+    if (forced && strcmp(forced, "1") == 0)
+        return remote_instantiate(c, token, resources, fmi_version, logging_on, "MGRS_FMU_OUT_OF_PROCESS=1 is set");
+    int foreign = 0;
     pthread_mutex_lock(&python_lock);
-    int ready = python_ready || start_python(resources, why, sizeof why);
+    int ready = python_ready;
+    if (!ready) {
+        int held = process_lock();
+        ready = start_python(resources, why, sizeof why, &foreign);
+        if (held >= 0) close(held);
+    }
     pthread_mutex_unlock(&python_lock);
+    if (!ready && foreign) return remote_instantiate(c, token, resources, fmi_version, logging_on, why);
     if (!ready) {
         log_error(c, "instantiation failed: %s", why);
         return NULL;
@@ -663,20 +1055,32 @@ static Instance *instantiate(const char *name, const char *token, const char *lo
         /* the bundle refuses with a reason: an Instance that failed holds it */
         PyObject *failure = py.GetAttrString(obj, "failure");
         int failed = failure && py.ObjectIsTrue(failure) == 1;
+        /* or it cannot run in this interpreter (other builds of its packages): out of process */
+        PyObject *elsewhere = failed ? NULL : py.GetAttrString(obj, "out_of_process");
+        if (elsewhere && py.ObjectIsTrue(elsewhere) == 1) {
+            const char *text = py.UnicodeAsUTF8(elsewhere);
+            snprintf(why, sizeof why, "%s", text ? text : "the interpreter cannot serve it");
+            failed = 2;
+        }
+        if (elsewhere) py.DecRef(elsewhere);
         if (failed) {
-            drain_log(c);
+            if (failed == 1) drain_log(c);
             py.DecRef(obj);
             c->obj = NULL;
-        } else {
-            clear_error();
         }
+        clear_error();
         if (failure) py.DecRef(failure);
+        if (failed == 2) {
+            GIL_END;
+            return remote_instantiate(c, token, resources, fmi_version, logging_on, why);
+        }
     }
     GIL_END;
     return c->obj ? c : NULL;
 }
 
 static Status do_step(Instance *c, double t, double h) {
+    if (c && c->child.pid) return remote_call(c, "do_step", 1, t, h, 0);
     CHECK_INSTANCE(c);
     GIL_BEGIN;
     Status status = to_status(c, call2(c, M_DO_STEP, py.FloatFromDouble(t), py.FloatFromDouble(h)), "do_step");
@@ -685,6 +1089,21 @@ static Status do_step(Instance *c, double t, double h) {
 }
 
 static Status call(Instance *c, const char *method, const char *format, ...) {
+    if (c && c->child.pid) {
+        va_list args;
+        va_start(args, format);
+        Status status;
+        if (!format) {
+            status = remote_call(c, method, 0, 0.0, 0.0, 0);
+        } else if (strcmp(format, "dd") == 0) {
+            double a = va_arg(args, double), b = va_arg(args, double);
+            status = remote_call(c, method, 1, a, b, 0);
+        } else {
+            status = remote_call(c, method, 2, 0.0, 0.0, va_arg(args, int));
+        }
+        va_end(args);
+        return status;
+    }
     CHECK_INSTANCE(c);
     GIL_BEGIN;
     PyObject *result;
@@ -707,6 +1126,7 @@ static Status call(Instance *c, const char *method, const char *format, ...) {
 }
 
 static void free_instance(Instance *c) {
+    if (c && c->child.pid) { remote_free(c); free(c); return; }
     if (!c) return;
     if (c->obj && python_ready) {
         GIL_BEGIN;
@@ -725,6 +1145,14 @@ static void free_instance(Instance *c) {
 
 /* FMU states are Python objects held by this library (Instance.get_state / set_state). */
 static Status get_state(Instance *c, void **state) {
+    if (c && c->child.pid) {
+        long long id = 0;
+        if (!state) { log_error(c, "no place for the FMU state given"); return S_ERROR; }
+        if (*state) remote_state_op(c, "free_state", (long long)(intptr_t)*state, NULL);
+        Status status = remote_state_op(c, "get_state", 0, &id);
+        if (status <= S_WARNING) *state = (void *)(intptr_t)id;
+        return status;
+    }
     CHECK_INSTANCE(c);
     if (!state) { log_error(c, "no place for the FMU state given"); return S_ERROR; }
     Status status = S_OK;
@@ -747,6 +1175,10 @@ static Status get_state(Instance *c, void **state) {
 }
 
 static Status set_state(Instance *c, void *state) {
+    if (c && c->child.pid) {
+        if (!state) { log_error(c, "no FMU state given"); return S_ERROR; }
+        return remote_state_op(c, "set_state", (long long)(intptr_t)state, NULL);
+    }
     CHECK_INSTANCE(c);
     if (!state) { log_error(c, "no FMU state given"); return S_ERROR; }
     GIL_BEGIN;
@@ -756,6 +1188,11 @@ static Status set_state(Instance *c, void *state) {
 }
 
 static Status free_state(Instance *c, void **state) {
+    if (c && c->child.pid && state && *state) {
+        Status status = remote_state_op(c, "free_state", (long long)(intptr_t)*state, NULL);
+        *state = NULL;
+        return status;
+    }
     if (!state || !*state) return S_OK;
     if (python_ready) {
         GIL_BEGIN;
@@ -787,6 +1224,10 @@ static Status state_bytes(Instance *c, void *state, PyObject **bytes, const char
 }
 
 static Status serialized_size(Instance *c, void *state, size_t *size) {
+    if (c && c->child.pid) {
+        if (!size || !state) { log_error(c, "SerializedFMUStateSize: no state or no place for the size given"); return S_ERROR; }
+        return remote_serialize(c, (long long)(intptr_t)state, NULL, 0, size);
+    }
     CHECK_INSTANCE(c);
     if (!size) { log_error(c, "SerializedFMUStateSize: no place for the size given"); return S_ERROR; }
     GIL_BEGIN;
@@ -804,6 +1245,10 @@ static Status serialized_size(Instance *c, void *state, size_t *size) {
 }
 
 static Status serialize(Instance *c, void *state, unsigned char *out, size_t size) {
+    if (c && c->child.pid) {
+        if (!state || (!out && size)) { log_error(c, "SerializeFMUState: no state or no buffer given"); return S_ERROR; }
+        return remote_serialize(c, (long long)(intptr_t)state, out, size, NULL);
+    }
     CHECK_INSTANCE(c);
     if (!out && size) { log_error(c, "SerializeFMUState: no buffer given"); return S_ERROR; }
     GIL_BEGIN;
@@ -827,6 +1272,13 @@ static Status serialize(Instance *c, void *state, unsigned char *out, size_t siz
 }
 
 static Status deserialize(Instance *c, const unsigned char *data, size_t size, void **state) {
+    if (c && c->child.pid) {
+        long long id = 0;
+        if (!state || (!data && size)) { log_error(c, "DeserializeFMUState: no bytes or no place for the state given"); return S_ERROR; }
+        Status status = remote_deserialize(c, data, size, &id);
+        if (status <= S_WARNING) { if (*state) remote_state_op(c, "free_state", (long long)(intptr_t)*state, NULL); *state = (void *)(intptr_t)id; }
+        return status;
+    }
     CHECK_INSTANCE(c);
     if (!state || (!data && size)) { log_error(c, "DeserializeFMUState: no bytes or no place for the state given"); return S_ERROR; }
     Status status = S_OK;

@@ -2,7 +2,7 @@
  * runs it): no Python of its own, each FMU's library opened with dlopen(RTLD_NOW | RTLD_LOCAL)
  * as real hosts do, so what it shows is what a C or C++ tool will see.
  *
- * usage: fmi_host [-q] STEP N_STEPS FMU [FMU ...]
+ * usage: fmi_host [-q] [-t] STEP N_STEPS FMU [FMU ...]
  *   FMU = VERSION,DIR,MODEL,TOKEN[,rVR=VALUE|iVR=VALUE ...][,VR ...]
  *   VERSION 2 or 3; DIR the unzipped FMU; rVR=VALUE / iVR=VALUE set a Real / Integer before
  *   initialisation; VR a Real to print.
@@ -13,9 +13,13 @@
  * the exit status is then 1 once the others have run, 0 if all ran, 2 on a usage error.
  * With -q only the lines after initialisation and after the last step are printed (the
  * outputs are still read after every step). The
- * wall time of the stepping loop goes to stderr: "stepped N steps in S s". 
+ * wall time of the stepping loop goes to stderr: "stepped N steps in S s". With -t each FMU
+ * is instantiated, initialised, stepped and freed in a thread of its own, all at once (as
+ * libcosim's worker pool and OMSimulator's parallel mode call FMUs); its outputs are kept
+ * and printed after the threads are joined, in the lines the sequential run prints. 
  * The last line on stdout is "freed" once every FMI call has returned. */
 #include <dlfcn.h>
+#include <pthread.h>
 #include <time.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -159,16 +163,94 @@ static void print_outputs(Fmu *fmus, int n, int print) {
     if (print) printf("\n");
 }
 
+/* One FMU's whole life in a thread of its own (-t): its outputs after initialisation and
+ * after each step go to rows[(i + 1) * n_out + j]. */
+typedef struct {
+    Fmu *f;
+    int k, n_steps;
+    double step, *rows;
+    int rows_done; /* rows filled: 1 + the steps taken */
+} Job;
+
+static int read_outputs(Fmu *f, double *v) {
+    if (!f->n_out) return 1;
+    int s = f->version == 2 ? (int)f->getReal2(f->c, f->out, f->n_out, v)
+                            : (int)f->getFloat64(f->c, f->out, f->n_out, v, f->n_out);
+    return s <= 1;
+}
+
+static void *run_job(void *arg) {
+    Job *job = arg;
+    Fmu *f = job->f;
+    f->ok = start(f, job->k);
+    if (f->ok && read_outputs(f, job->rows)) job->rows_done = 1;
+    for (int i = 0; f->ok && job->rows_done == i + 1 && i < job->n_steps; i++) {
+        int s;
+        if (f->version == 2) {
+            s = (int)f->doStep2(f->c, i * job->step, job->step, fmi2True);
+        } else {
+            fmi3Boolean event, terminate, early;
+            fmi3Float64 last;
+            s = (int)f->doStep3(f->c, i * job->step, job->step, fmi3True, &event, &terminate, &early, &last);
+        }
+        if (s > 1) { fprintf(stderr, "FMU %d: doStep %d returned status %d\n", job->k, i, s); break; }
+        if (read_outputs(f, job->rows + (size_t)(i + 1) * f->n_out)) job->rows_done = i + 2;
+    }
+    if (f->c) {
+        if (f->version == 2) { f->terminate2(f->c); f->free2(f->c); }
+        else { f->terminate3(f->c); f->free3(f->c); }
+        f->c = NULL;
+    }
+    return NULL;
+}
+
+static int run_threads(Fmu *fmus, int n, double step, int n_steps, int quiet) {
+    static Job jobs[MAX_FMUS];
+    pthread_t threads[MAX_FMUS];
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (int k = 0; k < n; k++) {
+        jobs[k] = (Job){&fmus[k], k, n_steps, step, calloc((size_t)(n_steps + 1) * (fmus[k].n_out + 1), sizeof(double)), 0};
+        pthread_create(&threads[k], NULL, run_job, &jobs[k]);
+    }
+    for (int k = 0; k < n; k++) pthread_join(threads[k], NULL);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    fprintf(stderr, "stepped %d steps in %.6f s\n", n_steps, (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec));
+    int failed = 0;
+    for (int k = 0; k < n; k++) failed |= jobs[k].rows_done != n_steps + 1;
+    for (int i = 0; i <= n_steps; i++) {
+        if (quiet && i != 0 && i != n_steps) continue;
+        int first = 1;
+        for (int k = 0; k < n; k++) {
+            if (jobs[k].rows_done <= i) continue;
+            for (int j = 0; j < fmus[k].n_out; j++) {
+                printf(first ? "%.17g" : " %.17g", jobs[k].rows[(size_t)i * fmus[k].n_out + j]);
+                first = 0;
+            }
+        }
+        printf("\n");
+    }
+    for (int k = 0; k < n; k++) free(jobs[k].rows);
+    printf("freed\n");
+    fflush(stdout);
+    return failed ? 1 : 0;
+}
+
 int main(int argc, char **argv) {
-    int quiet = argc > 1 && strcmp(argv[1], "-q") == 0;
-    argv += quiet;
-    argc -= quiet;
-    if (argc < 4 || argc - 3 > MAX_FMUS) { fprintf(stderr, "usage: fmi_host [-q] STEP N FMU [FMU ...]\n"); return 2; }
+    int quiet = 0, threads = 0;
+    while (argc > 1 && (strcmp(argv[1], "-q") == 0 || strcmp(argv[1], "-t") == 0)) {
+        if (argv[1][1] == 'q') quiet = 1; else threads = 1;
+        argv++;
+        argc--;
+    }
+    if (argc < 4 || argc - 3 > MAX_FMUS) { fprintf(stderr, "usage: fmi_host [-q] [-t] STEP N FMU [FMU ...]\n"); return 2; }
     double step = atof(argv[1]);
     int n_steps = atoi(argv[2]), n = argc - 3, failed = 0;
     static Fmu fmus[MAX_FMUS];
-    for (int k = 0; k < n; k++) {
+    for (int k = 0; k < n; k++)
         if (!parse(&fmus[k], argv[3 + k])) { fprintf(stderr, "FMU %d: bad spec\n", k); return 2; }
+    if (threads) return run_threads(fmus, n, step, n_steps, quiet);
+    for (int k = 0; k < n; k++) {
         fmus[k].ok = start(&fmus[k], k);
         failed |= !fmus[k].ok;
     }
