@@ -24,6 +24,7 @@ from __future__ import annotations
 import csv
 import math
 import warnings
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,15 +114,25 @@ def build_shape(scenario: Scenario) -> TestMassShape:
             return shape_from_table(rows, radius=tm.radius)
         except ValueError as exc:
             fail("testmass.shape_table", "a valid shape table", str(exc), ScenarioError, shown=True)
-    rng = np.random.default_rng(tm.shape_seed)
-    return rough_shape(
-        radius=tm.radius,
-        l_max=tm.l_max,
-        mc_offset_rms=tm.mc_offset_rms,
-        shape_amplitude=tm.shape_amplitude,
-        spectral_index=tm.spectral_index,
-        rng=rng,
-    )
+    # One shape per set of its parameters while any plant holds it: plants that differ only
+    # in what does not change the shape (noise seeds and levels, layout, spin) share its
+    # A_lm (16 MB at l = 1000). A TestMassShape is immutable.
+    key = (tm.radius, tm.l_max, tm.mc_offset_rms, tm.shape_amplitude, tm.spectral_index, tm.shape_seed)
+    shape = _SHAPES.get(key)
+    if shape is None:
+        shape = _SHAPES[key] = rough_shape(
+            radius=tm.radius,
+            l_max=tm.l_max,
+            mc_offset_rms=tm.mc_offset_rms,
+            shape_amplitude=tm.shape_amplitude,
+            spectral_index=tm.spectral_index,
+            rng=np.random.default_rng(tm.shape_seed),
+        )
+    return shape
+
+
+#: the seeded rough shapes in use, by their parameters (see build_shape)
+_SHAPES: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
 
 
 def sensor_direction(scenario: Scenario) -> np.ndarray:

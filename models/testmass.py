@@ -69,6 +69,9 @@ class TestMassShape:
         a.setflags(write=False)
         object.__setattr__(self, "alm", a)
 
+    def __deepcopy__(self, memo) -> TestMassShape:
+        return self  # immutable (A_lm read-only): a copied plant, or an FMU state, shares it
+
     @property
     def l_max(self) -> int:
         """Highest degree of the expansion [1]."""

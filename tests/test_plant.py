@@ -203,3 +203,22 @@ def test_sample_stepper_equals_step(model, zero_attitude, layout, count) -> None
     np.testing.assert_array_equal(np.array([o[0] for o in out]), ref.z)
     np.testing.assert_array_equal(np.array([o[1] for o in out]), ref.spin_phase)
     np.testing.assert_array_equal(np.array([o[2] for o in out]), ref.spin_frequency)
+
+
+def test_plants_that_differ_only_in_their_noise_share_the_shape():
+    """Two plants whose scenarios differ in the noise seed and level hold one TestMassShape
+    (its A_lm is read-only), so many instances of a Monte Carlo cost one shape; another shape
+    seed gives another shape, and a deep copy (an FMU state) shares it too."""
+    import copy
+
+    from models.scenario import scenario_from_dict
+
+    base = {"testmass": {"l_max": 80}, "sensors": {"count": 6, "layout": "octahedral"}}
+    a = Plant(scenario_from_dict({**base, "simulation": {"seed": 1}}))
+    b = Plant(scenario_from_dict({**base, "simulation": {"seed": 2},
+                                  "sensors": {"count": 6, "layout": "octahedral", "noise_asd": 5e-12}}))
+    c = Plant(scenario_from_dict({**base, "testmass": {"l_max": 80, "shape_seed": 99}}))
+    assert a.shape is b.shape and a.shape is not c.shape
+    assert not a.shape.alm.flags.writeable
+    assert copy.deepcopy(a).shape is a.shape
+    assert not np.array_equal(a.step(50).z, b.step(50).z)  # the noise is their own

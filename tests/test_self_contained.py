@@ -233,3 +233,26 @@ def test_a_host_running_another_python_gets_it_out_of_process_bit_for_bit(built,
     rows = np.array([[float(x) for x in line.split()] for line in lines if not line.startswith("log: ")])
     lib = Plant(built["scenario"], attitude_input=True).step(201, p=np.zeros((201, 3)), attitude=np.zeros((201, 3)))
     assert np.array_equal(rows, lib.z)
+
+
+def test_a_linked_fmu_made_self_contained_runs_on_another_machine(built, tmp_path):
+    """self_contained_copy (what an exported SSP carries): a linked plant FMU, 230 kB, becomes
+    one that carries its runtime; the same model description, and on another machine the
+    library's numbers bit for bit. A file that is not one of ours is refused by name."""
+    from mgrs_fmu.fmi.export.builder import self_contained_copy
+
+    linked = build_plant_fmu(tmp_path / "linked", built["scenario"])
+    copy = self_contained_copy(linked, tmp_path / "copy" / "MgrsPlant.fmu")
+    assert fmu_runtime(linked)["runtime"] == "linked" and fmu_runtime(copy)["runtime"] == "self-contained"
+    with zipfile.ZipFile(linked) as a, zipfile.ZipFile(copy) as b:
+        assert a.read("modelDescription.xml") == b.read("modelDescription.xml")
+    fmu, vr = unzip_fmu(copy, tmp_path / "u")
+    fmu.outputs = [vr[f"z[{k + 1}]"] for k in range(6)]
+    done = _namespace_run(built, [fmu], 300)
+    assert done.returncode == 0 and done.stdout.splitlines()[-1] == "freed", done.stderr[-3000:]
+    rows = np.array([[float(x) for x in line.split()] for line in done.stdout.splitlines()[:-1]])
+    lib = Plant(built["scenario"], attitude_input=True).step(301, p=np.zeros((301, 3)), attitude=np.zeros((301, 3)))
+    assert np.array_equal(rows, lib.z)
+    (tmp_path / "not.fmu").write_bytes(b"PK\x05\x06" + bytes(18))
+    with pytest.raises(ValueError, match="expected an FMU built by mgrs fmu build"):
+        self_contained_copy(tmp_path / "not.fmu", tmp_path / "x.fmu")

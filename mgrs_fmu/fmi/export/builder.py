@@ -49,7 +49,7 @@ from .description import model_description
 from .slaves import SLAVES
 
 __all__ = ["build_controller_fmu", "build_estimator_fmu", "build_fmu", "build_passthrough_fmu", "build_plant_fmu",
-           "build_spacecraft_fmu", "check_fmu", "fmu_runtime", "python_record", "CONTROLLER_MODEL", "ESTIMATOR_MODEL", "FMI_VERSIONS", "KINDS",
+           "build_spacecraft_fmu", "check_fmu", "fmu_runtime", "python_record", "self_contained_copy", "CONTROLLER_MODEL", "ESTIMATOR_MODEL", "FMI_VERSIONS", "KINDS",
            "PLANT_MODEL", "SPACECRAFT_MODEL"]
 
 PLANT_MODEL, ESTIMATOR_MODEL, CONTROLLER_MODEL, SPACECRAFT_MODEL = (SLAVES[k][2] for k in
@@ -154,21 +154,7 @@ def build_fmu(kind: str, output: str | Path, config: dict[str, Any], *, resource
             (res / bundle / name).write_text(_CORE_IMPORT.sub(rf"\1\2 {bundle}.\3", text))
         (res / bundle / "fmu.json").write_text(json.dumps(spec, indent=1, sort_keys=True))
         if self_contained:
-            runtime = _RUNTIMES.get(bundle)  # the same bundle imports the same in both versions
-            if runtime is None:
-                runtime = _RUNTIMES[bundle] = standalone.collect_runtime(
-                    standalone.discover(res, bundle, fmi_version),
-                    exclude=[_ROOT / "models", _ROOT / "estimators", _ROOT / "mgrs_fmu", staging])
-            standalone.write_runtime(runtime, res / "python")
-            spec.update(site=[], runtime="self-contained", distributions=runtime.distributions,
-                        python=standalone.python_dir())
-            (res / bundle / "fmu.json").write_text(json.dumps(spec, indent=1, sort_keys=True))
-            standalone.compile_tree(res / bundle)
-            soname = sysconfig.get_config_var("INSTSONAME")
-            record = {"runtime": "self-contained", "libpython": f"python/lib/{soname}", "home": "python",
-                      "executable": f"python/bin/python{sys.version_info.major}.{sys.version_info.minor}",
-                      "version": platform.python_version(), "preload": ":".join(f"python/{p}" for p in runtime.preload),
-                      "glibc": runtime.glibc}
+            record = _carry_runtime(staging, bundle, spec, fmi_version)
         else:
             record = {**python_record(), "runtime": "linked"}
         (res / "mgrs_python.txt").write_text("".join(f"{k}={v}\n" for k, v in {**record, "bundle": bundle}.items()))
@@ -180,6 +166,70 @@ def build_fmu(kind: str, output: str | Path, config: dict[str, Any], *, resource
         finally:
             part.unlink(missing_ok=True)
     return dest
+
+
+def _carry_runtime(staging: Path, bundle: str, spec: dict[str, Any], fmi_version: int) -> dict[str, str]:
+    """Put the runtime the bundle imports into the staged FMU (``resources/python``), its
+    bundle compiled and its ``fmu.json`` saying so; the record for ``mgrs_python.txt``."""
+    res = staging / "resources"
+    runtime = _RUNTIMES.get(bundle)  # the same bundle imports the same in both versions
+    if runtime is None:
+        runtime = _RUNTIMES[bundle] = standalone.collect_runtime(
+            standalone.discover(res, bundle, fmi_version),
+            exclude=[_ROOT / "models", _ROOT / "estimators", _ROOT / "mgrs_fmu", staging])
+    standalone.write_runtime(runtime, res / "python")
+    spec.update(site=[], runtime="self-contained", distributions=runtime.distributions, python=standalone.python_dir())
+    (res / bundle / "fmu.json").write_text(json.dumps(spec, indent=1, sort_keys=True))
+    standalone.compile_tree(res / bundle)
+    soname = sysconfig.get_config_var("INSTSONAME")
+    return {"runtime": "self-contained", "libpython": f"python/lib/{soname}", "home": "python",
+            "executable": f"python/bin/python{sys.version_info.major}.{sys.version_info.minor}",
+            "version": platform.python_version(), "preload": ":".join(f"python/{p}" for p in runtime.preload),
+            "glibc": runtime.glibc}
+
+
+def self_contained_copy(path: str | Path, output: str | Path) -> Path:
+    """A self-contained copy, at ``output``, of the linked FMU at ``path`` (one this exporter
+    built with this Python version): the same model description, binary, bundle and
+    resources, with the runtime its bundle imports (what ``mgrs cosim --export-ssp`` puts
+    in an SSP that is to travel). An FMU that is self-contained already is copied as it is.
+    Returns ``output``; a ValueError names an FMU that is not one of ours."""
+    path, output = Path(path), Path(output)
+    try:
+        with zipfile.ZipFile(path) as fmu:
+            text = fmu.read("resources/mgrs_python.txt").decode()
+            xml = fmu.read("modelDescription.xml")
+    except (OSError, KeyError, zipfile.BadZipFile) as error:
+        raise ValueError(f"{path}: expected an FMU built by mgrs fmu build ({error})") from None
+    record = dict(line.split("=", 1) for line in text.splitlines() if "=" in line)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    if record.get("runtime") == "self-contained":
+        if output.resolve() != path.resolve():
+            shutil.copyfile(path, output)
+        return output
+    built_for = ".".join(record.get("version", "").split(".")[:2])
+    if built_for != f"{sys.version_info.major}.{sys.version_info.minor}":
+        raise ValueError(f"{path}: built for Python {built_for or '?'}; its self-contained copy is made by that "
+                         f"Python's mgrs (this is {platform.python_version()})")
+    fmi_version = 3 if b'fmiVersion="3' in xml else 2
+    with tempfile.TemporaryDirectory(prefix="mgrs_fmu_") as tmp:
+        staging = Path(tmp) / "fmu"
+        with zipfile.ZipFile(path) as fmu:
+            fmu.extractall(staging)
+        for binary in (staging / "binaries").rglob("*.so"):
+            binary.chmod(0o755)
+        bundle = record["bundle"]
+        spec = json.loads((staging / "resources" / bundle / "fmu.json").read_text())
+        new = _carry_runtime(staging, bundle, spec, fmi_version)
+        (staging / "resources" / "mgrs_python.txt").write_text(
+            "".join(f"{k}={v}\n" for k, v in {**new, "bundle": bundle}.items()))
+        part = output.with_name(f".{output.name}.{uuid.uuid4().hex[:8]}.part")
+        try:
+            _zip_tree(staging, part)
+            part.replace(output)
+        finally:
+            part.unlink(missing_ok=True)
+    return output
 
 
 def fmu_runtime(path: str | Path) -> dict[str, str]:
