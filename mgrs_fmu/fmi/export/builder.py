@@ -157,14 +157,7 @@ def build_fmu(kind: str, output: str | Path, config: dict[str, Any], *, resource
             record = _carry_runtime(staging, bundle, spec, fmi_version)
         else:
             record = {**python_record(), "runtime": "linked"}
-        (res / "mgrs_python.txt").write_text("".join(f"{k}={v}\n" for k, v in {**record, "bundle": bundle}.items()))
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        part = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.part")
-        try:
-            _zip_tree(staging, part)
-            part.replace(dest)
-        finally:
-            part.unlink(missing_ok=True)
+        _finish(staging, record, bundle, dest)
     return dest
 
 
@@ -220,16 +213,22 @@ def self_contained_copy(path: str | Path, output: str | Path) -> Path:
             binary.chmod(0o755)
         bundle = record["bundle"]
         spec = json.loads((staging / "resources" / bundle / "fmu.json").read_text())
-        new = _carry_runtime(staging, bundle, spec, fmi_version)
-        (staging / "resources" / "mgrs_python.txt").write_text(
-            "".join(f"{k}={v}\n" for k, v in {**new, "bundle": bundle}.items()))
-        part = output.with_name(f".{output.name}.{uuid.uuid4().hex[:8]}.part")
-        try:
-            _zip_tree(staging, part)
-            part.replace(output)
-        finally:
-            part.unlink(missing_ok=True)
+        _finish(staging, _carry_runtime(staging, bundle, spec, fmi_version), bundle, output)
     return output
+
+
+def _finish(staging: Path, record: dict[str, str], bundle: str, dest: Path) -> None:
+    """Write the staged FMU's ``mgrs_python.txt`` from ``record`` and zip it to ``dest``: to a
+    hidden file beside it, renamed into place, so a failed build leaves no half-written FMU."""
+    (staging / "resources" / "mgrs_python.txt").write_text(
+        "".join(f"{k}={v}\n" for k, v in {**record, "bundle": bundle}.items()))
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    part = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.part")
+    try:
+        _zip_tree(staging, part)
+        part.replace(dest)
+    finally:
+        part.unlink(missing_ok=True)
 
 
 def fmu_runtime(path: str | Path) -> dict[str, str]:
