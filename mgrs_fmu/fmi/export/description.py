@@ -4,7 +4,8 @@ The two versions carry the same variables with the same value references, names,
 descriptions and start values; FMI 3.0 adds its independent variable ``time`` (value
 reference 0) and spells the types Float64 and Int32. Outputs have no direct feedthrough
 (``dependencies=""``: an output at t + h comes from the inputs held over the step) and are
-the initial unknowns; parameters and inputs have exact start values (``repr`` of the
+the initial unknowns, on every input where the slave computes them at initialisation from
+its inputs (the plant) and on none otherwise (``Slave.initial_outputs_from_inputs``); parameters and inputs have exact start values (``repr`` of the
 float, so a host that sends them back sets the same number).
 """
 
@@ -106,6 +107,8 @@ def model_description(slave: Slave, *, fmi_version: int, model_name: str, token:
                     typed.set("start", start)
     structure = SubElement(root, "ModelStructure")
     outputs = [(i, v) for i, v in enumerate(slave.variables, start=1) if v.causality == "output"]
+    # no attribute: on every input (the plant's sample 0); "": on none (see Slave)
+    initial_dependencies = {} if slave.initial_outputs_from_inputs else {"dependencies": ""}
     if fmi_version == 2:
         if outputs:
             listed = SubElement(structure, "Outputs")
@@ -113,11 +116,11 @@ def model_description(slave: Slave, *, fmi_version: int, model_name: str, token:
                 SubElement(listed, "Unknown", {"index": str(index), "dependencies": ""})
             initial = SubElement(structure, "InitialUnknowns")
             for index, _ in outputs:
-                SubElement(initial, "Unknown", {"index": str(index)})
+                SubElement(initial, "Unknown", {"index": str(index), **initial_dependencies})
     else:
         for _, v in outputs:
             SubElement(structure, "Output", {"valueReference": str(v.value_reference), "dependencies": ""})
         for _, v in outputs:
-            SubElement(structure, "InitialUnknown", {"valueReference": str(v.value_reference)})
+            SubElement(structure, "InitialUnknown", {"valueReference": str(v.value_reference), **initial_dependencies})
     return minidom.parseString(tostring(root, encoding="unicode")).toprettyxml(indent="  ", encoding="UTF-8")
 

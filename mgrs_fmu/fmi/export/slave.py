@@ -85,6 +85,10 @@ class Slave:
     author: str = "mgrs-fmu"
     #: the communication step the slave takes [s], or None to take any (see :meth:`check_step`)
     period: float | None = None
+    #: whether the outputs at initialisation are computed from the inputs (the plant's sample
+    #: 0); False: they are start values or the model's initial state, which the model
+    #: description says (``dependencies=""``), so a master sees no algebraic loop through them
+    initial_outputs_from_inputs: bool = False
 
     def __init__(self, config: dict[str, Any], resources: str | Path) -> None:
         self.config = config

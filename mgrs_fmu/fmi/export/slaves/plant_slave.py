@@ -43,6 +43,7 @@ class PlantSlave(Slave):
     # SI base-unit exponents; m/sqrt(Hz) = m·s^(1/2) has no integer ones, so it is named only.
     units = {"m": {"m": 1}, "rad": {"rad": 1}, "Hz": {"s": -1}, "m/sqrt(Hz)": {}, "s": {"s": 1}}
     description = "MGRS plant: K displacement sensors reading a spinning spherical test mass"
+    initial_outputs_from_inputs = True  # sample 0 is computed at initialisation from the initial inputs
 
     def __init__(self, config, resources) -> None:
         super().__init__(config, resources)
