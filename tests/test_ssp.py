@@ -119,6 +119,63 @@ def test_export_writes_the_parameters_as_typed_inline_bindings(fmus, tmp_path):
         validate_tree(parameter_set, "SystemStructureParameterValues.xsd")
 
 
+def _first(node, name):
+    """The first child element of ``node`` named ``name`` with its prefix, as OMSimulator's
+    pugixml ``child(name)`` finds it (no namespace resolution)."""
+    return next((c for c in node.childNodes if c.nodeType == c.ELEMENT_NODE and c.tagName == name), None)
+
+
+def _oms_information(node):
+    """OMSimulator's path to its simulation information under ``node`` (Model.cpp,
+    System.cpp): the first ssd:Annotations, its first ssc:Annotation, which must be of type
+    org.openmodelica, then oms:Annotations/oms:SimulationInformation."""
+    annotation = _first(_first(node, "ssd:Annotations"), "ssc:Annotation")
+    assert annotation.getAttribute("type") == "org.openmodelica"
+    return _first(_first(annotation, "oms:Annotations"), "oms:SimulationInformation")
+
+
+def test_export_writes_what_omsimulator_needs(fmus, tmp_path):
+    """OMSimulator's own program reads the system's master and step only from its vendor
+    annotation (without it: "[NewSystem] internal error", "Unable to add System"), warns of
+    "deprecated content" for a DefaultExperiment without one, and gets and sets each
+    connection by its connectors' SSC type. The archive keeps valid SSP 1.0 (libcosim and
+    fmpy.ssp run it in the tests above and below)."""
+    from xml.dom import minidom
+
+    from fmpy.ssp.ssd import read_ssd
+
+    from mgrs_fmu.fmi.host.system import export_ssp
+
+    system = _system(tmp_path, fmus, PARAMETERS)
+    system.record += [("controller", "hold_without_new_input"), ("estimator", "dropouts")]
+    ssp = export_ssp(system, tmp_path / "system.ssp")
+    text = zipfile.ZipFile(ssp).read("SystemStructure.ssd")
+    root = minidom.parseString(text).documentElement
+    # Bound to the URI OMSimulator writes; its pugixml matches the literal "oms:" prefix.
+    assert root.getAttribute("xmlns:oms") \
+        == "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+    top = _first(root, "ssd:System")
+    # Model::getSystemType: a FixedStepMaster with a description makes a weakly coupled system;
+    # SystemWC reads the solver from the description and the step from stepSize.
+    master = _first(_oms_information(top), "oms:FixedStepMaster")
+    assert master.getAttribute("description") == "oms-ma"
+    assert float(master.getAttribute("stepSize")) == system.step == 0.001
+    # SSP orders ssd:Annotations last in a system.
+    assert [c.tagName for c in top.childNodes if c.nodeType == c.ELEMENT_NODE][-1] == "ssd:Annotations"
+    information = _oms_information(_first(root, "ssd:DefaultExperiment"))
+    assert {k: information.getAttribute(k) for k in ("resultFile", "loggingInterval", "bufferSize")} \
+        == {"resultFile": "system_res.mat", "loggingInterval": "0", "bufferSize": "10"}
+    # Connectors typed as the FMU variables: OMSimulator's getReal finds no Integer variable.
+    types = {(c.parentNode.parentNode.getAttribute("name"), c.getAttribute("name")):
+             next(t.tagName for t in c.childNodes if t.nodeType == t.ELEMENT_NODE)
+             for c in root.getElementsByTagName("ssd:Connector")}
+    assert types[("estimator", "estimates")] == types[("controller", "input_count")] == "ssc:Integer"
+    assert types[("plant", "z[1]")] == types[("controller", "u[1]")] == "ssc:Real"
+    assert types[("controller", "hold_without_new_input")] == "ssc:Boolean"
+    assert types[("estimator", "dropouts")] == "ssc:String"
+    read_ssd(str(ssp), validate=True)
+
+
 def test_libcosim_runs_the_archive_with_the_parameters(fmus, tmp_path):
     """libcosim on the archive equals libcosim on the system file with the same start values,
     bit for bit, in every recorded output; with the FMUs' defaults every one of them differs."""
@@ -262,3 +319,23 @@ def test_cosim_cli_exports_the_parameters(fmus, tmp_path, capsys):
     assert main(["-q", "cosim", str(bad.path), "--export-ssp", str(tmp_path / "bad.ssp")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "component plant: parameter 'seed': expected an integer" in err
+
+
+@pytest.mark.slow
+def test_an_archive_that_travels_carries_self_contained_fmus_and_runs_the_same(fmus, tmp_path):
+    """export_ssp(..., self_contained=True), what `mgrs cosim --export-ssp` writes: every FMU
+    in the archive carries its runtime, and libcosim runs the archive to the same recorded
+    outputs, bit for bit, as the archive of linked FMUs."""
+    from mgrs_fmu.fmi.host.system import export_ssp, run_ssp
+
+    system = _system(tmp_path, fmus, _merge(PARAMETERS, STRING))
+    travels = export_ssp(system, tmp_path / "travels.ssp", self_contained=True)
+    with zipfile.ZipFile(travels) as archive:
+        for comp in fmus:
+            inner = tmp_path / f"{comp}.fmu"
+            inner.write_bytes(archive.read(f"resources/{comp}.fmu"))
+            with zipfile.ZipFile(inner) as fmu:
+                assert "runtime=self-contained" in fmu.read("resources/mgrs_python.txt").decode(), comp
+    linked = export_ssp(system, tmp_path / "linked.ssp")
+    assert run_ssp(travels, system.stop_time, system.step, record=system.record) == \
+        run_ssp(linked, system.stop_time, system.step, record=system.record)

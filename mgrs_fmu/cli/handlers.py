@@ -245,7 +245,7 @@ def cosim(args: argparse.Namespace) -> int:
         whole_steps(args.stop_time, system.step, "--stop-time")
         system.stop_time = args.stop_time
     if args.export_ssp is not None:
-        export_ssp(system, args.export_ssp)
+        export_ssp(system, args.export_ssp, self_contained=True)
     with _bar(round(system.stop_time / system.step), "cosim", "step", args) as bar:
         result = run_system(system, args.engine, on_progress=checked(bar.update))
     series = result.pop("series")

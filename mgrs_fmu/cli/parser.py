@@ -294,8 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     cosim.add_argument("--output", type=Path, metavar="FILE.csv",
                        help="write the recorded series (Python engine) as CSV")
     cosim.add_argument("--export-ssp", type=Path, metavar="FILE.ssp",
-                       help="also write the system as an SSP archive (SystemStructure.ssd and the FMUs), "
-                       "which libcosim and fmpy.ssp run")
+                       help="also write the system as an SSP archive (SystemStructure.ssd and the FMUs, the "
+                       "project's own self-contained: it runs where no Python is installed), which libcosim, "
+                       "fmpy.ssp and OMSimulator run")
     cosim.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     cosim.set_defaults(handler="cosim")
 

@@ -47,6 +47,31 @@ both consumers read as written:
 
 An inline set keeps the archive one file per FMU plus the SSD; a ``source`` file would
 work in both as well (relative to the SSD, which sits at the archive's root).
+
+OMSimulator (v3.0, its own program: ``OMSimulator --mode=cs X.ssp``) reads the master and
+its step from nothing in SSP 1.0 but its vendor annotation, so the SSD carries one (allowed
+by SSP: ``ssc:Annotation`` holds any element; libcosim and fmpy.ssp skip it):
+
+- on the system, ``ssd:Annotations/ssc:Annotation type="org.openmodelica"/oms:Annotations/
+  oms:SimulationInformation/oms:FixedStepMaster description="oms-ma" stepSize="…"`` (the
+  system file's step). Without it ``Model::getSystemType`` finds no system type and the
+  import aborts ("[NewSystem] internal error", "Unable to add System"); the program takes
+  start, stop time and tolerance from its command line but the step of an SSP only from here.
+- on ``ssd:DefaultExperiment``, the same annotation with ``oms:SimulationInformation`` and
+  OMSimulator's own defaults (``resultFile="NAME_res.mat"``, ``loggingInterval="0"``,
+  ``bufferSize="10"``): a DefaultExperiment without an ``ssc:Annotation`` loads with the
+  warning "Wrong/deprecated content detected".
+
+OMSimulator matches element names with these literal prefixes (pugixml); ``oms`` is bound
+to the URI OMSimulator itself writes. Its algebraic-loop solver (``AlgLoop.cpp``) gets and
+sets Real variables only: an Integer connection (``estimates`` → ``input_count``,
+``samples`` → ``input_samples``) inside a loop it detects fails ("[getReal] Unknown signal
+…"). It detects one at initialisation when an FMU's ``InitialUnknowns`` list no
+``dependencies`` (FMI 2.0: then they depend on every input): the drag-free loop's four
+FMUs close such a loop, which no SSD content removes; an FMU whose initial outputs depend on
+no input says so with ``dependencies=""``. Connectors are typed as the FMU's variables
+(``ssc:Real``, ``ssc:Integer``, ``ssc:Boolean``, ``ssc:String``): OMSimulator gets and sets
+a connection by its input's type, and by a variable of that name and type only.
 """
 
 from __future__ import annotations
@@ -64,7 +89,15 @@ _TOP = {"stop_time", "step", "engine", "record", "component", "connection"}
 _ENGINES = ("python", "libcosim")
 _SSP_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
            "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-           "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+           "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+           # OMSimulator's vendor annotations (its Snapshot.cpp writes this URI for "oms").
+           "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"}
+_OMS_ANNOTATION = "org.openmodelica"
+# The SSC connector type of an FMU variable's type (fmpy's names, FMI 2.0 and 3.0); an FMI 2.0
+# Enumeration is an Integer on the wire (and libcosim refuses ssc:Enumeration).
+_SSC_TYPES = {"Real": "Real", "Float64": "Real", "Float32": "Real", "Boolean": "Boolean", "String": "String",
+              "Integer": "Integer", "Enumeration": "Integer",
+              **{f"{u}Int{n}": "Integer" for u in ("", "U") for n in (8, 16, 32, 64)}}
 _SSV_EXPECTED = {"Real": "a finite number", "Integer": "an integer in [-2^31, 2^31)", "Boolean": "true or false",
                  "String": "a string"}
 _INT32 = 2**31
@@ -245,18 +278,24 @@ def _ssv_text(where: str, variable, value: Any) -> str:
     raise ValueError(f"{where}: expected {_SSV_EXPECTED[kind]} for the {kind} variable, got {value!r}")
 
 
-def export_ssp(system: System, path: str | Path) -> Path:
+def export_ssp(system: System, path: str | Path, *, self_contained: bool = False) -> Path:
     """Write ``system`` as an SSP 1.0 archive: ``SystemStructure.ssd`` and the FMUs under
     ``resources/``. The connectors listed are the connected and the recorded variables; a
     component's parameters are an inline SSV parameter set in its ``ssd:ParameterBindings``,
-    each value typed as its FMU variable is (see the module notes). Written atomically.
+    each value typed as its FMU variable is (see the module notes). The system and the
+    default experiment carry OMSimulator's annotation (fixed-step master, the system's step;
+    see the module notes). With ``self_contained`` each linked FMU of this project goes in as
+    its self-contained copy (``builder.self_contained_copy``: the archive then runs where no
+    Python is installed; ``mgrs cosim --export-ssp`` writes it so); other FMUs go in as they
+    are. Written atomically.
 
     Raises
     ------
     ValueError
         A parameter, named with its component, that is not a variable of the component's
         FMU, is not a parameter or input, or whose value does not fit the variable's type
-        (Real: a finite number; Integer: an integer in [-2^31, 2^31); Boolean; String).
+        (Real: a finite number; Integer: an integer in [-2^31, 2^31); Boolean; String); a
+        connected or recorded variable of a type no SSD connector has (Binary, Clock).
     """
     import os
     import zipfile
@@ -284,8 +323,13 @@ def export_ssp(system: System, path: str | Path) -> Path:
         for variable in dict.fromkeys(used[comp["name"]]):
             v = by_name[variable]
             kind = v.causality if v.causality in ("input", "output", "parameter") else "output"
+            if v.type not in _SSC_TYPES:
+                raise ValueError(f"{system.path}: component {comp['name']}: variable {variable!r}: expected a "
+                                 f"Real, Integer, Boolean, String or Enumeration variable for an SSD connector, "
+                                 f"got {v.type}")
             con = SubElement(connectors, "ssd:Connector", {"name": variable, "kind": kind})
-            SubElement(con, "ssc:" + ("Integer" if v.type == "Integer" else "Real"))
+            # Typed as the FMU variable: OMSimulator gets and sets a connection by this type.
+            SubElement(con, "ssc:" + _SSC_TYPES[v.type])
         if comp["parameters"]:
             binding = SubElement(SubElement(el, "ssd:ParameterBindings"), "ssd:ParameterBinding")
             parameter_set = SubElement(SubElement(binding, "ssd:ParameterValues"), "ssv:ParameterSet",
@@ -304,14 +348,46 @@ def export_ssp(system: System, path: str | Path) -> Path:
     for src, a, dst, b in system.connections:
         SubElement(connections, "ssd:Connection", {"startElement": src, "startConnector": a, "endElement": dst,
                                                    "endConnector": b})
-    SubElement(root, "ssd:DefaultExperiment", {"startTime": "0", "stopTime": repr(system.stop_time)})
+    # OMSimulator's master and step (see the module notes); last in ssd:System, as SSP orders it.
+    _oms_information(sys_el, "oms:FixedStepMaster", {"description": "oms-ma", "stepSize": repr(system.step)})
+    experiment = SubElement(root, "ssd:DefaultExperiment", {"startTime": "0", "stopTime": repr(system.stop_time)})
+    _oms_information(experiment, attributes={"resultFile": f"{system.path.stem}_res.mat", "loggingInterval": "0",
+                                             "bufferSize": "10"})
+    import tempfile
+
     tmp = path.with_name(path.name + ".part")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    with tempfile.TemporaryDirectory(prefix="mgrs_ssp_") as work, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root))
         for comp in system.components:
-            z.write(comp["fmu"], f"resources/{comp['name']}.fmu")
+            z.write(_travelling(comp["fmu"], Path(work) / f"{comp['name']}.fmu") if self_contained else comp["fmu"],
+                    f"resources/{comp['name']}.fmu")
     os.replace(tmp, path)
     return path
+
+
+def _travelling(fmu: Path, copy: Path) -> Path:
+    """``fmu`` as a system that travels carries it: its self-contained copy at ``copy`` if it
+    is one of this project's linked FMUs, else ``fmu`` itself."""
+    import zipfile
+
+    from ..export.builder import self_contained_copy
+
+    with zipfile.ZipFile(fmu) as archive:
+        ours = "resources/mgrs_python.txt" in archive.namelist()
+    return self_contained_copy(fmu, copy) if ours else Path(fmu)  # another exporter's: as it was built
+
+
+def _oms_information(parent, child: str | None = None, attributes: dict[str, str] | None = None) -> None:
+    """Append to ``parent`` OMSimulator's annotation ``ssd:Annotations/ssc:Annotation
+    type="org.openmodelica"/oms:Annotations/oms:SimulationInformation``, holding ``child``
+    with ``attributes`` (on a system) or carrying them itself (on the DefaultExperiment)."""
+    from xml.etree.ElementTree import SubElement
+
+    annotation = SubElement(SubElement(parent, "ssd:Annotations"), "ssc:Annotation", {"type": _OMS_ANNOTATION})
+    information = SubElement(SubElement(annotation, "oms:Annotations"), "oms:SimulationInformation",
+                             {} if child else dict(attributes or {}))
+    if child:
+        SubElement(information, child, dict(attributes or {}))
 
 
 def _ssv_value(where: str, variable, parameter) -> Any:
