@@ -316,3 +316,25 @@ def test_instances_in_threads_at_once_give_the_numbers_of_one_thread(built, out_
     assert many.returncode == 0 and many.freed, many.stderr[-2000:]
     assert len(one.rows) == 401 and many.rows == one.rows
     assert one.rows[-1][0] != one.rows[-1][2]  # the seeds differ: the instances are not one
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_initial_outputs_depend_on_inputs_only_where_they_are_computed_from_them(built, version, tmp_path):
+    """The one-sample plant computes sample 0 at initialisation from its initial inputs: its
+    initial unknowns name no dependencies (FMI: on every input). The estimator, controller,
+    spacecraft and the block plant start from their start values or initial state:
+    dependencies="" — so a master that looks for loops at initialisation (OMSimulator) finds
+    none around the drag-free loop."""
+    import zipfile
+    from xml.etree import ElementTree
+
+    def initial(path):
+        root = ElementTree.fromstring(zipfile.ZipFile(path).read("modelDescription.xml"))
+        tag = ".//InitialUnknowns/Unknown" if version == 2 else ".//InitialUnknown"
+        return {u.get("dependencies") for u in root.iterfind(tag)}
+
+    block = build_plant_fmu(tmp_path, built["scenario"], fmi_version=version, block_samples=10)
+    assert initial(built["fmus"]["plant", version]) == {None}
+    for kind in ("estimator", "controller", "spacecraft"):
+        assert initial(built["fmus"][kind, version]) == {""}, kind
+    assert initial(block) == {""}

@@ -4,9 +4,10 @@ The two versions carry the same variables with the same value references, names,
 descriptions and start values; FMI 3.0 adds its independent variable ``time`` (value
 reference 0) and spells the types Float64 and Int32. Outputs have no direct feedthrough
 (``dependencies=""``: an output at t + h comes from the inputs held over the step) and are
-the initial unknowns, on every input where the slave computes them at initialisation from
-its inputs (the plant) and on none otherwise (``Slave.initial_outputs_from_inputs``); parameters and inputs have exact start values (``repr`` of the
-float, so a host that sends them back sets the same number).
+the initial unknowns: on every input where the slave computes them at initialisation from
+its inputs (the plant one sample a step), on none otherwise
+(``Slave.initial_outputs_from_inputs``). Parameters and inputs have exact start values
+(``repr`` of the float, so a host that sends them back sets the same number).
 """
 
 from __future__ import annotations

@@ -43,7 +43,6 @@ class PlantSlave(Slave):
     # SI base-unit exponents; m/sqrt(Hz) = m·s^(1/2) has no integer ones, so it is named only.
     units = {"m": {"m": 1}, "rad": {"rad": 1}, "Hz": {"s": -1}, "m/sqrt(Hz)": {}, "s": {"s": 1}}
     description = "MGRS plant: K displacement sensors reading a spinning spherical test mass"
-    initial_outputs_from_inputs = True  # sample 0 is computed at initialisation from the initial inputs
 
     def __init__(self, config, resources) -> None:
         super().__init__(config, resources)
@@ -62,6 +61,9 @@ class PlantSlave(Slave):
         self._stepper = None
         self._plant = None
         b = self._block = int(config.get("block_samples", 1))
+        # one sample a step: sample 0 is computed at initialisation from the initial inputs;
+        # in block mode nothing is computed there
+        self.initial_outputs_from_inputs = b == 1
         fixed = ("parameter", "fixed")
         self.declare("spin_frequency", "Real", *fixed, "spin frequency seen by the sensors", "Hz")
         self.declare("shape_seed", "Integer", *fixed, "seed of the rough shape realisation")
