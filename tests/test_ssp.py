@@ -339,3 +339,23 @@ def test_an_archive_that_travels_carries_self_contained_fmus_and_runs_the_same(f
     linked = export_ssp(system, tmp_path / "linked.ssp")
     assert run_ssp(travels, system.stop_time, system.step, record=system.record) == \
         run_ssp(linked, system.stop_time, system.step, record=system.record)
+
+
+def test_a_failed_export_leaves_nothing_behind(fmus, tmp_path):
+    """An archive whose writing fails (here: a plant FMU whose record names another Python, so
+    no self-contained copy of it can be made here) raises the reason and leaves neither the
+    archive nor its hidden .part file."""
+    from mgrs_fmu.fmi.host.system import export_ssp
+
+    other = tmp_path / "plant_py27.fmu"
+    with zipfile.ZipFile(fmus["plant"]) as src, zipfile.ZipFile(other, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "resources/mgrs_python.txt":
+                data = b"\n".join(b"version=2.7.18" if line.startswith(b"version=") else line
+                                  for line in data.splitlines())
+            dst.writestr(item, data)
+    system = _system(tmp_path, {**fmus, "plant": other}, {})
+    with pytest.raises(ValueError, match="built for Python 2.7"):
+        export_ssp(system, tmp_path / "system.ssp", self_contained=True)
+    assert sorted(p.name for p in tmp_path.iterdir() if "system.ssp" in p.name) == []

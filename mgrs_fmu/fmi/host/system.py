@@ -356,12 +356,16 @@ def export_ssp(system: System, path: str | Path, *, self_contained: bool = False
     import tempfile
 
     tmp = path.with_name(path.name + ".part")
-    with tempfile.TemporaryDirectory(prefix="mgrs_ssp_") as work, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root))
-        for comp in system.components:
-            z.write(_travelling(comp["fmu"], Path(work) / f"{comp['name']}.fmu") if self_contained else comp["fmu"],
-                    f"resources/{comp['name']}.fmu")
-    os.replace(tmp, path)
+    try:
+        with tempfile.TemporaryDirectory(prefix="mgrs_ssp_") as work, \
+                zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("SystemStructure.ssd", b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root))
+            for comp in system.components:
+                fmu = _travelling(comp["fmu"], Path(work) / f"{comp['name']}.fmu") if self_contained else comp["fmu"]
+                z.write(fmu, f"resources/{comp['name']}.fmu")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)  # a failed write leaves nothing half-written behind
     return path
 
 
