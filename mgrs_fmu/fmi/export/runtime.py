@@ -497,8 +497,6 @@ def _use_runtime(root: Path, spec: dict, own_python: bool) -> tuple[str, str]:
 
 def record_digest(dist) -> str:
     """A digest of a distribution's RECORD (its files and their hashes): equal for one build."""
-    import hashlib
-
     return hashlib.sha256((dist.read_text("RECORD") or dist.version).encode()).hexdigest()[:16]
 
 

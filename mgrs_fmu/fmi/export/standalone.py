@@ -142,10 +142,6 @@ def glibc_needed(paths) -> str:
     return ".".join(str(v) for v in (newest if newest[2] else newest[:2])) if newest > (0, 0, 0) else ""
 
 
-def _distributions_by_top() -> dict[str, list[str]]:
-    return {top: names for top, names in importlib.metadata.packages_distributions().items()}
-
-
 def collect_runtime(found: dict, *, exclude: list[Path]) -> Runtime:
     """The files, preloads and distributions of the runtime for what :func:`discover` found;
     modules under ``exclude`` (the checkout, the staged FMU) are the bundle's, not carried."""
@@ -193,7 +189,7 @@ def collect_runtime(found: dict, *, exclude: list[Path]) -> Runtime:
                 for f in _tree(site / rel.parts[0] / rel.parts[1]):
                     add(f"{pydir}/site-packages/{f.relative_to(site)}", f)
     # the distributions of the packages carried: their metadata, for version checks
-    by_top = _distributions_by_top()
+    by_top = importlib.metadata.packages_distributions()
     for top in sorted(tops):
         for dist_name in by_top.get(top, []):
             dist = importlib.metadata.distribution(dist_name)

@@ -1143,6 +1143,23 @@ static void free_instance(Instance *c) {
     free(c);
 }
 
+/* A method's result that is a state or a status (an int): the state goes to *state (the one
+ * it held released), a status or an exception is returned as such. Consumes the reference;
+ * the GIL held. */
+static Status take_state(Instance *c, PyObject *result, void **state, const char *call) {
+    if (!result) return to_status(c, NULL, call);
+    PyObject *type = py.GetAttrString(result, "__class__");
+    Status status = S_OK;
+    if (type == py.LongType) {
+        status = to_status(c, result, call);
+    } else {
+        if (*state) py.DecRef((PyObject *)*state);
+        *state = result;
+    }
+    if (type) py.DecRef(type);
+    return status;
+}
+
 /* FMU states are Python objects held by this library (Instance.get_state / set_state). */
 static Status get_state(Instance *c, void **state) {
     if (c && c->child.pid) {
@@ -1157,19 +1174,7 @@ static Status get_state(Instance *c, void **state) {
     if (!state) { log_error(c, "no place for the FMU state given"); return S_ERROR; }
     Status status = S_OK;
     GIL_BEGIN;
-    PyObject *result = py.CallMethod(c->obj, "get_state", NULL);
-    if (!result) {
-        status = to_status(c, NULL, "get_state");
-    } else {
-        PyObject *type = py.GetAttrString(result, "__class__");
-        if (type == py.LongType) {
-            status = to_status(c, result, "get_state");
-        } else {
-            if (*state) py.DecRef((PyObject *)*state);
-            *state = result;
-        }
-        if (type) py.DecRef(type);
-    }
+    status = take_state(c, py.CallMethod(c->obj, "get_state", NULL), state, "get_state");
     GIL_END;
     return status;
 }
@@ -1286,18 +1291,7 @@ static Status deserialize(Instance *c, const unsigned char *data, size_t size, v
     PyObject *bytes = py.BytesFromStringAndSize((const char *)(data ? data : (const unsigned char *)""), (Py_ssize_t_)size);
     PyObject *result = bytes ? py.CallMethod(c->obj, "deserialize_state", "(O)", bytes) : NULL;
     if (bytes) py.DecRef(bytes);
-    if (!result) {
-        status = to_status(c, NULL, "DeserializeFMUState");
-    } else {
-        PyObject *type = py.GetAttrString(result, "__class__");
-        if (type == py.LongType) {
-            status = to_status(c, result, "DeserializeFMUState");
-        } else {
-            if (*state) py.DecRef((PyObject *)*state);
-            *state = result;
-        }
-        if (type) py.DecRef(type);
-    }
+    status = take_state(c, result, state, "DeserializeFMUState");
     GIL_END;
     return status;
 }
