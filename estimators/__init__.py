@@ -40,6 +40,7 @@ from .metrics import (
     spin_frequency_crlb,
     truth_batch_average,
 )
+from .polhode import POLHODE_MODES
 from .spectral import (
     SpinFrequencyGuess,
     initial_spin_frequency,
@@ -50,6 +51,7 @@ from .spectral import (
 
 __all__ = [
     "METHODS",
+    "POLHODE_MODES",
     "BatchLSConfig",
     "BatchLSEstimator",
     "DecadeRatio",
