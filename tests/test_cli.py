@@ -575,14 +575,14 @@ def test_a_killed_writers_part_file_is_removed_by_the_next_run(scenario_file, tm
     assert read_sensor_data(out).z.tobytes() == whole.z.tobytes()
 
 
-def test_batch_is_a_deprecated_spelling_of_block_duration(capsys):
+def test_the_block_duration_has_one_spelling(capsys):
+    from mgrs_fmu.cli.parser import UsageError
+
     parser = cli.build_parser()
     new = parser.parse_args(["estimate", "d.h5", "-o", "e.h5", "--block-duration", "0.5"])
     assert new.block_duration == 0.5 and capsys.readouterr().err == ""
-    old = parser.parse_args(["estimate", "d.h5", "-o", "e.h5", "--batch", "0.5"])
-    assert old.block_duration == 0.5
-    assert capsys.readouterr().err == "mgrs: warning: --batch is deprecated and will be removed; use --block-duration\n"
-    assert "--batch" not in parser._subparsers._group_actions[0].choices["estimate"].format_help()
+    with pytest.raises(UsageError, match=r"^unrecognized arguments: --batch 0\.5 "):
+        parser.parse_args(["estimate", "d.h5", "-o", "e.h5", "--batch", "0.5"])
 
 
 def test_the_packages_export_their_public_names():

@@ -320,42 +320,18 @@ def _paper_dragfree_text() -> str:
                                                         f'plant_scenario = "{root / "paper.toml"}"')
 
 
-@pytest.mark.parametrize(("old", "new"), [('estimator = "kf"', 'estimator = "kalman"'),
-                                          ("block_duration = 0.1 ", "block = 0.1 "),
-                                          ("block_duration = 0.1 ", "batch_duration = 0.1 ")])
-def test_old_spellings_of_the_loop_are_read_with_a_deprecation_warning(tmp_path, capsys, old, new):
-    from mgrs_fmu.cli import main
+@pytest.mark.parametrize(("old", "new", "match"), [
+    ('estimator = "kf"', 'estimator = "kalman"', r"loop\.estimator: expected one of kf, ls, got 'kalman'"),
+    ("block_duration = 0.1 ", "block = 0.1 ", r"loop\.block: unknown key; expected one of "),
+    ("block_duration = 0.1 ", "batch_duration = 0.1 ", r"loop\.batch_duration: unknown key; expected one of ")])
+def test_old_spellings_of_the_loop_are_refused(tmp_path, old, new, match):
     from mgrs_fmu.runs.loop import load_dragfree
 
     base = _paper_dragfree_text()
     assert old in base
-    (tmp_path / "new.toml").write_text(base)
     (tmp_path / "old.toml").write_text(base.replace(old, new))
-    with pytest.warns(DeprecationWarning, match=r"old\.toml: loop\.\w+.* is deprecated .*; use "):
-        cfg = load_dragfree(tmp_path / "old.toml")
-    assert cfg == load_dragfree(tmp_path / "new.toml")
-    assert cfg.estimator == "kf" and cfg.block_duration == 0.1
-    # the command line says so in one line and runs on
-    bad = tmp_path / "out"
-    assert main(["-q", "fmu", "build", "controller", "--dragfree", str(tmp_path / "old.toml"), "-o",
-                 str(bad / "c.fmu")]) == 0
-    err = capsys.readouterr().err
-    assert err.startswith("mgrs: warning: ") and err.count("\n") == 1 and "is deprecated" in err, err
-
-
-def test_old_and_new_spelling_together_are_refused(tmp_path):
-    from mgrs_fmu.runs.loop import load_dragfree
-
-    (tmp_path / "both.toml").write_text(_paper_dragfree_text().replace("block_duration = 0.1 ",
-                                                                       "block_duration = 0.1\nblock = 0.2 "))
-    with pytest.raises(ValueError, match=r"loop\.block: expected no block beside block_duration"):
-        load_dragfree(tmp_path / "both.toml")
-
-
-def test_the_config_takes_the_old_estimator_names_with_a_warning():
-    with pytest.warns(DeprecationWarning, match="loop.estimator = 'batch_ls' is deprecated"):
-        cfg = _paper_loop(10.0, estimator="batch_ls", block_duration=1.0)
-    assert cfg.estimator == "ls" and cfg.control_rate == 1.0
+    with pytest.raises(ValueError, match=r"old\.toml: " + match):
+        load_dragfree(tmp_path / "old.toml")
 
 
 def test_fmu_build_controller_designs_the_dragfree_files_loop(tmp_path, capsys):

@@ -65,5 +65,5 @@ def test_the_callers_use_this_factory():
     from mgrs_fmu.runs import estimate
 
     assert METHODS == ("ls", "kf")
-    assert estimate.make_estimator is make_estimator and estimate.METHODS is METHODS  # re-exported
+    assert estimate.make_estimator is make_estimator
     assert dragfree.make_estimator is make_estimator

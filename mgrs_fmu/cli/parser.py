@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
 from typing import Any, Final, NoReturn
 
@@ -33,16 +32,6 @@ class _Version(argparse.Action):
 
         print(software_version())
         parser.exit()
-
-
-class _Deprecated(argparse.Action):
-    """A hidden old spelling of an option: stores as the new one, with a line on stderr."""
-
-    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
-                 option_string: str | None = None) -> None:
-        new = "--" + self.dest.replace("_", "-")
-        print(f"mgrs: warning: {option_string} is deprecated and will be removed; use {new}", file=sys.stderr)
-        setattr(namespace, self.dest, values)
 
 
 class UsageError(Exception):
@@ -200,8 +189,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     estimate.add_argument("--block-duration", type=_positive_float, metavar="S",
                           help="batch (ls) or phase-measurement block (kf) length [s] (default 1)")
-    estimate.add_argument("--batch", type=_positive_float, dest="block_duration", action=_Deprecated,
-                          help=argparse.SUPPRESS)
     estimate.add_argument("--rate", type=_positive_float, metavar="HZ",
                           help="output rate of method kf [Hz] (default 10; a divisor of the sample rate)")
     estimate.add_argument("--polhode", default="auto", choices=["auto", "on", "off"],

@@ -18,7 +18,6 @@ _EXPORTS: dict[str, str] = {
     "SimulationSummary": "simulate",
     "simulate_to_file": "simulate",
     "software_version": "simulate",
-    "METHODS": "estimate",
     "estimate_file": "estimate",
     "CHECKPOINTS": "compare",
     "compare_file": "compare",
@@ -50,7 +49,6 @@ _EXPORTS: dict[str, str] = {
 
 __all__ = [
     "CHECKPOINTS",
-    "METHODS",
     "METRICS",
     "DragFreeConfig",
     "SimulationSummary",

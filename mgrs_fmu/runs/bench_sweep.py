@@ -37,6 +37,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from estimators import METHODS
+
 __all__ = ["bench_sweep", "table_difference"]
 
 CONFIG = Path(__file__).resolve().parents[2] / "scenarios" / "sweep_sensors.toml"
@@ -68,7 +70,7 @@ def _run(spec: Any, backend: str, workers: int, output: Path) -> dict[str, Any]:
 
 
 def bench_sweep(*, points: int = 24, duration: float = 25.0, workers: int = 2,
-                backends: tuple[str, ...] = BACKENDS, methods: tuple[str, ...] = ("ls", "kf")) -> dict[str, Any]:
+                backends: tuple[str, ...] = BACKENDS, methods: tuple[str, ...] = METHODS) -> dict[str, Any]:
     """Rates of the same sweep on 1 and ``workers`` workers, per back end (see the module notes).
 
     Parameters

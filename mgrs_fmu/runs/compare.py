@@ -44,7 +44,9 @@ from estimators.metrics import (
     nees_band,
 )
 
-from .estimate import METHODS, estimate_file
+from estimators import METHODS
+
+from .estimate import estimate_file
 from ..io import read_estimate, read_sensor_data
 from .plots import save_figure
 from .simulate import simulate_to_file
@@ -108,7 +110,7 @@ def _row_rate(time: np.ndarray) -> float:
 def compare_file(
     data_path: str | Path,
     *,
-    methods: Sequence[str] = ("ls", "kf"),
+    methods: Sequence[str] = METHODS,
     output_dir: str | Path = "out/compare",
     checkpoints: Sequence[float] = CHECKPOINTS,
     bound_span: float = 20.0,

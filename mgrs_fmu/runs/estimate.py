@@ -2,7 +2,7 @@
 
 Methods: ``ls``, the paper's batch least squares (:mod:`estimators.batch_ls`), and ``kf``,
 the Kalman filter (:mod:`estimators.kalman`), built by :func:`estimators.factory.make_estimator`
-(``--batch`` is its ``block_duration``).
+(``--block-duration`` is its ``block_duration``).
 
 Besides the format's datasets the file holds ``z0`` (M, K) [m] and, for paired layouts,
 ``science`` and ``calibration`` (M, K/2) [m] (Sec. V.A); ``ls`` adds ``fit_frequency``
@@ -28,12 +28,11 @@ from pathlib import Path
 from typing import Any
 
 from estimators.base import Estimates
-from estimators.factory import METHODS, make_estimator
+from estimators.factory import make_estimator
 
 from ..io import EstimateWriter, iter_sensor_chunks, read_sensor_data
 
-# METHODS and make_estimator are estimators.factory's, re-exported (mgrs_fmu.runs.compare uses METHODS).
-__all__ = ["METHODS", "estimate_file", "make_estimator"]
+__all__ = ["estimate_file"]
 
 
 def _append(writer: EstimateWriter, out: Estimates) -> int:

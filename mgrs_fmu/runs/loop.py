@@ -51,11 +51,10 @@ from models.systematics import (
     attitude_mc_transfer,
 )
 
-from .loop_config import ESTIMATORS, DragFreeConfig, load_dragfree
+from .loop_config import DragFreeConfig, load_dragfree
 from .plots import save_figure
 
 __all__ = [
-    "ESTIMATORS",
     "FMU_STEPS",
     "DragFreeConfig",
     "build_dragfree_system",

@@ -21,42 +21,26 @@ A drag-free file (TOML)::
     dropouts = [[3000.0, 60.0]]     # [start, length] s: estimator rows lost, command held
     settle = 200.0                  # s left out of the figures (at most half the run)
 
-The estimator names are those of ``mgrs estimate`` and the estimate files' ``method``:
-``kf`` and ``ls``. The spellings of earlier files, ``estimator = "kalman"`` / ``"batch_ls"``
-and the key ``block`` (or ``batch_duration``), are still read, with a DeprecationWarning, and
-will be refused in the next release.
+The estimator names are those of ``mgrs estimate`` and the estimate files' ``method``
+(:data:`estimators.METHODS`): ``kf`` and ``ls``.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+from estimators import METHODS
 from estimators.dropouts import DropoutSchedule
 from models.scenario import Scenario
 from models.spacecraft import SpacecraftParameters
-from models.validation import InputValueError
 
 from ..io.tomlfiles import named_scenario, read_toml, refuse_unknown
 
-__all__ = ["ESTIMATORS", "DragFreeConfig", "load_dragfree"]
+__all__ = ["DragFreeConfig", "load_dragfree"]
 
 _LOOP_KEYS = {"estimator", "crossover", "block_duration", "attenuation", "output_rate", "dropouts", "settle"}
-ESTIMATORS = ("kf", "ls")
-"""The loop's estimators: the Kalman filter and the paper's batch least squares."""
-
-_OLD_ESTIMATORS = {"kalman": "kf", "batch_ls": "ls"}
-"""Deprecated spellings of :data:`ESTIMATORS`, read for one release."""
-
-_OLD_LOOP_KEYS = {"block": "block_duration", "batch_duration": "block_duration"}
-"""Deprecated keys of the ``[loop]`` table, read for one release."""
-
-
-def _deprecated(old: str, new: str, where: str = "") -> None:
-    warnings.warn(f"{where}{old} is deprecated and will be refused in the next release; use {new}",
-                  DeprecationWarning, stacklevel=3)
 
 
 @dataclass
@@ -72,8 +56,7 @@ class DragFreeConfig:
     spacecraft : models.spacecraft.SpacecraftParameters
         The spacecraft: mass, disturbances, thrust limit, attitude jitter.
     estimator : str
-        ``"kf"`` (Kalman filter) or ``"ls"`` (batch least squares); ``"kalman"`` and
-        ``"batch_ls"`` are deprecated spellings, converted with a DeprecationWarning.
+        ``"kf"`` (Kalman filter) or ``"ls"`` (batch least squares).
     crossover : float
         Unity-gain frequency of the loop [Hz].
     block_duration : float
@@ -101,12 +84,8 @@ class DragFreeConfig:
     settle: float = 200.0
 
     def __post_init__(self) -> None:
-        if self.estimator in _OLD_ESTIMATORS:
-            new = _OLD_ESTIMATORS[self.estimator]
-            _deprecated(f"loop.estimator = {self.estimator!r}", repr(new))
-            self.estimator = new
-        if self.estimator not in ESTIMATORS:
-            raise ValueError(f"loop.estimator: expected one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
+        if self.estimator not in METHODS:
+            raise ValueError(f"loop.estimator: expected one of {', '.join(sorted(METHODS))}, got {self.estimator!r}")
         for name in ("crossover", "block_duration", "attenuation", "output_rate", "settle"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
@@ -142,17 +121,6 @@ def load_dragfree(path: str | Path) -> DragFreeConfig:
     sc = dict(data.get("spacecraft", {}))
     refuse_unknown(sc, (f.name for f in fields(SpacecraftParameters)), path, "spacecraft")
     loop = dict(data.get("loop", {}))
-    for old, new in _OLD_LOOP_KEYS.items():
-        if old in loop:
-            if new in loop:
-                raise InputValueError(f"{path}: loop.{old}", f"no {old} beside {new} (its deprecated spelling)",
-                                      repr(loop[old]))
-            _deprecated(f"loop.{old}", f"loop.{new}", f"{path}: ")
-            loop[new] = loop.pop(old)
-    if loop.get("estimator") in _OLD_ESTIMATORS:
-        new = _OLD_ESTIMATORS[loop["estimator"]]
-        _deprecated(f"loop.estimator = {loop['estimator']!r}", repr(new), f"{path}: ")
-        loop["estimator"] = new
     refuse_unknown(loop, _LOOP_KEYS, path, "loop")
     duration = data.get("duration", 10000.0)
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not duration > 0:

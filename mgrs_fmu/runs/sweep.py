@@ -58,6 +58,8 @@ from typing import Any
 
 import numpy as np
 
+from estimators import METHODS
+
 __all__ = ["METRICS", "SweepSpec", "parse_vary", "peak_rss_mb", "run_point", "run_sweep", "sweep_points"]
 
 METRICS = ("spin_rel_error", "crlb_ratio", "mc_floor_ratio_max")
@@ -87,9 +89,9 @@ def parse_vary(text: str) -> tuple[str, list[Any]]:
     if key != "estimator" and key.count(".") != 1:
         raise ValueError(f"--vary: expected a key section.name (e.g. sensors.count) or 'estimator', got {key!r}")
     if key == "estimator":
-        bad = [v for v in items if v not in ("ls", "kf")]
+        bad = [v for v in items if v not in METHODS]
         if bad:
-            raise ValueError(f"--vary estimator: expected ls or kf, got {bad[0]!r}")
+            raise ValueError(f"--vary estimator: expected {' or '.join(METHODS)}, got {bad[0]!r}")
     return key, items
 
 
@@ -115,7 +117,7 @@ class SweepSpec:
     scenario_toml: str
     vary: dict[str, list[Any]] = field(default_factory=dict)
     seeds: int = 1
-    methods: tuple[str, ...] = ("ls", "kf")
+    methods: tuple[str, ...] = METHODS
     duration: float = 100.0
 
     def __post_init__(self) -> None:
@@ -124,7 +126,7 @@ class SweepSpec:
         self.seeds = integer("seeds", self.seeds, minimum=1)
         self.duration = in_range("duration", self.duration, 25.0, math.inf, "s", high_open=True)
         for m in self.methods:
-            choice("methods", m, ("ls", "kf"))
+            choice("methods", m, METHODS)
         # every point's scenario must validate before anything runs
         for point in sweep_points(self):
             _scenario(self.scenario_toml, point["values"], point["seed"], self.duration)
