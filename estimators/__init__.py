@@ -23,6 +23,7 @@ from .equations import (
     spin_rate,
 )
 from .factory import METHODS, estimator_config, make_estimator
+from .fir import Decimator, DelayedDecimator, kaiser_lowpass
 from .kalman import KalmanConfig, KalmanEstimator, output_filter_taps
 from .metrics import (
     DecadeRatio,
@@ -33,6 +34,7 @@ from .metrics import (
     crlb_from_asd,
     filtered_truth,
     harmonic_information,
+    load_speckit,
     mc_noise_floor_asd,
     nees,
     nees_band,
@@ -55,6 +57,8 @@ __all__ = [
     "BatchLSConfig",
     "BatchLSEstimator",
     "DecadeRatio",
+    "Decimator",
+    "DelayedDecimator",
     "DropoutSchedule",
     "Estimates",
     "Estimator",
@@ -76,6 +80,8 @@ __all__ = [
     "harmonic_information",
     "initial_spin_frequency",
     "jacobsen",
+    "kaiser_lowpass",
+    "load_speckit",
     "macleod",
     "make_estimator",
     "mass_centre",

@@ -10,7 +10,7 @@ import numpy as np
 
 from models.validation import choice, fail, in_range, integer, non_negative, positive
 
-from ._fir import lowpass as _lowpass
+from .fir import kaiser_lowpass
 
 __all__ = ["KalmanConfig", "output_filter_taps"]
 
@@ -111,4 +111,4 @@ def output_filter_taps(sample_rate: float, config: KalmanConfig, spin_frequency:
     if stop <= config.band_edge:
         fail("band_edge", f"a transition band below the spin frequency {spin_frequency:g} Hz and the output rate "
              f"{config.output_rate:g} Hz", config.band_edge)
-    return _lowpass(sample_rate, config.band_edge, stop, config.attenuation)
+    return kaiser_lowpass(sample_rate, config.band_edge, stop, config.attenuation)

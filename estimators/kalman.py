@@ -103,7 +103,7 @@ import numpy as np
 from models.phase import wrapped_phase
 from models.validation import fail
 
-from ._fir import Decimator as _Decimator
+from .fir import Decimator as _Decimator
 from ._inputs import check_block, check_samples
 from ._kalman_config import KalmanConfig, output_filter_taps
 from ._mc_noise import McNoise, mc_positions

@@ -26,6 +26,7 @@ from .spectra import (
     asd_log,
     asd_ratio_by_decade,
     batch_average_floor,
+    load_speckit,
     mc_noise_floor_asd,
     shortest_record,
 )
@@ -39,6 +40,7 @@ __all__ = [
     "crlb_from_asd",
     "filtered_truth",
     "harmonic_information",
+    "load_speckit",
     "mc_noise_floor_asd",
     "nees",
     "nees_band",

@@ -45,6 +45,7 @@ __all__ = [
     "asd_log",
     "asd_ratio_by_decade",
     "batch_average_floor",
+    "load_speckit",
     "mc_noise_floor_asd",
     "shortest_record",
 ]
@@ -60,8 +61,10 @@ _MAX_LAG: Final[int] = 12  # neighbours searched for correlated spectral estimat
 
 
 @functools.cache
-def _speckit() -> ModuleType:
-    """Import speckit once, undoing its process-wide BLAS thread settings, its kernels compiled afresh."""
+def load_speckit() -> ModuleType:
+    """The LPSD library ``speckit``, imported once: its process-wide BLAS thread settings
+    undone, its kernels compiled afresh (see :func:`_compile_afresh`). Call it to pay the
+    import ahead of the first :func:`asd_log` (a sweep's workers do)."""
     saved = {key: os.environ.get(key) for key in _BLAS_THREADS}
     try:
         import speckit
@@ -221,7 +224,7 @@ def asd_log(
     if high <= max(low, bmin * fs / n):
         fail("f_max", f"a frequency above max(f_min, min_bin*fs/N) = {max(low, bmin * fs / n):.6g} Hz "
              f"(N = {n} samples at {fs:g} Hz)", f"{high:.6g} Hz", shown=True)
-    speckit = _speckit()
+    speckit = load_speckit()
     psd = []
     for column in columns.T:
         try:

@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from estimators._fir import DelayedDecimator  # noqa: E402
+from estimators.fir import DelayedDecimator  # noqa: E402
 from estimators.kalman import KalmanEstimator  # noqa: E402
 from estimators.metrics import asd_log, asd_ratio_by_decade, mc_noise_floor_asd, nees, nees_band  # noqa: E402
 from models.plant import Plant  # noqa: E402

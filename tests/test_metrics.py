@@ -625,12 +625,12 @@ def test_harmonic_information_with_a_polhode_fits_its_lines_instead_of_counting_
 
 
 def test_filtered_truth_agrees_with_the_streaming_delayed_filter() -> None:
-    from estimators._fir import DelayedDecimator, lowpass
+    from estimators.fir import DelayedDecimator, kaiser_lowpass
     from estimators.metrics import filtered_truth
 
     rng = np.random.default_rng(5)
     x = np.cumsum(rng.normal(size=(20000, 2)), axis=0)
-    taps = lowpass(1000.0, 1.0, 9.0, 80.0)
+    taps = kaiser_lowpass(1000.0, 1.0, 9.0, 80.0)
     delay = 2.7  # samples
     stream = DelayedDecimator(taps, 100, 2, delay)
     centres, out = [], []

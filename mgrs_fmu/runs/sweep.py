@@ -188,11 +188,11 @@ def _load_libraries() -> float:
     import h5py  # noqa: F401
     import scipy.linalg  # noqa: F401
 
-    from estimators.spectra import _speckit
+    from estimators.spectra import load_speckit
 
     from . import compare, simulate  # noqa: F401
 
-    _speckit()
+    load_speckit()
     _libraries_loaded = True
     return time.perf_counter() - start
 

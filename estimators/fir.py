@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.signal
 
-__all__ = ["Decimator", "DelayedDecimator", "lowpass"]
+__all__ = ["Decimator", "DelayedDecimator", "kaiser_lowpass"]
 
 
 class Decimator:
@@ -51,7 +51,7 @@ class Decimator:
         return centres, out
 
 
-def lowpass(sample_rate: float, band_edge: float, stop: float, attenuation: float) -> np.ndarray:
+def kaiser_lowpass(sample_rate: float, band_edge: float, stop: float, attenuation: float) -> np.ndarray:
     """Odd-length Kaiser-window low-pass: |H| within 10^(−A/20) of 1 below band_edge,
     below 10^(−A/20) above ``stop`` [Hz]."""
     width = (stop - band_edge) / (0.5 * sample_rate)
