@@ -42,8 +42,10 @@ from pathlib import Path
 from typing import Any
 
 from models.plant import Plant
-from models.scenario import Scenario, load_scenario, scenario_from_dict, scenario_to_toml
+from models.scenario import Scenario, scenario_from_dict
+from models.scenario_toml import load_scenario, scenario_to_toml
 
+from ...io.atomic import atomic_path
 from . import native, standalone
 from .description import model_description
 from .slaves import SLAVES
@@ -218,17 +220,13 @@ def self_contained_copy(path: str | Path, output: str | Path) -> Path:
 
 
 def _finish(staging: Path, record: dict[str, str], bundle: str, dest: Path) -> None:
-    """Write the staged FMU's ``mgrs_python.txt`` from ``record`` and zip it to ``dest``: to a
-    hidden file beside it, renamed into place, so a failed build leaves no half-written FMU."""
+    """Write the staged FMU's ``mgrs_python.txt`` from ``record`` and zip it to ``dest``,
+    atomically (:func:`mgrs_fmu.io.atomic.atomic_path`): a failed build leaves no half-written FMU."""
     (staging / "resources" / "mgrs_python.txt").write_text(
         "".join(f"{k}={v}\n" for k, v in {**record, "bundle": bundle}.items()))
     dest.parent.mkdir(parents=True, exist_ok=True)
-    part = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.part")
-    try:
+    with atomic_path(dest) as part:
         _zip_tree(staging, part)
-        part.replace(dest)
-    finally:
-        part.unlink(missing_ok=True)
 
 
 def fmu_runtime(path: str | Path) -> dict[str, str]:

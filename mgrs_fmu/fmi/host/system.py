@@ -297,7 +297,6 @@ def export_ssp(system: System, path: str | Path, *, self_contained: bool = False
         (Real: a finite number; Integer: an integer in [-2^31, 2^31); Boolean; String); a
         connected or recorded variable of a type no SSD connector has (Binary, Clock).
     """
-    import os
     import zipfile
     from xml.etree.ElementTree import Element, SubElement, tostring
 
@@ -355,17 +354,15 @@ def export_ssp(system: System, path: str | Path, *, self_contained: bool = False
                                              "bufferSize": "10"})
     import tempfile
 
-    tmp = path.with_name(path.name + ".part")
-    try:
-        with tempfile.TemporaryDirectory(prefix="mgrs_ssp_") as work, \
-                zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("SystemStructure.ssd", b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root))
-            for comp in system.components:
-                fmu = _travelling(comp["fmu"], Path(work) / f"{comp['name']}.fmu") if self_contained else comp["fmu"]
-                z.write(fmu, f"resources/{comp['name']}.fmu")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)  # a failed write leaves nothing half-written behind
+    from ...io.atomic import atomic_path
+
+    # a failed write leaves nothing half-written behind, and an archive already there untouched
+    with atomic_path(path) as tmp, tempfile.TemporaryDirectory(prefix="mgrs_ssp_") as work, \
+            zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root))
+        for comp in system.components:
+            fmu = _travelling(comp["fmu"], Path(work) / f"{comp['name']}.fmu") if self_contained else comp["fmu"]
+            z.write(fmu, f"resources/{comp['name']}.fmu")
     return path
 
 
