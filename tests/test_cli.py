@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from mgrs_fmu.cli import commands as cli
+from mgrs_fmu.cli import parser as cli_parser
 from mgrs_fmu.cli.progress import progress_enabled
 from mgrs_fmu.io import read_sensor_data
 from models.plant import Plant
@@ -438,13 +439,13 @@ def test_systematics_default_is_the_paper_file(capsys):
 
 
 def test_systematics_default_follows_paper_scenario(monkeypatch, scenario_file, capsys):
-    monkeypatch.setattr(cli, "PAPER_SCENARIO", scenario_file)
+    monkeypatch.setattr(cli_parser, "PAPER_SCENARIO", scenario_file)
     assert cli.main(["systematics", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["harmonic_angular_size"]["value"] == pytest.approx(2 * math.pi / 20, rel=1e-12)
 
 
 def test_systematics_falls_back_to_the_built_in_paper_configuration(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(cli, "PAPER_SCENARIO", tmp_path / "not-installed.toml")
+    monkeypatch.setattr(cli_parser, "PAPER_SCENARIO", tmp_path / "not-installed.toml")
     assert cli.main(["-v", "systematics", "--json"]) == 0
     out, err = capsys.readouterr()
     report = json.loads(out)

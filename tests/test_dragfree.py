@@ -284,7 +284,7 @@ def test_the_loop_as_four_fmus_follows_the_library_loop(tmp_path):
     # transient (solar-pressure step, p̂_z pulled from the shape's offset) is followed to a
     # fraction of a percent; the FMU timing differs by a sample (the plant sees p(t_i)
     # rather than p(t_i+1); libcosim adds one step per connection).
-    from mgrs_fmu.fmi.export.builder import check_fmu
+    from mgrs_fmu.fmi.host.check import check_fmu
     from mgrs_fmu.runs.loop import (
         build_dragfree_system,
         load_dragfree,

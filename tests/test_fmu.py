@@ -402,7 +402,7 @@ def test_check_of_a_failing_fmu_gives_its_reason_and_leaves_nothing(plant_fmu, t
     import tempfile
     import zipfile
 
-    from mgrs_fmu.fmi.export.builder import check_fmu
+    from mgrs_fmu.fmi.host.check import check_fmu
 
     path, _ = plant_fmu
     broken = tmp_path / "broken.fmu"

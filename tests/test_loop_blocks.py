@@ -17,8 +17,8 @@ from mgrs_fmu.fmi.export.builder import (
     build_passthrough_fmu,
     build_plant_fmu,
     build_spacecraft_fmu,
-    check_fmu,
 )
+from mgrs_fmu.fmi.host.check import check_fmu
 from mgrs_fmu.fmi.host.master import FmuComponent, FmuError
 from models.plant import Plant
 from models.scenario import load_scenario

@@ -221,7 +221,7 @@ def fmu_build(args: argparse.Namespace) -> int:
 
 
 def fmu_check(args: argparse.Namespace) -> int:
-    from ..fmi.export.builder import check_fmu
+    from ..fmi.host.check import check_fmu
 
     with _named_as_options({"duration": "--duration"}):
         problems, summary = check_fmu(args.fmu, duration=args.duration)
@@ -312,11 +312,11 @@ def dragfree(args: argparse.Namespace) -> int:
 
 
 def _load_or_paper(path: Path | None) -> Any:
-    """The scenario at ``path``; by default ``PAPER_SCENARIO`` of :mod:`.commands` (tests
+    """The scenario at ``path``; by default ``PAPER_SCENARIO`` of :mod:`.parser` (tests
     set it), or the built-in paper configuration where that file is not installed."""
     from models.scenario import load_scenario, scenario_from_dict
 
-    from .commands import PAPER_SCENARIO
+    from .parser import PAPER_SCENARIO
 
     if path is not None:
         return load_scenario(path)

@@ -4,8 +4,8 @@ kind (:mod:`.builder`), the slaves as modules (:mod:`.slaves`), the FMI rules on
 (:mod:`.description`), and the native library any host loads (:mod:`.native`)."""
 
 from .builder import (FMI_VERSIONS, KINDS, build_controller_fmu, build_estimator_fmu, build_fmu, build_plant_fmu,
-                      build_spacecraft_fmu, check_fmu)
+                      build_spacecraft_fmu)
 from .native import NativeBuildError
 
 __all__ = ["FMI_VERSIONS", "KINDS", "NativeBuildError", "build_controller_fmu", "build_estimator_fmu", "build_fmu",
-           "build_plant_fmu", "build_spacecraft_fmu", "check_fmu"]
+           "build_plant_fmu", "build_spacecraft_fmu"]
