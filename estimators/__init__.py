@@ -4,7 +4,7 @@
 (:class:`Estimates`); ``equations``: the paper's Eq. 22–28 as pure functions;
 ``batch_ls``: the paper's batch least-squares algorithm (the reference);
 ``kalman``: a Kalman filter of the spin phase with all harmonics;
-``spectral``: initial spin frequency by FFT-peak interpolation (Sec. VII.B);
+``spin_acquisition``: initial spin frequency by FFT-peak interpolation (Sec. VII.B);
 ``metrics``: log-spaced ASD, MC noise floor (``spectra``), Cramér–Rao bound (``crlb``),
 NEES and filtered truth (``scores``);
 ``factory``: an estimator (``ls`` or ``kf``) by name, one acquisition rule for all callers;
@@ -19,7 +19,6 @@ from .equations import (
     first_harmonic_phase,
     harmonic_design,
     mass_centre,
-    sensor_pseudo_inverse,
     spin_rate,
 )
 from .factory import METHODS, estimator_config, make_estimator
@@ -43,7 +42,7 @@ from .metrics import (
     truth_batch_average,
 )
 from .polhode import POLHODE_MODES
-from .spectral import (
+from .spin_acquisition import (
     SpinFrequencyGuess,
     initial_spin_frequency,
     jacobsen,
@@ -90,7 +89,6 @@ __all__ = [
     "nees_band",
     "output_filter_taps",
     "quinn_second",
-    "sensor_pseudo_inverse",
     "shortest_record",
     "spin_frequency_crlb",
     "spin_rate",

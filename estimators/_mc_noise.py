@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .equations import sensor_pseudo_inverse
+from models.sensors import pseudo_inverse
 
 __all__ = ["McNoise", "mc_positions"]
 
@@ -127,7 +127,7 @@ class McNoise:
                 s_use = self._sensor_direction[use]
                 if np.linalg.matrix_rank(s_use) < 3:
                     continue
-                hat = np.eye(int(use.sum())) - s_use @ sensor_pseudo_inverse(s_use)
+                hat = np.eye(int(use.sum())) - s_use @ pseudo_inverse(s_use)
                 self._partial_hat[key] = hat
             band = self.band_var[use]
             trace = float(np.trace(hat @ np.diag(band) @ hat.T @ np.diag(1.0 / band)))
@@ -180,7 +180,7 @@ def mc_positions(z0: np.ndarray, s_pinv: np.ndarray, sensor_direction: np.ndarra
         use = good[r]
         if use.sum() < 3 or np.linalg.matrix_rank(sensor_direction[use]) < 3:
             continue  # no 3-D solution from these sensors: the row stays NaN
-        pinv = sensor_pseudo_inverse(sensor_direction[use])
+        pinv = pseudo_inverse(sensor_direction[use])
         p_hat[r] = pinv @ (z0[r, use] - offsets[r, use])
         p_cov[r] = (pinv * (scale[r] * band_var[r, use])[None, :]) @ pinv.T
     return p_hat, p_cov

@@ -209,7 +209,7 @@ def search_polhode(z: np.ndarray, fs: float, *, false_alarm: float = 1e-6, sideb
     ------
     ValueError
         No sensor without missing samples, or no spin line (as
-        :func:`estimators.spectral.initial_spin_frequency`).
+        :func:`estimators.spin_acquisition.initial_spin_frequency`).
     """
     m, k = z.shape
     good = np.all(np.isfinite(z), axis=0)

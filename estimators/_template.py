@@ -14,7 +14,7 @@ import math
 import numpy as np
 from scipy.signal.windows import dpss
 
-from .spectral import initial_spin_frequency
+from .spin_acquisition import initial_spin_frequency
 
 __all__ = [
     "SLOPE_TOLERANCE",
@@ -226,7 +226,7 @@ def acquisition_frequency(acquisition: np.ndarray, fs: float, initial: float | N
                           block_duration: float) -> tuple[float, float]:
     """The spin frequency of the acquisition data and its standard deviation [Hz].
 
-    Without ``initial``: :func:`estimators.spectral.initial_spin_frequency` over all lines.
+    Without ``initial``: :func:`estimators.spin_acquisition.initial_spin_frequency` over all lines.
     With it, a guess checked against the data: the spectrum's line within one block
     resolution 1/``block_duration`` of it (a guess off by ±0.4/T_block still converges); if
     the acquisition finds no line there, the guess is used as given.

@@ -21,10 +21,9 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from models.sensors import calibration_mode, opposing_pairs, science_mode
+from models.sensors import calibration_mode, opposing_pairs, pseudo_inverse, science_mode
 
 from ._inputs import check_sample_rate, check_sensor_direction, check_time
-from .equations import sensor_pseudo_inverse
 
 __all__ = ["Estimates", "Estimator", "SensorLayout"]
 
@@ -178,7 +177,7 @@ class SensorLayout:
         self.n_sensors = self.sensor_direction.shape[0]
         self.delay = check_time("delay", delay)
         self.start_time = check_time("start_time", start_time)
-        self.s_pinv = sensor_pseudo_inverse(self.sensor_direction)
+        self.s_pinv = pseudo_inverse(self.sensor_direction)
         try:
             self.pairs = opposing_pairs(self.sensor_direction)
         except ValueError:

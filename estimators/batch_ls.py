@@ -3,7 +3,7 @@
 The combined algorithm of Sec. VII.C, streamed batch by batch (default 1 s at 1 kHz):
 
 0. Acquisition (Sec. VII.B): the first ``acquisition_batches`` batches give an initial spin
-   frequency by FFT-peak interpolation (:mod:`estimators.spectral`); its error must be
+   frequency by FFT-peak interpolation (:mod:`estimators.spin_acquisition`); its error must be
    below 1/(2 T) (T = ``block_duration``, the batch length) for the cycle count of step 4.
 1. Harmonic fit (Eq. 22) of every sensor's batch at the current spin frequency f̂:
    z^k ≈ z_0^k + Σ_{n=1}^{N} A_n^k cos(nφ) + B_n^k sin(nφ), φ = 2π f̂ (t − t_ref), all K
@@ -84,6 +84,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from models.sensors import pseudo_inverse
 from models.validation import choice, integer, non_negative, positive
 
 from ._inputs import check_block, check_samples
@@ -95,10 +96,9 @@ from .equations import (
     first_harmonic_phase,
     harmonic_design,
     mass_centre,
-    sensor_pseudo_inverse,
     spin_rate,
 )
-from .spectral import initial_spin_frequency
+from .spin_acquisition import initial_spin_frequency
 
 __all__ = [
     "BatchLSConfig",
@@ -465,7 +465,7 @@ class BatchLSEstimator(SensorLayout):
             if good.sum() < 3 or np.linalg.matrix_rank(self.sensor_direction[good]) < 3:
                 raise ValueError(f"batch at {t0:g} s: the sensors with data ({int(good.sum())} of "
                                  f"{self.n_sensors}) do not span 3-D; expected at least 3 independent directions")
-            s_pinv = sensor_pseudo_inverse(self.sensor_direction[good])
+            s_pinv = pseudo_inverse(self.sensor_direction[good])
             z0_good = coef[0, good] - self._offset_mean[good]
             p = mass_centre(s_pinv, z0_good)
             hat = np.eye(s_pinv.shape[1]) - self.sensor_direction[good] @ s_pinv

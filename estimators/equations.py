@@ -16,14 +16,11 @@ import math
 
 import numpy as np
 
-from models.sensors import pseudo_inverse
-
 __all__ = [
     "elapsed_phase",
     "first_harmonic_phase",
     "harmonic_design",
     "mass_centre",
-    "sensor_pseudo_inverse",
     "spin_rate",
 ]
 
@@ -67,33 +64,13 @@ def harmonic_design(n_samples: int, sample_rate: float, frequency: float, n_harm
     return np.hstack([np.ones((n_samples, 1)), np.cos(arg), np.sin(arg)])
 
 
-def sensor_pseudo_inverse(sensor_direction: np.ndarray) -> np.ndarray:
-    """S† of the geometry matrix S of Eq. 24 (rows ŝ^kᵀ), by least squares (SVD).
-
-    Parameters
-    ----------
-    sensor_direction : numpy.ndarray
-        ``(K, 3)`` unit vectors ŝ^k [1] spanning 3-D.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``(3, K)`` S† [1], such that p̂ = S† z (Eq. 25).
-
-    References
-    ----------
-    Sun et al., Eq. 24–25.
-    """
-    return pseudo_inverse(sensor_direction)
-
-
 def mass_centre(s_pinv: np.ndarray, z0: np.ndarray) -> np.ndarray:
     """The MC estimate p̂ = S† z of Eq. 25 from the zero-frequency components z_0^k.
 
     Parameters
     ----------
     s_pinv : numpy.ndarray
-        ``(3, K)`` S† (:func:`sensor_pseudo_inverse`).
+        ``(3, K)`` S† (:func:`models.sensors.pseudo_inverse`).
     z0 : numpy.ndarray
         ``(K,)`` z_0^k [m] (Eq. 23: p·ŝ^k + c^k).
 

@@ -70,7 +70,7 @@ harmonics and sensors) keeps learning as 1/√T.
 
 Acquisition
 -----------
-The first ``acquisition_duration`` of data give f_0 (:func:`estimators.spectral.initial_spin_frequency`,
+The first ``acquisition_duration`` of data give f_0 (:func:`estimators.spin_acquisition.initial_spin_frequency`,
 harmonic-aware 3-bin interpolation), a first template at f_0 and white noise levels; then
 the buffered data are run through the filter, so estimates start at the first sample.
 

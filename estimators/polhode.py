@@ -89,6 +89,7 @@ import scipy.signal
 from filterpy.kalman import predict, update
 
 from models.phase import wrapped_phase
+from models.sensors import pseudo_inverse
 from models.validation import choice, fail, integer, positive
 
 from ._inputs import check_block, check_samples
@@ -101,7 +102,6 @@ from ._polhode_search import (
 )
 from ._threads import one_blas_thread
 from .base import Estimates, Estimator
-from .equations import sensor_pseudo_inverse
 
 __all__ = ["POLHODE_MODES", "InnovationScale", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator",
            "predictive_factor", "shrinkage_risk"]
@@ -316,7 +316,7 @@ class PolhodeCanceller:
         # (N+1, 2J_max+1, 3, 3) [m²] (a block phasor's variance if they are uncorrelated;
         # white noise at first); the weight of the learnt mean, Σ g_b² over its blocks.
         self._direction = np.asarray(sensor_direction, float)
-        self._pinv = sensor_pseudo_inverse(self._direction)
+        self._pinv = pseudo_inverse(self._direction)
         self._span = self._direction @ self._pinv  # S S† (K, K)
         self._qvar = np.einsum("ck,njk,dk->njcd", self._pinv, self._dvar, self._pinv)
         self._qsum = np.zeros(self._qvar.shape[:3], complex)

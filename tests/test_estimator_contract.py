@@ -20,12 +20,12 @@ from estimators.equations import (
     elapsed_phase,
     first_harmonic_phase,
     mass_centre,
-    sensor_pseudo_inverse,
     spin_rate,
 )
 from mgrs_fmu.io import EstimateWriter, read_estimate
 from models.plant import Plant
 from models.scenario import scenario_from_dict
+from models.sensors import pseudo_inverse
 
 METHODS = ("ls", "kf")
 
@@ -143,7 +143,7 @@ def test_mass_centre_inverts_the_sensor_projection():
     s = np.vstack([np.eye(3), -np.eye(3), [[0.6, 0.8, 0.0]]])
     p = np.array([1e-9, -2e-9, 0.5e-9])
     offsets = np.zeros(s.shape[0])
-    np.testing.assert_allclose(mass_centre(sensor_pseudo_inverse(s), s @ p + offsets), p, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(mass_centre(pseudo_inverse(s), s @ p + offsets), p, rtol=1e-12, atol=0)
 
 
 def test_the_package_exports_every_public_name():
@@ -151,7 +151,7 @@ def test_the_package_exports_every_public_name():
 
     import estimators
 
-    modules = ("base", "equations", "batch_ls", "kalman", "spectral", "metrics", "spectra", "crlb", "scores",
+    modules = ("base", "equations", "batch_ls", "kalman", "spin_acquisition", "metrics", "spectra", "crlb", "scores",
                "factory", "dropouts")
     for name in modules:
         module = importlib.import_module(f"estimators.{name}")

@@ -1,4 +1,4 @@
-"""Spin-frequency acquisition (estimators.spectral): 3-bin interpolators and the initial guess.
+"""Spin-frequency acquisition (estimators.spin_acquisition): 3-bin interpolators and the initial guess.
 
 The requirement (paper Sec. VII.C) is an error below 1/(2T) for a record of length T; the
 tighter bounds below come from the Cramér–Rao bound of the plant's lines, which for a 1 s
@@ -12,14 +12,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from estimators.spectral import (
+from estimators.spin_acquisition import (
     SpinFrequencyGuess,
     initial_spin_frequency,
     jacobsen,
     macleod,
     quinn_second,
 )
-from estimators.spectral import _INTERPOLATORS, _tau
+from estimators.spin_acquisition import _INTERPOLATORS, _tau
 from models.plant import Plant
 from models.scenario import scenario_from_dict
 
