@@ -3,9 +3,10 @@
 Every test runs the real ``models.scenario``, ``models.plant`` and ``models.systematics``
 on scenario TOML files written here with small settings (l_max = 20, six sensors, runs of
 a fraction of a second), and reads back the real HDF5 files the command writes.  Where a
-test needs to see the chunking or to interrupt a run, it wraps the real ``Plant.step``
-(the wrapper still calls it).  ``mgrs bench`` takes 15–60 s for real and is only checked
-for its argument handling; ``mgrs estimate`` is tested in test_estimate_cli.py.
+test needs to see the chunking, it wraps the real ``Plant.step`` (the wrapper still calls
+it).  ``mgrs bench`` takes 15–60 s for real and is only checked for its argument handling;
+``mgrs estimate`` is tested in test_estimate_cli.py, an interrupted command in
+test_cli_interrupts.py.
 """
 
 from __future__ import annotations
@@ -14,98 +15,31 @@ import json
 import logging
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
 import tomllib
-import weakref
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _cli import MGRS, REAL_STEP, error_line, run_simulate, scenario_file, steps  # noqa: F401 (fixtures)
 
 from mgrs_fmu.cli import commands as cli
 from mgrs_fmu.cli import parser as cli_parser
 from mgrs_fmu.cli.progress import progress_enabled
 from mgrs_fmu.io import read_sensor_data
+from models.layouts import layout
 from models.plant import Plant
-from models.scenario import load_scenario, scenario_from_dict
-from models.sensors import layout
+from models.scenario import scenario_from_dict
+from models.scenario_toml import load_scenario
 from models.systematics import systematics_report
-
-MGRS = [sys.executable, "-m", "mgrs_fmu.cli"]
-_REAL_STEP = Plant.step
-
-# A small, fast scenario: 0.35 s at the default 1 kHz in 0.1 s chunks, six sensors, a test
-# mass to l = 20; everything else is the paper's configuration (motion, noise, anti-alias).
-SMALL = """\
-[testmass]
-l_max = 20
-
-[sensors]
-layout = "octahedral"
-count = 6
-
-[simulation]
-duration = 0.35
-seed = 4
-chunk_duration = 0.1
-"""
-
-
-@pytest.fixture
-def scenario_file(tmp_path) -> Path:
-    path = tmp_path / "run.toml"
-    path.write_text(SMALL)
-    return path
-
-
-class _StepRecorder:
-    """The sizes the command line asks the real ``Plant.step`` for; optionally a real
-    signal raised right after a given call, as if it had arrived during that chunk."""
-
-    def __init__(self) -> None:
-        self.sizes: list[int] = []
-        self.signal_after: tuple[int, int] | None = None  # (call number, signal)
-
-
-@pytest.fixture
-def steps(monkeypatch) -> _StepRecorder:
-    """Wrap the real ``Plant.step``: record each size, then call the real method."""
-    record = _StepRecorder()
-    def step(self, n_samples, **kwargs):
-        record.sizes.append(n_samples)
-        chunk = _REAL_STEP(self, n_samples, **kwargs)
-        if record.signal_after is not None and len(record.sizes) == record.signal_after[0]:
-            signum = record.signal_after[1]
-            # A signal without a Python handler would end pytest itself: fail instead.
-            handler = signal.getsignal(signum)
-            assert callable(handler), f"no Python handler for {signal.Signals(signum).name}: {handler!r}"
-            signal.raise_signal(signum)  # the handler runs here and raises KeyboardInterrupt
-        return chunk
-
-    monkeypatch.setattr(Plant, "step", step)
-    return record
-
-
-def _error_line(stderr: str) -> str:
-    """The single line a user error prints; fail on anything more."""
-    assert "Traceback" not in stderr
-    lines = stderr.splitlines()
-    assert len(lines) == 1, stderr
-    assert lines[0].startswith("mgrs: error: ")
-    return lines[0]
-
-
-def _simulate(scenario: Path, out: Path, *extra: str) -> int:
-    return cli.main(["simulate", str(scenario), "-o", str(out), *extra])
 
 
 # ----------------------------------------------------------------------------- simulate
 def test_simulate_writes_the_file_in_chunks(steps, scenario_file, tmp_path, capsys):
     out = tmp_path / "data.h5"
-    assert _simulate(scenario_file, out, "--json") == 0
+    assert run_simulate(scenario_file, out, "--json") == 0
     # 0.35 s at 1 kHz in chunks of 0.1 s: three full chunks and the rest
     assert steps.sizes == [100, 100, 100, 50]
     stdout, stderr = capsys.readouterr()
@@ -132,7 +66,7 @@ def test_simulate_writes_the_file_in_chunks(steps, scenario_file, tmp_path, caps
     # Cross-check: the chunked file holds exactly what one unchunked run of the real plant
     # gives (its outputs depend only on the sample index: "any chunking of step gives
     # bit-identical samples", models/plant.py).
-    whole = _REAL_STEP(Plant(load_scenario(scenario_file)), 350)
+    whole = REAL_STEP(Plant(load_scenario(scenario_file)), 350)
     assert data.z.tobytes() == whole.z.tobytes()
     for name in ("p", "spin_frequency", "spin_phase"):
         assert data.truth[name].tobytes() == getattr(whole, name).tobytes(), name
@@ -140,7 +74,7 @@ def test_simulate_writes_the_file_in_chunks(steps, scenario_file, tmp_path, caps
 
 def test_duration_and_seed_override_the_scenario(steps, scenario_file, tmp_path, capsys):
     out = tmp_path / "data.h5"
-    assert _simulate(scenario_file, out, "--duration", "0.2", "--seed", "9") == 0
+    assert run_simulate(scenario_file, out, "--duration", "0.2", "--seed", "9") == 0
     assert steps.sizes == [100, 100]
     stdout = capsys.readouterr().out
     assert f"wrote {out}" in stdout and "200 x 6 sensors at 1000 Hz" in stdout
@@ -154,7 +88,7 @@ def test_duration_and_seed_override_the_scenario(steps, scenario_file, tmp_path,
     # The file reproduces itself: its stored scenario, run again, gives the same samples.
     again = tmp_path / "again.toml"
     again.write_text(data.attrs["scenario"])
-    assert _simulate(again, tmp_path / "again.h5") == 0
+    assert run_simulate(again, tmp_path / "again.h5") == 0
     assert read_sensor_data(tmp_path / "again.h5").z.tobytes() == data.z.tobytes()
 
 
@@ -179,58 +113,6 @@ def test_the_cli_writes_the_librarys_samples(scenario_file, tmp_path):
     assert data.truth["p"].tobytes() == lib.p.tobytes()
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
-def test_interrupt_exits_130_and_leaves_previous_output(signum, steps, scenario_file, tmp_path, capsys, request):
-    if signum == signal.SIGINT and signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
-        # Started as a background job without job control, this process inherited SIGINT
-        # ignored (as POSIX shells do): Ctrl-C at a terminal means Python's default handler.
-        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-        request.addfinalizer(lambda: signal.signal(signal.SIGINT, previous))
-    out = tmp_path / "data.h5"
-    out.write_bytes(b"previous run")
-    steps.signal_after = (3, signum)  # a real signal to this process after the third chunk
-    sigterm_handler = signal.getsignal(signal.SIGTERM)
-    assert _simulate(scenario_file, out) == 130
-    assert steps.sizes == [100, 100, 100]
-    assert capsys.readouterr().err == "mgrs: interrupted\n"
-    assert out.read_bytes() == b"previous run"
-    assert sorted(os.listdir(tmp_path)) == ["data.h5", "run.toml"]  # temporary file removed
-    assert signal.getsignal(signal.SIGTERM) is sigterm_handler  # the writer's handler is gone
-
-
-def test_sigterm_to_a_running_process_exits_130(tmp_path):
-    # End to end in a real process: SIGTERM while it writes a long run.
-    scenario = tmp_path / "long.toml"
-    scenario.write_text(SMALL)
-    out = tmp_path / "data.h5"
-    out.write_bytes(b"previous run")
-    child = subprocess.Popen(
-        [*MGRS, "simulate", str(scenario), "-o", str(out), "--duration", "1e5"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
-    try:
-        deadline = time.monotonic() + 30
-        while not any(name.endswith(".part") for name in os.listdir(tmp_path)):  # writing has begun
-            assert child.poll() is None, child.stderr.read()
-            assert time.monotonic() < deadline, "the simulation wrote nothing in 30 s"
-            time.sleep(0.02)
-        time.sleep(0.3)
-        child.send_signal(signal.SIGTERM)
-        try:
-            _, stderr = child.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            _, stderr = child.communicate()
-            pytest.fail(f"still running 15 s after SIGTERM; stderr:\n{stderr}")
-    finally:
-        child.kill()
-        child.wait()
-    assert child.returncode == 130, stderr
-    assert stderr == "mgrs: interrupted\n"
-    assert out.read_bytes() == b"previous run"
-    assert sorted(os.listdir(tmp_path)) == ["data.h5", "long.toml"]
-
-
 # ----------------------------------------------------------------------------- user errors
 @pytest.mark.parametrize(
     ("toml", "message"),
@@ -249,29 +131,29 @@ def test_sigterm_to_a_running_process_exits_130(tmp_path):
 def test_scenario_error_is_one_line(toml, message, steps, tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text(toml)
-    assert _simulate(bad, tmp_path / "d.h5") == 2
-    assert _error_line(capsys.readouterr().err) == f"mgrs: error: {bad}: {message}"
+    assert run_simulate(bad, tmp_path / "d.h5") == 2
+    assert error_line(capsys.readouterr().err) == f"mgrs: error: {bad}: {message}"
     assert steps.sizes == [] and not (tmp_path / "d.h5").exists()
 
 
 def test_toml_syntax_error_is_one_line(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text("[simulation\n")
-    assert _simulate(bad, tmp_path / "d.h5") == 2
-    line = _error_line(capsys.readouterr().err)
+    assert run_simulate(bad, tmp_path / "d.h5") == 2
+    line = error_line(capsys.readouterr().err)
     assert line.startswith(f"mgrs: error: {bad}: not valid TOML: ") and "Expected ']'" in line
 
 
 def test_missing_scenario_is_one_line(tmp_path, capsys):
     missing = tmp_path / "missing.toml"
-    assert _simulate(missing, tmp_path / "d.h5") == 2
-    assert _error_line(capsys.readouterr().err) == f"mgrs: error: scenario file not found: {missing}"
+    assert run_simulate(missing, tmp_path / "d.h5") == 2
+    assert error_line(capsys.readouterr().err) == f"mgrs: error: scenario file not found: {missing}"
     assert os.listdir(tmp_path) == []
 
 
 def test_duration_shorter_than_a_sample_is_one_line(steps, scenario_file, tmp_path, capsys):
-    assert _simulate(scenario_file, tmp_path / "d.h5", "--duration", "1e-4") == 2
-    assert _error_line(capsys.readouterr().err) == (
+    assert run_simulate(scenario_file, tmp_path / "d.h5", "--duration", "1e-4") == 2
+    assert error_line(capsys.readouterr().err) == (
         "mgrs: error: simulation.duration: expected at least one sample period "
         "1/sample_rate = 0.001 s, got 0.0001 s"
     )
@@ -289,11 +171,11 @@ def test_a_record_too_short_for_an_estimate_names_the_estimators_need(method, sc
     need = make_estimator(method, plant.sample_rate, plant.sensor_direction, polhode="off").samples_needed
     assert need < 4000
     short, enough = tmp_path / "short.h5", tmp_path / "enough.h5"
-    assert _simulate(scenario_file, short, "--duration", str((need - 1) / plant.sample_rate)) == 0
-    assert _simulate(scenario_file, enough, "--duration", str(need / plant.sample_rate)) == 0
+    assert run_simulate(scenario_file, short, "--duration", str((need - 1) / plant.sample_rate)) == 0
+    assert run_simulate(scenario_file, enough, "--duration", str(need / plant.sample_rate)) == 0
     capsys.readouterr()
     assert cli.main(["estimate", str(short), "-o", str(tmp_path / "e.h5"), "--method", method]) == 2
-    assert _error_line(capsys.readouterr().err) == (
+    assert error_line(capsys.readouterr().err) == (
         f"mgrs: error: {short}: z: expected at least {need} samples for one estimate with method {method!r}, "
         f"got {need - 1}")
     assert not (tmp_path / "e.h5").exists()
@@ -306,21 +188,21 @@ def test_a_record_too_short_for_an_estimate_names_the_estimators_need(method, sc
 ])
 def test_estimate_settings_are_named_as_options(options, message, scenario_file, tmp_path, capsys):
     data = tmp_path / "d.h5"
-    assert _simulate(scenario_file, data) == 0
+    assert run_simulate(scenario_file, data) == 0
     capsys.readouterr()
     assert cli.main(["estimate", str(data), "-o", str(tmp_path / "e.h5"), *options]) == 2
-    assert _error_line(capsys.readouterr().err) == f"mgrs: error: {message}"
+    assert error_line(capsys.readouterr().err) == f"mgrs: error: {message}"
     assert not (tmp_path / "e.h5").exists()
 
 
 def test_output_errors_are_one_line(steps, scenario_file, tmp_path, capsys):
     nowhere = tmp_path / "nowhere" / "d.h5"
-    assert _simulate(scenario_file, nowhere) == 2
-    assert _error_line(capsys.readouterr().err) == (
+    assert run_simulate(scenario_file, nowhere) == 2
+    assert error_line(capsys.readouterr().err) == (
         f"mgrs: error: output directory {nowhere.parent} does not exist"
     )
-    assert _simulate(scenario_file, tmp_path) == 2
-    assert _error_line(capsys.readouterr().err) == f"mgrs: error: output path {tmp_path} is a directory"
+    assert run_simulate(scenario_file, tmp_path) == 2
+    assert error_line(capsys.readouterr().err) == f"mgrs: error: output path {tmp_path} is a directory"
     assert steps.sizes == [] and sorted(os.listdir(tmp_path)) == ["run.toml"]
 
 
@@ -341,7 +223,7 @@ def test_output_errors_are_one_line(steps, scenario_file, tmp_path, capsys):
 def test_bad_arguments_are_one_line(argv, match, capsys):
     assert cli.main(argv) == 2
     stdout, stderr = capsys.readouterr()
-    line = _error_line(stderr)
+    line = error_line(stderr)
     assert match in line and "--help" in line and stdout == ""
 
 
@@ -357,7 +239,7 @@ def test_bench_rejects_an_unknown_target(argv, match, capsys):
     start = time.perf_counter()
     assert cli.main(argv) == 2
     stdout, stderr = capsys.readouterr()
-    assert match in _error_line(stderr) and stdout == ""
+    assert match in error_line(stderr) and stdout == ""
     assert time.perf_counter() - start < 5
 
 
@@ -459,7 +341,7 @@ def test_explicit_missing_scenario_does_not_fall_back(tmp_path, capsys):
     assert cli.main(["systematics", str(typo)]) == 2
     stdout, stderr = capsys.readouterr()
     assert stdout == ""
-    assert _error_line(stderr) == f"mgrs: error: scenario file not found: {typo}"
+    assert error_line(stderr) == f"mgrs: error: scenario file not found: {typo}"
 
 
 # ----------------------------------------------------------------------------- as a program
@@ -471,7 +353,7 @@ def test_console_script_and_module_run(tmp_path):
         assert done.returncode == 0 and "simulate" in done.stdout
         done = subprocess.run([*command, "simulate"], capture_output=True, text=True, timeout=60)
         assert done.returncode == 2
-        assert "required" in _error_line(done.stderr)
+        assert "required" in error_line(done.stderr)
 
 
 def test_bad_scenario_path_in_a_subprocess(tmp_path):
@@ -481,7 +363,7 @@ def test_bad_scenario_path_in_a_subprocess(tmp_path):
         capture_output=True, text=True, timeout=60,
     )
     assert done.returncode == 2 and done.stdout == ""
-    assert _error_line(done.stderr) == f"mgrs: error: scenario file not found: {missing}"
+    assert error_line(done.stderr) == f"mgrs: error: scenario file not found: {missing}"
     assert os.listdir(tmp_path) == []
 
 
@@ -555,25 +437,10 @@ def test_an_output_that_would_overwrite_the_input_is_refused(command, spelling, 
         argv = ["compare", str(victim), "-o", str(target), "--methods", "ls"]
     assert cli.main(argv) == 2
     stdout, stderr = capsys.readouterr()
-    line = _error_line(stderr)
+    line = error_line(stderr)
     assert line.startswith("mgrs: error: --output: expected a file other than the input ") and "the same file" in line
     assert stdout == ""
     assert victim.read_bytes() == before
-
-
-def test_a_killed_writers_part_file_is_removed_by_the_next_run(scenario_file, tmp_path, capsys):
-    """A SIGKILLed run leaves its hidden ``.NAME.PID.TOKEN.part``; the next run writing the
-    same output removes it (its writer no longer runs) and writes the output whole."""
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
-                          text=True, check=True)
-    out = tmp_path / "data.h5"
-    part = tmp_path / f".data.h5.{int(dead.stdout)}.5eed0123.part"
-    part.write_bytes(b"half a run")
-    assert cli.main(["-q", "simulate", str(scenario_file), "-o", str(out)]) == 0
-    assert not part.exists()
-    assert sorted(os.listdir(tmp_path)) == ["data.h5", "run.toml"]
-    whole = _REAL_STEP(Plant(load_scenario(scenario_file)), 350)
-    assert read_sensor_data(out).z.tobytes() == whole.z.tobytes()
 
 
 def test_the_block_duration_has_one_spelling(capsys):
@@ -601,49 +468,6 @@ def test_the_packages_export_their_public_names():
             assert getattr(module, name) is not None, (package, name)
 
 
-def test_a_lost_interrupt_is_raised_at_the_next_progress_call(request, capsys):
-    """Python drops an exception raised inside a callback whose exceptions it ignores (an
-    h5py clean-up): a Ctrl-C lost that way once let ``mgrs simulate`` run to its end. The
-    command's handler also records the signal, and its progress callbacks raise it."""
-    from mgrs_fmu.cli.interrupts import checked, signalled, signals_interrupt
-
-    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # a background job: as at a terminal
-        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-        request.addfinalizer(lambda: signal.signal(signal.SIGINT, previous))
-    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    updates = []
-    with signals_interrupt():
-        assert signal.getsignal(signal.SIGTERM) not in (before[signal.SIGTERM], signal.SIG_DFL)
-        checked(updates.append)(1)
-        # the signal arrives in a weakref callback, as in h5py's clean-up: the handler's
-        # KeyboardInterrupt is dropped there, and not printed
-        class Held:
-            pass
-
-        held = Held()
-        ref = weakref.ref(held, lambda _: signal.raise_signal(signal.SIGTERM))
-        del held
-        assert ref() is None and signalled()
-        assert "Exception ignored" not in capsys.readouterr().err
-        with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
-            checked(updates.append)(5)
-        assert updates == [1]  # the progress update after the signal did not happen
-    assert not signalled()
-    assert {s: signal.getsignal(s) for s in before} == before  # the command's handlers are gone
-
-
-def test_sigint_ignored_stays_ignored_under_the_command():
-    from mgrs_fmu.cli.interrupts import signals_interrupt
-
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        with signals_interrupt():
-            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 def test_bench_prints_its_figures_as_text_or_one_json_line(monkeypatch, capsys):
     # the timing itself takes 15-60 s: a stand-in result shows the two forms of output
     from mgrs_fmu.runs import bench
@@ -658,25 +482,3 @@ def test_bench_prints_its_figures_as_text_or_one_json_line(monkeypatch, capsys):
     assert json.loads(capsys.readouterr().out) == figures
 
 
-def test_a_ctrl_c_while_the_command_still_imports_is_exit_130(tmp_path):
-    """SIGINT or SIGTERM at 0.3-0.8 s, after the interpreter and the parser are up (~0.1 s) and
-    while ``mgrs estimate`` still imports its modules (~1-2 s) or just after: 'mgrs: interrupted',
-    exit 130, no traceback and no output file, whenever it lands."""
-    from mgrs_fmu.runs.simulate import simulate_to_file
-
-    data = tmp_path / "data.h5"
-    simulate_to_file(scenario_from_dict({"simulation": {"duration": 2.0}}), data)
-    for delay, signum in ((0.3, signal.SIGINT), (0.5, signal.SIGTERM), (0.8, signal.SIGINT)):
-        out = tmp_path / f"est{delay}.h5"
-        run = subprocess.Popen([sys.executable, "-m", "mgrs_fmu.cli", "estimate", str(data), "-o", str(out)],
-                               stderr=subprocess.PIPE, text=True,
-                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-        time.sleep(delay)
-        run.send_signal(signum)
-        err = run.communicate(timeout=120)[1]
-        # 130, or killed by SIGINT (-2, which a shell reports as 130 too): CPython ends the
-        # process by SIGINT after mgrs has handled the interrupt when the signal landed while an
-        # extension module's import ran code (its unhandled-interrupt flag stays set).
-        assert run.returncode in (130, -signal.SIGINT), (delay, signum, err[-2000:])
-        assert err.strip().splitlines()[-1] == "mgrs: interrupted" and "Traceback" not in err, (delay, err)
-        assert not out.exists()

@@ -13,6 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from _processes import GUARD, wait_for_line
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -280,7 +281,7 @@ def test_a_library_writer_leaves_the_signal_handlers_alone(tmp_path):
 
 _WRITE_FOREVER = textwrap.dedent(
     """
-    import signal, sys, time
+    import itertools, signal, sys, time
     import numpy as np
     from mgrs_fmu.io import SensorDataWriter
 
@@ -288,11 +289,11 @@ _WRITE_FOREVER = textwrap.dedent(
     signal.signal(signal.SIGINT, signal.default_int_handler)
     with SensorDataWriter(sys.argv[1], sample_rate=1000.0, sensor_direction=np.eye(3),
                           truth=False) as out:
-        for i in range(1000):  # ~10 s at most, should the signal not come
-            out.append((1000 * i + np.arange(1000)) / 1000.0, np.ones((1000, 3)))
+        for i in itertools.count():  # until the signal comes (the test's guard kills it otherwise)
+            out.append((100 * i + np.arange(100)) / 1000.0, np.ones((100, 3)))
             if i == 2:
-                print("writing", flush=True)
-            time.sleep(0.01)
+                print("writing", flush=True)  # three chunks appended: the test signals now
+            time.sleep(0.01)  # paces the writes; no wait depends on it
     """
 )
 
@@ -309,12 +310,18 @@ def test_killed_writer_process_leaves_no_partial_file(tmp_path, signum):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
-        assert child.stdout.readline() == "writing\n", child.stderr.read()
+        wait_for_line(child, "writing")
         assert len(os.listdir(tmp_path)) == 2  # the old file and the temporary one
         child.send_signal(signum)
-        _, stderr = child.communicate(timeout=30)
+        try:
+            _, stderr = child.communicate(timeout=GUARD)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            pytest.fail(f"the writer still runs {GUARD:g} s after {signal.Signals(signum).name}; "
+                        f"stderr:\n{child.communicate()[1]}")
     finally:
         child.kill()
+        child.wait()
     assert child.returncode != 0
     assert path.read_bytes() == b"previous run"
     if signum == signal.SIGINT:
