@@ -46,7 +46,7 @@ from models.scenario import Scenario, scenario_from_dict
 from models.scenario_toml import load_scenario, scenario_to_toml
 
 from ...io.atomic import atomic_path
-from . import native, standalone
+from . import c_library, standalone
 from .description import model_description
 from .slaves import SLAVES
 
@@ -135,7 +135,7 @@ def build_fmu(kind: str, output: str | Path, config: dict[str, Any], *, resource
     token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"mgrs-fmu:{bundle}")) + "}"
     spec = {"kind": module_name, "class": class_name, "model": model, "token": token, "digest": digest,
             "config": config, "site": _site_paths(), "runtime": "linked"}
-    library = native.library(fmi_version)
+    library = c_library.library(fmi_version)
 
     with tempfile.TemporaryDirectory(prefix="mgrs_fmu_") as tmp:
         staging = Path(tmp) / "fmu"
@@ -148,7 +148,7 @@ def build_fmu(kind: str, output: str | Path, config: dict[str, Any], *, resource
         xml = model_description(slave, fmi_version=fmi_version, model_name=model, token=token, version=_VERSION,
                                 step=step)
         (staging / "modelDescription.xml").write_bytes(xml if isinstance(xml, bytes) else xml.encode())
-        binaries = staging / "binaries" / native.binary_dir(fmi_version)
+        binaries = staging / "binaries" / c_library.binary_dir(fmi_version)
         binaries.mkdir(parents=True)
         shutil.copyfile(library, binaries / f"{model}.so")
         for name, text in sorted(files.items()):

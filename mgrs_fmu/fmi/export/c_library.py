@@ -1,4 +1,4 @@
-"""The FMUs' native library (``native/mgrs_fmi.c``), compiled for this machine.
+"""The FMUs' native C library (``native/mgrs_fmi.c``), compiled for this machine.
 
 One C source serves both FMI versions (``-DMGRS_FMI_VERSION=2`` or ``3``) and every FMU
 kind: it names no Python symbol and finds the FMU's Python at run time (see the source's
