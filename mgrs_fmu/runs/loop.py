@@ -39,14 +39,14 @@ from estimators.metrics import asd_log, shortest_record
 from models.controller import HeldController
 from models.dragfree import _loop, design
 from models.plant import Plant
-from models.sensors import pseudo_inverse
+from models.sensors import geometry_matrix, mc_noise_floor
 from models.spacecraft import (
     SpacecraftStepper,
     linear_plant,
     saturate,
 )
 from models.systematics import (
-    SCIENCE_REQUIREMENT,
+    attitude_jitter_bound,
     attitude_mc_asd,
     attitude_mc_transfer,
 )
@@ -252,16 +252,14 @@ def _summarise(cfg: DragFreeConfig, plant: Plant, loop, latency: float, t_p: np.
     f_hi = min(1.0, 0.4 * rows_rate)
     fe, asd_err, _ = asd_log(err, rows_rate, f_min=1e-3, f_max=f_hi)
     in_band = (fe >= 1e-3) & (fe <= f_hi)
-    pinv = pseudo_inverse(plant.sensor_direction)
-    floor = scenario.sensors.noise_asd * np.sqrt(np.sum(pinv**2, axis=1))
+    floor = mc_noise_floor(geometry_matrix(plant.sensor_direction), scenario.sensors.noise_asd)
     transfer = attitude_mc_transfer(plant.shape, plant.sensor_direction, scenario.spin.axis)
     predicted_att = attitude_mc_asd(transfer, np.full(3, sc.attitude_asd))
     measured = np.median(asd_err[in_band], axis=0)
     sensitivity = np.sqrt(np.sum(transfer**2, axis=1))  # m/rad per axis, for the same jitter on all three
-    bound_pred = SCIENCE_REQUIREMENT / float(sensitivity.max()) if sensitivity.max() > 0 else math.inf
-    excess = np.sqrt(np.maximum(measured**2 - floor**2, 0.0))
-    bound_meas = (SCIENCE_REQUIREMENT / float((excess / sc.attitude_asd).max())
-                  if sc.attitude_asd > 0 and excess.max() > 0 else math.inf)
+    bound_pred = attitude_jitter_bound(float(sensitivity.max()))
+    excess = np.sqrt(np.maximum(measured**2 - floor**2, 0.0))  # m/√Hz the attitude adds to the floor
+    bound_meas = attitude_jitter_bound(float((excess / sc.attitude_asd).max())) if sc.attitude_asd > 0 else math.inf
     late = thrusts[int(settle * rate):]
     schedule = DropoutSchedule(cfg.dropouts)
     dropouts = []
