@@ -41,7 +41,7 @@ def spin_frequency_crlb(
 
     falling as ``T^(-3/2)``; ``a`` is the *peak* amplitude.  ``numbers.md`` writes
     ``a²/σ²`` for ``a²/(2σ²)``, a bound √2 lower in deviation that the Monte Carlo LS fit
-    of ``tests/test_metrics.py`` does not reach; it does reach this one.
+    of ``tests/test_crlb_and_scores.py`` does not reach; it does reach this one.
 
     Parameters
     ----------

@@ -10,7 +10,7 @@ LPSD library: :func:`asd_log` wraps ``speckit`` (Dovale & Heinzel, BSD-3), whose
 scheduler (Heinzel, S2-AEI-TN-3052) refines LPSD (Tröbs & Heinzel 2006).  It returns the
 equivalent degrees of freedom of every frequency (Percival & Walden 1993, Eq. 292b), which
 confidence bands need, and its normalisation matches ``scipy.signal.welch`` and exact model
-spectra (``tests/test_metrics.py``).  ``pylpsd`` was not taken: it gives no number of
+spectra (``tests/test_spectra.py``).  ``pylpsd`` was not taken: it gives no number of
 averages, works in 1-D only and is slower.  Both are biased low where a segment spans
 < ~2 Hann bins of the frequency (0.85 at bin 1 over 100 records), so frequencies below the
 window's half main-lobe width (``min_bin``) are dropped.  Importing ``speckit`` sets
