@@ -6,361 +6,82 @@ matrices, quaternions), ``euler`` (the Euler equations integrated numerically),
 ``layouts`` (sensor layouts), ``sensors`` (S, S†, modes), ``noise`` (sensor noise,
 drag-free residual, attitude jitter), ``noise_spectra`` (their model spectra),
 ``antialias`` (filter), ``readout`` (Eq. 10–14 and 20–21), ``synthesis`` (the lines' fast
-synthesis), ``damped_polhode`` (Eq. 11–12
-along a decaying θ_p), ``plant`` (the streaming plant), ``systematics`` (Sec. V.B), ``budget`` (error budget), ``spacecraft``,
-``controller`` and ``dragfree`` (the drag-free loop), ``scenario`` (TOML scenarios),
-``phase`` (long-run phase arithmetic), ``validation`` (the input checks).
+synthesis), ``damped_polhode`` (Eq. 11–12 along a decaying θ_p), ``plant`` (the streaming
+plant), ``systematics`` (Sec. V.B), ``budget`` (error budget), ``spacecraft``,
+``controller`` and ``dragfree`` (the drag-free loop), ``scenario`` (scenarios: the
+parameter sets), ``scenario_toml`` (scenario files), ``phase`` (long-run phase
+arithmetic), ``validation`` (the input checks).
 
-Every public name of the submodules is also a name of the package (``models.Plant``,
-``models.pseudo_inverse``), imported from the module that defines it.
+Every public name of a submodule (its ``__all__``) is also a name of the package
+(``models.Plant``, ``from models import pseudo_inverse``). The package imports nothing
+itself: a name is looked up on first use (PEP 562) and imported from the one submodule
+whose ``__all__`` lists it, so ``import models.validation`` loads that module alone, not
+scipy or finufft. The submodules are those the package's directory holds; their ``__all__``
+lists are read from their source without importing them.
 """
 
-from .antialias import (
-    AntiAliasFilter,
-    FilterState,
-    NoFilter,
-    anti_alias_filter,
-    butterworth_response,
-)
-from .budget import (
-    OPTICAL_PATH_BUDGET,
-    BudgetInputs,
-    Contribution,
-    budget_requirements,
-    error_budget,
-)
-from .controller import (
-    DiscreteController,
-    HeldController,
-)
-from .damped_polhode import (
-    GAIN_DEGREE,
-    SUB_BLOCK,
-    TAYLOR_ORDER,
-    DampedLines,
-    block_samples,
-    block_terms,
-    derivative_bound,
-    filtered_taylor,
-    taylor_harmonics,
-)
-from .dragfree import (
-    DragFreeDesign,
-    design,
-    margins,
-)
-from .euler import (
-    STEPS_PER_SPIN_PERIOD,
-    EulerSolution,
-    initial_state,
-    integrate_euler,
-    torque_free_rhs,
-)
-from .harmonics import (
-    evaluate_surface,
-    legendre_columns,
-    sph_harm_columns,
-    wigner_d_columns,
-)
-from .layouts import (
-    MAX_CONDITION_NUMBER,
-    UNIT_NORM_TOLERANCE,
-    custom_layout,
-    even_layout,
-    icosahedral_layout,
-    layout,
-    octahedral_layout,
-)
-from .noise import (
-    AttitudeJitter,
-    DragFreeResidual,
-    ScienceSignal,
-    SensorNoise,
-)
-from .noise_spectra import (
-    drag_free_residual_psd,
-    drag_free_residual_rms,
-    psd_confidence_band,
-    sensor_noise_psd,
-    white_noise_sigma,
-)
-from .phase import (
-    split_rate,
-    wrapped_phase,
-)
-from .plant import (
-    Plant,
-    PlantChunk,
-    build_shape,
-    sensor_direction,
-    sensor_directions,
-)
-from .readout import (
-    direct_output,
-    full_harmonics,
-    full_output,
-    inertial_frame,
-    inertial_surface,
-    mc_projection,
-    polhode_average,
-    polhode_band,
-    precession_average,
-    rotate_about,
-    simplified_harmonics,
-    simplified_output,
-)
-from .rigidbody import (
-    SymmetricMotion,
-    approximate_polhode_rate,
-    principal_moments,
-    ratio_k2,
-    symmetric_rates,
-)
-from .rotations import (
-    euler_from_rotation,
-    quaternion_product,
-    quaternion_to_rotation,
-    rotation_from_euler,
-    rotation_to_quaternion,
-)
-from .scenario import (
-    AntiAliasConfig,
-    AttitudeConfig,
-    MotionConfig,
-    Scenario,
-    ScenarioError,
-    ScenarioTypeError,
-    SensorConfig,
-    SignalLine,
-    SimulationConfig,
-    SpinConfig,
-    TestMassConfig,
-)
-from .scenario_toml import (
-    load_scenario,
-    scenario_from_dict,
-    scenario_to_toml,
-)
-from .sensors import (
-    DIRECTION_NORM_TOLERANCE,
-    calibration_mode,
-    geometry_matrix,
-    layout_anisotropy,
-    mc_noise_floor,
-    opposing_pairs,
-    pseudo_inverse,
-    science_geometry_matrix,
-    science_mode,
-)
-from .spacecraft import (
-    RelativeMotion,
-    SpacecraftChunk,
-    SpacecraftDisturbances,
-    SpacecraftParameters,
-    SpacecraftStepper,
-    linear_plant,
-    outfcn,
-    saturate,
-    spacecraft_nlsys,
-    updfcn,
-)
-from .synthesis import (
-    NUFFT_TOLERANCE,
-    LineSeries,
-    UniformSpinSynth,
-)
-from .systematics import (
-    SCIENCE_BAND,
-    SCIENCE_REQUIREMENT,
-    angular_rate_limit,
-    annual_attitude_rate,
-    attitude_coupling,
-    attitude_jitter_bound,
-    attitude_mc_asd,
-    attitude_mc_transfer,
-    attitude_sensitivity,
-    attitude_sensitivity_rss,
-    harmonic_angular_size,
-    legendre_at_zero,
-    slope_from_surface,
-    systematics_report,
-)
-from .testmass import (
-    TestMassShape,
-    degree_norm,
-    degree_rms,
-    mc_offset,
-    rough_shape,
-    shape_from_table,
-)
-from .validation import (
-    InputError,
-    InputShapeError,
-    InputTypeError,
-    InputValueError,
-    choice,
-    fail,
-    generator,
-    in_range,
-    integer,
-    non_negative,
-    per_channel,
-    positive,
-    real,
-    real_array,
-    show,
-    unit_vectors,
-)
+from __future__ import annotations
 
-__all__ = [
-    "InputError",
-    "InputTypeError",
-    "InputValueError",
-    "InputShapeError",
-    "show",
-    "fail",
-    "real",
-    "positive",
-    "non_negative",
-    "per_channel",
-    "in_range",
-    "integer",
-    "choice",
-    "real_array",
-    "unit_vectors",
-    "generator",
-    "evaluate_surface",
-    "legendre_columns",
-    "sph_harm_columns",
-    "wigner_d_columns",
-    "TestMassShape",
-    "degree_norm",
-    "degree_rms",
-    "mc_offset",
-    "rough_shape",
-    "shape_from_table",
-    "euler_from_rotation",
-    "quaternion_product",
-    "quaternion_to_rotation",
-    "rotation_from_euler",
-    "rotation_to_quaternion",
-    "STEPS_PER_SPIN_PERIOD",
-    "EulerSolution",
-    "initial_state",
-    "integrate_euler",
-    "torque_free_rhs",
-    "SymmetricMotion",
-    "GAIN_DEGREE",
-    "SUB_BLOCK",
-    "TAYLOR_ORDER",
-    "DampedLines",
-    "block_samples",
-    "block_terms",
-    "derivative_bound",
-    "filtered_taylor",
-    "taylor_harmonics",
-    "approximate_polhode_rate",
-    "principal_moments",
-    "ratio_k2",
-    "symmetric_rates",
-    "MAX_CONDITION_NUMBER",
-    "UNIT_NORM_TOLERANCE",
-    "custom_layout",
-    "even_layout",
-    "icosahedral_layout",
-    "layout",
-    "octahedral_layout",
-    "DIRECTION_NORM_TOLERANCE",
-    "geometry_matrix",
-    "pseudo_inverse",
-    "mc_noise_floor",
-    "layout_anisotropy",
-    "opposing_pairs",
-    "science_mode",
-    "calibration_mode",
-    "science_geometry_matrix",
-    "drag_free_residual_psd",
-    "drag_free_residual_rms",
-    "psd_confidence_band",
-    "sensor_noise_psd",
-    "white_noise_sigma",
-    "SensorNoise",
-    "DragFreeResidual",
-    "AttitudeJitter",
-    "ScienceSignal",
-    "AntiAliasFilter",
-    "FilterState",
-    "NoFilter",
-    "anti_alias_filter",
-    "butterworth_response",
-    "mc_projection",
-    "LineSeries",
-    "NUFFT_TOLERANCE",
-    "UniformSpinSynth",
-    "direct_output",
-    "full_harmonics",
-    "full_output",
-    "inertial_frame",
-    "inertial_surface",
-    "polhode_average",
-    "polhode_band",
-    "precession_average",
-    "rotate_about",
-    "simplified_harmonics",
-    "simplified_output",
-    "Plant",
-    "PlantChunk",
-    "build_shape",
-    "sensor_direction",
-    "sensor_directions",
-    "legendre_at_zero",
-    "attitude_sensitivity",
-    "attitude_sensitivity_rss",
-    "attitude_jitter_bound",
-    "angular_rate_limit",
-    "harmonic_angular_size",
-    "annual_attitude_rate",
-    "slope_from_surface",
-    "attitude_coupling",
-    "attitude_mc_transfer",
-    "attitude_mc_asd",
-    "systematics_report",
-    "SCIENCE_REQUIREMENT",
-    "SCIENCE_BAND",
-    "OPTICAL_PATH_BUDGET",
-    "BudgetInputs",
-    "Contribution",
-    "budget_requirements",
-    "error_budget",
-    "RelativeMotion",
-    "SpacecraftChunk",
-    "SpacecraftDisturbances",
-    "SpacecraftParameters",
-    "SpacecraftStepper",
-    "linear_plant",
-    "outfcn",
-    "saturate",
-    "spacecraft_nlsys",
-    "updfcn",
-    "DiscreteController",
-    "HeldController",
-    "DragFreeDesign",
-    "design",
-    "margins",
-    "AntiAliasConfig",
-    "AttitudeConfig",
-    "MotionConfig",
-    "Scenario",
-    "ScenarioError",
-    "ScenarioTypeError",
-    "SensorConfig",
-    "SignalLine",
-    "SimulationConfig",
-    "SpinConfig",
-    "TestMassConfig",
-    "load_scenario",
-    "scenario_from_dict",
-    "scenario_to_toml",
-    "split_rate",
-    "wrapped_phase",
-]
+import functools
+import importlib
+from types import ModuleType
+from typing import Any
+
+
+@functools.cache
+def _submodules() -> tuple[str, ...]:
+    """The submodules' names, as the package's directory lists them."""
+    import pkgutil
+
+    return tuple(sorted(info.name for info in pkgutil.iter_modules(__path__)))
+
+
+def _submodule(name: str) -> ModuleType:
+    return importlib.import_module(f"{__name__}.{name}")
+
+
+def _public_names(sub: str) -> list[str]:
+    """The ``__all__`` of submodule ``sub``: the list literal read from its source, or, where
+    no source is shipped or the list is not a literal, from the module imported."""
+    import ast
+    import importlib.util
+    import re
+
+    spec = importlib.util.find_spec(f"{__name__}.{sub}")
+    source = spec.loader.get_source(spec.name) if spec is not None and spec.loader is not None else None
+    found = re.search(r"^__all__\s*=\s*(\[[^\]]*\])", source or "", re.MULTILINE)
+    if found:
+        try:
+            return list(ast.literal_eval(found.group(1)))
+        except (ValueError, SyntaxError):
+            pass
+    return list(_submodule(sub).__all__)
+
+
+@functools.cache
+def _home() -> dict[str, str]:
+    """Public name → the submodule whose ``__all__`` lists it (each name listed once)."""
+    home: dict[str, str] = {}
+    for sub in _submodules():
+        for name in _public_names(sub):
+            if home.setdefault(name, sub) != sub:
+                raise ImportError(f"{__name__}: {name!r} is listed in the __all__ of both "
+                                  f"{__name__}.{home[name]} and {__name__}.{sub}")
+    return home
+
+
+def __getattr__(name: str) -> Any:
+    if name == "__all__":
+        return list(_home())
+    if name in _submodules():
+        return _submodule(name)
+    sub = _home().get(name)
+    if sub is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(_submodule(sub), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_submodules(), *_home()})

@@ -34,7 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .noise import AttitudeJitter, sensor_noise_psd
+from .noise import AttitudeJitter
+from .noise_spectra import sensor_noise_psd
 from .sensors import pseudo_inverse
 from .systematics import (
     SCIENCE_BAND,

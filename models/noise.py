@@ -15,7 +15,7 @@ of per-sample standard deviation σ sampled at ``fs`` has one-sided PSD ``2σ²/
 ``σ = asd·√(fs/2)`` (3 pm/√Hz at 1 kHz → 67 pm).
 
 The model spectra the generators draw from (their ``psd`` methods) are
-:mod:`models.noise_spectra`, re-exported here.
+:mod:`models.noise_spectra`.
 
 References: paper Sec. IV (3 pm/√Hz sensor noise), Sec. VII (1 kHz sampling), Eq. 17-18
 (attitude sensitivity, ≤ 30 µrad/√Hz).
@@ -30,15 +30,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from .noise_spectra import (
-    _TWO_PI,
-    _below_nyquist,
-    drag_free_residual_psd,
-    drag_free_residual_rms,
-    psd_confidence_band,
-    sensor_noise_psd,
-    white_noise_sigma,
-)
+from .noise_spectra import _TWO_PI, _below_nyquist, drag_free_residual_psd, sensor_noise_psd
 from .validation import fail, generator, integer, per_channel, positive, real_array
 
 __all__ = [
@@ -46,12 +38,6 @@ __all__ = [
     "DragFreeResidual",
     "AttitudeJitter",
     "ScienceSignal",
-    # the model spectra, re-exported from models.noise_spectra
-    "sensor_noise_psd",
-    "drag_free_residual_psd",
-    "drag_free_residual_rms",
-    "white_noise_sigma",
-    "psd_confidence_band",
 ]
 
 
@@ -200,7 +186,7 @@ class DragFreeResidual(_Stream):
     Each axis is an Ornstein-Uhlenbeck process (white noise through a first-order
     low-pass of corner ``f_c``) of one-sided ASD ``asd`` below the corner and ``∝ 1/f``
     above, sampled by its exact discretisation ``x_j = a x_{j-1} + √(1-a²)·σ·ε_j``,
-    ``a = exp(-2π f_c/fs)``, ``σ`` = :func:`drag_free_residual_rms`.  The initial state is
+    ``a = exp(-2π f_c/fs)``, ``σ`` = :func:`~models.noise_spectra.drag_free_residual_rms`.  The initial state is
     drawn from the stationary distribution at construction (3 normals), so the output is
     stationary from the first sample; each sample then consumes 3 normals.
 

@@ -49,7 +49,8 @@ from .readout import (
 )
 from .rigidbody import SymmetricMotion, principal_moments
 from .rotations import euler_from_rotation, quaternion_to_rotation, rotation_from_euler
-from .scenario import Scenario, ScenarioError, scenario_to_toml
+from .scenario import Scenario, ScenarioError
+from .scenario_toml import scenario_to_toml
 from .synthesis import LineSeries, UniformSpinSynth
 from .testmass import TestMassShape, degree_norm, rough_shape, shape_from_table
 from .validation import InputError, fail, integer, real_array

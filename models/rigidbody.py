@@ -24,39 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-# Re-exported: these lived here before the rotation algebra and the integrator had modules.
-from .euler import (
-    STEPS_PER_SPIN_PERIOD,
-    EulerSolution,
-    initial_state,
-    integrate_euler,
-    torque_free_rhs,
-)
-from .rotations import (
-    euler_from_rotation,
-    quaternion_to_rotation,
-    rotation_from_euler,
-    rotation_to_quaternion,
-)
 from .validation import fail, in_range, non_negative, positive, real, real_array
 
-__all__ = [
-    "STEPS_PER_SPIN_PERIOD",
-    "EulerSolution",
-    "SymmetricMotion",
-    "approximate_polhode_rate",
-    "euler_from_rotation",
-    "initial_state",
-    "integrate_euler",
-    "principal_moments",
-    "quaternion_to_rotation",
-    "ratio_k2",
-    # re-exports
-    "rotation_from_euler",
-    "rotation_to_quaternion",
-    "symmetric_rates",
-    "torque_free_rhs",
-]  # fmt: skip
+__all__ = ["SymmetricMotion", "approximate_polhode_rate", "principal_moments", "ratio_k2", "symmetric_rates"]
 
 FloatArray = NDArray[np.float64]
 

@@ -1,10 +1,11 @@
-"""Scenario files: validated, frozen parameter sets for the plant (TOML, SI units).
+"""Scenarios: validated, frozen parameter sets for the plant (SI units).
 
-A scenario is a TOML file with the sections below; every key is optional and defaults to
-the paper's configuration (Sec. III–IV, VII: 75 mm test mass, rough shape model to
-l = 1000, 10 Hz spin, 12 sensors at 3 pm/√Hz sampled at 1 kHz). Unknown keys, wrong types
-and out-of-range values raise :class:`ScenarioError` naming the key, the expected and the
-received value::
+A scenario is a set of sections, read from a TOML file by :mod:`models.scenario_toml` or
+built from the parsed tables by :func:`scenario_from_dict`; every key is optional and
+defaults to the paper's configuration (Sec. III–IV, VII: 75 mm test mass, rough shape
+model to l = 1000, 10 Hz spin, 12 sensors at 3 pm/√Hz sampled at 1 kHz). Unknown keys,
+wrong types and out-of-range values raise :class:`ScenarioError` naming the key, the
+expected and the received value::
 
     [testmass]   radius, l_max, mc_offset_rms, shape_amplitude, spectral_index, shape_seed,
                  shape_table, k1, k3
@@ -25,7 +26,9 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import difflib
 import math
+import typing
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -60,9 +63,7 @@ __all__ = [
     "SimulationConfig",
     "SpinConfig",
     "TestMassConfig",
-    "load_scenario",
     "scenario_from_dict",
-    "scenario_to_toml",
 ]
 
 
@@ -488,6 +489,86 @@ def _to_plain(value: Any) -> Any:
     return value
 
 
-# The TOML side (reading, checking kinds, writing) is models.scenario_toml; its names are
-# part of this module's interface, imported last because they build the classes above.
-from .scenario_toml import load_scenario, scenario_from_dict, scenario_to_toml
+_SECTIONS: dict[str, type] = {
+    "testmass": TestMassConfig,
+    "spin": SpinConfig,
+    "sensors": SensorConfig,
+    "antialias": AntiAliasConfig,
+    "motion": MotionConfig,
+    "attitude": AttitudeConfig,
+    "simulation": SimulationConfig,
+}
+
+
+def _unknown(key: str, where: str, allowed: list[str]) -> typing.NoReturn:
+    close = difflib.get_close_matches(key, allowed, n=1)
+    hint = f" (did you mean '{close[0]}'?)" if close else ""
+    raise ScenarioError(f"{where}{key}: unknown key{hint}; expected one of: {', '.join(allowed)}")
+
+
+def _convert(value: Any, hint: Any, key: str) -> Any:
+    """Check and convert a TOML value against a dataclass field's annotation."""
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        if not isinstance(value, bool):
+            fail(key, "true or false", value, ScenarioTypeError)
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            fail(key, "an integer", value, ScenarioTypeError)
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            fail(key, "a number", value, ScenarioTypeError)
+        try:
+            return float(value)
+        except OverflowError:  # an integer beyond the float range (TOML integers are unbounded here)
+            fail(key, "a number within the float range (|x| < 1.8e308)", value, ScenarioError)
+    if hint is str:
+        if not isinstance(value, str):
+            fail(key, "a string", value, ScenarioTypeError)
+        return value
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, (list, tuple)):
+            fail(key, "an array", value, ScenarioTypeError)
+        item = args[0]
+        return tuple(_convert(v, item, f"{key}[{i}]") for i, v in enumerate(value))
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, dict):
+            fail(key, "a table", value, ScenarioTypeError)
+        return _build(hint, value, key + ".")
+    raise TypeError(f"unsupported annotation {hint!r}")  # pragma: no cover
+
+
+def _build(cls: type, data: dict[str, Any], where: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    kwargs = {}
+    for key, value in data.items():
+        new = DEPRECATED_KEYS.get((where.rstrip("."), key))
+        if new is not None:
+            warnings.warn(f"{where}{key} is deprecated and will be refused in the next release; use {where}{new}",
+                          DeprecationWarning, stacklevel=2)
+            if new in data:
+                fail(where + key, f"no {where}{key} beside {where}{new} (the same key, spelled twice)", value,
+                     ScenarioError)
+            key = new
+        if key not in names:
+            _unknown(key, where, names)
+        kwargs[key] = _convert(value, hints[key], where + key)
+    return cls(**kwargs)
+
+
+def scenario_from_dict(data: dict[str, Any], *, source: str = "") -> Scenario:
+    """Build and validate a :class:`Scenario` from nested plain data (as parsed from TOML)."""
+    if not isinstance(data, dict):
+        fail("scenario", "a table of sections", data, ScenarioTypeError)
+    sections = {}
+    for name, value in data.items():
+        if name not in _SECTIONS:
+            _unknown(name, "", list(_SECTIONS))
+        if not isinstance(value, dict):
+            fail(name, "a table", value, ScenarioTypeError)
+        sections[name] = _build(_SECTIONS[name], value, name + ".")
+    return Scenario(**sections, source=source)

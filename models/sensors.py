@@ -48,14 +48,6 @@ __all__ = [
     "science_mode",
     "calibration_mode",
     "science_geometry_matrix",
-    # the layouts, re-exported from models.layouts
-    "MAX_CONDITION_NUMBER",
-    "UNIT_NORM_TOLERANCE",
-    "octahedral_layout",
-    "icosahedral_layout",
-    "even_layout",
-    "layout",
-    "custom_layout",
 ]
 
 DIRECTION_NORM_TOLERANCE: Final[float] = 1e-6

@@ -29,7 +29,7 @@ from estimators.factory import make_estimator  # noqa: E402
 from mgrs_fmu.fmi.export.builder import build_estimator_fmu, build_plant_fmu  # noqa: E402
 from mgrs_fmu.fmi.host.master import FmuComponent, Master  # noqa: E402
 from models.plant import Plant  # noqa: E402
-from models.scenario import load_scenario  # noqa: E402
+from models.scenario_toml import load_scenario  # noqa: E402
 from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"

@@ -33,7 +33,7 @@ from mgrs_fmu.fmi.export.builder import (build_controller_fmu, build_estimator_f
                                          build_plant_fmu, build_spacecraft_fmu)
 from mgrs_fmu.fmi.host.c_host import compile_c_host, run_c_host, unzip_fmu  # noqa: E402
 from mgrs_fmu.cli.scripts import reporting  # noqa: E402
-from models.scenario import load_scenario  # noqa: E402
+from models.scenario_toml import load_scenario  # noqa: E402
 
 KINDS = ("plant", "estimator", "controller", "spacecraft")
 _FMPY_RUN = """

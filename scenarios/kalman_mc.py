@@ -35,7 +35,7 @@ from estimators.fir import DelayedDecimator  # noqa: E402
 from estimators.kalman import KalmanEstimator  # noqa: E402
 from estimators.metrics import asd_log, asd_ratio_by_decade, mc_noise_floor_asd, nees, nees_band  # noqa: E402
 from models.plant import Plant  # noqa: E402
-from models.scenario import load_scenario  # noqa: E402
+from models.scenario_toml import load_scenario  # noqa: E402
 from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper.toml"

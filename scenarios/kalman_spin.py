@@ -37,7 +37,7 @@ from estimators.batch_ls import BatchLSEstimator  # noqa: E402
 from estimators.kalman import KalmanEstimator  # noqa: E402
 from estimators.metrics import harmonic_information, nees_band, spin_frequency_crlb  # noqa: E402
 from models.plant import Plant  # noqa: E402
-from models.scenario import load_scenario  # noqa: E402
+from models.scenario_toml import load_scenario  # noqa: E402
 from mgrs_fmu.runs.plots import save_figure  # noqa: E402
 from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 

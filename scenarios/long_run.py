@@ -48,7 +48,7 @@ if str(ROOT) not in sys.path:
 
 from mgrs_fmu.runs.plots import save_figure  # noqa: E402
 from mgrs_fmu.cli.scripts import reporting  # noqa: E402
-from models.scenario import load_scenario  # noqa: E402
+from models.scenario_toml import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper.toml"
 _MGRS = [sys.executable, "-m", "mgrs_fmu.cli", "-q"]

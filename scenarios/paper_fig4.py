@@ -31,7 +31,7 @@ if str(ROOT) not in sys.path:
 
 from estimators.batch_ls import BatchLSConfig, BatchLSEstimator  # noqa: E402
 from models.plant import Plant  # noqa: E402
-from models.scenario import load_scenario  # noqa: E402
+from models.scenario_toml import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper_six_sensors.toml"
 

@@ -32,7 +32,7 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing
 from mgrs_fmu.cli.scripts import reporting
 from mgrs_fmu.runs.simulate import simulate_to_file
 from models.plant import Plant
-from models.scenario import load_scenario
+from models.scenario_toml import load_scenario
 from models.sensors import geometry_matrix, mc_noise_floor
 from models.systematics import systematics_report
 from models.testmass import degree_rms

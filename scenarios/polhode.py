@@ -92,7 +92,8 @@ from estimators.metrics import (
 from mgrs_fmu.cli.scripts import reporting
 from mgrs_fmu.runs.plots import save_figure
 from models.plant import Plant
-from models.scenario import Scenario, load_scenario
+from models.scenario import Scenario
+from models.scenario_toml import load_scenario
 
 SCENARIO = ROOT / "scenarios" / "polhode.toml"
 DEVELOPMENT_SEEDS = frozenset({1, 7, 31})  # the estimators were tuned on these

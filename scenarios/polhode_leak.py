@@ -33,7 +33,7 @@ if str(ROOT) not in sys.path:
 from estimators.factory import make_estimator  # noqa: E402
 from estimators.metrics import asd_log, asd_ratio_by_decade, filtered_truth, mc_noise_floor_asd  # noqa: E402
 from models.plant import Plant  # noqa: E402
-from models.scenario import load_scenario  # noqa: E402
+from models.scenario_toml import load_scenario  # noqa: E402
 from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper.toml"

@@ -26,7 +26,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from mgrs_fmu.runs.sweep import SweepSpec, run_sweep  # noqa: E402
-from models.scenario import load_scenario, scenario_to_toml  # noqa: E402
+from models.scenario_toml import load_scenario, scenario_to_toml  # noqa: E402
 
 CONFIG = ROOT / "scenarios" / "sweep_sensors.toml"
 

@@ -7,7 +7,7 @@ import pytest
 from _fmus import SCENARIO
 
 from mgrs_fmu.fmi.export.builder import build_estimator_fmu, build_plant_fmu
-from models.scenario import load_scenario
+from models.scenario_toml import load_scenario
 
 
 @pytest.fixture(scope="session")

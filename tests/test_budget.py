@@ -9,7 +9,7 @@ import pytest
 
 from models.budget import BudgetInputs, error_budget
 from models.plant import Plant
-from models.scenario import load_scenario
+from models.scenario_toml import load_scenario
 from models.sensors import pseudo_inverse
 from models.systematics import angular_rate_limit
 

@@ -202,7 +202,7 @@ def test_the_shortest_loop_runs_in_libcosim(tmp_path):
 
 def _paper_loop(duration, **loop):
     from mgrs_fmu.runs.loop import DragFreeConfig
-    from models.scenario import load_scenario
+    from models.scenario_toml import load_scenario
 
     root = Path(__file__).resolve().parents[1] / "scenarios"
     scenario = load_scenario(root / "paper.toml").replace("spin", frequency=10.0037)

@@ -78,7 +78,7 @@ def test_the_drag_free_configuration_holds_a_schedule():
     from pathlib import Path
 
     from mgrs_fmu.runs.loop import DragFreeConfig
-    from models.scenario import load_scenario
+    from models.scenario_toml import load_scenario
 
     scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml")
     cfg = DragFreeConfig(scenario, dropouts=[[3000, 60.0]])

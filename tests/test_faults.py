@@ -14,7 +14,7 @@ from estimators.batch_ls import BatchLSEstimator
 from estimators.factory import make_estimator
 from estimators.kalman import KalmanEstimator
 from models.plant import Plant
-from models.scenario import load_scenario
+from models.scenario_toml import load_scenario
 from models.sensors import pseudo_inverse
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -27,7 +27,7 @@ from estimators.metrics import (
     nees_band,
 )
 from models.plant import Plant
-from models.scenario import load_scenario
+from models.scenario_toml import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

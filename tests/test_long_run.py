@@ -12,7 +12,7 @@ import pytest
 
 from mgrs_fmu.runs.estimate import estimate_file
 from mgrs_fmu.runs.simulate import simulate_to_file
-from models.scenario import load_scenario
+from models.scenario_toml import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

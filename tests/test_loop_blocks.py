@@ -21,7 +21,7 @@ from mgrs_fmu.fmi.export.builder import (
 from mgrs_fmu.fmi.host.check import check_fmu
 from mgrs_fmu.fmi.host.master import FmuComponent, FmuError
 from models.plant import Plant
-from models.scenario import load_scenario
+from models.scenario_toml import load_scenario
 
 N = 50  # samples per block in the plant tests
 ROOT = Path(__file__).resolve().parents[1]

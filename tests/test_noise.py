@@ -10,11 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal, stats
 
-from models.noise import (
-    AttitudeJitter,
-    DragFreeResidual,
-    ScienceSignal,
-    SensorNoise,
+from models.noise import AttitudeJitter, DragFreeResidual, ScienceSignal, SensorNoise
+from models.noise_spectra import (
     drag_free_residual_psd,
     drag_free_residual_rms,
     psd_confidence_band,

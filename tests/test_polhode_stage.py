@@ -24,7 +24,7 @@ from estimators.polhode import InnovationScale, PolhodeConfig, PolhodeEstimator
 from mgrs_fmu.runs.estimate import estimate_file
 from mgrs_fmu.runs.simulate import simulate_to_file
 from models.plant import Plant
-from models.scenario import load_scenario
+from models.scenario_toml import load_scenario
 from models.validation import InputError
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"

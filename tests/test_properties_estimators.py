@@ -22,9 +22,7 @@ from threadpoolctl import threadpool_limits
 from estimators.batch_ls import BatchLSEstimator
 from estimators.kalman import KalmanEstimator
 from models.plant import Plant
-from models.scenario import (
-    load_scenario,
-)
+from models.scenario_toml import load_scenario
 
 
 def _unit_rows(rng: np.random.Generator, k: int) -> np.ndarray:

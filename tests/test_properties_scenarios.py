@@ -24,13 +24,8 @@ from _properties import PAPER, SOME
 from hypothesis import given
 from hypothesis import strategies as st
 
-from models.scenario import (
-    Scenario,
-    ScenarioError,
-    SignalLine,
-    load_scenario,
-    scenario_from_dict,
-)
+from models.scenario import Scenario, ScenarioError, SignalLine, scenario_from_dict
+from models.scenario_toml import load_scenario
 
 
 # ============================================================================ scenarios

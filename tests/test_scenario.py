@@ -6,14 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from models.scenario import (
-    Scenario,
-    ScenarioError,
-    ScenarioTypeError,
-    load_scenario,
-    scenario_from_dict,
-    scenario_to_toml,
-)
+from models.scenario import Scenario, ScenarioError, ScenarioTypeError, scenario_from_dict
+from models.scenario_toml import load_scenario, scenario_to_toml
 from models.validation import InputError
 
 ROOT = Path(__file__).resolve().parents[1]

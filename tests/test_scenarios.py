@@ -129,7 +129,7 @@ def test_polhode_short(tmp_path):
 
     from estimators.metrics import harmonic_information, spin_frequency_crlb
     from models.plant import Plant
-    from models.scenario import load_scenario
+    from models.scenario_toml import load_scenario
 
     mod = _load("polhode")
     base = load_scenario(mod.SCENARIO)

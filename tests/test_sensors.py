@@ -10,16 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from models.layouts import custom_layout, even_layout, icosahedral_layout, layout, octahedral_layout
 from models.sensors import (
     calibration_mode,
-    custom_layout,
-    even_layout,
     geometry_matrix,
-    icosahedral_layout,
-    layout,
     layout_anisotropy,
     mc_noise_floor,
-    octahedral_layout,
     opposing_pairs,
     pseudo_inverse,
     science_geometry_matrix,

@@ -16,7 +16,8 @@ from mgrs_fmu.fmi.export.slaves.estimator_slave import EstimatorSlave
 from mgrs_fmu.fmi.export.slaves.plant_slave import PlantSlave
 from mgrs_fmu.fmi.export.slaves.spacecraft_slave import SpacecraftSlave
 from models.plant import Plant
-from models.scenario import scenario_from_dict, scenario_to_toml
+from models.scenario import scenario_from_dict
+from models.scenario_toml import scenario_to_toml
 
 SCENARIO = scenario_from_dict({"sensors": {"count": 6, "layout": "octahedral"}, "simulation": {"seed": 4}})
 

@@ -40,7 +40,7 @@ def fmus(tmp_path_factory):
 
     from mgrs_fmu.fmi.export import build_controller_fmu, build_estimator_fmu, build_plant_fmu
     from models.controller import DiscreteController
-    from models.scenario import load_scenario
+    from models.scenario_toml import load_scenario
 
     d = tmp_path_factory.mktemp("ssp_fmus")
     root = Path(__file__).resolve().parents[1]

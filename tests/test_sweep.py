@@ -20,7 +20,7 @@ from mgrs_fmu.runs.sweep import (
     run_sweep,
     sweep_points,
 )
-from models.scenario import load_scenario, scenario_to_toml
+from models.scenario_toml import load_scenario, scenario_to_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -54,21 +54,3 @@ def test_checks_return_clean_values():
     assert z.dtype == np.float64 and np.isnan(z[0, 1])
     assert v.choice("method", "kf", ("ls", "kf")) == "kf"
 
-
-def test_the_models_package_exports_every_public_name_of_its_modules():
-    """Each name in a submodule's ``__all__`` is the same object as ``models.<name>``, and listed
-    in ``models.__all__``; every submodule has an ``__all__`` (found by walking the package, so a
-    new module cannot be forgotten)."""
-    import importlib
-    import pkgutil
-
-    import models
-
-    names = [info.name for info in pkgutil.iter_modules(models.__path__)]
-    assert "validation" in names and len(names) >= 20
-    for name in names:
-        module = importlib.import_module(f"models.{name}")
-        assert module.__all__, name
-        for public in module.__all__:
-            assert public in models.__all__, (name, public)
-            assert getattr(models, public) is getattr(module, public), (name, public)

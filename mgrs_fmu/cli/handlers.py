@@ -109,7 +109,7 @@ def _figures(result: Mapping[str, Any]) -> str:
 
 # ----------------------------------------------------------------------------- commands
 def simulate(args: argparse.Namespace) -> int:
-    from models.scenario import load_scenario
+    from models.scenario_toml import load_scenario
 
     from ..runs.simulate import simulate_to_file
 
@@ -314,7 +314,8 @@ def dragfree(args: argparse.Namespace) -> int:
 def _load_or_paper(path: Path | None) -> Any:
     """The scenario at ``path``; by default ``PAPER_SCENARIO`` of :mod:`.parser` (tests
     set it), or the built-in paper configuration where that file is not installed."""
-    from models.scenario import load_scenario, scenario_from_dict
+    from models.scenario import scenario_from_dict
+    from models.scenario_toml import load_scenario
 
     from .parser import PAPER_SCENARIO
 
@@ -364,7 +365,7 @@ def budget(args: argparse.Namespace) -> int:
 
 
 def sweep(args: argparse.Namespace) -> int:
-    from models.scenario import load_scenario, scenario_to_toml
+    from models.scenario_toml import load_scenario, scenario_to_toml
 
     from ..runs.sweep import SweepSpec, parse_vary, run_sweep, sweep_points
 

@@ -34,7 +34,7 @@ def refuse_unknown(given: Iterable[str], allowed: Iterable[str], path: Path, sec
 
 def named_scenario(data: dict[str, Any], path: Path):
     """The scenario of the file's ``plant_scenario`` key, a path relative to the file."""
-    from models.scenario import load_scenario
+    from models.scenario_toml import load_scenario
     from models.validation import InputTypeError
 
     plant_file = data.get("plant_scenario")

@@ -196,7 +196,7 @@ def bench_fmu(*, duration: float = 10.0, mode: str = "linked") -> dict[str, obje
 
     import numpy as np
 
-    from models.scenario import load_scenario
+    from models.scenario_toml import load_scenario
 
     from ..fmi.export.builder import build_passthrough_fmu, build_plant_fmu
     from ._floor import cpu_model, one_core

@@ -104,7 +104,7 @@ def bench_sweep(*, points: int = 24, duration: float = 25.0, workers: int = 2,
         differs: :func:`table_difference`; empty when they all are); and
         ``points``, ``duration``, ``workers``, ``methods``, ``cpu_count``.
     """
-    from models.scenario import load_scenario, scenario_to_toml
+    from models.scenario_toml import load_scenario, scenario_to_toml
     from models.validation import choice, in_range, integer
 
     from .sweep import SweepSpec

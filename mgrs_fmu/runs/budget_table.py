@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from models.budget import BudgetInputs, budget_requirements, error_budget
-from models.scenario import Scenario, load_scenario
+from models.scenario import Scenario
+from models.scenario_toml import load_scenario
 
 from .plots import save_figure
 from ..io.tomlfiles import named_scenario, read_toml, refuse_unknown

@@ -128,7 +128,7 @@ def simulate_to_file(
         ``output``'s directory is missing, or ``output`` is a directory.
     """
     from models.plant import Plant
-    from models.scenario import load_scenario
+    from models.scenario_toml import load_scenario
     from models.validation import fail
 
     from ..io import SensorDataWriter

@@ -102,7 +102,7 @@ class SweepSpec:
     Attributes
     ----------
     scenario_toml : str
-        The base scenario, as TOML text (:func:`models.scenario.scenario_to_toml`).
+        The base scenario, as TOML text (:func:`models.scenario_toml.scenario_to_toml`).
     vary : dict of str to list
         Each varied key (``section.name`` of the scenario, or ``estimator``) and its values;
         the sweep is their Cartesian product.

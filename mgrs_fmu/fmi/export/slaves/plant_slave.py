@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from models.plant import Plant
-from models.scenario import load_scenario
+from models.scenario_toml import load_scenario
 
 from ..slave import Slave
 
