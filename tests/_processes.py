@@ -48,5 +48,6 @@ def wait_for_line(child: subprocess.Popen, line: str, *, timeout: float = GUARD)
     reader.join()
     stderr = child.stderr.read() if child.stderr is not None else ""
     child.wait()
-    why = f"not printed after {timeout:g} s" if timed_out else f"the child's stdout ended first (status {child.returncode})"
+    why = (f"not printed after {timeout:g} s" if timed_out
+           else f"the child's stdout ended first (status {child.returncode})")
     pytest.fail(f"readiness line {line!r}: {why}; stdout before it: {''.join(before)!r}; stderr:\n{stderr}")
