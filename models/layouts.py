@@ -17,15 +17,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import optimize
 
-from .validation import (
-    InputShapeError,
-    InputTypeError,
-    choice,
-    fail,
-    integer,
-    real_array,
-    unit_vectors,
-)
+from .sensors import opposing_pairs  # the pairing rule lives with the modes that use it
+from .validation import InputTypeError, choice, fail, integer, unit_vectors, vector_rows
 
 __all__ = [
     "MAX_CONDITION_NUMBER",
@@ -270,14 +263,6 @@ def layout(name: str, count: int | None = None) -> np.ndarray:
     return even_layout(count)
 
 
-def _directions(name: str, value: npt.ArrayLike) -> np.ndarray:
-    """``value`` as a finite float ``(K, 3)`` array with K >= 1 (a copy)."""
-    arr = real_array(name, value).copy()
-    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
-        fail(name, "shape (K, 3) with K >= 1", f"shape {arr.shape}", InputShapeError, shown=True)
-    return arr
-
-
 def custom_layout(
     sensor_direction: npt.ArrayLike,
     *,
@@ -309,7 +294,7 @@ def custom_layout(
         directions do not span 3-D (rank < 3, or condition number of ``S`` above
         ``max_condition``), or pairs are required and missing.
     """
-    arr = _directions("sensor_direction", sensor_direction)
+    arr = vector_rows("sensor_direction", sensor_direction).copy()
     unit_vectors("sensor_direction", arr, UNIT_NORM_TOLERANCE)
     rank = int(np.linalg.matrix_rank(arr))
     if rank < 3:
@@ -319,10 +304,6 @@ def custom_layout(
         fail("sensor_direction", f"directions spanning 3-D (condition number of S <= {max_condition:g})",
              f"condition number {cond:.3g}", shown=True)
     if require_pairs:
-        from .sensors import (
-            opposing_pairs,  # the pairing rule lives with the modes that use it
-        )
-
         opposing_pairs(arr)
     return arr
 

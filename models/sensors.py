@@ -8,7 +8,7 @@ sensors looking at the sphere from the housing.  Sensor k points along the unit 
 Conventions
 -----------
 * A *layout* is a ``(K, 3)`` float array of unit vectors in the housing frame, one row per
-  sensor; the layouts themselves are built in :mod:`models.layouts` (re-exported here).
+  sensor; the layouts themselves are built in :mod:`models.layouts`.
 * ``S`` is the geometry matrix of Eq. 24 (rows ``ŝ^kᵀ``), ``S†`` its pseudo-inverse
   (Eq. 25), so that ``p̂ = S† z₀``.
 * Sensor histories ``z`` are ``(N, K)`` arrays [m]: time along axis 0.
@@ -26,17 +26,7 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from .layouts import (
-    MAX_CONDITION_NUMBER,
-    UNIT_NORM_TOLERANCE,
-    _directions,
-    custom_layout,
-    even_layout,
-    icosahedral_layout,
-    layout,
-    octahedral_layout,
-)
-from .validation import InputShapeError, InputTypeError, fail, per_channel, positive, real_array
+from .validation import InputShapeError, InputTypeError, fail, per_channel, positive, real_array, vector_rows
 
 __all__ = [
     "DIRECTION_NORM_TOLERANCE",
@@ -79,7 +69,7 @@ def geometry_matrix(sensor_direction: npt.ArrayLike) -> np.ndarray:
     ValueError
         if ``sensor_direction`` is not a finite ``(K, 3)`` array.
     """
-    return _directions("sensor_direction", sensor_direction)
+    return vector_rows("sensor_direction", sensor_direction).copy()
 
 
 def pseudo_inverse(S: npt.ArrayLike) -> np.ndarray:
@@ -102,7 +92,7 @@ def pseudo_inverse(S: npt.ArrayLike) -> np.ndarray:
     ValueError
         if ``S`` is not a finite ``(K, 3)`` array of rank 3.
     """
-    s = _directions("S", S)
+    s = vector_rows("S", S)
     solution, _, rank, _ = np.linalg.lstsq(s, np.eye(s.shape[0]), rcond=None)
     if rank < 3:
         fail("S", "rank 3", f"rank {rank}", shown=True)
@@ -145,7 +135,7 @@ def layout_anisotropy(sensor_direction: npt.ArrayLike) -> float:
     1 for an isotropic layout; the worst axis's noise floor exceeds the best one's by
     the square root of this ratio.
     """
-    s = _directions("sensor_direction", sensor_direction)
+    s = vector_rows("sensor_direction", sensor_direction)
     eig = np.linalg.eigvalsh(s.T @ s)
     if eig[0] <= 0.0:
         return math.inf
@@ -175,7 +165,7 @@ def opposing_pairs(sensor_direction: npt.ArrayLike, tol: float = 1e-9) -> np.nda
         opposite within ``tol``.
     """
     positive("tol", tol)
-    d = _directions("sensor_direction", sensor_direction)
+    d = vector_rows("sensor_direction", sensor_direction)
     k = d.shape[0]
     if k % 2:
         fail("sensor_direction", "an even number of rows for pairs", f"{k} rows", shown=True)
@@ -286,6 +276,6 @@ def science_geometry_matrix(sensor_direction: npt.ArrayLike, pairs: npt.ArrayLik
     ValueError
         if ``sensor_direction`` or ``pairs`` is malformed.
     """
-    d = _directions("sensor_direction", sensor_direction)
+    d = vector_rows("sensor_direction", sensor_direction)
     p = _pairs(pairs, d.shape[0])
     return d[p[:, 0]].copy()

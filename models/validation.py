@@ -44,6 +44,7 @@ __all__ = [
     "choice",
     "real_array",
     "per_channel",
+    "vector_rows",
     "unit_vectors",
     "generator",
 ]
@@ -214,12 +215,19 @@ def per_channel(name: str, value: Any, channels: int, unit: str = "") -> np.ndar
     return out
 
 
-def unit_vectors(name: str, value: Any, tolerance: float, *, minimum_rows: int = 1,
-                 span_3d: bool = False) -> np.ndarray:
-    """``value`` as ``(K, 3)`` float64 unit vectors: |norm − 1| <= ``tolerance`` in each row."""
+def vector_rows(name: str, value: Any, *, minimum_rows: int = 1) -> np.ndarray:
+    """``value`` as a ``(K, 3)`` float64 array of finite values, K >= ``minimum_rows``: one
+    3-vector per row (sensor directions, a geometry matrix)."""
     vectors = real_array(name, value)
     if vectors.ndim != 2 or vectors.shape[1] != 3 or vectors.shape[0] < minimum_rows:
         fail(name, f"shape (K, 3) with K >= {minimum_rows}", f"shape {vectors.shape}", InputShapeError, shown=True)
+    return vectors
+
+
+def unit_vectors(name: str, value: Any, tolerance: float, *, minimum_rows: int = 1,
+                 span_3d: bool = False) -> np.ndarray:
+    """``value`` as ``(K, 3)`` float64 unit vectors: |norm − 1| <= ``tolerance`` in each row."""
+    vectors = vector_rows(name, value, minimum_rows=minimum_rows)
     norm = np.linalg.norm(vectors, axis=1)
     off = np.abs(norm - 1.0) > tolerance
     if off.any():
