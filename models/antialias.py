@@ -116,6 +116,7 @@ class FilterState:
             fail("sos", "a0 != 0 in every section", arr)
         self._channels = integer("n_channels", n_channels, minimum=1)
         self._sos = arr  # kept writeable: scipy's sosfilt kernel needs a writeable buffer
+        self._sections: list[tuple[float, ...]] | None = None  # the sections as Python floats
         self._unit_zi = signal.sosfilt_zi(arr) if initial is not None else None
         self.reset(initial)
 
@@ -176,6 +177,36 @@ class FilterState:
             return arr.copy()
         y, self._zi = signal.sosfilt(self._sos, arr, axis=0, zi=self._zi)
         return y
+
+    def apply_sample(self, x: tuple[float, ...]) -> list[float]:
+        """Filter one sample of every channel, given and returned as Python floats.
+
+        The transposed direct form II recursion of ``scipy.signal.sosfilt``, in its order of
+        operations, so the output and the state are bit for bit those of :meth:`apply` on a
+        chunk of one sample, at a fraction of its cost (the state goes to Python floats and
+        back in one call each: the same IEEE operations as on NumPy's scalars).
+
+        Parameters
+        ----------
+        x : tuple of float
+            One input sample per channel, ``(C,)``.
+        """
+        if self._sections is None:
+            self._sections = [tuple(float(c) for c in row) for row in self._sos]
+        c_count = self._channels
+        flat = self._zi.ravel().tolist()  # (section, delay, channel), C order
+        out = [0.0] * c_count
+        for c in range(c_count):
+            cur = x[c]
+            for s, (b0, b1, b2, _, a1, a2) in enumerate(self._sections):
+                at = 2 * c_count * s + c
+                new = b0 * cur + flat[at]
+                flat[at] = b1 * cur - a1 * new + flat[at + c_count]
+                flat[at + c_count] = b2 * cur - a2 * new
+                cur = new
+            out[c] = cur
+        self._zi[...] = np.reshape(flat, self._zi.shape)
+        return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -303,6 +334,10 @@ class _IdentityState:
     def apply(self, x: npt.ArrayLike) -> np.ndarray:
         """Return ``x`` ``(n, C)`` unchanged (as a float copy)."""
         return real_array("x", x, (None, self._channels), finite=False).copy()
+
+    def apply_sample(self, x: tuple[float, ...]) -> list[float]:
+        """Return one sample of every channel ``(C,)`` unchanged, as Python floats."""
+        return [float(v) for v in x]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -300,7 +300,7 @@ def block_terms(shape: TestMassShape, stacked: Callable[[Callable[[np.ndarray], 
     shape : TestMassShape
     stacked : callable
         ``stacked(f)`` stacks ``f(directions)`` for the sensors and their attitude-gradient
-        directions as (Q, ...) (``Plant._stacked``).
+        directions as (Q, ...) (:class:`~models.sensor_readout.SensorReadout` passes its own).
     motion : SymmetricMotion
     t, delta : float
         The block's middle time [s] and largest |θ_p − θ_p(t)| in it [rad].

@@ -65,7 +65,7 @@ def run(*, duration: float = 30.0, method: str = "kf", output: str | Path = "out
     n = int(round(duration / step))
     lib_plant = Plant(scenario, attitude_input=True)
     chunk = lib_plant.step(n + 1, p=np.zeros((n + 1, 3)), attitude=np.zeros((n + 1, 3)))
-    delay = lib_plant.antialias.group_delay_at_dc() if lib_plant.antialias else 0.0
+    delay = lib_plant.readout_delay
     # The estimator FMU takes the samples of its steps, z(t_1) … z(t_n), stamped from t_1.
     lib = make_estimator(method, lib_plant.sample_rate, lib_plant.sensor_direction, delay=delay,
                          start_time=step).step(chunk.z[1 : n + 1])

@@ -60,7 +60,7 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
         scenario = scenario.replace("simulation", seed=int(seed))
     plant = Plant(scenario)
     fs = plant.sample_rate
-    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    delay = plant.readout_delay
     est = KalmanEstimator(fs, plant.sensor_direction, delay=delay)
     truth = None
     rows, refs = [], []

@@ -75,7 +75,7 @@ def run(*, seeds: int = 20, checkpoints: tuple[float, ...] = (20.0, 100.0, 1000.
         plant = Plant(base.replace("simulation", seed=first_seed + s, duration=duration))
         fs = plant.sample_rate
         chunk = plant.step(int(round(duration * fs)))
-        delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+        delay = plant.readout_delay
         est = KalmanEstimator(fs, plant.sensor_direction, delay=delay)
         start = time.perf_counter()
         out = est.step(chunk.z)

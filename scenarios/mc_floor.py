@@ -83,9 +83,9 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
         scenario = scenario.replace("simulation", seed=int(seed))
     plant = Plant(scenario)
     fs = plant.sample_rate
-    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    delay = plant.readout_delay
     estimators = {"all_below_nyquist": BatchLSEstimator(fs, plant.sensor_direction, delay=delay)}
-    if compare_harmonics and plant.antialias:
+    if compare_harmonics and plant.antialias.enabled:
         n_cut = int(math.floor(plant.antialias.cutoff / scenario.spin.frequency))
         estimators["below_cutoff"] = BatchLSEstimator(
             fs, plant.sensor_direction, delay=delay, config=BatchLSConfig(n_harmonics=n_cut))

@@ -67,7 +67,7 @@ def run(*, duration: float = 30.0, seed: int | None = None, output: str | Path =
     plant = Plant(scenario)
     fs = plant.sample_rate
     chunk = plant.step(int(round(duration * fs)))
-    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    delay = plant.readout_delay
     out, rel, rel_std, end, middle = _convergence(chunk.z, chunk.spin_frequency, fs, plant.sensor_direction,
                                                   delay, "middle")
     # Where the phase is referenced, with the fit at the long-baseline frequency (default)

@@ -82,7 +82,7 @@ def run(
     with h5py.File(data_path, "r") as f:
         z = np.asarray(f["z"][:keep], dtype=float)
     plant = Plant(scenario)
-    quiet = Plant(scenario.replace("sensors", noise_asd=0.0))
+    quiet = plant.without_noise()
     n_chunk = max(1, round(scenario.simulation.chunk_duration * fs))
     clean = [quiet.step(min(n_chunk, keep - done)).z for done in range(0, keep, n_chunk)]
     noise = z - np.concatenate(clean)

@@ -59,7 +59,6 @@ for the full mode.
 from __future__ import annotations
 
 import argparse
-import copy
 import inspect
 import json
 import math
@@ -136,23 +135,6 @@ def case_scenario(base: Scenario, *, k1: float, theta: float, shape_seed: int, n
     return sc.replace("simulation", seed=int(noise_seed), duration=float(duration))
 
 
-def reseeded(template: Plant, seed: int) -> Plant:
-    """A copy of the unstepped ``template`` drawing its noise as ``Plant(scenario, seed=seed)``.
-
-    The generators come from a plant of the same sensors and motion with a trivial shape
-    (simplified model, l_max = 1), so they are made exactly as the plant makes them.
-    """
-    if template.samples_done:
-        raise ValueError(f"template: expected an unstepped plant, got {template.samples_done} samples done")
-    sc = template.scenario
-    twin = sc.replace("spin", polhode_angle=0.0, polhode_damping_rate=0.0).replace("sensors", model="simplified")
-    donor = Plant(twin.replace("testmass", l_max=1, shape_table=""), seed=int(seed))
-    plant = copy.deepcopy(template)
-    plant.seed = donor.seed
-    plant._noise, plant._residual, plant._jitter = donor._noise, donor._residual, donor._jitter
-    return plant
-
-
 def line_amplitudes(plant: Plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Peak amplitudes (K, N+1, 2B+1) [m] of the plant's real lines (filtered), and n, j.
 
@@ -160,7 +142,7 @@ def line_amplitudes(plant: Plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     w_n = 2 for n >= 1 (:class:`models.synthesis.LineSeries`), the real line's amplitude;
     for n = 0 only j > 0 is a line, of amplitude 2|c| (j = 0 is the constant).
     """
-    coeff = plant._series.coefficients[0]
+    coeff = plant.readout.series.coefficients[0]
     band = (coeff.shape[2] - 1) // 2
     n = np.arange(coeff.shape[1])[:, None]
     j = np.arange(-band, band + 1)[None, :]
@@ -183,7 +165,7 @@ def line_bound(plant: Plant, durations, *, harmonics_only: bool = False) -> np.n
     amp, n, j = line_amplitudes(plant)
     fs = plant.sample_rate
     sigma = plant.scenario.sensors.noise_asd * math.sqrt(0.5 * fs)
-    below = np.abs(plant._line_frequencies(n, j)) < 0.5 * fs - 1.0
+    below = np.abs(plant.motion.line_frequencies(n, j)) < 0.5 * fs - 1.0
     snr = np.sum(amp**2, axis=0) / (2.0 * sigma**2) * below
     if harmonics_only:
         snr = snr * (j == 0)
@@ -222,7 +204,7 @@ def _detected(out: Estimates) -> bool | None:
 
 
 def _estimate(plant: Plant, method: str, z: np.ndarray, keywords: dict[str, str]) -> Estimates:
-    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    delay = plant.readout_delay
     est = make_estimator(method, plant.sample_rate, plant.sensor_direction, delay=delay, **keywords)
     first = est.step(z)
     return Estimates.concatenate([first, est.finish()], first)
@@ -250,7 +232,7 @@ def _score_run(plant: Plant, chunk, out: Estimates, method: str, floor: np.ndarr
     sel = np.flatnonzero(use)[::stride]
     sel = sel[np.all(np.isfinite(out.p_covariance[sel]), axis=(1, 2))]
     ep = nees(err[sel] - err[use].mean(axis=0), out.p_covariance[sel])
-    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    delay = plant.readout_delay
     idx = np.clip(np.round((out.time + delay) * fs).astype(int), 0, chunk.z.shape[0] - 1)
     f_true = chunk.spin_frequency[idx]
     spin = {}
@@ -290,7 +272,7 @@ def run_case(base: Scenario, *, k1: float, theta: float, shape_seed: int, noise_
     amp, _n, j = line_amplitudes(template)
     runs = []
     for s in noise_seeds:
-        plant = reseeded(template, s)
+        plant = template.reseeded(s)
         chunk = plant.step(round(duration * fs))
         runs.append({m: _score_run(plant, chunk, _estimate(plant, m, chunk.z, keywords), m, floor, duration)
                      for m in METHODS})
@@ -319,7 +301,7 @@ def run_damped(base: Scenario, *, k1: float, theta0: float, rate: float, shape_s
     amp, _n, j = line_amplitudes(plant)
     line0 = float((amp * (j != 0)[None]).max())  # largest polhode line at θ_0 [m]
     floor = mc_noise_floor_asd(plant.sensor_direction, plant.scenario.sensors.noise_asd)
-    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    delay = plant.readout_delay
     ests = {m: make_estimator(m, fs, plant.sensor_direction, delay=delay, **keywords) for m in METHODS}
     parts: dict[str, list[Estimates]] = {m: [] for m in METHODS}
     p = np.empty((total, 3))

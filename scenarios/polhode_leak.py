@@ -41,11 +41,11 @@ SCENARIO = ROOT / "scenarios" / "paper.toml"
 
 def _in_band_lines(plant: Plant, f_max: float, floor_amplitude: float) -> list[dict[str, float]]:
     """Lines of the plant's series below ``f_max`` [Hz] with an amplitude above ``floor_amplitude`` [m]."""
-    coeff = plant._series.coefficients[0]  # (K, N+1, 2B+1)
+    coeff = plant.readout.series.coefficients[0]  # (K, N+1, 2B+1)
     band = (coeff.shape[2] - 1) // 2
     n = np.arange(coeff.shape[1])[:, None]
     j = np.arange(-band, band + 1)[None, :]
-    freq = plant._line_frequencies(n, j)
+    freq = plant.motion.line_frequencies(n, j)
     # Peak of the real line: 2|c| (n > 0 pairs with −n; for n = 0, j pairs with −j).
     amp = 2.0 * np.abs(coeff).max(axis=0)
     keep = (np.abs(freq) < f_max) & (amp > floor_amplitude) & ~((n == 0) & (j <= 0))
@@ -75,7 +75,7 @@ def run(*, duration: float = 2000.0, polhode_angle: float = 0.01, seed: int | No
         scenario = scenario.replace("simulation", seed=int(seed))
     plant = Plant(scenario)
     fs = plant.sample_rate
-    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    delay = plant.readout_delay
     chunk = plant.step(int(round(duration * fs)))
     floor = mc_noise_floor_asd(plant.sensor_direction, scenario.sensors.noise_asd)
     results: dict[str, object] = {}

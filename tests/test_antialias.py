@@ -127,6 +127,18 @@ def test_streaming_equals_one_shot_sosfilt(cuts: list[int], order: int) -> None:
     assert np.array_equal(y, ref)
 
 
+@pytest.mark.parametrize(("order", "match"), [(4, "cutoff"), (7, "dc")])
+def test_one_sample_at_a_time_is_the_chunk_bit_for_bit(order: int, match: str) -> None:
+    # apply_sample is sosfilt's recursion in Python floats: the same operations in the
+    # same order, so the same output and state as apply() on the whole chunk.
+    flt = AntiAliasFilter(order, FC, FS)
+    x = np.random.default_rng(order).standard_normal((400, 3))
+    one, chunk = flt.new_state(3, match=match), flt.new_state(3, match=match)
+    rows = np.array([one.apply_sample(tuple(float(v) for v in row)) for row in x])
+    assert np.array_equal(rows, chunk.apply(x)) and np.array_equal(one.zi, chunk.zi)
+    assert NoFilter().new_state(3).apply_sample((1.0, -2.0, 0.5)) == [1.0, -2.0, 0.5]
+
+
 def test_streaming_steady_state_start() -> None:
     flt = AntiAliasFilter(4, FC, FS)
     level = np.array([20e-3, -5e-3, 1e-9])  # sensor gaps ~ 20 mm: no startup transient

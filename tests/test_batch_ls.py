@@ -21,7 +21,7 @@ def _scenario(**sections):
 def _run(sc, seconds, **config):
     plant = Plant(sc)
     chunk = plant.step(int(seconds * plant.sample_rate))
-    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    delay = plant.readout_delay
     est = BatchLSEstimator(plant.sample_rate, plant.sensor_direction, config=BatchLSConfig(**config), delay=delay)
     return plant, chunk, est, est.step(chunk.z)
 

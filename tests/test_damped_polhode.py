@@ -87,16 +87,16 @@ def test_damped_full_model_against_direct_evaluation(sub_block):
     # direct one (test_plant). One sub-block of 1000 samples, or five.
     n, gamma = 1000, 0.02
     full, direct = (Plant(_scenario(model, gamma=gamma, l_max=30)) for model in ("full", "direct"))
-    full._damped.sub_block = sub_block
+    full.readout.body_lines.sub_block = sub_block
     a, b = full.step(n), direct.step(n)
     k = TAYLOR_ORDER
-    remainder = (derivative_bound(full.shape, k + 1) * (gamma * 0.3 * full._damped.block / 2000.0) ** (k + 1)
+    remainder = (derivative_bound(full.shape, k + 1) * (gamma * 0.3 * full.readout.body_lines.block / 2000.0) ** (k + 1)
                  / math.factorial(k + 1))
     assert np.abs(a.z - b.z).max() < remainder + 1e-20 + 1e-18
     assert np.abs(np.angle(np.exp(1j * (a.spin_phase - b.spin_phase)))).max() < 1e-12
     assert np.abs(a.polhode_phase - b.polhode_phase).max() < 1e-12
     # Guards: θ_p changed, and the output moved far from the model at a constant θ_0.
-    theta = full._motion.theta(a.time)
+    theta = full.motion.symmetric_motion.theta(a.time)
     assert theta[0] - theta[-1] > 0.005
     frozen = Plant(_scenario("full", gamma=0.0, l_max=30)).step(n)
     assert np.abs(frozen.z - b.z)[-200:].max() > 1e4 * (remainder + 1e-18)
@@ -106,9 +106,9 @@ def test_damped_full_model_is_the_same_whatever_the_chunking():
     sc = _scenario("full", gamma=2.0, l_max=20, tolerance=1e-15, attitude={"jitter_asd": 1e-6},
                    sensors={"noise_asd": 3e-12}, antialias={"enabled": True})
     first, plant = Plant(sc), Plant(sc)
-    first._damped.sub_block = plant._damped.sub_block = 150
+    first.readout.body_lines.sub_block = plant.readout.body_lines.sub_block = 150
     one = first.step(1500)
-    assert plant._damped.block < 700  # several blocks and sub-blocks, and chunk edges inside them
+    assert plant.readout.body_lines.block < 700  # several blocks and sub-blocks, and chunk edges inside them
     parts = [plant.step(n) for n in (1, 299, 7, 1193)]
     for name in ("z", "spin_phase", "spin_frequency", "polhode_phase", "polhode_frequency"):
         assert np.array_equal(np.concatenate([getattr(c, name) for c in parts]), getattr(one, name)), name
@@ -126,7 +126,7 @@ def test_synthesis_meets_its_bound_against_the_sum_of_the_lines():
     sc = _scenario("full", gamma=0.5, l_max=20, tolerance=tol, attitude={"jitter_asd": 1e-6},
                    antialias={"enabled": True})
     plant = Plant(sc)
-    lines = plant._damped
+    lines = plant.readout.body_lines
     lines.sub_block = 250
     n = 2500
     att = 1e-3 * np.random.default_rng(5).standard_normal((n, 3))

@@ -33,17 +33,17 @@ def plant():
 def _two_dimensional(plant, start, count, attitude):
     sp = plant.scenario.spin
     index = np.arange(start, start + count)
-    spin = wrapped_phase(index, plant._spin_cycles, offset=sp.initial_phase / (2 * math.pi))
-    polhode = wrapped_phase(index, plant._polhode_cycles, offset=sp.polhode_phase / (2 * math.pi))
+    spin = wrapped_phase(index, plant.motion.spin_cycles, offset=sp.initial_phase / (2 * math.pi))
+    polhode = wrapped_phase(index, plant.motion.polhode_cycles, offset=sp.polhode_phase / (2 * math.pi))
     weights = np.concatenate([np.ones((count, 1)), attitude], axis=1)
-    return plant._series.evaluate(spin, polhode, weights)
+    return plant.readout.series.evaluate(spin, polhode, weights)
 
 
 @pytest.mark.parametrize("start", [0, 40_000_000])  # the first sub-block, and 11 hours on
 def test_the_sub_blocks_give_the_two_dimensional_series_within_the_line_tolerance(plant, start):
-    assert plant._damped is not None and plant._damped.order == 0
+    assert plant.readout.body_lines is not None and plant.readout.body_lines.order == 0
     attitude = np.random.default_rng(3).normal(0.0, 1e-4, (40_000, 3))
-    lines = plant._damped.values(start, 40_000, attitude)
+    lines = plant.readout.body_lines.values(start, 40_000, attitude)
     ref = _two_dimensional(plant, start, 40_000, attitude)
     tol = plant.scenario.sensors.line_tolerance
     assert np.max(np.abs(lines - ref)) <= 2 * tol
@@ -54,8 +54,8 @@ def test_the_phases_are_the_linear_ones_of_the_undamped_motion(plant):
     sp = plant.scenario.spin
     index = np.arange(0, 10**9, 10**6)
     spin, polhode = plant.phases(index)
-    spin_lin = wrapped_phase(index, plant._spin_cycles, offset=sp.initial_phase / (2 * math.pi))
-    pol_lin = wrapped_phase(index, plant._polhode_cycles, offset=sp.polhode_phase / (2 * math.pi))
+    spin_lin = wrapped_phase(index, plant.motion.spin_cycles, offset=sp.initial_phase / (2 * math.pi))
+    pol_lin = wrapped_phase(index, plant.motion.polhode_cycles, offset=sp.polhode_phase / (2 * math.pi))
     # the two round the rates differently: ~1e-16 cycles/sample over 1e9 samples
     assert np.max(np.abs(np.angle(np.exp(1j * (spin - spin_lin))))) < 1e-6
     assert np.max(np.abs(np.angle(np.exp(1j * (polhode - pol_lin))))) < 1e-6
@@ -71,4 +71,4 @@ def test_the_samples_do_not_depend_on_the_chunking():
 
 def test_a_spin_drift_keeps_the_two_dimensional_series():
     plant = _plant(frequency_drift=1e-9)
-    assert plant._damped is None and plant._series.coefficients.shape[3] > 1
+    assert plant.readout.body_lines is None and plant.readout.series.coefficients.shape[3] > 1

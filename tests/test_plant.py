@@ -34,6 +34,20 @@ def test_same_seed_same_samples_whatever_the_chunking(model, theta):
     assert not np.array_equal(other.z, one.z)
 
 
+def test_a_reseeded_copy_draws_as_the_plant_of_its_seed_and_a_quiet_copy_has_no_noise():
+    # The copies share the template's line tables; their streams are those of a plant built
+    # with that seed, or with sensors.noise_asd = 0 (residual and jitter drawn the same).
+    sc = _small(sensors={"model": "full"}, spin={"polhode_angle": 0.02}, attitude={"jitter_asd": 1e-6})
+    template = Plant(sc)
+    assert np.array_equal(template.reseeded(4).step(3000).z, Plant(sc, seed=4).step(3000).z)
+    quiet, ref = template.without_noise().step(3000), Plant(sc.replace("sensors", noise_asd=0.0)).step(3000)
+    assert np.array_equal(quiet.z, ref.z) and np.array_equal(quiet.p, ref.p)
+    assert not np.array_equal(quiet.z, Plant(sc).step(3000).z)
+    template.step(1)
+    with pytest.raises(ValueError, match=r"^plant: expected an unstepped plant, got 1 samples done$"):
+        template.reseeded(4)
+
+
 def test_sensor_sees_p_through_the_filter_and_noise_has_its_level():
     # No shape, no residual: z = F[p]·ŝ + noise. A constant p passes the filter with unit DC
     # gain once its transient is over; the noise has σ = ASD·√(fs/2) (67 pm at 3 pm/√Hz).
@@ -80,7 +94,7 @@ def test_attitude_gradient_at_the_equator_is_eq17():
                 spin={"axis": [0.0, 0.0, 1.0]}, motion={"residual_asd": 0.0}, antialias={"enabled": False},
                 testmass={"l_max": 200})
     plant = Plant(sc, attitude_input=True)
-    coeff = plant._series.coefficients  # (Q, K, N+1, 1); q = 1..3 about housing x, y, z
+    coeff = plant.readout.series.coefficients  # (Q, K, N+1, 1); q = 1..3 about housing x, y, z
     # Sensor 0 at +x: a rotation by +α about housing y moves it towards −z, i.e. ξ grows by α.
     dz_dxi = -coeff[2, 0, 0, 0].real
     assert dz_dxi == pytest.approx(attitude_sensitivity(plant.shape), rel=1e-6)
@@ -131,7 +145,7 @@ def test_asymmetric_and_damped_bodies_stream():
     plant = Plant(damped)
     chunk = plant.step(3000)
     assert np.all(np.diff(chunk.spin_frequency) < 0)
-    limit = plant._motion.angular_momentum / (2 * np.pi * plant.moments[2])
+    limit = plant.motion.symmetric_motion.angular_momentum / (2 * np.pi * plant.moments[2])
     assert chunk.spin_frequency[-1] > limit
     assert chunk.spin_frequency[-1] - limit < 0.1 * (chunk.spin_frequency[0] - limit)
 

@@ -135,8 +135,6 @@ def test_polhode_short(tmp_path):
     base = load_scenario(mod.SCENARIO)
     sc = mod.case_scenario(base, k1=0.127, theta=1e-3, shape_seed=2, noise_seed=101, duration=5.0, l_max=60)
     template = Plant(sc)
-    # A copy with another seed's generators draws what a plant built with that seed draws.
-    assert np.array_equal(mod.reseeded(template, 102).step(3000).z, Plant(sc, seed=102).step(3000).z)
     # The harmonics-only line bound is the white-noise bound of the fitted harmonic amplitudes.
     chunk = Plant(sc).step(20000)
     fitted = harmonic_information(chunk.z, np.unwrap(chunk.spin_phase), 1000.0, 10.9).amplitudes

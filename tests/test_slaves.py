@@ -33,7 +33,7 @@ def _plant_slave(tmp_path):
 def _estimator_slave(method="kf", block=1.0):
     plant = Plant(SCENARIO)
     start = {"method": method, "sample_rate": 1000.0, "output_rate": 10.0,
-             "delay": plant.antialias.group_delay_at_dc() if plant.antialias else 0.0, "block_duration": block,
+             "delay": plant.readout_delay, "block_duration": block,
              "attenuation": 100.0, "dropouts": ""}
     return EstimatorSlave({"start": start, "directions": plant.sensor_direction.tolist()}, ".")
 

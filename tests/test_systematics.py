@@ -74,7 +74,7 @@ def test_attitude_coupling_is_the_plants_spin_averaged_gradient():
     sc = scenario_from_dict({"testmass": {"l_max": 60}, "spin": {"axis": axis.tolist()},
                              "sensors": {"layout": "icosahedral", "count": 12}, "antialias": {"enabled": False}})
     plant = Plant(sc, attitude_input=True)
-    coeff = plant._series.coefficients  # (1 + 3, K, N+1, 1): z = −Σ lines
+    coeff = plant.readout.series.coefficients  # (1 + 3, K, N+1, 1): z = −Σ lines
     from_plant = -coeff[1:, :, 0, 0].real.T  # (K, 3)
     closed = attitude_coupling(plant.shape, plant.sensor_direction, axis)
     np.testing.assert_allclose(closed, from_plant, rtol=1e-6, atol=1e-6 * np.abs(closed).max())

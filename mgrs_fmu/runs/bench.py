@@ -74,7 +74,7 @@ def _time_plant(model: str, duration: float, chunk: float, damped: bool = False)
         "n_sidebands": plant.n_sidebands,
     }
     if damped:
-        block = plant._damped.block / plant.sample_rate
+        block = plant.readout.body_lines.block / plant.sample_rate
         update = max(0.0, warm - wall / n_chunks)  # the warm-up chunk less an ordinary one
         total = wall + update * simulated / block
         out.update(stepping_real_time_factor=simulated / wall, block_seconds=block, block_update_seconds=update,
@@ -104,10 +104,11 @@ def _plant_floor(plant: Plant, samples: int) -> dict[str, float]:
     from ._floor import gaussian_seconds, matmul_seconds
 
     k = plant.n_sensors
-    normals = k * (2 if plant._noise.knee_frequency > 0 else 1)
-    normals += 3 if plant._residual is not None else 0
-    normals += 3 if plant._jitter is not None else 0
-    q = 4 if plant._with_attitude else 1
+    streams = plant.streams
+    normals = k * (2 if streams.noise.knee_frequency > 0 else 1)
+    normals += 3 if streams.residual is not None else 0
+    normals += 3 if streams.jitter is not None else 0
+    q = 4 if plant.attitude_terms else 1
     block, group = 1000, 20
     draws = gaussian_seconds(normals * samples)
     lines = matmul_seconds(group * q * k, 2 * (plant.n_harmonics + 1), block, samples / (block * group))

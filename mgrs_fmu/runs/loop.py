@@ -145,7 +145,7 @@ def loop_controller(cfg: DragFreeConfig):
 
 def loop_estimator(cfg: DragFreeConfig, plant: Plant):
     """The estimator of the loop for ``plant``'s layout and readout delay."""
-    delay_aa = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    delay_aa = plant.readout_delay
     method, options = _estimator_options(cfg)
     return make_estimator(method, plant.sample_rate, plant.sensor_direction, delay=delay_aa, **options)
 
@@ -237,7 +237,7 @@ def _summarise(cfg: DragFreeConfig, plant: Plant, loop, latency: float, t_p: np.
     scenario = cfg.scenario
     sc = cfg.spacecraft
     rate = cfg.control_rate
-    delay_aa = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
+    delay_aa = plant.readout_delay
     settle = min(cfg.settle, 0.5 * cfg.duration)
     p_step = max(1, int(round(1.0 / (rate * float(np.median(np.diff(t_p)))))))
     resid = p_true[t_p > settle][::p_step]  # the residual at the control rate

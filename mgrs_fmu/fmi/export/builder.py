@@ -41,7 +41,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from models.plant import Plant
+from models.plant import Plant, readout_delay, sensor_direction
 from models.scenario import Scenario, scenario_from_dict
 from models.scenario_toml import load_scenario, scenario_to_toml
 
@@ -315,12 +315,10 @@ def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | No
         raise ValueError(f"method: expected {' or '.join(map(repr, METHODS))}, got {method!r}")
     DropoutSchedule.parse(str(dropouts))  # refused here rather than at the FMU's initialisation
     scenario = _scenario(scenario)
-    plant = Plant(scenario)
-    delay = plant.antialias.group_delay_at_dc() if plant.antialias else 0.0
     start = {"method": method, "sample_rate": scenario.sensors.sample_rate, "output_rate": float(output_rate),
-             "delay": delay, "block_duration": float(block_duration), "attenuation": float(attenuation),
-             "dropouts": str(dropouts)}
-    directions = [[float(c) for c in row] for row in plant.sensor_direction]
+             "delay": readout_delay(scenario), "block_duration": float(block_duration),
+             "attenuation": float(attenuation), "dropouts": str(dropouts)}
+    directions = [[float(c) for c in row] for row in sensor_direction(scenario)]
     config = {"start": start, "directions": directions, **({"block_samples": block} if block > 1 else {})}
     return build_fmu("estimator", output, config, fmi_version=fmi_version,
                      step=block / scenario.sensors.sample_rate, self_contained=self_contained)
