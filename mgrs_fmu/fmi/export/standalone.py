@@ -142,6 +142,15 @@ def glibc_needed(paths) -> str:
     return ".".join(str(v) for v in (newest if newest[2] else newest[:2])) if newest > (0, 0, 0) else ""
 
 
+def _dist_info(dist: importlib.metadata.Distribution) -> Path:
+    """The ``.dist-info`` folder of an installed distribution: where its RECORD puts METADATA."""
+    for file in dist.files or ():
+        if file.name == "METADATA" and file.parent.name.endswith(".dist-info"):
+            return Path(file.locate()).resolve().parent
+    raise RuntimeError(f"distribution {dist.metadata['Name']}: expected a .dist-info folder listed in its RECORD, "
+                       "got none: a self-contained FMU cannot carry its metadata")
+
+
 def collect_runtime(found: dict, *, exclude: list[Path]) -> Runtime:
     """The files, preloads and distributions of the runtime for what :func:`discover` found;
     modules under ``exclude`` (the checkout, the staged FMU) are the bundle's, not carried."""
@@ -193,7 +202,7 @@ def collect_runtime(found: dict, *, exclude: list[Path]) -> Runtime:
     for top in sorted(tops):
         for dist_name in by_top.get(top, []):
             dist = importlib.metadata.distribution(dist_name)
-            base = Path(dist._path).resolve()  # type: ignore[attr-defined]  # the .dist-info folder
+            base = _dist_info(dist)
             for f in _tree(base):
                 add(f"{pydir}/site-packages/{base.name}/{f.relative_to(base)}", f)
             runtime.distributions[dist.metadata["Name"]] = {"version": dist.version, "record": record_digest(dist),
