@@ -84,27 +84,8 @@ def _seed(text: str) -> int:
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``mgrs`` parser: every command and option, with no heavy module imported."""
-    # -q/-v on the top parser and on each command, so that both `mgrs -v simulate` and
-    # `mgrs simulate -v` work; SUPPRESS keeps a command's absent flag from resetting them.
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument(
-        "-v", "--verbose", action="count", default=argparse.SUPPRESS,
-        help="more log output on stderr (-vv: debug, with tracebacks)",
-    )
-    common.add_argument(
-        "-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
-        help="errors only on stderr, no progress bar",
-    )
-    parser = _Parser(
-        prog="mgrs",
-        description="Modular Gravitational Reference Sensor: simulation, systematics, files.",
-        parents=[common],
-    )
-    parser.add_argument("--version", action=_Version)
-    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-
+def _simulate(commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs simulate``: run the plant over a scenario into a sensor-data file."""
     simulate = commands.add_parser(
         "simulate", parents=[common], help="run the plant and write a sensor-data file",
         description="Run the plant over a scenario and write a sensor-data file "
@@ -127,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     simulate.set_defaults(handler="simulate")
 
+
+def _systematics(commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs systematics``: the systematic error budget of a scenario."""
     systematics = commands.add_parser(
         "systematics", parents=[common], help="print the systematic error budget",
         description="Print the systematic error budget of a scenario.",
@@ -139,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
     systematics.add_argument("--json", action="store_true", help="print the report as JSON")
     systematics.set_defaults(handler="systematics")
 
+
+def _budget(commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs budget``: the MC error budget in the science band."""
     budget = commands.add_parser(
         "budget", parents=[common], help="tabulate and plot the MC error budget in the science band",
         description="The Sec. V contributions to the MC measurement in 0.1 mHz-1 Hz (sensor noise "
@@ -152,6 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     budget.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     budget.set_defaults(handler="budget")
 
+
+def _sweep(commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs sweep``: Monte Carlo over seeds and scenario parameters."""
     sweep = commands.add_parser(
         "sweep", parents=[common], help="Monte Carlo over seeds and scenario parameters",
         description="Simulate the scenario at every combination of the --vary values and seed, score "
@@ -175,6 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     sweep.set_defaults(handler="sweep")
 
+
+def _estimate(commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs estimate``: an estimator over a sensor-data file."""
     estimate = commands.add_parser(
         "estimate", parents=[common], help="estimate p and the spin frequency from a sensor-data file",
         description="Run an estimator over any sensor-data file (the interchange format) and write an "
@@ -196,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
     estimate.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     estimate.set_defaults(handler="estimate")
 
+
+def _compare(commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs compare``: the estimators over a data file with truth, scored."""
     compare = commands.add_parser(
         "compare", parents=[common], help="run estimators over a data file with truth and score them",
         description="Run estimators over a sensor-data file that has truth/ (from 'mgrs simulate'), "
@@ -214,12 +210,21 @@ def build_parser() -> argparse.ArgumentParser:
                          help="print the table as JSON: one object per method, keyed by its name")
     compare.set_defaults(handler="compare")
 
+
+def _fmu(commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs fmu build`` and ``mgrs fmu check``."""
     fmu = commands.add_parser(
         "fmu", parents=[common], help="build or check FMI 2.0 and 3.0 Co-Simulation FMUs",
         description="Build the project's FMUs (FMI 2.0 or 3.0 Co-Simulation, loadable by any FMI host "
         "with nothing set by hand) or check any FMU.",
     )
     fmu_commands = fmu.add_subparsers(dest="fmu_command", metavar="ACTION", required=True)
+    _fmu_build(fmu_commands, common)
+    _fmu_check(fmu_commands, common)
+
+
+def _fmu_build(fmu_commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs fmu build``: one of the project's FMUs."""
     fmu_build = fmu_commands.add_parser(
         "build", parents=[common], help="build an FMU",
         description="Build an FMU: 'plant' wraps models.plant.Plant for the scenario given "
@@ -257,6 +262,10 @@ def build_parser() -> argparse.ArgumentParser:
     fmu_build.add_argument("--json", action="store_true",
                            help="print the path written, its size and runtime as one JSON line")
     fmu_build.set_defaults(handler="fmu_build")
+
+
+def _fmu_check(fmu_commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs fmu check``: any FMU validated and run briefly."""
     fmu_check = fmu_commands.add_parser(
         "check", parents=[common], help="validate an FMU and run it briefly",
         description="Validate FILE.fmu with fmpy and simulate it for a short time; exit 1 on any "
@@ -269,6 +278,9 @@ def build_parser() -> argparse.ArgumentParser:
     fmu_check.add_argument("--json", action="store_true", help="print the result as one JSON line")
     fmu_check.set_defaults(handler="fmu_check")
 
+
+def _cosim(commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs cosim``: a system of FMUs described in TOML."""
     cosim = commands.add_parser(
         "cosim", parents=[common], help="co-simulate a system of FMUs described in TOML",
         description="Run the FMUs and connections of SYSTEM.toml (see mgrs_fmu/fmi/host/system.py for the "
@@ -287,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
     cosim.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     cosim.set_defaults(handler="cosim")
 
+
+def _dragfree(commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs dragfree``: the drag-free loop closed through an estimator."""
     dragfree = commands.add_parser(
         "dragfree", parents=[common], help="close the drag-free loop through an estimator",
         description="Run the drag-free loop of DRAGFREE.toml (see mgrs_fmu/runs/loop.py): print the "
@@ -311,6 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "(default all of them)")
     dragfree.set_defaults(handler="dragfree")
 
+
+def _bench(commands: Any, common: argparse.ArgumentParser) -> None:
+    """``mgrs bench``: a component timed."""
     bench = commands.add_parser(
         "bench", parents=[common], help="time a component and print its real-time factors",
         description="Time a component on one core and print the figures (real-time factors, set-up "
@@ -326,4 +344,28 @@ def build_parser() -> argparse.ArgumentParser:
                        "self-contained ones served by their own Python in a child process")
     bench.add_argument("--json", action="store_true", help="print the figures as one JSON line")
     bench.set_defaults(handler="bench")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``mgrs`` parser: every command and option, with no heavy module imported."""
+    # -q/-v on the top parser and on each command, so that both `mgrs -v simulate` and
+    # `mgrs simulate -v` work; SUPPRESS keeps a command's absent flag from resetting them.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "-v", "--verbose", action="count", default=argparse.SUPPRESS,
+        help="more log output on stderr (-vv: debug, with tracebacks)",
+    )
+    common.add_argument(
+        "-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+        help="errors only on stderr, no progress bar",
+    )
+    parser = _Parser(
+        prog="mgrs",
+        description="Modular Gravitational Reference Sensor: simulation, systematics, files.",
+        parents=[common],
+    )
+    parser.add_argument("--version", action=_Version)
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for add in (_simulate, _systematics, _budget, _sweep, _estimate, _compare, _fmu, _cosim, _dragfree, _bench):
+        add(commands, common)
     return parser
