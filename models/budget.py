@@ -132,7 +132,7 @@ def error_budget(scenario, inputs: BudgetInputs | None = None,
     transfer = pinv @ attitude_coupling(shape, s, e)  # (3, 3) m/rad
     per_axis = np.sqrt(np.sum(transfer**2, axis=1))
     # the ASD of the plant's own jitter model (white, or its roll-off above the corner)
-    jitter = AttitudeJitter(sn.sample_rate, inp.attitude_asd, corner=inp.attitude_corner,
+    jitter = AttitudeJitter(sn.sample_rate, inp.attitude_asd, corner_frequency=inp.attitude_corner,
                             rng=np.random.default_rng(0))
     att = np.sqrt(jitter.psd(f)[:, 0])
     out.append(Contribution("attitude jitter", "zonal slope of Eq. 16-17 through S†, this shape and layout",

@@ -32,7 +32,7 @@ from .controller import DiscreteController
 from .spacecraft import SpacecraftParameters, linear_plant
 from .validation import fail, non_negative, positive
 
-__all__ = ["DragFreeDesign", "design", "margins"]
+__all__ = ["DragFreeDesign", "design", "loop_transfer", "margins"]
 
 
 @dataclass
@@ -78,7 +78,26 @@ class DragFreeDesign:
         return DiscreteController(a, b, -c, -d, self.dt)
 
 
-def _loop(controller_d, plant, dt: float, delay: float):
+def loop_transfer(controller_d, plant, dt: float, delay: float):
+    """The discrete loop gain L(z) = C(z) · G(z) · D(z) the margins are taken of.
+
+    Parameters
+    ----------
+    controller_d : control.TransferFunction
+        The discrete controller C(z) at ``dt`` (:attr:`DragFreeDesign.discrete`).
+    plant : control.TransferFunction
+        The continuous plant G(s) (:func:`models.spacecraft.linear_plant`), made discrete
+        here with a zero-order hold.
+    dt : float
+        Control period [s].
+    delay : float
+        Measurement delay [s]: D(z) = z^−m ((1 − α) + α z^−1) for ``delay = (m + α) dt``.
+
+    Returns
+    -------
+    control.TransferFunction
+        L(z), discrete at ``dt``.
+    """
     import control
 
     plant_d = control.c2d(plant, dt, method="zoh")
@@ -144,8 +163,8 @@ def design(parameters: SpacecraftParameters | None = None, *, control_rate: floa
     gain = 1.0 / abs(control.evalfr(raw * plant, 1j * wc))
     controller = control.minreal(raw * gain, verbose=False)
     discrete = control.c2d(controller, dt, method="tustin")
-    result = {"nominal": margins(_loop(discrete, plant, dt, delay))}
+    result = {"nominal": margins(loop_transfer(discrete, plant, dt, delay))}
     for factor in mass_factors:
         off = SpacecraftParameters(**{**prm.__dict__, "mass": prm.mass * factor})
-        result[f"mass_x{factor:g}"] = margins(_loop(discrete, linear_plant(off), dt, delay))
+        result[f"mass_x{factor:g}"] = margins(loop_transfer(discrete, linear_plant(off), dt, delay))
     return DragFreeDesign(controller, discrete, dt, delay, crossover, result)

@@ -1,9 +1,9 @@
 """Stochastic inputs of the MGRS plant: sensor noise, drag-free residual, attitude jitter.
 
 Every generator takes an explicit :class:`numpy.random.Generator` and streams: ``draw(n)``
-(alias ``step(n)``) returns the next ``n`` samples as an ``(n, channels)`` array, time
-along axis 0.  The output is *chunk-invariant*: draws of sizes ``n1, n2, ...``
-concatenated are bit-identical to one draw of ``n1 + n2 + ...``.  To guarantee it, each
+returns the next ``n`` samples as an ``(n, channels)`` array, time along axis 0.  The
+output is *chunk-invariant*: draws of sizes ``n1, n2, ...`` concatenated are
+bit-identical to one draw of ``n1 + n2 + ...``.  To guarantee it, each
 draw consumes exactly one ``standard_normal((n, m))`` block (C order, ``m`` fixed per
 generator, so sample ``j`` always uses the same ``m`` numbers of the stream) and filter
 states are carried between draws.  The numbers consumed per sample do not depend on the
@@ -43,7 +43,7 @@ __all__ = [
 
 # ----------------------------------------------------------------------- generators
 class _Stream:
-    """Shared streaming bookkeeping: ``draw``/``step`` and the sample counter."""
+    """Shared streaming bookkeeping: ``draw`` and the sample counter."""
 
     _channels: int
     _samples: int
@@ -70,10 +70,6 @@ class _Stream:
         out = self._generate(count)
         self._samples += count
         return out
-
-    def step(self, n: int) -> np.ndarray:
-        """Alias of :meth:`draw`."""
-        return self.draw(n)
 
     def _generate(self, n: int) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -271,7 +267,7 @@ class AttitudeJitter(_Stream):
     """Small spacecraft attitude angles: the housing's rotation vector, 3 axes [rad].
 
     Gaussian, one-sided ASD ``asd`` per axis: white, σ = ``asd·√(fs/2)``, or, with
-    ``corner > 0``, white below the corner and falling as (corner/f)² above it (a
+    ``corner_frequency`` f_c > 0, white below f_c and falling as (f_c/f)² above it (a
     second-order Butterworth low-pass, bilinear at ``fs``, unit gain at DC): the shape of
     an attitude-control loop that holds the jitter in its bandwidth. Each sample consumes 3
     normals either way.  The paper bounds the science-band jitter at 30 µrad/√Hz
@@ -283,8 +279,8 @@ class AttitudeJitter(_Stream):
         ``fs`` [Hz].
     asd : float or array_like
         one-sided ASD [rad/√Hz], scalar or ``(3,)``, ≥ 0.
-    corner : float
-        roll-off frequency [Hz], 0 (white) or in (0, fs/2).
+    corner_frequency : float
+        roll-off frequency f_c [Hz], 0 (white) or in (0, fs/2).
     rng : numpy.random.Generator
         source of randomness (keyword-only, required).
 
@@ -296,17 +292,16 @@ class AttitudeJitter(_Stream):
         if ``rng`` is not a Generator.
     """
 
-    def __init__(self, sample_rate: float, asd: float | npt.ArrayLike, *, corner: float = 0.0,
+    def __init__(self, sample_rate: float, asd: float | npt.ArrayLike, *, corner_frequency: float = 0.0,
                  rng: np.random.Generator) -> None:
         self._channels = 3
         self._fs = positive("sample_rate", sample_rate, "Hz")
         self._asd = per_channel("asd", asd, 3, "rad/√Hz")
-        corner = _below_nyquist("corner", corner, self._fs, allow_zero=True)
-        self._corner = corner
+        self._fc = _below_nyquist("corner_frequency", corner_frequency, self._fs, allow_zero=True)
         self._rng = generator("rng", rng)
         self._sigma = self._asd * math.sqrt(0.5 * self._fs)
-        if corner > 0:
-            self._b, self._a = signal.butter(2, corner, fs=self._fs)
+        if self._fc > 0:
+            self._b, self._a = signal.butter(2, self._fc, fs=self._fs)
             self._zi = np.zeros((2, 3))
         self._samples = 0
 
@@ -321,9 +316,9 @@ class AttitudeJitter(_Stream):
         return self._asd
 
     @property
-    def corner(self) -> float:
-        """Roll-off frequency [Hz] (0: white)."""
-        return self._corner
+    def corner_frequency(self) -> float:
+        """Roll-off frequency f_c [Hz] (0: white)."""
+        return self._fc
 
     @property
     def sigma(self) -> np.ndarray:
@@ -334,7 +329,7 @@ class AttitudeJitter(_Stream):
         """One-sided PSD per axis, shape ``f.shape + (3,)`` [rad²/Hz]."""
         freq = np.asarray(f, dtype=float)
         gain = np.ones(freq.shape)
-        if self._corner > 0:
+        if self._fc > 0:
             _, h = signal.freqz(self._b, self._a, worN=freq.ravel(), fs=self._fs)
             gain = (np.abs(h) ** 2).reshape(freq.shape)
         return gain[..., None] * self._asd**2
@@ -342,7 +337,7 @@ class AttitudeJitter(_Stream):
     def _generate(self, n: int) -> np.ndarray:
         out = self._rng.standard_normal((n, 3))
         out *= self._sigma
-        if self._corner > 0 and n:
+        if self._fc > 0 and n:
             out, self._zi = signal.lfilter(self._b, self._a, out, axis=0, zi=self._zi)
         return out
 

@@ -17,9 +17,6 @@ expected and the received value::
     [motion]     residual_asd, residual_corner, signal = [{amplitude, frequency, phase}, …]
     [attitude]   jitter_asd, jitter_corner
     [simulation] duration, seed, chunk_duration
-
-``sensors.directions``, the old spelling of ``sensors.sensor_direction`` (the data format's
-name), is still read, with a DeprecationWarning.
 """
 
 from __future__ import annotations
@@ -29,7 +26,6 @@ import dataclasses
 import difflib
 import math
 import typing
-import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -204,9 +200,6 @@ _LAYOUTS = ("octahedral", "icosahedral", "even", "custom")
 _MODELS = ("simplified", "full", "direct")
 _EVEN_COUNTS = tuple(range(6, 19, 2))
 
-#: Old spellings of scenario keys, still read with a DeprecationWarning: (section, old) -> new.
-DEPRECATED_KEYS: dict[tuple[str, str], str] = {("sensors", "directions"): "sensor_direction"}
-
 
 @dataclass(frozen=True)
 class SensorConfig:
@@ -221,7 +214,7 @@ class SensorConfig:
         K for the named layouts [1].
     sensor_direction : tuple of 3-tuples of float
         The custom layout's unit vectors ŝ^k in the housing frame [1] (the data format's
-        ``sensor_direction``; the TOML key ``directions`` is its deprecated spelling).
+        ``sensor_direction``).
     noise_asd : float
         White one-sided ASD of each sensor's sampled output [m/√Hz].
     noise_knee_frequency : float
@@ -278,14 +271,6 @@ class SensorConfig:
     def n_sensors(self) -> int:
         """K, the number of sensors [1]."""
         return len(self.sensor_direction) if self.layout == "custom" else self.count
-
-    @property
-    def directions(self) -> tuple[tuple[float, ...], ...]:
-        """Deprecated spelling of :attr:`sensor_direction`."""
-        warnings.warn("SensorConfig.directions is deprecated and will be removed in the next release; "
-                      "use SensorConfig.sensor_direction",
-                      DeprecationWarning, stacklevel=2)
-        return self.sensor_direction
 
 
 @dataclass(frozen=True)
@@ -472,11 +457,6 @@ class Scenario:
         d = self.to_dict()
         if section not in d:
             fail("section", "one of " + ", ".join(d), section, ScenarioError)
-        for old, new in DEPRECATED_KEYS.items():
-            if old[0] == section and old[1] in values:
-                warnings.warn(f"{section}.{old[1]} is deprecated and will be refused in the next release; "
-                              f"use {section}.{new}", DeprecationWarning, stacklevel=2)
-                values[new] = values.pop(old[1])
         d[section].update(values)
         return scenario_from_dict(d, source=self.source)
 
@@ -546,14 +526,6 @@ def _build(cls: type, data: dict[str, Any], where: str) -> Any:
     names = [f.name for f in dataclasses.fields(cls)]
     kwargs = {}
     for key, value in data.items():
-        new = DEPRECATED_KEYS.get((where.rstrip("."), key))
-        if new is not None:
-            warnings.warn(f"{where}{key} is deprecated and will be refused in the next release; use {where}{new}",
-                          DeprecationWarning, stacklevel=2)
-            if new in data:
-                fail(where + key, f"no {where}{key} beside {where}{new} (the same key, spelled twice)", value,
-                     ScenarioError)
-            key = new
         if key not in names:
             _unknown(key, where, names)
         kwargs[key] = _convert(value, hints[key], where + key)

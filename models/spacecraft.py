@@ -193,7 +193,7 @@ class SpacecraftDisturbances:
         if prm.attitude_corner >= 0.5 * self.sample_rate:
             fail("spacecraft.attitude_corner", f"a frequency below Nyquist = {0.5 * self.sample_rate:g} Hz",
                  prm.attitude_corner)
-        self._attitude = AttitudeJitter(self.sample_rate, prm.attitude_asd, corner=prm.attitude_corner,
+        self._attitude = AttitudeJitter(self.sample_rate, prm.attitude_asd, corner_frequency=prm.attitude_corner,
                                         rng=self._rngs[3])
 
     def attitude(self, n: int) -> np.ndarray:

@@ -7,7 +7,7 @@ import control
 import numpy as np
 import pytest
 
-from models.dragfree import _loop, design
+from models.dragfree import design, loop_transfer
 from models.spacecraft import (
     SpacecraftDisturbances,
     SpacecraftParameters,
@@ -55,7 +55,7 @@ def test_design_meets_the_margins_with_the_delay():
     # lower margin counts too), checked on the closed-loop poles directly.
     plant = linear_plant()
     for factor in (0.5, 2.0):
-        closed = control.feedback(factor * _loop(d.discrete, plant, d.dt, d.delay), 1)
+        closed = control.feedback(factor * loop_transfer(d.discrete, plant, d.dt, d.delay), 1)
         assert np.all(np.abs(control.poles(closed)) < 1.0), factor
     # ±50% spacecraft mass: still stable, margins reported
     for key in ("mass_x0.5", "mass_x1.5"):

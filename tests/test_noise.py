@@ -172,18 +172,18 @@ def test_attitude_jitter_psd_and_sigma() -> None:
 
 def test_attitude_jitter_with_a_corner_rolls_off_as_f_squared() -> None:
     nperseg = 256
-    gen = AttitudeJitter(FS, 30e-6, corner=0.05 * FS, rng=np.random.default_rng(18))
+    gen = AttitudeJitter(FS, 30e-6, corner_frequency=0.05 * FS, rng=np.random.default_rng(18))
     x = gen.draw(nperseg * N_AVERAGES)
     f, p, m = _welch(x, nperseg)
     bins = slice(2, nperseg // 2, 2)
     _assert_in_band(p[bins], gen.psd(f[bins]), m)
     # white below the corner, (corner/f)² above it in ASD
-    slow = AttitudeJitter(FS, 30e-6, corner=0.005 * FS, rng=np.random.default_rng(0))
+    slow = AttitudeJitter(FS, 30e-6, corner_frequency=0.005 * FS, rng=np.random.default_rng(0))
     psd = slow.psd(np.array([0.0001 * FS, 0.05 * FS]))[:, 0]
     assert math.sqrt(psd[0]) == pytest.approx(30e-6, rel=1e-3)
     assert math.sqrt(psd[1]) == pytest.approx(30e-6 * (0.005 / 0.05) ** 2, rel=0.05)
-    with pytest.raises(InputValueError, match=r"^corner: expected a number in \[0, 500\) \[Hz\], got 600\.0$"):
-        AttitudeJitter(FS, 1e-6, corner=0.6 * FS, rng=np.random.default_rng(0))
+    with pytest.raises(InputValueError, match=r"^corner_frequency: expected a number in \[0, 500\) \[Hz\], got 600\.0$"):
+        AttitudeJitter(FS, 1e-6, corner_frequency=0.6 * FS, rng=np.random.default_rng(0))
 
 
 # --------------------------------------------------------- seeding, chunk invariance
@@ -193,7 +193,7 @@ def _factories():
         "knee": lambda rng: SensorNoise(5, FS, ASD, knee_frequency=0.5, rng=rng),
         "drag_free": lambda rng: DragFreeResidual(FS, 1e-9, 0.1, rng=rng),
         "attitude": lambda rng: AttitudeJitter(FS, 1e-6, rng=rng),
-        "attitude_corner": lambda rng: AttitudeJitter(FS, 1e-6, corner=0.02 * FS, rng=rng),
+        "attitude_corner": lambda rng: AttitudeJitter(FS, 1e-6, corner_frequency=0.02 * FS, rng=rng),
     }
 
 
@@ -218,12 +218,6 @@ def test_chunk_invariance_bit_identical(kind: str, sizes: list[int]) -> None:
     assert np.array_equal(np.concatenate(parts, axis=0), whole)
     assert gen.samples_drawn == sum(sizes)
     assert all(p.shape == (n, gen.n_channels) for p, n in zip(parts, sizes))
-
-
-def test_step_is_draw() -> None:
-    a = SensorNoise(2, FS, ASD, rng=np.random.default_rng(0))
-    b = SensorNoise(2, FS, ASD, rng=np.random.default_rng(0))
-    assert np.array_equal(a.step(10), b.draw(10))
 
 
 def test_amplitude_does_not_change_realisation() -> None:

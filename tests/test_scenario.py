@@ -1,7 +1,6 @@
 """Scenario files (models.scenario)."""
 
 import tomllib
-import warnings
 from pathlib import Path
 
 import pytest
@@ -63,25 +62,19 @@ def test_invalid_scenarios_name_the_key(data, kind, match):
     assert isinstance(caught.value, TypeError) == (kind is ScenarioTypeError)
 
 
-def test_old_spelling_of_sensor_direction_loads_the_same_scenario_and_warns(tmp_path):
+def test_the_old_spelling_of_sensor_direction_is_an_unknown_key(tmp_path):
+    """``sensors.directions`` is refused like any unknown key, in a file and in replace, with
+    the key it resembles and the keys expected."""
     rows = "[[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]"
-    new, old = tmp_path / "new.toml", tmp_path / "old.toml"
-    new.write_text(f"[sensors]\nlayout = 'custom'\nsensor_direction = {rows}\n")
+    old = tmp_path / "old.toml"
     old.write_text(f"[sensors]\nlayout = 'custom'\ndirections = {rows}\n")
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the current spelling does not warn
-        expected = load_scenario(new)
-    with pytest.warns(DeprecationWarning, match=r"^sensors\.directions is deprecated and will be refused in the next release; use sensors\.sensor_direction$"):
-        got = load_scenario(old)
-    assert got == expected and got.sensors.n_sensors == 6
-    with pytest.warns(DeprecationWarning, match=r"^sensors\.directions is deprecated"):
-        replaced = Scenario().replace("sensors", layout="custom", directions=expected.sensors.sensor_direction)
-    assert replaced.sensors == expected.sensors
-    with pytest.warns(DeprecationWarning, match=r"^SensorConfig\.directions is deprecated"):
-        assert got.sensors.directions == expected.sensors.sensor_direction
-    both = {"sensors": {"layout": "custom", "directions": [], "sensor_direction": []}}
-    with pytest.warns(DeprecationWarning), pytest.raises(ScenarioError, match=r"^sensors\.directions: expected no "):
-        scenario_from_dict(both)
+    expected = (r"sensors\.directions: unknown key \(did you mean 'sensor_direction'\?\); expected one of: "
+                r"layout, count, sensor_direction, noise_asd, noise_knee_frequency, sample_rate, model, line_tolerance$")
+    with pytest.raises(ScenarioError, match=r"^.*old\.toml: " + expected):
+        load_scenario(old)
+    with pytest.raises(ScenarioError, match="^" + expected):
+        Scenario().replace("sensors", layout="custom", directions=[[1.0, 0.0, 0.0]])
+    assert not hasattr(Scenario().sensors, "directions")
 
 
 def test_load_errors_name_the_file(tmp_path):

@@ -37,7 +37,7 @@ from estimators.factory import estimator_config, make_estimator
 from estimators.kalman import output_filter_taps
 from estimators.metrics import asd_log, shortest_record
 from models.controller import HeldController
-from models.dragfree import _loop, design
+from models.dragfree import design, loop_transfer
 from models.plant import Plant
 from models.sensors import geometry_matrix, mc_noise_floor
 from models.spacecraft import (
@@ -547,7 +547,7 @@ def _plots(out_dir: Path, loop, plant, spectra) -> list[str]:
 
     f, asd, fe, asd_err, floor, predicted_att = spectra
     out_dir.mkdir(parents=True, exist_ok=True)
-    lg = _loop(loop.discrete, plant, loop.dt, loop.delay)
+    lg = loop_transfer(loop.discrete, plant, loop.dt, loop.delay)
     freq = np.logspace(-4, math.log10(0.45 / loop.dt), 400)
     resp = np.array([complex(lg(np.exp(2j * math.pi * fr * loop.dt))) for fr in freq])
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
