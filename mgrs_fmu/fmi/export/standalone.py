@@ -151,11 +151,65 @@ def _dist_info(dist: importlib.metadata.Distribution) -> Path:
                        "got none: a self-contained FMU cannot carry its metadata")
 
 
+def _site_module(add, name: str, path: Path, site: Path, pydir: str) -> str:
+    """Carry the site-packages module ``name`` at ``path`` (see the module notes: a top-level
+    module as its file, a module of a top package with that package's own files, a module of
+    a subpackage with the subpackage whole); return its top-level package."""
+    rel = path.relative_to(site)
+    if len(rel.parts) == 1:  # a top-level module
+        add(f"{pydir}/site-packages/{rel}", path)
+    elif len(rel.parts) == 2:  # a module of the top package: its own files, no subpackage
+        for f in sorted((site / rel.parts[0]).iterdir()):
+            if f.is_file() and not f.name.endswith(_SKIP_SUFFIXES):
+                add(f"{pydir}/site-packages/{f.relative_to(site)}", f)
+    else:  # a module of a subpackage: the subpackage whole
+        for f in _tree(site / rel.parts[0] / rel.parts[1]):
+            add(f"{pydir}/site-packages/{f.relative_to(site)}", f)
+    return rel.parts[0].split(".")[0] if len(rel.parts) == 1 else rel.parts[0]
+
+
+def _carry_module(add, name: str, path: Path, sites: list[Path], pydir: str) -> str | None:
+    """Carry the module ``name`` at ``path``, from the standard library or a site-packages
+    folder; return its top-level package if it is a third-party one."""
+    stdlib = Path(sysconfig.get_paths()["stdlib"]).resolve()
+    dynload = stdlib / "lib-dynload"
+    if path.is_relative_to(dynload):
+        add(f"{pydir}/lib-dynload/{path.name}", path)
+    elif path.is_relative_to(stdlib):
+        rel = path.relative_to(stdlib)
+        if "site-packages" in rel.parts:
+            return None
+        if len(rel.parts) > 1:  # a module of a stdlib package: the package whole
+            for f in _tree(stdlib / rel.parts[0]):
+                add(f"{pydir}/{f.relative_to(stdlib)}", f)
+        else:
+            add(f"{pydir}/{rel}", path)
+    else:
+        site = next((s for s in sites if path.is_relative_to(s)), None)
+        if site is None:
+            raise RuntimeError(f"module {name} ({path}) is neither in the standard library nor in a "
+                               "site-packages directory: a self-contained FMU cannot carry it")
+        return _site_module(add, name, path, site, pydir)
+    return None
+
+
+def _carry_distributions(runtime: Runtime, add, tops: set[str], pydir: str) -> None:
+    """The ``.dist-info`` of the distributions of the packages carried, and their versions
+    and RECORD digests, for version checks."""
+    by_top = importlib.metadata.packages_distributions()
+    for top in sorted(tops):
+        for dist_name in by_top.get(top, []):
+            dist = importlib.metadata.distribution(dist_name)
+            base = _dist_info(dist)
+            for f in _tree(base):
+                add(f"{pydir}/site-packages/{base.name}/{f.relative_to(base)}", f)
+            runtime.distributions[dist.metadata["Name"]] = {"version": dist.version, "record": record_digest(dist),
+                                                            "top": sorted(t for t, d in by_top.items() if dist_name in d)}
+
+
 def collect_runtime(found: dict, *, exclude: list[Path]) -> Runtime:
     """The files, preloads and distributions of the runtime for what :func:`discover` found;
     modules under ``exclude`` (the checkout, the staged FMU) are the bundle's, not carried."""
-    stdlib = Path(sysconfig.get_paths()["stdlib"]).resolve()
-    dynload = stdlib / "lib-dynload"
     sites = sorted({Path(p).resolve() for p in sys.path if p and Path(p).name in ("site-packages", "dist-packages")
                     and Path(p).is_dir()}, key=lambda p: -len(str(p)))
     exclude = [p.resolve() for p in exclude]
@@ -170,43 +224,10 @@ def collect_runtime(found: dict, *, exclude: list[Path]) -> Runtime:
         path = Path(file)
         if any(path.is_relative_to(p) for p in exclude) or name.startswith("__editable__") or name == "_distutils_hack":
             continue
-        if path.is_relative_to(dynload):
-            add(f"{pydir}/lib-dynload/{path.name}", path)
-        elif path.is_relative_to(stdlib):
-            rel = path.relative_to(stdlib)
-            if "site-packages" in rel.parts:
-                continue
-            if len(rel.parts) > 1:  # a module of a stdlib package: the package whole
-                for f in _tree(stdlib / rel.parts[0]):
-                    add(f"{pydir}/{f.relative_to(stdlib)}", f)
-            else:
-                add(f"{pydir}/{rel}", path)
-        else:
-            site = next((s for s in sites if path.is_relative_to(s)), None)
-            if site is None:
-                raise RuntimeError(f"module {name} ({path}) is neither in the standard library nor in a "
-                                   "site-packages directory: a self-contained FMU cannot carry it")
-            rel = path.relative_to(site)
-            tops.add(rel.parts[0].split(".")[0] if len(rel.parts) == 1 else rel.parts[0])
-            if len(rel.parts) == 1:  # a top-level module
-                add(f"{pydir}/site-packages/{rel}", path)
-            elif len(rel.parts) == 2:  # a module of the top package: its own files, no subpackage
-                for f in sorted((site / rel.parts[0]).iterdir()):
-                    if f.is_file() and not f.name.endswith(_SKIP_SUFFIXES):
-                        add(f"{pydir}/site-packages/{f.relative_to(site)}", f)
-            else:  # a module of a subpackage: the subpackage whole
-                for f in _tree(site / rel.parts[0] / rel.parts[1]):
-                    add(f"{pydir}/site-packages/{f.relative_to(site)}", f)
-    # the distributions of the packages carried: their metadata, for version checks
-    by_top = importlib.metadata.packages_distributions()
-    for top in sorted(tops):
-        for dist_name in by_top.get(top, []):
-            dist = importlib.metadata.distribution(dist_name)
-            base = _dist_info(dist)
-            for f in _tree(base):
-                add(f"{pydir}/site-packages/{base.name}/{f.relative_to(base)}", f)
-            runtime.distributions[dist.metadata["Name"]] = {"version": dist.version, "record": record_digest(dist),
-                                                            "top": sorted(t for t, d in by_top.items() if dist_name in d)}
+        top = _carry_module(add, name, path, sites, pydir)
+        if top is not None:
+            tops.add(top)
+    _carry_distributions(runtime, add, tops, pydir)
     # libpython, and the interpreter for a child process
     libdir = Path(sysconfig.get_config_var("LIBDIR"))
     soname = sysconfig.get_config_var("INSTSONAME")
