@@ -80,4 +80,3 @@ html_static_path = ["_static"]
 html_css_files = ["mgrs.css"]
 html_show_sourcelink = False
 html_copy_source = False
-pygments_style = "sphinx"

@@ -105,6 +105,8 @@ class CommandLine(Directive):
                 text = (text + "; " if text else "") + "one of " + ", ".join(str(c) for c in action.choices)
             if action.required and action.option_strings:
                 text = (text + " " if text else "") + "(required)"
+            if not action.option_strings and not text:
+                text = "positional"
             item += nodes.definition("", nodes.paragraph(text=text or "—"))
             items += item
         if len(items):
