@@ -215,7 +215,8 @@ def test_ssp_runs_in_libcosim_and_fmpy(plant_fmu, estimator_fmu, tmp_path):
     Python master (no delay) the estimates differ by the one-sample shift of the data only:
     within the stated standard deviations."""
     from estimators.kalman import KalmanEstimator
-    from mgrs_fmu.fmi.host.system import export_ssp, load_system, run_ssp, run_system
+    from mgrs_fmu.fmi.host.ssp import export_ssp, run_ssp
+    from mgrs_fmu.fmi.host.system import load_system, run_system
 
     system_file = _system(tmp_path, plant_fmu[0], estimator_fmu)
     system_file.write_text(system_file.read_text().replace('parameters = { method = "kf" }\n', "")

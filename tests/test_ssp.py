@@ -1,4 +1,4 @@
-"""SSP archives with parameters (mgrs_fmu/fmi/host/system.py: export_ssp, run_ssp).
+"""SSP archives with parameters (mgrs_fmu/fmi/host/ssp.py: export_ssp, run_ssp).
 
 The system: plant → estimator (z[1..6]); plant z[1..3] → controller u[1..3] and the
 estimator's ``estimates`` → the controller's ``input_count``. The controller is a running
@@ -98,7 +98,7 @@ def test_export_writes_the_parameters_as_typed_inline_bindings(fmus, tmp_path):
     from fmpy.ssp.ssd import read_ssd, validate_tree
     from lxml import etree
 
-    from mgrs_fmu.fmi.host.system import export_ssp
+    from mgrs_fmu.fmi.host.ssp import export_ssp
 
     ssp = export_ssp(_system(tmp_path, fmus, _merge(PARAMETERS, STRING)), tmp_path / "system.ssp")
     text = zipfile.ZipFile(ssp).read("SystemStructure.ssd")
@@ -144,7 +144,7 @@ def test_export_writes_what_omsimulator_needs(fmus, tmp_path):
 
     from fmpy.ssp.ssd import read_ssd
 
-    from mgrs_fmu.fmi.host.system import export_ssp
+    from mgrs_fmu.fmi.host.ssp import export_ssp
 
     system = _system(tmp_path, fmus, PARAMETERS)
     system.record += [("controller", "hold_without_new_input"), ("estimator", "dropouts")]
@@ -179,7 +179,8 @@ def test_export_writes_what_omsimulator_needs(fmus, tmp_path):
 def test_libcosim_runs_the_archive_with_the_parameters(fmus, tmp_path):
     """libcosim on the archive equals libcosim on the system file with the same start values,
     bit for bit, in every recorded output; with the FMUs' defaults every one of them differs."""
-    from mgrs_fmu.fmi.host.system import export_ssp, run_ssp, run_system
+    from mgrs_fmu.fmi.host.ssp import export_ssp, run_ssp
+    from mgrs_fmu.fmi.host.system import run_system
 
     system = _system(tmp_path, fmus, _merge(PARAMETERS, STRING))
     got = run_ssp(export_ssp(system, tmp_path / "system.ssp"), system.stop_time, system.step, record=system.record)
@@ -209,7 +210,8 @@ def test_fmpy_runs_the_archive_with_the_parameters(fmus, tmp_path):
     the first estimates) therefore equal libcosim's run of the same steps exactly; the
     estimate differs by the estimator's first sample (0 instead of z(0)), far less than
     the parameters change it."""
-    from mgrs_fmu.fmi.host.system import export_ssp, run_ssp, run_system
+    from mgrs_fmu.fmi.host.ssp import export_ssp, run_ssp
+    from mgrs_fmu.fmi.host.system import run_system
 
     system = _system(tmp_path, fmus, PARAMETERS)
     got = run_ssp(export_ssp(system, tmp_path / "system.ssp"), system.stop_time, system.step, engine="fmpy")
@@ -234,7 +236,7 @@ def test_fmpy_runs_the_archive_with_the_parameters(fmus, tmp_path):
     ("prefix name", "component plant2: parameter 'seed': fmpy.ssp would apply 'plant2.seed' to component plant"),
 ])
 def test_fmpy_refuses_what_it_cannot_apply(fmus, tmp_path, case, message):
-    from mgrs_fmu.fmi.host.system import export_ssp, run_ssp
+    from mgrs_fmu.fmi.host.ssp import export_ssp, run_ssp
 
     if case == "string":
         system = _system(tmp_path, fmus, STRING)
@@ -258,7 +260,7 @@ def test_a_value_libcosim_drops_is_an_error(fmus, tmp_path):
     """SSP 1.0: a later ParameterBinding overrides an earlier one; libcosim applies only the
     first binding of a component (its default parameter set): the value it left out is
     named, not dropped."""
-    from mgrs_fmu.fmi.host.system import export_ssp, run_ssp
+    from mgrs_fmu.fmi.host.ssp import export_ssp, run_ssp
 
     system = _system(tmp_path, fmus, {"plant": {"seed": 7}})
     ssp = export_ssp(system, tmp_path / "system.ssp")
@@ -273,7 +275,7 @@ def test_a_value_libcosim_drops_is_an_error(fmus, tmp_path):
 
 @pytest.mark.parametrize("engine", ["libcosim", "fmpy"])
 def test_bindings_neither_engine_reads_are_refused(fmus, tmp_path, engine):
-    from mgrs_fmu.fmi.host.system import export_ssp, run_ssp
+    from mgrs_fmu.fmi.host.ssp import export_ssp, run_ssp
 
     system = _system(tmp_path, fmus, {"plant": {"seed": 7}})
     ssp = export_ssp(system, tmp_path / "system.ssp")
@@ -298,7 +300,7 @@ def test_bindings_neither_engine_reads_are_refused(fmus, tmp_path, engine):
                                r"\(libcosim applies no other\), got causality output"),
 ])
 def test_export_refuses_parameters_it_cannot_write(fmus, tmp_path, parameters, message):
-    from mgrs_fmu.fmi.host.system import export_ssp
+    from mgrs_fmu.fmi.host.ssp import export_ssp
 
     system = _system(tmp_path, fmus, parameters)
     with pytest.raises(ValueError, match=message):
@@ -326,7 +328,7 @@ def test_an_archive_that_travels_carries_self_contained_fmus_and_runs_the_same(f
     """export_ssp(..., self_contained=True), what `mgrs cosim --export-ssp` writes: every FMU
     in the archive carries its runtime, and libcosim runs the archive to the same recorded
     outputs, bit for bit, as the archive of linked FMUs."""
-    from mgrs_fmu.fmi.host.system import export_ssp, run_ssp
+    from mgrs_fmu.fmi.host.ssp import export_ssp, run_ssp
 
     system = _system(tmp_path, fmus, _merge(PARAMETERS, STRING))
     travels = export_ssp(system, tmp_path / "travels.ssp", self_contained=True)
@@ -345,7 +347,7 @@ def test_a_failed_export_leaves_nothing_behind(fmus, tmp_path):
     """An archive whose writing fails (here: a plant FMU whose record names another Python, so
     no self-contained copy of it can be made here) raises the reason and leaves neither the
     archive nor its hidden .part file."""
-    from mgrs_fmu.fmi.host.system import export_ssp
+    from mgrs_fmu.fmi.host.ssp import export_ssp
 
     other = tmp_path / "plant_py27.fmu"
     with zipfile.ZipFile(fmus["plant"]) as src, zipfile.ZipFile(other, "w") as dst:

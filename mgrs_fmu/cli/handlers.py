@@ -235,7 +235,8 @@ def fmu_check(args: argparse.Namespace) -> int:
 
 
 def cosim(args: argparse.Namespace) -> int:
-    from ..fmi.host.system import export_ssp, load_system, run_system, whole_steps
+    from ..fmi.host.ssp import export_ssp
+    from ..fmi.host.system import load_system, run_system, whole_steps
     from ..io import atomic_path
 
     _refuse_overwrite("--output", [args.output], {"SYSTEM.toml": args.system})
