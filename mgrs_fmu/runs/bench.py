@@ -195,53 +195,74 @@ def bench_fmu(*, duration: float = 10.0, mode: str = "linked") -> dict[str, obje
     """
     import tempfile
 
-    import numpy as np
-
     from models.scenario_toml import load_scenario
 
-    from ..fmi.export.builder import build_passthrough_fmu, build_plant_fmu
-    from ._floor import cpu_model, one_core
+    from ._floor import one_core
 
     if mode not in FMU_MODES:
         raise ValueError(f"mode: expected one of {', '.join(FMU_MODES)}, got {mode!r}")
-    built = {"self_contained": mode != "linked"}
-    remote = {"MGRS_FMU_OUT_OF_PROCESS": "1"} if mode == "out-of-process" else {}
     root = Path(__file__).resolve().parents[2]
     paper = root / "scenarios" / "paper.toml"
     scenario = load_scenario(paper) if paper.is_file() else scenario_from_dict({})
     step = 1.0 / float(scenario.sensors.sample_rate)
     n = int(round(duration / step))
-    k = scenario.sensors.count
     with tempfile.TemporaryDirectory(prefix="mgrs_bench_fmu_") as tmp, threadpool_limits(limits=1), \
             one_core() as core:
-        tmp = Path(tmp)
-        trivial = str(build_passthrough_fmu(tmp / "trivial", period=step, width=k + 1, **built))
-        trivial_io = ([f"u[{i}]" for i in range(1, 7)], [f"y[{i}]" for i in range(1, k + 2)])
-        path = str(build_plant_fmu(tmp, scenario, **built))
-        plant_io = ([f"p.{a}" for a in "xyz"] + [f"attitude.{a}" for a in "xyz"],
-                    [f"z[{i}]" for i in range(1, k + 1)] + ["spin_phase"])
-        with _environment(remote):
-            floor_wall, _ = _fmpy_wall(trivial, tmp / "trivial_unzipped", *trivial_io, step, n)
-            fmu_wall, setup = _fmpy_wall(path, tmp / "unzipped", *plant_io, step, n)
-        program = _c_host_program(tmp)
-        c_floor = None if program is None else _c_host_wall(program, trivial, tmp / "c_trivial", step, n,
-                                                             trivial_io[1], remote)
-        c_host = None if program is None else _c_host_wall(program, path, tmp / "c_plant", step, n, plant_io[1],
-                                                           remote)
-        # The library references: the shortest of three runs, each from a fresh plant (a
-        # single run moved 2x between runs on an idle machine).
-        p = np.zeros(3)
-        one_wall = chunk_wall = math.inf
-        for _ in range(3):
-            stepper = Plant(scenario, attitude_input=True).sample_stepper()
-            t0 = time.perf_counter()
-            for _ in range(n):
-                stepper.step(p, p)
-            one_wall = min(one_wall, time.perf_counter() - t0)
-            plant = Plant(scenario)
-            t0 = time.perf_counter()
-            plant.step(n)
-            chunk_wall = min(chunk_wall, time.perf_counter() - t0)
+        walls = _fmu_walls(Path(tmp), scenario, step, n, mode)
+        walls.update(zip(("one", "chunk"), _library_walls(scenario, n)))
+    return _fmu_figures(walls, mode, scenario.sensors.count, step, n, core)
+
+
+def _fmu_walls(tmp: Path, scenario: Scenario, step: float, n: int, mode: str) -> dict[str, float | None]:
+    """Wall times [s] of ``n`` steps of the plant FMU (``fmu``, its set-up ``setup``) and of
+    the pass-through floor (``floor``) through fmpy, and the same in the C host (``c_host``,
+    ``c_floor``; None without a C compiler), the FMUs built and run as ``mode`` says."""
+    from ..fmi.export.builder import build_passthrough_fmu, build_plant_fmu
+
+    built = {"self_contained": mode != "linked"}
+    remote = {"MGRS_FMU_OUT_OF_PROCESS": "1"} if mode == "out-of-process" else {}
+    k = scenario.sensors.count
+    trivial = str(build_passthrough_fmu(tmp / "trivial", period=step, width=k + 1, **built))
+    trivial_io = ([f"u[{i}]" for i in range(1, 7)], [f"y[{i}]" for i in range(1, k + 2)])
+    path = str(build_plant_fmu(tmp, scenario, **built))
+    plant_io = ([f"p.{a}" for a in "xyz"] + [f"attitude.{a}" for a in "xyz"],
+                [f"z[{i}]" for i in range(1, k + 1)] + ["spin_phase"])
+    with _environment(remote):
+        floor_wall, _ = _fmpy_wall(trivial, tmp / "trivial_unzipped", *trivial_io, step, n)
+        fmu_wall, setup = _fmpy_wall(path, tmp / "unzipped", *plant_io, step, n)
+    program = _c_host_program(tmp)
+    c_floor = None if program is None else _c_host_wall(program, trivial, tmp / "c_trivial", step, n,
+                                                         trivial_io[1], remote)
+    c_host = None if program is None else _c_host_wall(program, path, tmp / "c_plant", step, n, plant_io[1],
+                                                       remote)
+    return {"floor": floor_wall, "fmu": fmu_wall, "setup": setup, "c_floor": c_floor, "c_host": c_host}
+
+
+def _library_walls(scenario: Scenario, n: int) -> tuple[float, float]:
+    """The library references [s]: ``n`` samples one at a time (``Plant.sample_stepper``)
+    and in one chunk (``Plant.step``), the shortest of three runs each, each from a fresh
+    plant (a single run moved 2x between runs on an idle machine)."""
+    p = np.zeros(3)
+    one_wall = chunk_wall = math.inf
+    for _ in range(3):
+        stepper = Plant(scenario, attitude_input=True).sample_stepper()
+        t0 = time.perf_counter()
+        for _ in range(n):
+            stepper.step(p, p)
+        one_wall = min(one_wall, time.perf_counter() - t0)
+        plant = Plant(scenario)
+        t0 = time.perf_counter()
+        plant.step(n)
+        chunk_wall = min(chunk_wall, time.perf_counter() - t0)
+    return one_wall, chunk_wall
+
+
+def _fmu_figures(walls: dict[str, float | None], mode: str, k: int, step: float, n: int,
+                 core: object) -> dict[str, object]:
+    """The figures of :func:`bench_fmu` from its wall times."""
+    from ._floor import cpu_model
+
+    fmu_wall, floor_wall, c_host, c_floor = walls["fmu"], walls["floor"], walls["c_host"], walls["c_floor"]
     return {
         "benchmark": "fmu",
         "mode": mode,
@@ -253,10 +274,10 @@ def bench_fmu(*, duration: float = 10.0, mode: str = "linked") -> dict[str, obje
         "floor_real_time_factor": n * step / floor_wall,
         "fmu_us_per_step": 1e6 * fmu_wall / n,
         "floor_us_per_step": 1e6 * floor_wall / n,
-        "library_us_per_sample_one_at_a_time": 1e6 * one_wall / n,
-        "overhead_ratio_vs_library": fmu_wall / one_wall,
-        "overhead_ratio_vs_library_chunked": fmu_wall / chunk_wall,
-        "fmu_setup_s": setup,
+        "library_us_per_sample_one_at_a_time": 1e6 * walls["one"] / n,
+        "overhead_ratio_vs_library": fmu_wall / walls["one"],
+        "overhead_ratio_vs_library_chunked": fmu_wall / walls["chunk"],
+        "fmu_setup_s": walls["setup"],
         "c_host_real_time_factor": None if c_host is None else n * step / c_host,
         "c_host_floor_ratio": None if c_host is None else c_host / c_floor,
         "c_host_floor_real_time_factor": None if c_floor is None else n * step / c_floor,
