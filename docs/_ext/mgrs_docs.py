@@ -174,8 +174,15 @@ def _notes_without_glob(app: Sphinx, docname: str, source: list[str]) -> None:
         source[0] = re.sub(r"```\{toctree\}.*?```", "No notes yet.", source[0], flags=re.S)
 
 
+def _reread_notes_index(app: Sphinx, env: Any, added: set[str], changed: set[str], removed: set[str]) -> list[str]:
+    """``notes/index`` is read again on every build: what it lists depends on the other files of
+    ``notes/``, not on its own text."""
+    return ["notes/index"]
+
+
 def setup(app: Sphinx) -> dict[str, Any]:
     app.connect("source-read", _notes_without_glob)
+    app.connect("env-get-outdated", _reread_notes_index)
     app.add_directive("mgrs-cli", CommandLine)
     # after numpydoc (priority 500) has turned the docstring into reST
     app.connect("autodoc-process-docstring", _process_docstring, priority=600)
