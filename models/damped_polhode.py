@@ -20,28 +20,9 @@ middle sample, θ_a, and each sample t of the block is given the Taylor polynomi
 
 (K = ``TAYLOR_ORDER`` = 16). The derivatives are exact: d^l(θ) = exp(−iθJ_y), so
 ∂^k d^l = X^k d^l with X = −iJ_y, the real tridiagonal matrix
-X_{m,m+1} = ½√(l(l+1) − m(m+1)), X_{m+1,m} = −X_{m,m+1} (:func:`taylor_harmonics`).
-
-Synthesis. A block is cut into sub-blocks of M samples (``SUB_BLOCK`` = 32768, fewer where
-the tolerance asks, the last one shorter), again on the absolute index. Around the middle
-sample c of a sub-block (b = i − c, |b| <= M/2) each line e^{inψ_p + imφ_p} (m = n + j) is
-
-    e^{iΦ_c} e^{iν b} e^{imε(b)},   ν = nψ_p' + mφ_p'(c),   ε(b) = φ_p(c + b) − φ_p(c) − φ_p'(c) b
-
-(ε, the bend of the polhode phase as Ω_p drifts, summed in closed form by :func:`_bend`), and
-the block's polynomial is re-centred at θ_c = θ_p(c) exactly (c'_k = Σ_{j>=k} c_j
-(θ_c − θ_a)^{j−k}/(j−k)!). With δ = θ_p − θ_c and e^{imε} = Σ_q (imε)^q/q!, a sample is the
-sum over terms (k, q) of weights w_kq(b) = δ^k/k! ε^q times fixed-frequency line sums with
-strengths c'_k (im)^q/q! e^{iΦ_c}. Terms whose size bound S'_kq |δ|^k/k! |ε|^q (S'_kq = Σ_l
-|c'_k| |m|^q over a sensor's lines and terms, gradient terms at 1 mrad) is small are left out,
-smallest first, while they add up to <= tolerance/8; the bend series is cut at q = 6 (its
-tail bounded by |mε|^7/7!). The weights of the kept terms are Chebyshev polynomials in
-b/(M/2) of the lowest degree D whose largest deviation, over the sub-block's samples, times
-S'_kq adds up to <= tolerance/8; so the sub-block is D + 1 fixed-frequency sums, one per
-Chebyshev degree, each a type-1 non-uniform FFT (FINUFFT) from the lines' frequencies ν to
-the M samples, two real sensors' sums packed in one complex transform. This replaces the
-K + 1 two-dimensional FFTs per sample of the previous synthesis: at the benchmark's figures
-a sub-block takes D = 4: five line sums (12 sensors each) for 32.8 s of samples.
+X_{m,m+1} = ½√(l(l+1) − m(m+1)), X_{m+1,m} = −X_{m,m+1} (:func:`taylor_harmonics`). The
+polynomial is summed over the lines at each sample, sub-block by sub-block, by
+:mod:`models.block_synthesis` (Chebyshev-weighted type-1 non-uniform FFTs).
 
 Error bound. X has norm l (J_y has eigenvalues −l … l), the rows of d^l are unit vectors
 and Σ_n |Y_ln|² = (2l+1)/4π, so the k-th θ-derivative of the shape term of Eq. 11 at any
@@ -54,30 +35,21 @@ phases is bounded by B_k = Σ_l l^k ‖A_l‖ √((2l+1)/4π) [m/rad^k] (:func:`
 this is below the tolerance (the scenario's ``line_tolerance``). The bound is for the
 unfiltered surface summed over all lines; the kept lines (|n| <= N, |j| <= B chosen at
 θ_0, which only shrink as θ_p falls) and the anti-alias gains (at most 1) are taken as
-covered by it. The synthesis of the polynomial adds, per sample and sensor, at most
-tolerance/8 (terms left out) + tolerance/8 (bend tail) + tolerance/8 (the weights' fit) +
-tolerance/8 (phase rounding, below) + tolerance/2 (the FFTs: each degree's transform at
-FINUFFT tolerance eps = share/(2 S), its error taken as eps times the strengths' sum, as
-for :class:`~models.synthesis.LineSeries`), so a sample is within 2 × ``line_tolerance`` of
-the untruncated lines, besides the truncation the undamped full model has too. Two floors:
-the FFTs' tolerance is at least 1e-14 (relative to the strengths, as the undamped model's),
-and the phase of a mode b carries ~|b| 2^-52 rad of rounding (the frequency's and FINUFFT's),
-so the sub-block is shortened until that stays below tolerance/8 (not below 16 samples).
-Tested against the block polynomial summed line by line at every sample's phases, and the
-whole against ``model = "direct"`` (Eq. 5 at every sample), in tests/test_damped_polhode.py.
+covered by it. The synthesis of the polynomial adds at most another ``line_tolerance``
+per sample and sensor (:mod:`models.block_synthesis`), so a sample is within
+2 × ``line_tolerance`` of the untruncated lines, besides the truncation the undamped full
+model has too. Tested against the block polynomial summed line by line at every sample's
+phases, and the whole against ``model = "direct"`` (Eq. 5 at every sample), in
+tests/test_damped_polhode.py.
 
 Filter. The lines' frequencies (nω_p + mΩ_p(θ_p))/2π move with θ_p (by ~Ω_p θ_p δ, a
 µHz over a 500 s block at the paper's rates, which through the filter's 2.7 ms delay would
-shift the ~100 nm n = 1 line by ~2e-15 m, above the tolerance), so the anti-alias gain of each
-line is interpolated in θ_p as well (degree ``GAIN_DEGREE`` = 8 at Chebyshev nodes; at the
-benchmark's figures it is within 3.4e-15 of the gain over the block, rounding, against
-4e-11 at degree 2) and multiplied into the Taylor polynomial (:func:`filtered_taylor`). Left out: the filter acts on each line as if its amplitude were
-constant (the amplitudes change on a time scale 1/(γ θ_p l) ~ 1e3 s at l = 1000 and the
-paper's rate, against the filter's group delay of milliseconds).
-
-Speed (K = 16, l_max = 1000, θ_p = 0.01 rad falling at 0.6 µrad/s, one core): blocks of
-7091 s, whose line update (:func:`taylor_harmonics`, 17 orders) takes ~3.5 s; sub-blocks of
-32.8 s with four Chebyshev degrees. See the README for the figures of ``mgrs bench plant``.
+shift the ~100 nm n = 1 line by ~2e-15 m, above the tolerance), so the anti-alias gain of
+each line is interpolated in θ_p as well (degree ``GAIN_DEGREE`` = 8 at Chebyshev nodes)
+and multiplied into the Taylor polynomial (:func:`filtered_taylor`). Left out: the filter
+acts on each line as if its amplitude were constant (the amplitudes change on a time scale
+1/(γ θ_p l) ~ 1e3 s at l = 1000 and the paper's rate, against the filter's group delay of
+milliseconds).
 """
 
 from __future__ import annotations
@@ -85,19 +57,18 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-import finufft
 import numpy as np
 
+from .block_synthesis import BlockLines, sub_block_length, synthesise
 from .harmonics import sph_harm_columns, wigner_d_columns
 from .phase import wrapped_phase
 from .readout import _alm_rows
 from .rigidbody import SymmetricMotion
-from .synthesis import _FFTW_FLAGS
 from .testmass import TestMassShape, degree_norm
 from .validation import fail, integer, positive
 
-__all__ = ["GAIN_DEGREE", "SUB_BLOCK", "TAYLOR_ORDER", "DampedLines", "block_samples", "block_terms", "derivative_bound", "filtered_taylor",
-           "taylor_harmonics"]
+__all__ = ["GAIN_DEGREE", "SUB_BLOCK", "TAYLOR_ORDER", "DampedLines", "block_samples", "block_terms",
+           "derivative_bound", "filtered_taylor", "taylor_harmonics"]
 
 TAYLOR_ORDER = 16
 """Default highest θ-derivative K of the per-block expansion [1]."""
@@ -108,14 +79,7 @@ GAIN_DEGREE = 8
 _MAX_BLOCK = 2**30  # samples: the cap of a block (a slow decay needs no more than one)
 
 SUB_BLOCK = 32768
-"""Default longest sub-block M of the synthesis [samples]."""
-
-_MIN_SUB_BLOCK = 16  # samples: the shortest sub-block a fit bound may halve to
-_MAX_BEND = 6  # highest order Q of the bend expansion
-_MAX_PLANS = 8  # non-uniform FFT plans kept
-_MAX_DEGREE = 8  # highest Chebyshev degree of the weights in a sub-block
-_TWO_PI = np.longdouble("6.28318530717958647692528676655900577")  # 2π in extended precision
-_PHASE_ROUNDING = 2.0**-52  # rad per sample of |b|: the rounding in the phase of a type-1 mode b
+"""Default longest sub-block M of the synthesis [samples] (:mod:`models.block_synthesis`)."""
 
 
 def derivative_bound(shape: TestMassShape, order: int) -> float:
@@ -184,6 +148,19 @@ def _x_apply(up: np.ndarray, down: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
+def _band_layout(l_max: int, n_top: int, reach: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                               tuple[np.ndarray, np.ndarray]]:
+    """Where the band |m − n| <= ``reach`` of each d^l sits: the columns n, the rows m of the
+    recursion (``wide``), the row m of entry (j', n) of the band, whether it is inside |m| <= l_max
+    (d^l is 0 beyond, and X reads 0 there: exact), and its index into the rows of ``wide``."""
+    cols = np.arange(n_top + 1)
+    wide = np.arange(max(-reach, -l_max), min(n_top + reach, l_max) + 1)
+    m_diag = np.arange(-reach, reach + 1)[:, None] + cols[None, :]
+    inside = np.abs(m_diag) <= l_max
+    at = (np.searchsorted(wide, np.clip(m_diag, wide[0], wide[-1])), np.broadcast_to(cols, m_diag.shape))
+    return cols, wide, m_diag, inside, at
+
+
 def taylor_harmonics(shape: TestMassShape, directions: np.ndarray, n_max: int, theta_p: float, *,
                      band: int, order: int, block: int = 16) -> np.ndarray:
     """The coefficients of Eq. 12 and their θ_p-derivatives, C^{(k)}_{n,j} = ∂^k C_{n,j}/∂θ_p^k.
@@ -216,12 +193,7 @@ def taylor_harmonics(shape: TestMassShape, directions: np.ndarray, n_max: int, t
     n_top = min(n_max, l_max)
     dirs = np.atleast_2d(directions)
     y = sph_harm_columns(l_max, n_top, dirs)  # (L+1, N+1, K)
-    reach = band + order
-    cols = np.arange(n_top + 1)
-    wide = np.arange(max(-reach, -l_max), min(n_top + reach, l_max) + 1)  # the rows m of the recursion
-    m_diag = np.arange(-reach, reach + 1)[:, None] + cols[None, :]  # row m of entry (j', n)
-    inside = np.abs(m_diag) <= l_max  # d^l is 0 beyond, and X reads 0 there: exact
-    at = (np.searchsorted(wide, np.clip(m_diag, wide[0], wide[-1])), np.broadcast_to(cols, m_diag.shape))
+    cols, wide, m_diag, inside, at = _band_layout(l_max, n_top, band + order)
     core = slice(order, order + 2 * band + 1)  # j = −band … band
     a_diag = _alm_rows(shape, np.clip(m_diag[core], -l_max, l_max).ravel()).reshape(l_max + 1, 2 * band + 1, -1)
     a_diag *= inside[core][None]
@@ -233,7 +205,7 @@ def taylor_harmonics(shape: TestMassShape, directions: np.ndarray, n_max: int, t
     fill = 0
     powers = np.zeros((order + 1,) + m_diag.shape)  # X^k d^l on the band, [k, j', n]
     for l, d in wigner_d_columns(l_max, cols, theta_p, rows=wide):
-        np.copyto(powers[0], np.where(inside, d[at], 0.0))  # d^l_{n+j', n}, (2·reach + 1, N+1)
+        np.copyto(powers[0], np.where(inside, d[at], 0.0))  # d^l_{n+j', n}, (2·(band + order) + 1, N+1)
         up, down = _x_coefficients(l, m_diag)
         for k in range(order):
             powers[k + 1] = _x_apply(up, down, powers[k])
@@ -348,12 +320,12 @@ class DampedLines:
     order : int
         Highest derivative K in ``terms`` [1].
     sub_block : int
-        Longest sub-block M [1] (module notes, "Synthesis").
+        Longest sub-block M [1] (:mod:`models.block_synthesis`).
 
     Notes
     -----
     A sub-block of M samples around its middle sample c is D + 1 fixed-frequency line sums
-    (type-1 non-uniform FFTs) weighted by Chebyshev polynomials (module notes); blocks and
+    (type-1 non-uniform FFTs) weighted by Chebyshev polynomials (:mod:`models.block_synthesis`); blocks and
     sub-blocks sit on the absolute sample index, so the value of a sample depends on its
     index only, whatever the chunking. One block's coefficients and one sub-block's values
     are kept at a time.
@@ -368,7 +340,7 @@ class DampedLines:
         self.order = integer("order", order, minimum=0)
         self.sub_block = integer("sub_block", sub_block, minimum=1)
         self._terms = terms
-        self._cached: tuple[int, _BlockLines] | None = None
+        self._cached: tuple[int, BlockLines] | None = None
         self._values: tuple[int, int, np.ndarray] | None = None  # (start, count, (Q, S, count))
         self._plans: dict = {}  # non-uniform FFT plans by (length, transforms, tolerance)
         fs = self.sample_rate
@@ -385,7 +357,7 @@ class DampedLines:
                                    offset=-(m.phi0 + m.psi0) / (2 * math.pi)) - excess)
         return spin, polhode
 
-    def _block_lines(self, a: int) -> _BlockLines:
+    def _block_lines(self, a: int) -> BlockLines:
         """The lines of block a (computed when first needed)."""
         if self._cached is None or self._cached[0] != a:
             self._cached = None
@@ -393,25 +365,16 @@ class DampedLines:
             mid = (a * p + 0.5 * (p - 1)) / fs
             theta_a, first, last = (float(x) for x in self.motion.theta(np.array([mid, a * p / fs, (a * p + p - 1) / fs])))
             delta = max(first - theta_a, theta_a - last)
-            self._cached = (a, _BlockLines(np.asarray(self._terms(mid, delta)), mid, theta_a))
+            self._cached = (a, BlockLines(np.asarray(self._terms(mid, delta)), mid, theta_a))
         return self._cached[1]
-
-    def _sub_length(self, a: int) -> int:
-        """Sub-block length M of block a: ``sub_block``, or shorter where the phase rounding of
-        the modes (~|b| 2^-52 rad on lines of size S) would reach tolerance/8 within M/2."""
-        size = float(self._block_lines(a).size[0, 0].max())
-        if size == 0.0:
-            return self.sub_block
-        cap = 2 * math.floor(self.tolerance / (8 * size * _PHASE_ROUNDING))
-        return max(_MIN_SUB_BLOCK, min(self.sub_block, cap))
 
     def _sub_block(self, start: int, count: int) -> np.ndarray:
         """Series values (Q, S, count) of samples start … start+count−1 (one sub-block, kept)."""
         if self._values is None or self._values[:2] != (start, count):
             self._values = None
             lines = self._block_lines(start // self.block)
-            self._values = (start, count, _synthesise(self.motion, self.sample_rate, lines, start, count,
-                                                      self.tolerance, self._plans))
+            self._values = (start, count, synthesise(self.motion, self.sample_rate, lines, start, count,
+                                                     self.tolerance, self._plans))
         return self._values[2]
 
     def values(self, start: int, count: int, attitude: np.ndarray | None = None) -> np.ndarray:
@@ -432,7 +395,7 @@ class DampedLines:
             i = start + pos
             a = i // self.block
             block_end = (a + 1) * self.block
-            length = self._sub_length(a)
+            length = sub_block_length(self._block_lines(a), self.tolerance, self.sub_block)
             s0 = a * self.block + ((i - a * self.block) // length) * length
             s_len = min(length, block_end - s0)
             take = min(s0 + s_len - i, count - pos)
@@ -446,214 +409,6 @@ class DampedLines:
                     part += vals[q].T * attitude[pos: pos + take, q - 1: q]
             pos += take
         return np.zeros((0, 0)) if out is None else out
-
-
-class _BlockLines:
-    """One block's Taylor coefficients as lines: c[k, q, s, l] (the weight w_n = 2 of n >= 1
-    included), each line's n and m = n + j, and the sizes Σ_l |c| |m|^q' per sensor."""
-
-    def __init__(self, c: np.ndarray, mid: float, theta: float) -> None:
-        k1, q, s, n1, j = c.shape
-        band = (j - 1) // 2
-        c = c.astype(complex, copy=True)
-        c[:, :, :, 1:, :] *= 2.0
-        self.coefficients = c.reshape(k1, q, s, n1 * j)
-        n = np.repeat(np.arange(n1), j)
-        self.n = n.astype(float)
-        self.m = (n + np.tile(np.arange(-band, band + 1), n1)).astype(float)
-        self.mid = mid
-        self.theta = theta
-        scale = np.array([1.0] + [1e-3] * (q - 1))[None, :, None, None]  # gradient terms at 1 mrad
-        mag = np.abs(self.coefficients) * scale
-        am = np.abs(self.m)
-        # size[k, r, s] = Σ_{q, l} |c[k, q, s, l]| |m_l|^r, r = 0 … _MAX_BEND + 1
-        self.size = np.stack([np.einsum("kqsl,l->ks", mag, am**r) for r in range(_MAX_BEND + 2)], axis=1)
-        self.flat = self.coefficients.reshape(k1, -1)
-
-
-def _bend(motion: SymmetricMotion, t: float, tau: np.ndarray) -> np.ndarray:
-    """ε(τ) = φ_p(t + τ) − φ_p(t) − φ_p'(t) τ [rad]: Ω_∞ ∫_0^τ [cos θ_p(t + u) − cos θ_p(t)] du,
-    summed as Σ_j (−1)^j θ^{2j}/(2j)! τ g(2jγτ), g(x) = (1 − e^{−x})/x − 1."""
-    gamma = motion.damping_rate
-    x2 = float(motion.theta(t)) ** 2
-    tau = np.asarray(tau, dtype=float)
-    total = np.zeros_like(tau)
-    coeff = 1.0
-    for j in range(1, 200):
-        coeff *= -x2 / ((2 * j - 1) * (2 * j))
-        x = 2.0 * j * gamma * tau
-        small = np.abs(x) < 1e-3
-        with np.errstate(invalid="ignore", divide="ignore"):
-            g = -np.expm1(-x) / x - 1.0  # ~1e-13 relative where |x| >= 1e-3
-        if small.any():
-            xs = x[small]  # g = Σ_{r>=1} (−x)^r/(r+1)!, to (1e-3)^6/7!
-            g[small] = xs * (-1 / 2 + xs * (1 / 6 + xs * (-1 / 24 + xs * (1 / 120 - xs / 720))))
-        total += coeff * tau * g
-        if abs(coeff) < 0.5e-18 * x2:
-            break
-    return motion.phi_rate_final * total
-
-
-def _synthesise(motion: SymmetricMotion, fs: float, lines: _BlockLines, start: int, count: int,
-                tolerance: float, plans: dict) -> np.ndarray:
-    """Series values (Q, S, count) of samples start … start+count−1 of one block (module
-    notes, "Synthesis"): within ``tolerance`` of the block's Taylor polynomial summed over its
-    lines at the samples' phases; the sub-block is halved while a bound is not met."""
-    c = lines.flat
-    k1 = c.shape[0]
-    nq, ns, nl = lines.coefficients.shape[1:]
-    gamma = motion.damping_rate
-    mid = start + count // 2  # sample c: b = i − c in [−⌊M/2⌋, M − 1 − ⌊M/2⌋]
-    tc = mid / fs
-    half = count / 2.0
-    x = (np.arange(start, start + count) - mid) / half  # in [−1, 1)
-    tau = x * (half / fs)
-    shift = lines.theta * math.expm1(-gamma * (tc - lines.mid))  # θ_c − θ_a
-    theta_c = lines.theta + shift
-    delta = theta_c * np.expm1(-gamma * tau)  # θ_p − θ_c
-    bend = _bend(motion, tc, tau)  # ε
-    d_max = float(np.abs(delta).max())
-    e_max = float(np.abs(bend).max())
-    # Sizes of the re-centred orders: S'_{k,r} <= Σ_{j>=k} S_{j,r} |θ_c − θ_a|^{j−k}/(j−k)!
-    size = lines.size.max(axis=2)  # (K+1, r): per sensor, the largest
-    taylor = np.array([[shift ** (j - k) / math.factorial(j - k) if j >= k else 0.0 for j in range(k1)]
-                       for k in range(k1)])
-    size_c = np.abs(taylor) @ size
-    dk = np.array([d_max**k / math.factorial(k) for k in range(k1)])
-    eq = np.array([e_max**q / math.factorial(q) for q in range(_MAX_BEND + 2)])
-    term = size_c[:, : _MAX_BEND + 1] * dk[:, None] * eq[None, : _MAX_BEND + 1]  # (k, q)
-    tail = float(dk @ size_c[:, _MAX_BEND + 1]) * eq[_MAX_BEND + 1]  # |e^{iy} − Σ_{q<=Q} (iy)^q/q!| <= |y|^{Q+1}/(Q+1)!
-    # Line frequencies at sample c, n r_ψ + m (r_φ + ε'_c) [cycles/sample], summed in extended
-    # precision and rounded once to rad/sample
-    psi_rate = motion.psi_rate / (2 * math.pi * fs)  # as DampedLines.phases
-    phi_rate = motion.phi_rate_final / (2 * math.pi * fs)
-    th2 = math.sin(0.5 * float(motion.theta(tc)))
-    # Ω_p(c) − Ω_∞ (undamped: Ω_p is the constant phi_rate_final)
-    excess_rate = -2.0 * motion.phi_rate_final * th2 * th2 / (2 * math.pi * fs) if gamma > 0 else 0.0
-    n_ld, m_ld = lines.n.astype(np.longdouble), lines.m.astype(np.longdouble)
-    cyc = n_ld * np.longdouble(psi_rate) + m_ld * np.longdouble(phi_rate) + m_ld * np.longdouble(excess_rate)
-    cyc -= np.round(cyc)
-    nu = (cyc * _TWO_PI).astype(float)
-    # The phase of mode b carries ~|b| 2^-52 rad of rounding (the frequency's and FINUFFT's)
-    rounding = float(np.sum(term)) * half * _PHASE_ROUNDING
-    if (tail > tolerance / 8 or rounding > tolerance / 8) and count >= 2 * _MIN_SUB_BLOCK:
-        return _halves(motion, fs, lines, start, count, tolerance, plans)
-    kept = list(zip(*np.nonzero(_keep(term, tolerance / 8))))  # the left-out terms: <= tolerance/8
-    corr = [(int(k), int(q)) for k, q in kept if (k, q) != (0, 0)]
-    # Weights of the kept terms in Chebyshev polynomials of x: w_kq = δ^k/k! ε^q ≈ Σ_p a_{kq,p} T_p(x)
-    strength_size = np.array([size_c[k, q] / math.factorial(q) for k, q in corr])  # Σ_l |c'_k| |m|^q/q!
-    degree, coef = 0, np.zeros((0, 1))
-    if corr:
-        nodes = np.cos(np.pi * (np.arange(_MAX_DEGREE + 1) + 0.5) / (_MAX_DEGREE + 1))
-        tn = nodes * (half / fs)
-        dn, en = theta_c * np.expm1(-gamma * tn), _bend(motion, tc, tn)
-        full = np.linalg.solve(np.polynomial.chebyshev.chebvander(nodes, _MAX_DEGREE),
-                               np.array([dn**k / math.factorial(k) * en**q for k, q in corr]).T).T
-        w = np.array([delta**k / math.factorial(k) * bend**q for k, q in corr])  # (T, M)
-        basis_full = np.polynomial.chebyshev.chebvander(x, _MAX_DEGREE)  # (M, D_max + 1)
-        for degree in range(1, _MAX_DEGREE + 1):
-            coef = full[:, : degree + 1]
-            fit = float(np.abs(coef @ basis_full[:, : degree + 1].T - w).max(axis=1) @ strength_size)
-            if fit <= tolerance / 8:
-                break
-        else:
-            if count >= 2 * _MIN_SUB_BLOCK:
-                return _halves(motion, fs, lines, start, count, tolerance, plans)
-    basis = np.polynomial.chebyshev.chebvander(x, degree)
-    # Line phases at sample c [cycles], n ψ_p(c) + m φ_p(c)
-    psi_c = wrapped_phase(np.array([mid]), psi_rate, offset=motion.psi0 / (2 * math.pi))[0] / (2 * math.pi)
-    phi_c = (wrapped_phase(np.array([mid]), phi_rate, offset=motion.phi0 / (2 * math.pi))[0]
-             + float(motion.phi_excess(np.array([tc]))[0])) / (2 * math.pi)
-    cycles = lines.n * psi_c + lines.m * phi_c
-    cycles -= np.round(cycles)
-    rot = np.exp(2j * np.pi * cycles)
-    # Strengths per Chebyshev degree p (the re-centred orders c'_k = Σ_{j>=k} c_j (θ_c − θ_a)^{j−k}/(j−k)!)
-    orders = sorted({0} | {k for k, _ in corr})
-    recentred = dict(zip(orders, (taylor[orders] @ c).reshape(len(orders), nq, ns, nl)))
-    main = recentred[0] * rot
-    per_degree = np.zeros((degree + 1, nq, ns, nl), complex)
-    per_degree[0] = main
-    sizes = np.zeros(degree + 1)
-    sizes[0] = size_c[0, 0]
-    if corr:
-        im = 1j * lines.m
-        terms = np.stack([recentred[k] * (im**q / math.factorial(q) * rot) for k, q in corr])
-        per_degree += (coef.T @ terms.reshape(len(corr), -1)).reshape(per_degree.shape)
-        sizes += np.abs(coef).T @ strength_size
-    # FFT error tolerance/2: half for degree 0, half shared by the others (a packed pair errs
-    # by <= 2 eps S); degree 1, the largest of them, apart from degrees 2 … D at their looser eps
-    share = tolerance / (8 * max(degree, 1))
-    out = _packed_type1(per_degree[0].reshape(nq * ns, nl), nu, count, _eps(tolerance / 8, sizes[0]), plans)
-    out = out.reshape(nq, ns, count)
-    for low, high in ((1, min(degree, 1)), (2, degree)):
-        if high < low:
-            continue
-        eps = min(_eps(share, s) for s in sizes[low: high + 1])
-        more = _packed_type1(per_degree[low: high + 1].reshape(-1, nl), nu, count, eps, plans)
-        more = more.reshape(high + 1 - low, nq, ns, count)
-        for p in range(low, high + 1):
-            out += more[p - low] * basis[:, p]
-    return out
-
-
-def _halves(motion: SymmetricMotion, fs: float, lines: _BlockLines, start: int, count: int, tolerance: float,
-            plans: dict) -> np.ndarray:
-    """:func:`_synthesise` of the two halves of a sub-block, joined."""
-    first = count // 2
-    return np.concatenate([_synthesise(motion, fs, lines, start, first, tolerance, plans),
-                           _synthesise(motion, fs, lines, start + first, count - first, tolerance, plans)], axis=2)
-
-
-def _packed_type1(strength: np.ndarray, nu: np.ndarray, count: int, eps: float, plans: dict) -> np.ndarray:
-    """Re Σ_l strength[t, l] e^{i ν_l b} for b = −⌊count/2⌋ … (T, count), two rows per transform.
-
-    Rows t and t' (pairs) go into one type-1 FFT of the points ±ν with strengths (c + i c')/2 and
-    (c̄ + i c̄')/2: its values are Re(row t) + i Re(row t'), for half the FFTs. ``eps`` is rounded
-    down to a power of ten, and the plans are kept in ``plans``."""
-    rows = strength.shape[0]
-    if rows % 2:
-        strength = np.concatenate([strength, np.zeros((1, strength.shape[1]), complex)])
-    n_lines = strength.shape[1]
-    packed = np.empty((strength.shape[0] // 2, 2 * n_lines), complex)
-    first, second = packed[:, :n_lines], packed[:, n_lines:]
-    np.multiply(strength[1::2], 1j, out=first)
-    np.subtract(strength[0::2], first, out=second)  # c − i c'
-    first += strength[0::2]  # c + i c'
-    np.conjugate(second, out=second)  # c̄ + i c̄'
-    packed *= 0.5
-    eps = 10.0 ** math.floor(math.log10(eps))  # a few plans, kept (the FFTW set-up is costly)
-    key = (count, packed.shape[0], eps)
-    plan = plans.get(key)
-    if plan is None:
-        if len(plans) >= _MAX_PLANS:
-            plans.clear()
-        # σ = 1.25, the cheaper grid, where FINUFFT's kernel reaches the tolerance (eps >= 1e-8)
-        options = {"upsampfac": 1.25} if eps >= 1e-8 else {}
-        plan = plans[key] = finufft.Plan(1, (count,), n_trans=packed.shape[0], eps=eps, isign=1, nthreads=1,
-                                         fftw=_FFTW_FLAGS, **options)
-    plan.setpts(np.concatenate([nu, -nu]))
-    z = plan.execute(packed)
-    out = np.empty((z.shape[0] * 2, count))
-    out[0::2] = z.real
-    out[1::2] = z.imag
-    return out[:rows]
-
-
-def _keep(term: np.ndarray, budget: float) -> np.ndarray:
-    """Which terms to keep: the smallest are left out while their sizes add up to <= budget;
-    the first, (0, 0), is always kept."""
-    order = np.argsort(term, axis=None, kind="stable")
-    left = np.cumsum(term.ravel()[order]) <= budget
-    keep = np.ones(term.size, bool)
-    keep[order[left]] = False
-    keep[0] = True
-    return keep.reshape(term.shape)
-
-
-def _eps(budget: float, size: float) -> float:
-    """Non-uniform FFT tolerance for a term whose strengths sum to ``size`` at most, given its
-    share ``budget`` of the error [1]; between 1e-14 and 1e-2."""
-    return 1e-2 if size == 0.0 else min(1e-2, max(1e-14, budget / size))
 
 
 def _wrap(x: np.ndarray) -> np.ndarray:

@@ -44,8 +44,8 @@ __all__ = ["STEPS_PER_SPIN_PERIOD", "EulerSolution", "initial_state", "integrate
 
 FloatArray = NDArray[np.float64]
 
-#: Recommended Gauss-Legendre steps per spin period ``2 pi/|omega|``; the errors it gives
-#: are listed in :func:`integrate_euler`.
+#: Recommended Gauss-Legendre steps per spin period ``2 pi/|omega|`` (its errors are checked
+#: by tests/test_rigidbody.py).
 STEPS_PER_SPIN_PERIOD = 48
 
 _EPS = float(np.finfo(float).eps)
@@ -177,6 +177,56 @@ _MAX_ITER = 60
 _CHUNK = 4096  # steps per block of the vectorised attitude solve
 
 
+def _predicted(k: tuple[float, ...]) -> tuple[float, ...]:
+    """The next step's stage derivatives guessed from the last step's ``k = (k11, k12, …, k33)``:
+    its collocation polynomial's derivative at the next nodes, ``E k``."""
+    (e11, e12, e13), (e21, e22, e23), (e31, e32, e33) = _GL_E
+    k11, k12, k13, k21, k22, k23, k31, k32, k33 = k
+    return (e11 * k11 + e12 * k21 + e13 * k31, e11 * k12 + e12 * k22 + e13 * k32,
+            e11 * k13 + e12 * k23 + e13 * k33,
+            e21 * k11 + e22 * k21 + e23 * k31, e21 * k12 + e22 * k22 + e23 * k32,
+            e21 * k13 + e22 * k23 + e23 * k33,
+            e31 * k11 + e32 * k21 + e33 * k31, e31 * k12 + e32 * k22 + e33 * k32,
+            e31 * k13 + e32 * k23 + e33 * k33)  # fmt: skip
+
+
+def _iterated(
+    alpha: tuple[float, float, float], ha: tuple[tuple[float, ...], ...], w: tuple[float, float, float],
+    k: tuple[float, ...], tol: float,
+) -> tuple[tuple[float, ...], tuple[float, ...], float, int]:  # fmt: skip
+    """The stage equations of one step from ``omega = w``, iterated from the guess ``k`` until
+    the change is below ``tol`` or no longer shrinks: the stage values ``u``, derivatives ``k``
+    (both ``(x11, x12, …, x33)``), the last change and the iterations made."""
+    a1, a2, a3 = alpha
+    (ha11, ha12, ha13), (ha21, ha22, ha23), (ha31, ha32, ha33) = ha
+    w1, w2, w3 = w
+    k11, k12, k13, k21, k22, k23, k31, k32, k33 = k
+    previous = math.inf
+    for it in range(_MAX_ITER):
+        u11 = w1 + ha11 * k11 + ha12 * k21 + ha13 * k31
+        u12 = w2 + ha11 * k12 + ha12 * k22 + ha13 * k32
+        u13 = w3 + ha11 * k13 + ha12 * k23 + ha13 * k33
+        u21 = w1 + ha21 * k11 + ha22 * k21 + ha23 * k31
+        u22 = w2 + ha21 * k12 + ha22 * k22 + ha23 * k32
+        u23 = w3 + ha21 * k13 + ha22 * k23 + ha23 * k33
+        u31 = w1 + ha31 * k11 + ha32 * k21 + ha33 * k31
+        u32 = w2 + ha31 * k12 + ha32 * k22 + ha33 * k32
+        u33 = w3 + ha31 * k13 + ha32 * k23 + ha33 * k33
+        n11, n12, n13 = a1 * u12 * u13, a2 * u13 * u11, a3 * u11 * u12
+        n21, n22, n23 = a1 * u22 * u23, a2 * u23 * u21, a3 * u21 * u22
+        n31, n32, n33 = a1 * u32 * u33, a2 * u33 * u31, a3 * u31 * u32
+        change = max(abs(n11 - k11), abs(n12 - k12), abs(n13 - k13), abs(n21 - k21),
+                     abs(n22 - k22), abs(n23 - k23), abs(n31 - k31), abs(n32 - k32),
+                     abs(n33 - k33))  # fmt: skip
+        k11, k12, k13, k21, k22, k23 = n11, n12, n13, n21, n22, n23
+        k31, k32, k33 = n31, n32, n33
+        if change <= tol or not change < previous:  # converged, or at rounding level
+            break
+        previous = change
+    return ((u11, u12, u13, u21, u22, u23, u31, u32, u33), (k11, k12, k13, k21, k22, k23, k31, k32, k33),
+            change, it + 1)
+
+
 def _omega_steps(
     alpha: tuple[float, float, float], state: list[float], n: int, h: float
 ) -> tuple[FloatArray, FloatArray]:
@@ -189,57 +239,28 @@ def _omega_steps(
     shrinking).  Returns the stage values (n, 3, 3) and ``omega`` after each step (n, 3).
     """
     a1, a2, a3 = alpha
-    (ha11, ha12, ha13), (ha21, ha22, ha23), (ha31, ha32, ha33) = (
-        tuple(h * a for a in row) for row in _GL_A
-    )
+    ha = tuple(tuple(h * a for a in row) for row in _GL_A)
     hb1, hb2, hb3 = (h * b for b in _GL_B)
-    (e11, e12, e13), (e21, e22, e23), (e31, e32, e33) = _GL_E
-    w1, w2, w3, c1, c2, c3, k11, k12, k13, k21, k22, k23, k31, k32, k33, primed = state
+    w1, w2, w3, c1, c2, c3 = state[:6]
+    k, primed = tuple(state[6:15]), state[15]
     scale = max(abs(a1), abs(a2), abs(a3)) * (w1 * w1 + w2 * w2 + w3 * w3)  # ~ max |k|
     tol, floor = 2.0 * _EPS * scale, 1e3 * _EPS * scale
     stages, omegas = array("d"), array("d")
     push_stages, push_omega = stages.extend, omegas.extend
     for _ in range(n):
         if primed:
-            k11, k21, k31 = (e11 * k11 + e12 * k21 + e13 * k31, e21 * k11 + e22 * k21
-                             + e23 * k31, e31 * k11 + e32 * k21 + e33 * k31)  # fmt: skip
-            k12, k22, k32 = (e11 * k12 + e12 * k22 + e13 * k32, e21 * k12 + e22 * k22
-                             + e23 * k32, e31 * k12 + e32 * k22 + e33 * k32)  # fmt: skip
-            k13, k23, k33 = (e11 * k13 + e12 * k23 + e13 * k33, e21 * k13 + e22 * k23
-                             + e23 * k33, e31 * k13 + e32 * k23 + e33 * k33)  # fmt: skip
+            k = _predicted(k)
         else:
-            k11 = k21 = k31 = a1 * w2 * w3
-            k12 = k22 = k32 = a2 * w3 * w1
-            k13 = k23 = k33 = a3 * w1 * w2
+            k = (a1 * w2 * w3, a2 * w3 * w1, a3 * w1 * w2) * 3
             primed = 1.0
-        previous = math.inf
-        for _it in range(_MAX_ITER):
-            u11 = w1 + ha11 * k11 + ha12 * k21 + ha13 * k31
-            u12 = w2 + ha11 * k12 + ha12 * k22 + ha13 * k32
-            u13 = w3 + ha11 * k13 + ha12 * k23 + ha13 * k33
-            u21 = w1 + ha21 * k11 + ha22 * k21 + ha23 * k31
-            u22 = w2 + ha21 * k12 + ha22 * k22 + ha23 * k32
-            u23 = w3 + ha21 * k13 + ha22 * k23 + ha23 * k33
-            u31 = w1 + ha31 * k11 + ha32 * k21 + ha33 * k31
-            u32 = w2 + ha31 * k12 + ha32 * k22 + ha33 * k32
-            u33 = w3 + ha31 * k13 + ha32 * k23 + ha33 * k33
-            n11, n12, n13 = a1 * u12 * u13, a2 * u13 * u11, a3 * u11 * u12
-            n21, n22, n23 = a1 * u22 * u23, a2 * u23 * u21, a3 * u21 * u22
-            n31, n32, n33 = a1 * u32 * u33, a2 * u33 * u31, a3 * u31 * u32
-            change = max(abs(n11 - k11), abs(n12 - k12), abs(n13 - k13), abs(n21 - k21),
-                         abs(n22 - k22), abs(n23 - k23), abs(n31 - k31), abs(n32 - k32),
-                         abs(n33 - k33))  # fmt: skip
-            k11, k12, k13, k21, k22, k23 = n11, n12, n13, n21, n22, n23
-            k31, k32, k33 = n31, n32, n33
-            if change <= tol or not change < previous:  # converged, or at rounding level
-                break
-            previous = change
+        u, k, change, iterations = _iterated(alpha, ha, (w1, w2, w3), k, tol)
         if not change <= floor:  # stopped above rounding level (or NaN): diverging
             raise RuntimeError(
                 f"Gauss-Legendre stage iteration does not converge (change {change:.3g} "
-                f"after {_it + 1} iterations); reduce step (h = {h!r} s)"
+                f"after {iterations} iterations); reduce step (h = {h!r} s)"
             )
-        push_stages((u11, u12, u13, u21, u22, u23, u31, u32, u33))
+        push_stages(u)
+        k11, k12, k13, k21, k22, k23, k31, k32, k33 = k
         # Compensated (Kahan) update: the rounding of w + dw does not accumulate.
         d1 = hb1 * k11 + hb2 * k21 + hb3 * k31 + c1
         d2 = hb1 * k12 + hb2 * k22 + hb3 * k32 + c2
@@ -248,7 +269,7 @@ def _omega_steps(
         c1, c2, c3 = d1 - (y1 - w1), d2 - (y2 - w2), d3 - (y3 - w3)
         w1, w2, w3 = y1, y2, y3
         push_omega((w1, w2, w3))
-    state[:] = [w1, w2, w3, c1, c2, c3, k11, k12, k13, k21, k22, k23, k31, k32, k33, primed]
+    state[:] = [w1, w2, w3, c1, c2, c3, *k, primed]
     as_array = np.frombuffer
     return as_array(stages, dtype=float).reshape(n, 3, 3), as_array(omegas).reshape(n, 3)
 
@@ -333,15 +354,10 @@ def integrate_euler(
 
     Notes
     -----
-    Errors at 48 steps per spin period over 1e4 spin periods with ``theta_p = 0.3 rad``
-    (tests/test_rigidbody.py), relative: energy <= 3e-14 and ``|q|`` <= 1e-13 (rounding;
-    ``|q|`` 2e-12 for an exactly symmetric body); inertial ``L`` vector 5e-13 for
-    ``k1 = 0.1, k3 = 1e-3`` and 1.4e-11 for ``I = (1, 1.5, 2)``, scaling as ``h^6``
-    (32 steps: 5e-12 and 1.7e-10).  Phases drift linearly: the quaternion turns at
-    ``|omega|/2`` and the Pade(3,3) phase error is ``x^7/100800`` per step, ``x = h|omega|/2``,
-    i.e. ``(2 pi)^7/(6.45e6 N^6)`` rad per spin period for N steps: 4.9e-12 rad at N = 48
-    for a symmetric body (~2e-11 for ``I = (1, 1.5, 2)``, whose ``omega`` moves fast too).
-    The angular-velocity stages run in scalar Python floats, the attitude stages vectorised.
+    Phases drift linearly: the quaternion turns at ``|omega|/2`` and the Pade(3,3) phase
+    error is ``x^7/100800`` per step, ``x = h|omega|/2``, i.e. ``(2 pi)^7/(6.45e6 N^6)`` rad
+    per spin period for N steps.  The angular-velocity stages run in scalar Python floats,
+    the attitude stages vectorised, in blocks of steps.
     """
     inertia = _moments(moments)
     omega0 = real_array("omega_body0", omega_body0, (3,), "rad/s")
@@ -350,7 +366,14 @@ def integrate_euler(
     every = integer("output_every", output_every, minimum=1)
     n_steps = max(1, math.ceil(duration / step * (1.0 - 1e-12)))
     h = duration / n_steps
+    omega_out, q_out = _stepped(inertia, omega0, quat0, n_steps, h, every)
+    return EulerSolution(np.arange(omega_out.shape[0]) * (every * h), omega_out, q_out, inertia.copy(), h)
 
+
+def _stepped(inertia: FloatArray, omega0: FloatArray, quat0: FloatArray, n_steps: int, h: float,
+             every: int) -> tuple[FloatArray, FloatArray]:
+    """``omega_body`` and ``q`` at ``t = 0`` and after every ``every``-th of ``n_steps`` steps of
+    ``h``, block by block: the angular velocity stepped, then the attitude of the block."""
     i1, i2, i3 = map(float, inertia)  # Python floats: NumPy scalars are ~3x slower here
     alpha = ((i2 - i3) / i1, (i3 - i1) / i2, (i1 - i2) / i3)
     state = [*map(float, omega0), *([0.0] * 13)]
@@ -367,4 +390,4 @@ def integrate_euler(
         omega_out[start : start + count] = omegas[first::every]
         q_out[start : start + count] = qs[first::every]
         q_now, done = qs[-1], done + m
-    return EulerSolution(np.arange(n_out) * (every * h), omega_out, q_out, inertia.copy(), h)
+    return omega_out, q_out

@@ -155,7 +155,7 @@ def test_bend_is_the_integral_of_the_polhode_rate():
     # its series to 1e-12 relative (the closed form of g loses ~1e-13 at x = 1e-3).
     from scipy.integrate import quad
 
-    from models.damped_polhode import _bend
+    from models.block_synthesis import _bend
     from models.rigidbody import SymmetricMotion
 
     for gamma, theta, t in ((0.5, 0.3, 10.0), (6e-5, 0.01, 100.0)):
