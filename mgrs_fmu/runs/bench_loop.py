@@ -43,6 +43,19 @@ _FIGURES = ("residual_rms_m", "residual_asd_max_1_30mHz_m_rthz", "measurement_er
             "measurement_error_asd_m_rthz", "thrust_min_n", "thrust_max_n", "thrust_saturated")
 
 
+def _check_trivial(host: str, n_fmus: int, step: float, n_steps: int, fmi_version: int) -> None:
+    """The arguments of :func:`trivial_fmu_wall` checked, a ValueError naming the first bad one."""
+    if host not in HOSTS:
+        raise ValueError(f"host: expected one of {', '.join(map(repr, HOSTS))}, got {host!r}")
+    for name, value in (("n_fmus", n_fmus), ("n_steps", n_steps)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+    if isinstance(step, bool) or not isinstance(step, (int, float)) or not (math.isfinite(step) and step > 0):
+        raise ValueError(f"step: expected a number > 0 s, got {step!r}")
+    if host == "libcosim" and fmi_version != 2:
+        raise ValueError(f"fmi_version: expected 2 with libcosim (it loads no FMI 3.0 FMU), got {fmi_version!r}")
+
+
 def trivial_fmu_wall(host: str, n_fmus: int, step: float, n_steps: int, tmp_dir: str | Path, *,
                      fmi_version: int = 2) -> float:
     """Wall time [s] of ``n_steps`` communication steps of ``n_fmus`` pass-through FMUs.
@@ -83,15 +96,7 @@ def trivial_fmu_wall(host: str, n_fmus: int, step: float, n_steps: int, tmp_dir:
     """
     from ..fmi.export.builder import build_passthrough_fmu
 
-    if host not in HOSTS:
-        raise ValueError(f"host: expected one of {', '.join(map(repr, HOSTS))}, got {host!r}")
-    for name, value in (("n_fmus", n_fmus), ("n_steps", n_steps)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
-    if isinstance(step, bool) or not isinstance(step, (int, float)) or not (math.isfinite(step) and step > 0):
-        raise ValueError(f"step: expected a number > 0 s, got {step!r}")
-    if host == "libcosim" and fmi_version != 2:
-        raise ValueError(f"fmi_version: expected 2 with libcosim (it loads no FMI 3.0 FMU), got {fmi_version!r}")
+    _check_trivial(host, n_fmus, step, n_steps, fmi_version)
     fmu = build_passthrough_fmu(Path(tmp_dir) / f"MgrsPassThrough{fmi_version}.fmu", period=float(step),
                                 fmi_version=fmi_version)
     names = [f"pass{i + 1}" for i in range(n_fmus)]
@@ -143,14 +148,7 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
         ``duration`` not a whole number of control periods, or shorter than the loop's
         figures need (:func:`mgrs_fmu.runs.loop.check_duration`); ``repeats`` below 1.
     """
-    from .loop import (
-        build_dragfree_system,
-        check_duration,
-        fmu_block_samples,
-        load_dragfree,
-        run_dragfree,
-        run_dragfree_fmu,
-    )
+    from .loop import build_dragfree_system, check_duration, fmu_block_samples, load_dragfree, run_dragfree
 
     cfg = load_dragfree(_ROOT / "scenarios" / "dragfree.toml")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
@@ -170,21 +168,29 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
         out["library_real_time_factor"] = max(r["real_time_factor"] for r in runs)
         system = build_dragfree_system(cfg, Path(tmp) / "fmus", fmu_step="block")
         for host, engine in (("harness", "python"), ("libcosim", "libcosim")):
-            per_step = floor = setup = wall = math.inf
-            for _ in range(repeats):  # the shortest of the runs: one run moved by a third on an idle VM
-                timing: dict[str, float] = {}
-                start = time.perf_counter()
-                summary = run_dragfree_fmu(cfg, engine=engine, system=system, timing=timing)
-                wall = min(wall, time.perf_counter() - start)
-                steps = int(timing.get("steps_timed", n_steps))
-                per_step = min(per_step, timing["steps_s"] / steps)
-                setup = min(setup, timing["initialisation_s"])
-                floor = min(floor, trivial_fmu_wall(host, 4, step, steps, tmp) / steps)
-            out[f"{host}_wall_s"] = wall
-            out[f"{host}_setup_s"] = setup
-            out[f"{host}_real_time_factor"] = step / per_step
-            out[f"{host}_floor_real_time_factor"] = step / floor
-            out[f"{host}_floor_ratio"] = per_step / floor
-            out[f"{host}_library_slowdown"] = out["library_real_time_factor"] / out[f"{host}_real_time_factor"]
-            out[f"{host}_equals_library"] = _same_figures(summary, library)
+            out.update(_time_host(cfg, host, engine, system, step, n_steps, repeats, tmp, library,
+                                  out["library_real_time_factor"]))
     return out
+
+
+def _time_host(cfg, host: str, engine: str, system, step: float, n_steps: int, repeats: int, tmp: str,
+               library: dict[str, Any], library_factor: float) -> dict[str, Any]:
+    """The ``{host}_…`` figures of :func:`bench_loop`: the loop's FMUs through ``engine`` and
+    the floor through ``host``, the shortest of ``repeats`` runs each (one run moved by a
+    third on an idle VM)."""
+    from .loop import run_dragfree_fmu
+
+    per_step = floor = setup = wall = math.inf
+    for _ in range(repeats):
+        timing: dict[str, float] = {}
+        start = time.perf_counter()
+        summary = run_dragfree_fmu(cfg, engine=engine, system=system, timing=timing)
+        wall = min(wall, time.perf_counter() - start)
+        steps = int(timing.get("steps_timed", n_steps))
+        per_step = min(per_step, timing["steps_s"] / steps)
+        setup = min(setup, timing["initialisation_s"])
+        floor = min(floor, trivial_fmu_wall(host, 4, step, steps, tmp) / steps)
+    return {f"{host}_wall_s": wall, f"{host}_setup_s": setup, f"{host}_real_time_factor": step / per_step,
+            f"{host}_floor_real_time_factor": step / floor, f"{host}_floor_ratio": per_step / floor,
+            f"{host}_library_slowdown": library_factor / (step / per_step),
+            f"{host}_equals_library": _same_figures(summary, library)}

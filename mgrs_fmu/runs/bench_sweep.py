@@ -69,6 +69,35 @@ def _run(spec: Any, backend: str, workers: int, output: Path) -> dict[str, Any]:
             "table": (output / "results.csv").read_bytes()}
 
 
+def _checked(points: int, duration: float, workers: int, backends: tuple[str, ...]) -> tuple[int, float, int]:
+    """The arguments of :func:`bench_sweep` checked: ``points``, ``duration``, ``workers``."""
+    from models.validation import choice, in_range, integer
+
+    workers = integer("workers", workers, minimum=2)
+    points = integer("points", points, minimum=workers)
+    duration = in_range("duration", duration, 25.0, float("inf"), "s", high_open=True)
+    if isinstance(backends, str) or not backends:
+        raise ValueError(f"backends: expected a non-empty tuple of {BACKENDS}, got {backends!r}")
+    for b in backends:
+        choice("backends", b, BACKENDS)
+    return points, duration, workers
+
+
+def _backend_figures(b: str, one: dict[str, Any], many: dict[str, Any], workers: int) -> dict[str, Any]:
+    """The ``b_…`` figures of :func:`bench_sweep` from the runs on 1 and ``workers`` workers."""
+    speedup = many["rate_per_s"] / one["rate_per_s"]
+    out = {f"{b}_rate_1_per_s": one["rate_per_s"], f"{b}_rate_w_per_s": many["rate_per_s"],
+           f"{b}_speedup": speedup, f"{b}_floor_ratio": workers / speedup,
+           f"{b}_point_slowdown": many["busy_s"] / one["busy_s"],
+           f"{b}_idle_fraction": many["idle_fraction"],
+           f"{b}_wall_time_s": [one["wall_time_s"], many["wall_time_s"]],
+           f"{b}_load_average": [one["load_average"], many["load_average"]],
+           f"{b}_worker_peak_rss_mb": many["worker_peak_rss_mb"]}
+    if b == "dask":
+        out["dask_cluster_start_s"] = [one["cluster_start_s"], many["cluster_start_s"]]
+    return out
+
+
 def bench_sweep(*, points: int = 24, duration: float = 25.0, workers: int = 2,
                 backends: tuple[str, ...] = BACKENDS, methods: tuple[str, ...] = METHODS) -> dict[str, Any]:
     """Rates of the same sweep on 1 and ``workers`` workers, per back end (see the module notes).
@@ -105,17 +134,10 @@ def bench_sweep(*, points: int = 24, duration: float = 25.0, workers: int = 2,
         ``points``, ``duration``, ``workers``, ``methods``, ``cpu_count``.
     """
     from models.scenario_toml import load_scenario, scenario_to_toml
-    from models.validation import choice, in_range, integer
 
     from .sweep import SweepSpec
 
-    workers = integer("workers", workers, minimum=2)
-    points = integer("points", points, minimum=workers)
-    duration = in_range("duration", duration, 25.0, float("inf"), "s", high_open=True)
-    if isinstance(backends, str) or not backends:
-        raise ValueError(f"backends: expected a non-empty tuple of {BACKENDS}, got {backends!r}")
-    for b in backends:
-        choice("backends", b, BACKENDS)
+    points, duration, workers = _checked(points, duration, workers, backends)
     spec = SweepSpec(scenario_to_toml(load_scenario(CONFIG)), {"sensors.count": [12]}, points, tuple(methods),
                      duration)
     out: dict[str, Any] = {"points": points, "duration": duration, "workers": workers, "methods": list(methods),
@@ -127,16 +149,7 @@ def bench_sweep(*, points: int = 24, duration: float = 25.0, workers: int = 2,
             many = _run(spec, b, workers, Path(tmp) / f"{b}_{workers}")
             tables += [one.pop("table"), many.pop("table")]
             names += [f"{b}_1", f"{b}_{workers}"]
-            speedup = many["rate_per_s"] / one["rate_per_s"]
-            out.update({f"{b}_rate_1_per_s": one["rate_per_s"], f"{b}_rate_w_per_s": many["rate_per_s"],
-                        f"{b}_speedup": speedup, f"{b}_floor_ratio": workers / speedup,
-                        f"{b}_point_slowdown": many["busy_s"] / one["busy_s"],
-                        f"{b}_idle_fraction": many["idle_fraction"],
-                        f"{b}_wall_time_s": [one["wall_time_s"], many["wall_time_s"]],
-                        f"{b}_load_average": [one["load_average"], many["load_average"]],
-                        f"{b}_worker_peak_rss_mb": many["worker_peak_rss_mb"]})
-            if b == "dask":
-                out["dask_cluster_start_s"] = [one["cluster_start_s"], many["cluster_start_s"]]
+            out.update(_backend_figures(b, one, many, workers))
     out["worker_peak_rss_mb"] = max(v for b in backends for v in out[f"{b}_worker_peak_rss_mb"].values())
     out["tables_differing"] = {name: table_difference(tables[0], t) for name, t in zip(names[1:], tables[1:])
                                if t != tables[0]}
