@@ -135,7 +135,7 @@ def test_the_phase_tracker_is_the_fit_of_its_measurements_with_the_prior_at_the_
     # block's time instead (t = −1.5 s), the prior forced that block's phase to within
     # 1 mrad of zero, where an f_p error of the acquisition of a few mHz puts it 0.03 rad
     # away, and biased f̂_p over the whole run (by 1.9–2.4σ at 1100 s in three of four
-    # runs of scenarios/polhode.py at θ_p = 1e-4). The fit is solved here from the
+    # runs of scenarios/polhode_sweep.py at θ_p = 1e-4). The fit is solved here from the
     # information form; the two agree to round-off: 1e-9 of the fit's σ of f_p (measured
     # here 1e-14 of it; holding the prior at the first block instead moves the fit's f̂_p
     # by 0.26σ and its σ by 0.6%).
@@ -161,9 +161,9 @@ def test_the_phase_tracker_is_the_fit_of_its_measurements_with_the_prior_at_the_
     x_end = transition(rows[-1, 0]) @ np.linalg.solve(info, vector)
     cov_end = transition(rows[-1, 0]) @ np.linalg.inv(info) @ transition(rows[-1, 0]).T
     sigma = math.sqrt(cov_end[4, 4])  # of δω_p [rad/s]
-    f_p = can.f_p0 + x_end[4] / (2.0 * math.pi)
+    f_p = can.reference.polhode_frequency + x_end[4] / (2.0 * math.pi)
     assert abs(f_p - can.history[-1][1]) < 1e-9 * sigma / (2.0 * math.pi)
-    assert abs(math.sqrt(can._p[4, 4]) / sigma - 1.0) < 1e-9
+    assert abs(math.sqrt(can.track.P[4, 4]) / sigma - 1.0) < 1e-9
 
 
 @pytest.mark.parametrize("power", [0.0, 0.5, 2.0, 10.0, 100.0])
