@@ -23,7 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from mgrs_fmu.runs.compare import compare_file, format_table, simulate_to_file  # noqa: E402
+from mgrs_fmu.runs.compare import compare_file, format_table  # noqa: E402
+from mgrs_fmu.runs.simulate import simulate_to_file  # noqa: E402
 from models.scenario_toml import load_scenario  # noqa: E402
 from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 

@@ -49,9 +49,8 @@ from estimators import METHODS
 from .estimate import estimate_file
 from ..io import read_estimate, read_sensor_data
 from .plots import save_figure
-from .simulate import simulate_to_file
 
-__all__ = ["simulate_to_file", "CHECKPOINTS", "compare_file", "format_table"]
+__all__ = ["CHECKPOINTS", "compare_file", "format_table"]
 
 CHECKPOINTS = (5.0, 20.0, 100.0)
 _AXES = "xyz"
@@ -137,74 +136,103 @@ def compare_file(
         raise ValueError("methods: expected at least one method, got none")
     meta = read_sensor_data(data_path, load=False)
     _check_truth(data_path)
-    fs = meta.sample_rate
     out_dir = Path(output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    bound = _bound_information(data_path, fs, bound_span)
-    noise_asd = meta.attrs.get("noise_asd")
-    if not (isinstance(noise_asd, (int, float)) and noise_asd > 0):
-        noise_asd = float(np.median(bound.noise)) / math.sqrt(0.5 * fs)
-    floor = mc_noise_floor_asd(meta.sensor_direction, noise_asd)
-    with h5py.File(data_path, "r") as f:
-        t0 = float(f["time"][0])
-        truth_freq = np.asarray(f["truth"]["spin_frequency"][...], dtype=float) if meta.n_samples <= 2e7 else None
+    bound = _bound_information(data_path, meta.sample_rate, bound_span)
+    floor = _noise_floor(meta, bound)
+    truth = _Truth(data_path, meta)
     results: dict[str, dict[str, Any]] = {}
     curves: dict[str, dict[str, np.ndarray]] = {}
     for method in methods:
         path = out_dir / f"estimate_{method}.h5"
         summary = estimate_file(data_path, path, method=method, on_progress=on_progress, polhode=polhode)
         est = read_estimate(path)
-        idx = np.clip(np.round((est.time - t0) * fs).astype(np.int64), 0, meta.n_samples - 1)
-        if truth_freq is not None:
-            f_true = truth_freq[idx]
-        else:
-            with h5py.File(data_path, "r") as f:
-                f_true = np.asarray(f["truth"]["spin_frequency"][np.unique(idx)], dtype=float)[
-                    np.searchsorted(np.unique(idx), idx)]
+        f_true = truth.spin_frequency(est.time)
         row = {"method": method, "rows": int(est.time.size), "real_time_factor": summary["real_time_factor"],
                "estimate_file": str(path)}
         row.update(_spin_scores(est, f_true, bound, checkpoints))
-        # MC error against the truth through the method's output filter.
-        taps = np.atleast_1d(np.asarray(est.attrs.get("output_filter", [1.0]), dtype=float))
-        ref = filtered_truth(_truth_reader(data_path, "p"), meta.n_samples, fs, taps, est.time, start_time=t0)
-        err = est.p - ref
-        use = np.all(np.isfinite(err), axis=1) & (est.time > t0 + settle)
-        rate = _row_rate(est.time)
-        decades: dict[str, list] = {}
-        worst = math.nan
-        f_asd = asd_err = None
-        if use.sum() > 64:
-            e = err[use] - err[use].mean(axis=0)
-            f_asd, asd_err, n_avg = asd_log(e, rate, f_min=1e-4, f_max=0.5 * rate)
-            f_hi = min(1.0, 0.5 * rate)
-            for a in range(3):
-                bands = asd_ratio_by_decade(f_asd, asd_err[:, a], floor[a], n_avg, f_min=f_asd[0], f_max=f_hi)
-                decades[_AXES[a]] = [{"band_hz": [float(b["f_low"]), float(b["f_high"])],
-                                      "ratio": float(b["ratio"]), "ratio_std": float(b["ratio_std"])}
-                                     for b in bands]
-            worst = max(d["ratio"] for axis in decades.values() for d in axis)
-            stride = max(1, int(math.ceil(taps.size / fs * rate)))
-            sel = np.flatnonzero(use)[::stride]
-            cov_ok = np.all(np.isfinite(est.p_covariance[sel]), axis=(1, 2))
-            sel = sel[cov_ok]
-            ep = nees(err[sel] - err[use].mean(axis=0), est.p_covariance[sel])
-            row["nees_p"] = float(ep.mean())
-            row["nees_p_band"] = list(nees_band(3, ep.size))
-            row["nees_p_samples"] = int(ep.size)
-        row["asd_ratio_to_floor"] = decades
-        row["asd_ratio_to_floor_max"] = None if math.isnan(worst) else float(worst)
-        late = (est.time >= t0 + min(checkpoints)) & (est.spin_frequency_std > 0)
+        f_asd, asd_err = _mc_scores(row, est, truth, floor, settle)
+        late = (est.time >= truth.t0 + min(checkpoints)) & (est.spin_frequency_std > 0)
         if late.any():
             es = nees(est.spin_frequency[late] - f_true[late], est.spin_frequency_std[late] ** 2)
             row["nees_spin"] = float(es.mean())
         results[method] = row
-        curves[method] = {"time": est.time - t0, "rel": np.abs(est.spin_frequency - f_true) / f_true,
+        curves[method] = {"time": est.time - truth.t0, "rel": np.abs(est.spin_frequency - f_true) / f_true,
                           "std": est.spin_frequency_std / f_true, "f": f_asd, "asd": asd_err}
     if plots:
         _plot(out_dir, curves, bound, float(np.mean(f_true)), floor, meta.duration)
         for row in results.values():
             row["plots"] = [str(out_dir / "spin_convergence.png"), str(out_dir / "mc_asd.png")]
     return results
+
+
+def _noise_floor(meta, bound) -> np.ndarray:
+    """The MC noise floor (3,) [m/√Hz] through S†, from the file's ``noise_asd`` when it
+    states one, else from the median noise at the harmonics."""
+    noise_asd = meta.attrs.get("noise_asd")
+    if not (isinstance(noise_asd, (int, float)) and noise_asd > 0):
+        noise_asd = float(np.median(bound.noise)) / math.sqrt(0.5 * meta.sample_rate)
+    return mc_noise_floor_asd(meta.sensor_direction, noise_asd)
+
+
+class _Truth:
+    """The file's ``truth/``: the spin frequency at estimate times, p through a filter."""
+
+    def __init__(self, path: Path, meta) -> None:
+        self.path, self.meta, self.fs = path, meta, meta.sample_rate
+        with h5py.File(path, "r") as f:
+            self.t0 = float(f["time"][0])
+            self.frequency = (np.asarray(f["truth"]["spin_frequency"][...], dtype=float)
+                              if meta.n_samples <= 2e7 else None)
+
+    def spin_frequency(self, time: np.ndarray) -> np.ndarray:
+        """The true spin frequency [Hz] at the samples nearest ``time`` [s]."""
+        idx = np.clip(np.round((time - self.t0) * self.fs).astype(np.int64), 0, self.meta.n_samples - 1)
+        if self.frequency is not None:
+            return self.frequency[idx]
+        with h5py.File(self.path, "r") as f:
+            return np.asarray(f["truth"]["spin_frequency"][np.unique(idx)], dtype=float)[
+                np.searchsorted(np.unique(idx), idx)]
+
+    def filtered_p(self, taps: np.ndarray, time: np.ndarray) -> np.ndarray:
+        """p [m] seen through the filter ``taps`` at ``time`` [s]."""
+        return filtered_truth(_truth_reader(self.path, "p"), self.meta.n_samples, self.fs, taps, time,
+                              start_time=self.t0)
+
+
+def _mc_scores(row: dict[str, Any], est, truth: _Truth, floor: np.ndarray, settle: float):
+    """Score p̂ against the truth through the method's output filter: the ASD over the floor
+    per decade and the NEES of p, into ``row``; return the ASD's frequencies and values
+    (None, None with 64 rows or fewer after ``settle``)."""
+    fs = truth.fs
+    taps = np.atleast_1d(np.asarray(est.attrs.get("output_filter", [1.0]), dtype=float))
+    err = est.p - truth.filtered_p(taps, est.time)
+    use = np.all(np.isfinite(err), axis=1) & (est.time > truth.t0 + settle)
+    rate = _row_rate(est.time)
+    decades: dict[str, list] = {}
+    worst = math.nan
+    f_asd = asd_err = None
+    if use.sum() > 64:
+        e = err[use] - err[use].mean(axis=0)
+        f_asd, asd_err, n_avg = asd_log(e, rate, f_min=1e-4, f_max=0.5 * rate)
+        f_hi = min(1.0, 0.5 * rate)
+        for a in range(3):
+            bands = asd_ratio_by_decade(f_asd, asd_err[:, a], floor[a], n_avg, f_min=f_asd[0], f_max=f_hi)
+            decades[_AXES[a]] = [{"band_hz": [float(b["f_low"]), float(b["f_high"])],
+                                  "ratio": float(b["ratio"]), "ratio_std": float(b["ratio_std"])}
+                                 for b in bands]
+        worst = max(d["ratio"] for axis in decades.values() for d in axis)
+        stride = max(1, int(math.ceil(taps.size / fs * rate)))
+        sel = np.flatnonzero(use)[::stride]
+        cov_ok = np.all(np.isfinite(est.p_covariance[sel]), axis=(1, 2))
+        sel = sel[cov_ok]
+        ep = nees(err[sel] - err[use].mean(axis=0), est.p_covariance[sel])
+        row["nees_p"] = float(ep.mean())
+        row["nees_p_band"] = list(nees_band(3, ep.size))
+        row["nees_p_samples"] = int(ep.size)
+    row["asd_ratio_to_floor"] = decades
+    row["asd_ratio_to_floor_max"] = None if math.isnan(worst) else float(worst)
+    return f_asd, asd_err
 
 
 def _plot(out_dir: Path, curves, bound, f0: float, floor: np.ndarray, duration: float) -> None:
