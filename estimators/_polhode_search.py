@@ -178,10 +178,10 @@ def _refine(z: np.ndarray, t: np.ndarray, lines: np.ndarray, f_s: float, f_p: fl
         info = np.array([[np.sum(np.einsum("ij,ij->j", gi, gj) / sigma2) for gj in g] for gi in g])
         grad = np.array([np.sum(np.einsum("ij,ij->j", gi, resid) / sigma2) for gi in g])
         try:
-            cov = np.linalg.inv(info)
+            step = np.linalg.solve(info, grad)
+            cov = np.linalg.solve(info, np.eye(2))
         except np.linalg.LinAlgError:
             break
-        step = cov @ grad
         s_std, p_std = math.sqrt(max(cov[0, 0], 0.0)), math.sqrt(max(cov[1, 1], 0.0))
         if abs(step[0]) > step_limit[0] or abs(step[1]) > step_limit[1]:
             break  # not converging: keep the last estimate

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.signal
 
 from ._polhode_search import PolhodeSearch, aliased_harmonics, distinct_lines, spin_harmonics
-from ._polhode_track import PhaseReference, RotationBasis, rotation_projection
+from ._polhode_track import PhaseMeasurement, PhaseReference, RotationBasis, rotation_projection, solve_normal
 
 __all__ = ["LineGrid", "SpanFilter", "Template", "demodulate", "exponentials", "grow", "initial_template",
            "learn_template", "line_grid", "projection_gain", "rotated_phasors", "shrinkage_factors", "shrinkage_risk", "span_filter",
@@ -222,14 +222,14 @@ def template_risk(template: Template, grid: LineGrid) -> np.ndarray:
 
 
 def learn_template(template: Template, grid: LineGrid, phasors: np.ndarray, resid: np.ndarray, mask: np.ndarray,
-                   good: np.ndarray, rotation: tuple[RotationBasis, np.ndarray] | None, span: np.ndarray,
+                   good: np.ndarray, rotation: tuple[RotationBasis, PhaseMeasurement] | None, span: np.ndarray,
                    span_learnt: bool) -> Template:
     """The template after one block: noise and coefficients learnt with gain
     1/min(blocks, memory) (a running mean, then an exponential memory).
 
     ``phasors`` (N+1, 2j+1, K) are the block's, at the updated phases; ``resid`` (M, K) the
-    projected residual; ``rotation`` the basis of the common rotation and the inverse normal
-    matrix of the phase measurement (None without one): the rotation stays with the phases,
+    projected residual; ``rotation`` the basis of the common rotation and the block's phase
+    measurement (None without one): the rotation stays with the phases,
     so learning cannot feed on tracking errors. With ``span_learnt`` the span part (``span``
     = S S†) of the lines (0, j) has a running mean of its own from its first block on.
     """
@@ -245,8 +245,8 @@ def learn_template(template: Template, grid: LineGrid, phasors: np.ndarray, resi
                              old)
     step = phasors * gain_k[None, None, :]
     if rotation is not None:
-        basis, inverse = rotation
-        alpha = inverse @ rotation_projection(basis, step)
+        basis, measurement = rotation
+        alpha = solve_normal(measurement, rotation_projection(basis, step))
         step = step - (alpha[0] * basis.spin + alpha[1] * basis.polhode)
     step[:, :, ~good] = 0.0
     coef = template.coef.copy()

@@ -15,13 +15,14 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+import scipy.linalg
 from filterpy.kalman import predict, update
 
 from models.phase import wrapped_phase
 
 __all__ = ["InnovationScale", "PhaseMeasurement", "PhaseReference", "PhaseTrack", "RotationBasis",
            "block_phases", "block_time", "initial_track", "measure_phases", "phase_reference", "predict_track",
-           "rotation_basis", "rotation_projection", "transition", "update_track"]
+           "rotation_basis", "rotation_projection", "solve_normal", "transition", "update_track"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -149,12 +150,18 @@ def rotation_projection(basis: RotationBasis, y: np.ndarray) -> np.ndarray:
 
 
 class PhaseMeasurement(NamedTuple):
-    """A block's phase measurement: the phase errors (δ_s, δ_p) (2,) [rad], the inverse of
-    the normal matrix (2, 2) [rad²] and the stated covariance ``r`` (2, 2) [rad²]."""
+    """A block's phase measurement: the phase errors (δ_s, δ_p) (2,) [rad], the Cholesky
+    factor of the normal matrix (:func:`scipy.linalg.cho_factor`, for :func:`solve_normal`)
+    and the stated covariance ``r`` (2, 2) [rad²]."""
 
     delta: np.ndarray
-    inverse: np.ndarray
+    factor: tuple[np.ndarray, bool]
     r: np.ndarray
+
+
+def solve_normal(measurement: PhaseMeasurement, y: np.ndarray) -> np.ndarray:
+    """N⁻¹ y for the measurement's normal matrix N and ``y`` (2,) or (2, n)."""
+    return scipy.linalg.cho_solve(measurement.factor, y)
 
 
 def measure_phases(basis: RotationBasis, phasors: np.ndarray) -> PhaseMeasurement | None:
@@ -168,14 +175,18 @@ def measure_phases(basis: RotationBasis, phasors: np.ndarray) -> PhaseMeasuremen
     w, va, vb = basis
     normal = np.array([[np.sum(w * (np.conj(u) * v).real) for v in (va, vb)] for u in (va, vb)])
     rhs = rotation_projection(basis, phasors)
-    if not (np.all(np.isfinite(normal)) and np.linalg.det(normal) > 0):
+    if not np.all(np.isfinite(normal)):
         return None
-    cov = np.linalg.inv(normal)
-    delta = cov @ rhs
+    try:
+        factor = scipy.linalg.cho_factor(normal)
+    except np.linalg.LinAlgError:  # not positive definite: no phase information
+        return None
+    delta = scipy.linalg.cho_solve(factor, rhs)
+    cov = scipy.linalg.cho_solve(factor, np.eye(2))
     fit = phasors - va * delta[0] - vb * delta[1]
     terms = 2 * int(np.count_nonzero(w))
     chi2 = float(np.sum(w * np.abs(fit) ** 2)) / max(terms - 2, 1)
-    return PhaseMeasurement(delta, cov, cov * max(1.0, chi2))
+    return PhaseMeasurement(delta, factor, cov * max(1.0, chi2))
 
 
 class InnovationScale:

@@ -294,7 +294,7 @@ class PolhodeCanceller:
         phasors = rotated_phasors(phasors, mask, coef, grid.n[:, cols] * (x_post[0] - x_prior[0])
                                   + grid.j[:, cols] * (x_post[3] - x_prior[3]), span_part, self._span)
         self.template = learn_template(self.template, grid, phasors, resid, mask, good,
-                                       None if measurement is None else (basis, measurement.inverse), self._span,
+                                       None if measurement is None else (basis, measurement), self._span,
                                        span_part is not None)
         keep = shrinkage_factors(self.template, grid)
         self.moments = learn_moments(self.moments, self.template, grid, phasors, good, j, self._pinv)
