@@ -209,6 +209,28 @@ class SensorReadout:
         :class:`~models.damped_polhode.DampedLines` with no θ_p-derivative): (1, Q, S, N+1, 2B+1)."""
         return self._line_coefficients[None]
 
+    def line_amplitudes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Peak amplitudes of the real lines of the static shape term (filtered), (K, N+1, 2B+1)
+        [m], with the harmonic n (N+1, 1) and sideband j (1, 2B+1) of each.
+
+        Line (n, j) is at −n f_s + j f_p and pairs with (−n, −j), so a line's peak is
+        2|C^k_{n,j}| (n >= 1 in :attr:`series` holds 2C); for n = 0 only j > 0 is a line
+        (j = 0 is the constant).
+
+        Raises
+        ------
+        ValueError
+            For the direct model, which has no line table.
+        """
+        if self.series is None:
+            raise ValueError("line_amplitudes: expected a line model ('full' or 'simplified'), got 'direct'")
+        coeff = self.series.coefficients[0]
+        band = (coeff.shape[2] - 1) // 2
+        n = np.arange(coeff.shape[1])[:, None]
+        j = np.arange(-band, band + 1)[None, :]
+        weight = np.where(n == 0, np.where(j > 0, 2.0, 0.0), 1.0)
+        return np.abs(coeff) * weight[None], n, j
+
     # ------------------------------------------------------------------ outputs
     def phases(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Spin phase φ_s and polhode phase φ_p of the lines at sample indices, wrapped [rad]."""

@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from estimators import METHODS  # noqa: E402
 from mgrs_fmu.runs.compare import compare_file, format_table  # noqa: E402
 from mgrs_fmu.runs.simulate import simulate_to_file  # noqa: E402
 from models.scenario_toml import load_scenario  # noqa: E402
@@ -38,7 +39,7 @@ def _print_report(results) -> None:
 
 @reporting(_print_report)
 def run(*, scenario_path: str | Path = SCENARIO, duration: float = 120.0, seed: int | None = None,
-        methods: tuple[str, ...] = ("ls", "kf"), output: str | Path = "out/compare_estimators") -> dict:
+        methods: tuple[str, ...] = METHODS, output: str | Path = "out/compare_estimators") -> dict:
     """Simulate, compare, return the per-method results."""
     scenario = load_scenario(scenario_path).replace("simulation", duration=float(duration))
     if seed is not None:
@@ -54,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", default=str(SCENARIO))
     parser.add_argument("--duration", type=float, default=120.0)
     parser.add_argument("--seed", type=int)
-    parser.add_argument("--methods", default="ls,kf")
+    parser.add_argument("--methods", default=",".join(METHODS))
     parser.add_argument("--output", default="out/compare_estimators")
     args = parser.parse_args(argv)
     results = run(scenario_path=args.scenario, duration=args.duration, seed=args.seed,

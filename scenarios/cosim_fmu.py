@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from estimators import METHODS  # noqa: E402
 from estimators.factory import make_estimator  # noqa: E402
 from mgrs_fmu.fmi.export.builder import build_estimator_fmu, build_plant_fmu  # noqa: E402
 from mgrs_fmu.fmi.host.master import FmuComponent, Master  # noqa: E402
@@ -89,7 +90,7 @@ def run(*, duration: float = 30.0, method: str = "kf", output: str | Path = "out
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=30.0)
-    parser.add_argument("--method", choices=["ls", "kf"], default="kf")
+    parser.add_argument("--method", choices=METHODS, default="kf")
     parser.add_argument("--output", default="out/cosim_fmu")
     args = parser.parse_args(argv)
     s = run(duration=args.duration, method=args.method, output=args.output, show=True)

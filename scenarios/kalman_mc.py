@@ -60,36 +60,11 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
         scenario = scenario.replace("simulation", seed=int(seed))
     plant = Plant(scenario)
     fs = plant.sample_rate
-    delay = plant.readout_delay
-    est = KalmanEstimator(fs, plant.sensor_direction, delay=delay)
-    truth = None
-    rows, refs = [], []
-    n_total = int(round(duration * fs))
-    n_chunk = int(round(chunk_seconds * fs))
-    done = 0
-    wall = 0.0
-    pending_p: list[np.ndarray] = []
-    while done < n_total:
-        n = min(n_chunk, n_total - done)
-        chunk = plant.step(n)
-        start = time.perf_counter()
-        out = est.step(chunk.z)
-        wall += time.perf_counter() - start
-        if truth is None and est.output_filter.size > 1:  # the output filter is known after acquisition
-            truth = DelayedDecimator(est.output_filter, est.decimation, 3, delay * fs)
-            for p in pending_p:
-                refs.append(truth.push(p)[1])
-            pending_p = []
-        if truth is None:
-            pending_p.append(chunk.p)
-        else:
-            refs.append(truth.push(chunk.p)[1])
-        rows.append(out)
-        done += n
+    est = KalmanEstimator(fs, plant.sensor_direction, delay=plant.readout_delay)
+    rows, ref, wall = _stream(plant, est, int(round(duration * fs)), int(round(chunk_seconds * fs)))
     p_hat = np.concatenate([r.p for r in rows])
     cov = np.concatenate([r.p_covariance for r in rows])
     t = np.concatenate([r.time for r in rows])
-    ref = np.concatenate(refs)
     m = min(p_hat.shape[0], ref.shape[0])
     err_all = p_hat[:m] - ref[:m]
     use = t[:m] > settle
@@ -104,7 +79,8 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
     sel = np.flatnonzero(use)[::stride]
     e = nees(err_all[sel] - err_all[use].mean(axis=0), cov[:m][sel])
     band = nees_band(3, e.size)
-    summary = {
+    _plot(Path(output), f, asd, floor[0], plant.n_sensors, duration)
+    return {
         "scenario": str(scenario_path),
         "duration_s": duration,
         "sensors": plant.n_sensors,
@@ -117,22 +93,53 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
         "nees_p_samples": int(e.size),
         "real_time_factor": duration / wall,
     }
-    out_dir = Path(output)
+
+
+def _stream(plant: Plant, est: KalmanEstimator, n_total: int, n_chunk: int) -> tuple[list, np.ndarray, float]:
+    """``n_total`` samples of ``plant`` through ``est`` in chunks of ``n_chunk``: the estimator's
+    rows, the truth p(t − delay) through its output filter at the rows [m] (from the first
+    chunk, once the filter is known after acquisition), and the estimator's time [s]."""
+    truth = None
+    rows, refs = [], []
+    done = 0
+    wall = 0.0
+    pending_p: list[np.ndarray] = []
+    while done < n_total:
+        n = min(n_chunk, n_total - done)
+        chunk = plant.step(n)
+        start = time.perf_counter()
+        out = est.step(chunk.z)
+        wall += time.perf_counter() - start
+        if truth is None and est.output_filter.size > 1:  # the output filter is known after acquisition
+            truth = DelayedDecimator(est.output_filter, est.decimation, 3, plant.readout_delay * plant.sample_rate)
+            for p in pending_p:
+                refs.append(truth.push(p)[1])
+            pending_p = []
+        if truth is None:
+            pending_p.append(chunk.p)
+        else:
+            refs.append(truth.push(chunk.p)[1])
+        rows.append(out)
+        done += n
+    return rows, np.concatenate(refs), wall
+
+
+def _plot(out_dir: Path, f: np.ndarray, asd: np.ndarray, floor: float, n_sensors: int, duration: float) -> None:
+    """``kalman_mc.png``: the error's ASD per axis against the floor."""
     out_dir.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for a, name in enumerate("xyz"):
         ax.loglog(f, asd[:, a], lw=0.8, label=f"p̂ − p, {name}")
-    ax.loglog(f, np.full_like(f, floor[0]), "k-", lw=1.2, label="sensor-noise floor")
+    ax.loglog(f, np.full_like(f, floor), "k-", lw=1.2, label="sensor-noise floor")
     ax.axvline(1.0, color="0.5", ls=":", lw=0.8)
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("ASD [m/√Hz]")
-    ax.set_title(f"Kalman-filter MC error, K = {plant.n_sensors}, {duration:g} s")
+    ax.set_title(f"Kalman-filter MC error, K = {n_sensors}, {duration:g} s")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out_dir / "kalman_mc.png", dpi=120)
     plt.close(fig)
-    return summary
 
 
 def main(argv: list[str] | None = None) -> int:

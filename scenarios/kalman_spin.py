@@ -62,39 +62,11 @@ def run(*, seeds: int = 20, checkpoints: tuple[float, ...] = (20.0, 100.0, 1000.
     base = load_scenario(scenario_path).replace("testmass", shape_seed=23)
     base = base.replace("spin", frequency=10.4411, frequency_drift=float(spin_down))
     duration = max(checkpoints) + 1.0
-    err = np.zeros((seeds, len(checkpoints)))
-    std = np.zeros_like(err)
-    drift = np.zeros((seeds, len(checkpoints)))
-    drift_std = np.zeros_like(drift)
-    prob = np.zeros_like(drift)
-    ls_err = np.zeros(seeds)
-    curves = []
-    bound = None
-    wall = 0.0
-    for s in range(seeds):
-        plant = Plant(base.replace("simulation", seed=first_seed + s, duration=duration))
-        fs = plant.sample_rate
-        chunk = plant.step(int(round(duration * fs)))
-        delay = plant.readout_delay
-        est = KalmanEstimator(fs, plant.sensor_direction, delay=delay)
-        start = time.perf_counter()
-        out = est.step(chunk.z)
-        wall += time.perf_counter() - start
-        idx = np.clip(np.round((out.time + delay) * fs).astype(int), 0, chunk.z.shape[0] - 1)
-        f_true = chunk.spin_frequency[idx]
-        for c, t in enumerate(checkpoints):
-            i = int(np.argmin(np.abs(out.time - t)))
-            err[s, c] = out.spin_frequency[i] - f_true[i]
-            std[s, c] = out.spin_frequency_std[i]
-            drift[s, c] = out.extras["spin_drift"][i]
-            drift_std[s, c] = out.extras["spin_drift_std"][i]
-            prob[s, c] = out.extras["drift_probability"][i]
-        ls = BatchLSEstimator(fs, plant.sensor_direction, delay=delay).step(chunk.z[: int(20 * fs)])
-        ls_err[s] = ls.spin_frequency[-1] - chunk.spin_frequency[int(19.5 * fs)]
-        if bound is None:
-            n = int(20 * fs)
-            bound = harmonic_information(chunk.z[:n], np.unwrap(chunk.spin_phase[:n]), fs, float(chunk.spin_frequency[0]))
-        curves.append((out.time, np.abs(out.spin_frequency - f_true), out.spin_frequency_std))
+    runs = [_one_seed(base.replace("simulation", seed=first_seed + s, duration=duration), checkpoints, s == 0)
+            for s in range(seeds)]
+    err, std, drift, drift_std, prob = (np.array([r[k] for r in runs]) for k in ("err", "std", "drift", "drift_std",
+                                                                                 "prob"))
+    bound = runs[0]["bound"]
     f0 = float(base.spin.frequency)
     rows = []
     lo, hi = nees_band(1, seeds)
@@ -118,14 +90,47 @@ def run(*, seeds: int = 20, checkpoints: tuple[float, ...] = (20.0, 100.0, 1000.
         r["crlb_white_hz"] = white
         r["crlb_white_ratio"] = r["rms_error_hz"] / white
     b20 = float(bound.bound(20.0))
-    ls_rms = float(np.sqrt(np.mean(ls_err**2)))
-    summary = {
+    ls_rms = float(np.sqrt(np.mean(np.array([r["ls_err"] for r in runs]) ** 2)))
+    _plot(Path(output), [r["curve"] for r in runs], bound, rows, checkpoints, f0, duration)
+    return {
         "seeds": seeds, "spin_frequency_hz": f0, "spin_down_hz_s": spin_down, "checkpoints": rows,
         "crlb_ratio_20s": next((r["crlb_ratio"] for r in rows if r["time_s"] == 20.0), None),
         "ls_rms_error_20s_hz": ls_rms, "ls_crlb_ratio_20s": ls_rms / b20,
-        "real_time_factor": seeds * duration / wall,
+        "real_time_factor": seeds * duration / sum(r["wall"] for r in runs),
     }
-    out_dir = Path(output)
+
+
+def _one_seed(scenario, checkpoints: tuple[float, ...], with_bound: bool) -> dict[str, object]:
+    """One noise seed: the filter's spin error, stated σ, drift and its probability at the
+    checkpoints, the batch-LS error at 20 s, the error curve, the filter's time [s] and, with
+    ``with_bound``, the Cramér–Rao bound from the first 20 s of the data."""
+    plant = Plant(scenario)
+    fs = plant.sample_rate
+    chunk = plant.step(int(round(scenario.simulation.duration * fs)))
+    delay = plant.readout_delay
+    est = KalmanEstimator(fs, plant.sensor_direction, delay=delay)
+    start = time.perf_counter()
+    out = est.step(chunk.z)
+    wall = time.perf_counter() - start
+    idx = np.clip(np.round((out.time + delay) * fs).astype(int), 0, chunk.z.shape[0] - 1)
+    f_true = chunk.spin_frequency[idx]
+    at = [int(np.argmin(np.abs(out.time - t))) for t in checkpoints]
+    ls = BatchLSEstimator(fs, plant.sensor_direction, delay=delay).step(chunk.z[: int(20 * fs)])
+    n = int(20 * fs)
+    return {
+        "err": [out.spin_frequency[i] - f_true[i] for i in at], "std": [out.spin_frequency_std[i] for i in at],
+        "drift": [out.extras["spin_drift"][i] for i in at], "drift_std": [out.extras["spin_drift_std"][i] for i in at],
+        "prob": [out.extras["drift_probability"][i] for i in at],
+        "ls_err": ls.spin_frequency[-1] - chunk.spin_frequency[int(19.5 * fs)],
+        "curve": (out.time, np.abs(out.spin_frequency - f_true), out.spin_frequency_std), "wall": wall,
+        "bound": harmonic_information(chunk.z[:n], np.unwrap(chunk.spin_phase[:n]), fs,
+                                      float(chunk.spin_frequency[0])) if with_bound else None,
+    }
+
+
+def _plot(out_dir: Path, curves: list, bound, rows: list[dict], checkpoints: tuple[float, ...], f0: float,
+          duration: float) -> None:
+    """``kalman_spin.png``: five seeds' relative errors, the stated σ, the bound, the RMS."""
     out_dir.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for k, (t, e, sd) in enumerate(curves[:5]):
@@ -134,9 +139,8 @@ def run(*, seeds: int = 20, checkpoints: tuple[float, ...] = (20.0, 100.0, 1000.
     tt = np.logspace(0.5, math.log10(duration), 100)
     ax.loglog(tt, bound.bound(tt) / f0, "k-", lw=1.2, label="Cramér–Rao bound")
     ax.loglog([t for t in checkpoints], [r["rms_error_hz"] / f0 for r in rows], "ko", mfc="none",
-              label=f"RMS over {seeds} seeds")
+              label=f"RMS over {len(curves)} seeds")
     save_figure(fig, ax, out_dir / "kalman_spin.png", "time [s]", "relative spin-frequency error")
-    return summary
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -46,6 +46,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from estimators import METHODS  # noqa: E402
 from mgrs_fmu.runs.plots import save_figure  # noqa: E402
 from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 from models.scenario_toml import load_scenario  # noqa: E402
@@ -199,7 +200,7 @@ def _pipeline(scenario: Path, duration: float, out: Path, tag: str) -> dict:
     data = out / f"data_{tag}.h5"
     result = {"duration_s": duration}
     result["simulate"] = _stage(["simulate", str(scenario), "--duration", repr(duration), "--output", str(data)])
-    for method in ("ls", "kf"):
+    for method in METHODS:
         result[f"estimate_{method}"] = _stage(["estimate", str(data), "--method", method,
                                                "--output", str(out / f"estimate_{method}_{tag}.h5")])
     result["data_file_gb"] = data.stat().st_size / 1e9

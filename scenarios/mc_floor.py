@@ -83,48 +83,13 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
         scenario = scenario.replace("simulation", seed=int(seed))
     plant = Plant(scenario)
     fs = plant.sample_rate
-    delay = plant.readout_delay
-    estimators = {"all_below_nyquist": BatchLSEstimator(fs, plant.sensor_direction, delay=delay)}
-    if compare_harmonics and plant.antialias.enabled:
-        n_cut = int(math.floor(plant.antialias.cutoff / scenario.spin.frequency))
-        estimators["below_cutoff"] = BatchLSEstimator(
-            fs, plant.sensor_direction, delay=delay, config=BatchLSConfig(n_harmonics=n_cut))
-    first = next(iter(estimators.values()))
-    truth = _DelayedBatchMean(first.batch_samples, delay * fs)
-    p_hat = {k: [] for k in estimators}
-    p_true = []
-    n_total = int(round(duration * fs))
-    n_chunk = int(round(chunk_seconds * fs))
-    done = 0
-    while done < n_total:
-        n = min(n_chunk, n_total - done)
-        chunk = plant.step(n)
-        for name, est in estimators.items():
-            p_hat[name].append(est.step(chunk.z).p)
-        p_true.append(truth.feed(chunk.p))
-        done += n
-    truth_mean = np.concatenate(p_true)
+    estimators = _estimators(plant, compare_harmonics)
+    p_hat, truth_mean = _stream(plant, estimators, int(round(duration * fs)), int(round(chunk_seconds * fs)))
     floor = mc_noise_floor_asd(plant.sensor_direction, scenario.sensors.noise_asd)
-    batch_rate = 1.0 / first.block_duration
-    results = {}
-    spectra = {}
-    for name in estimators:
-        est_p = np.concatenate(p_hat[name])
-        m = min(est_p.shape[0], truth_mean.shape[0])
-        err = est_p[:m] - truth_mean[:m]
-        err = err[10:]  # the first batches run on the acquisition estimate of the spin
-        f, asd, n_avg = asd_log(err, batch_rate, f_min=1e-4, f_max=0.5 * batch_rate)
-        spectra[name] = (f, asd)
-        per_axis = []
-        for axis in range(3):
-            decades = asd_ratio_by_decade(f, asd[:, axis], floor[axis], n_avg, f_min=1e-4, f_max=0.5 * batch_rate)
-            per_axis.append(decades)
-        worst = max(d["ratio"] for axis in per_axis for d in axis)
-        # Lines (leakage) show in single frequencies; above 10 mHz each point has > 20 averages.
-        band = f >= 1e-2
-        peak = float(np.max(asd[band] / floor[None, :])) if band.any() else float("nan")
-        results[name] = {"asd_ratio_to_floor_max": float(worst), "decades": per_axis, "peak_ratio_above_10mHz": peak,
-                         "error_rms_m": [float(x) for x in err.std(axis=0)]}
+    batch_rate = 1.0 / estimators["all_below_nyquist"].block_duration
+    results, spectra = {}, {}
+    for name, est_p in p_hat.items():
+        results[name], spectra[name] = _figures(est_p, truth_mean, floor, batch_rate)
     main_result = results["all_below_nyquist"]
     summary = {
         "scenario": str(scenario_path),
@@ -138,7 +103,61 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
     if "below_cutoff" in results:
         summary["below_cutoff_asd_ratio_to_floor_max"] = results["below_cutoff"]["asd_ratio_to_floor_max"]
         summary["below_cutoff_peak_ratio_above_10mHz"] = results["below_cutoff"]["peak_ratio_above_10mHz"]
-    out_dir = Path(output)
+    summary["plot"] = str(_plot(Path(output), spectra, floor, plant.n_sensors, duration, show))
+    return summary
+
+
+def _estimators(plant: Plant, compare_harmonics: bool) -> dict[str, BatchLSEstimator]:
+    """The batch-LS estimator of every harmonic below Nyquist and, with ``compare_harmonics``
+    and a filter, one of the harmonics below the anti-alias cut-off only."""
+    fs, delay = plant.sample_rate, plant.readout_delay
+    estimators = {"all_below_nyquist": BatchLSEstimator(fs, plant.sensor_direction, delay=delay)}
+    if compare_harmonics and plant.antialias.enabled:
+        n_cut = int(math.floor(plant.antialias.cutoff / plant.scenario.spin.frequency))
+        estimators["below_cutoff"] = BatchLSEstimator(
+            fs, plant.sensor_direction, delay=delay, config=BatchLSConfig(n_harmonics=n_cut))
+    return estimators
+
+
+def _stream(plant: Plant, estimators: dict[str, BatchLSEstimator], n_total: int,
+            n_chunk: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """``n_total`` samples through the estimators in chunks: each one's p̂ per batch, and the
+    truth p(t − delay) averaged over the same batches [m]."""
+    first = next(iter(estimators.values()))
+    truth = _DelayedBatchMean(first.batch_samples, plant.readout_delay * plant.sample_rate)
+    p_hat: dict[str, list] = {k: [] for k in estimators}
+    p_true = []
+    done = 0
+    while done < n_total:
+        n = min(n_chunk, n_total - done)
+        chunk = plant.step(n)
+        for name, est in estimators.items():
+            p_hat[name].append(est.step(chunk.z).p)
+        p_true.append(truth.feed(chunk.p))
+        done += n
+    return {k: np.concatenate(v) for k, v in p_hat.items()}, np.concatenate(p_true)
+
+
+def _figures(est_p: np.ndarray, truth_mean: np.ndarray, floor: np.ndarray,
+             batch_rate: float) -> tuple[dict[str, object], tuple[np.ndarray, np.ndarray]]:
+    """One estimator's error ASD over the floor per decade, its largest single-frequency
+    ratio above 10 mHz and RMS; and its spectrum (f, ASD)."""
+    m = min(est_p.shape[0], truth_mean.shape[0])
+    err = est_p[:m] - truth_mean[:m]
+    err = err[10:]  # the first batches run on the acquisition estimate of the spin
+    f, asd, n_avg = asd_log(err, batch_rate, f_min=1e-4, f_max=0.5 * batch_rate)
+    per_axis = [asd_ratio_by_decade(f, asd[:, axis], floor[axis], n_avg, f_min=1e-4, f_max=0.5 * batch_rate)
+                for axis in range(3)]
+    worst = max(d["ratio"] for axis in per_axis for d in axis)
+    # Lines (leakage) show in single frequencies; above 10 mHz each point has > 20 averages.
+    band = f >= 1e-2
+    peak = float(np.max(asd[band] / floor[None, :])) if band.any() else float("nan")
+    return ({"asd_ratio_to_floor_max": float(worst), "decades": per_axis, "peak_ratio_above_10mHz": peak,
+             "error_rms_m": [float(x) for x in err.std(axis=0)]}, (f, asd))
+
+
+def _plot(out_dir: Path, spectra: dict, floor: np.ndarray, n_sensors: int, duration: float, show: bool) -> Path:
+    """``mc_floor.png``: the error's ASD per axis against the floor and the requirement."""
     out_dir.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     f, asd = spectra["all_below_nyquist"]
@@ -151,15 +170,14 @@ def run(*, duration: float = 20000.0, seed: int | None = None, output: str | Pat
     ax.axhline(10e-12, color="r", ls=":", lw=1, label="requirement 10 pm/√Hz")
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("ASD [m/√Hz]")
-    ax.set_title(f"MC estimate error, K = {plant.n_sensors}, {duration:g} s")
+    ax.set_title(f"MC estimate error, K = {n_sensors}, {duration:g} s")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out_dir / "mc_floor.png", dpi=110)
     if show:
         plt.show()
     plt.close(fig)
-    summary["plot"] = str(out_dir / "mc_floor.png")
-    return summary
+    return out_dir / "mc_floor.png"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from estimators import METHODS  # noqa: E402
 from estimators.factory import make_estimator  # noqa: E402
 from estimators.metrics import asd_log, asd_ratio_by_decade, filtered_truth, mc_noise_floor_asd  # noqa: E402
 from models.plant import Plant  # noqa: E402
@@ -59,7 +60,7 @@ def _print_report(s) -> None:
     print(f"polhode frequency {s['polhode_frequency_hz']:.6f} Hz, spin {s['spin_frequency_hz']:g} Hz")
     for line in s["in_band_lines"][:6]:
         print(f"  line n={line['n']} j={line['j']:+d} at {line['frequency_hz']:.5f} Hz: {line['amplitude_m']:.3g} m")
-    for name in ("ls", "kf"):
+    for name in METHODS:
         r = s[name]
         print(f"{name}: largest MC ASD/floor per decade {r['asd_ratio_to_floor_max']:.3g}; "
               f"spin error at the end {r['spin_error_end_hz']:.3g} Hz (stated {r['spin_std_end_hz']:.3g})")
@@ -80,7 +81,7 @@ def run(*, duration: float = 2000.0, polhode_angle: float = 0.01, seed: int | No
     floor = mc_noise_floor_asd(plant.sensor_direction, scenario.sensors.noise_asd)
     results: dict[str, object] = {}
     spectra = {}
-    for name in ("ls", "kf"):
+    for name in METHODS:
         est = make_estimator(name, fs, plant.sensor_direction, delay=delay)
         out = est.step(chunk.z)
         ref = filtered_truth(lambda a, b: chunk.p[a:b], chunk.p.shape[0], fs, est.output_filter, out.time)
@@ -105,7 +106,7 @@ def run(*, duration: float = 2000.0, polhode_angle: float = 0.01, seed: int | No
     out_dir = Path(output)
     out_dir.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for name, colour in (("ls", "tab:blue"), ("kf", "tab:red")):
+    for name, colour in zip(METHODS, ("tab:blue", "tab:red")):
         f, asd = spectra[name]
         ax.loglog(f, asd[:, 0], color=colour, lw=0.8, label=f"{name}: p̂ − p, x")
     ax.axhline(float(floor[0]), color="0.3", lw=2.5, alpha=0.5, label="sensor-noise floor")

@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from estimators import METHODS  # noqa: E402
 from mgrs_fmu.runs.sweep import SweepSpec, run_sweep  # noqa: E402
 from models.scenario_toml import load_scenario, scenario_to_toml  # noqa: E402
 
@@ -34,7 +35,7 @@ CONFIG = ROOT / "scenarios" / "sweep_sensors.toml"
 def _summary(rows: list[dict]) -> dict[str, dict[str, float]]:
     out: dict[str, dict[str, float]] = {}
     for k in sorted({r["sensors.count"] for r in rows}):
-        for m in ("ls", "kf"):
+        for m in METHODS:
             sel = [r for r in rows if r["sensors.count"] == k and r["estimator"] == m]
             if sel:
                 crlb = [r["crlb_ratio"] for r in sel]
@@ -47,7 +48,7 @@ def _summary(rows: list[dict]) -> dict[str, dict[str, float]]:
 
 def run(*, seeds: int = 10, duration: float = 100.0, output: str | Path = "out/sweep_sensors", where: str = "both",
         counts: tuple[int, ...] = (6, 12, 18), config: str | Path = CONFIG, show: bool = False) -> dict:
-    spec = SweepSpec(scenario_to_toml(load_scenario(config)), {"sensors.count": list(counts)}, seeds, ("ls", "kf"),
+    spec = SweepSpec(scenario_to_toml(load_scenario(config)), {"sensors.count": list(counts)}, seeds, METHODS,
                      duration)
     out = Path(output)
     result: dict = {}

@@ -48,6 +48,16 @@ def test_a_reseeded_copy_draws_as_the_plant_of_its_seed_and_a_quiet_copy_has_no_
         template.reseeded(4)
 
 
+def test_the_readout_names_its_synthesis_and_the_direct_model_has_no_line_table():
+    assert Plant(_small()).readout.synthesis == "uniform"
+    assert Plant(_small(sensors={"model": "full"}, spin={"polhode_angle": 0.02})).readout.synthesis == "body"
+    assert Plant(_small(spin={"frequency_drift": 1e-6})).readout.synthesis == "series"
+    direct = Plant(_small(sensors={"model": "direct"}, testmass={"l_max": 10}))
+    assert direct.readout.synthesis == "direct" and direct.readout.series is None
+    with pytest.raises(ValueError, match=r"^line_amplitudes: expected a line model \('full' or 'simplified'\), got 'direct'$"):
+        direct.readout.line_amplitudes()
+
+
 def test_sensor_sees_p_through_the_filter_and_noise_has_its_level():
     # No shape, no residual: z = F[p]·ŝ + noise. A constant p passes the filter with unit DC
     # gain once its transient is over; the noise has σ = ASD·√(fs/2) (67 pm at 3 pm/√Hz).

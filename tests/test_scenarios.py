@@ -131,7 +131,7 @@ def test_polhode_short(tmp_path):
     from models.plant import Plant
     from models.scenario_toml import load_scenario
 
-    mod = _load("polhode")
+    mod = _load("polhode_sweep")
     base = load_scenario(mod.SCENARIO)
     sc = mod.case_scenario(base, k1=0.127, theta=1e-3, shape_seed=2, noise_seed=101, duration=5.0, l_max=60)
     template = Plant(sc)
