@@ -8,7 +8,7 @@ radiation pressure, thruster and TM acceleration noise and 30 µrad/√Hz attitu
 Kalman filter with 0.1 s blocks at 10 Hz; controller with 0.1 Hz crossover designed for the
 filter's latency) with :func:`mgrs_fmu.runs.loop.run_dragfree`, or with ``--fmu`` as a pure
 co-simulation of the spacecraft, plant, estimator and controller FMUs
-(:func:`mgrs_fmu.runs.loop.run_dragfree_fmu`, in the harness or in libcosim): prints the
+(:func:`mgrs_fmu.runs.loop_fmu.run_dragfree_fmu`, in the harness or in libcosim): prints the
 margins, the residual p RMS and its ASD in 1–30 mHz, the measurement error p̂ − p against
 the noise floor plus the attitude systematic of Eq. 16–18, the attitude ASD that keeps it
 under 10 pm/√Hz, the thrust range; writes ``bode.png``, ``residual_asd.png`` and
@@ -28,7 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from mgrs_fmu.runs.loop import format_report, load_dragfree, run_dragfree, run_dragfree_fmu  # noqa: E402
+from mgrs_fmu.runs.loop import format_report, load_dragfree, run_dragfree  # noqa: E402
+from mgrs_fmu.runs.loop_fmu import run_dragfree_fmu  # noqa: E402
 from mgrs_fmu.cli.scripts import reporting  # noqa: E402
 
 CONFIG = ROOT / "scenarios" / "dragfree.toml"

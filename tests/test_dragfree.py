@@ -192,7 +192,8 @@ def test_a_drag_free_file_too_short_is_named(tmp_path, capsys):
 def test_the_shortest_loop_runs_in_libcosim(tmp_path):
     """libcosim adds three steps of latency to the loop (0.3 s in blocks): the shortest run
     still forms every figure there."""
-    from mgrs_fmu.runs.loop import load_dragfree, run_dragfree_fmu, shortest_duration
+    from mgrs_fmu.runs.loop import load_dragfree, shortest_duration
+    from mgrs_fmu.runs.loop_fmu import run_dragfree_fmu
 
     cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml")
     cfg.duration = shortest_duration(cfg)
@@ -285,12 +286,8 @@ def test_the_loop_as_four_fmus_follows_the_library_loop(tmp_path):
     # fraction of a percent; the FMU timing differs by a sample (the plant sees p(t_i)
     # rather than p(t_i+1); libcosim adds one step per connection).
     from mgrs_fmu.fmi.host.check import check_fmu
-    from mgrs_fmu.runs.loop import (
-        build_dragfree_system,
-        load_dragfree,
-        run_dragfree,
-        run_dragfree_fmu,
-    )
+    from mgrs_fmu.runs.loop import load_dragfree, run_dragfree
+    from mgrs_fmu.runs.loop_fmu import build_dragfree_system, run_dragfree_fmu
 
     cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml")
     cfg.duration, cfg.settle = 12.0, 4.0

@@ -139,7 +139,8 @@ def test_block_plant_state_is_saved_and_restored(block_plants):
 
 
 def test_block_refusals_name_the_field_and_the_expected_value(small, block_plants):
-    from mgrs_fmu.runs.loop import fmu_block_samples, load_dragfree
+    from mgrs_fmu.runs.loop import load_dragfree
+    from mgrs_fmu.runs.loop_fmu import fmu_block_samples
 
     cfg = load_dragfree(ROOT / "scenarios" / "dragfree.toml")
     assert fmu_block_samples(cfg) == 100 and fmu_block_samples(cfg, "sample") == 1
@@ -208,12 +209,8 @@ def test_the_loop_in_blocks_is_the_library_loop(tmp_path):
     # spacecraft's first block a step late at the plant and the plant's at the estimator:
     # the blocks' sample counts say so, and the first estimate, before any thrust, is the
     # library's bit for bit too.
-    from mgrs_fmu.runs.loop import (
-        build_dragfree_system,
-        load_dragfree,
-        run_dragfree,
-        run_dragfree_fmu,
-    )
+    from mgrs_fmu.runs.loop import load_dragfree, run_dragfree
+    from mgrs_fmu.runs.loop_fmu import build_dragfree_system, run_dragfree_fmu
 
     cfg = load_dragfree(ROOT / "scenarios" / "dragfree.toml")
     cfg.duration, cfg.settle = 9.0, 4.0

@@ -273,14 +273,8 @@ def cosim(args: argparse.Namespace) -> int:
 
 
 def dragfree(args: argparse.Namespace) -> int:
-    from ..runs.loop import (
-        check_duration,
-        fmu_block_samples,
-        format_report,
-        load_dragfree,
-        run_dragfree,
-        run_dragfree_fmu,
-    )
+    from ..runs.loop import check_duration, format_report, load_dragfree, run_dragfree
+    from ..runs.loop_fmu import fmu_block_samples, run_dragfree_fmu
 
     plots = [args.output / name for name in ("bode.png", "residual_asd.png", "measurement_error_asd.png")]
     _refuse_overwrite("--output", plots, {"DRAGFREE.toml": args.config})

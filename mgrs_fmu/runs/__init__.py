@@ -1,5 +1,6 @@
 """What the ``mgrs`` commands do, as library functions: simulate to a file, estimate, compare,
-sweep, the drag-free loop (``loop``), the error budget (``budget_table``) and the benchmarks.
+sweep, the drag-free loop (``loop``; as four FMUs, ``loop_fmu``), the error budget
+(``budget_table``) and the benchmarks.
 
 The command line (:mod:`mgrs_fmu.cli`) parses arguments and prints; everything else is here.
 Figures go through :mod:`.plots`; TOML files through :mod:`mgrs_fmu.io.tomlfiles`.
@@ -29,14 +30,14 @@ _EXPORTS: dict[str, str] = {
     "run_sweep": "sweep",
     "sweep_points": "sweep",
     "DragFreeConfig": "loop",
-    "build_dragfree_system": "loop",
+    "build_dragfree_system": "loop_fmu",
     "format_report": "loop",
     "load_dragfree": "loop",
     "loop_controller": "loop",
     "loop_design": "loop",
     "loop_estimator": "loop",
     "run_dragfree": "loop",
-    "run_dragfree_fmu": "loop",
+    "run_dragfree_fmu": "loop_fmu",
     "format_budget": "budget_table",
     "load_budget": "budget_table",
     "run_budget": "budget_table",

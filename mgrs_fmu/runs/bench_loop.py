@@ -139,7 +139,7 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
         ``harness_equals_library`` / ``libcosim_equals_library``
         (the summary's residual, measurement-error and thrust figures equal bit for bit; in
         libcosim False by design: its step of delay per connection puts three steps, 0.3 s,
-        more latency in the loop, see :func:`mgrs_fmu.runs.loop.run_dragfree_fmu`),
+        more latency in the loop, see :func:`mgrs_fmu.runs.loop_fmu.run_dragfree_fmu`),
         ``step_s``, ``block_samples``, ``n_fmus``, ``duration_s``.
 
     Raises
@@ -148,7 +148,8 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
         ``duration`` not a whole number of control periods, or shorter than the loop's
         figures need (:func:`mgrs_fmu.runs.loop.check_duration`); ``repeats`` below 1.
     """
-    from .loop import build_dragfree_system, check_duration, fmu_block_samples, load_dragfree, run_dragfree
+    from .loop import check_duration, load_dragfree, run_dragfree
+    from .loop_fmu import build_dragfree_system, fmu_block_samples
 
     cfg = load_dragfree(_ROOT / "scenarios" / "dragfree.toml")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
@@ -178,7 +179,7 @@ def _time_host(cfg, host: str, engine: str, system, step: float, n_steps: int, r
     """The ``{host}_…`` figures of :func:`bench_loop`: the loop's FMUs through ``engine`` and
     the floor through ``host``, the shortest of ``repeats`` runs each (one run moved by a
     third on an idle VM)."""
-    from .loop import run_dragfree_fmu
+    from .loop_fmu import run_dragfree_fmu
 
     per_step = floor = setup = wall = math.inf
     for _ in range(repeats):

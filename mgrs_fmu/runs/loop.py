@@ -1,6 +1,7 @@
 """The drag-free loop closed through an estimator (``mgrs dragfree``).
 
-The drag-free file and :class:`DragFreeConfig` are in :mod:`.loop_config` (re-exported here).
+The drag-free file and :class:`DragFreeConfig` are in :mod:`.loop_config` (re-exported here);
+the loop as four FMUs in :mod:`.loop_fmu`.
 
 Each control period: the spacecraft disturbances and the thrust held over the period move p
 (``models.spacecraft.SpacecraftStepper``, the spacecraft FMU's object: ``RelativeMotion``,
@@ -55,18 +56,14 @@ from .loop_config import DragFreeConfig, load_dragfree
 from .plots import save_figure
 
 __all__ = [
-    "FMU_STEPS",
     "DragFreeConfig",
-    "build_dragfree_system",
     "check_duration",
-    "fmu_block_samples",
     "format_report",
     "load_dragfree",
     "loop_controller",
     "loop_design",
     "loop_estimator",
     "run_dragfree",
-    "run_dragfree_fmu",
     "shortest_duration",
 ]
 
@@ -160,14 +157,43 @@ def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
     end of each control period (``t_control``, ``thrust``), numpy arrays. ``on_progress(s)``
     is called with the simulated seconds done, every 10 s."""
     check_duration(cfg)
+    plant = Plant(cfg.scenario, attitude_input=True)
+    est = loop_estimator(cfg, plant)
+    latency, loop = loop_design(cfg)
+    start = time.perf_counter()
+    p_true, t_hat, p_hat, thrusts, clipped, lost = _close_loop(cfg, plant, est, loop, on_progress)
+    wall = time.perf_counter() - start
+    t_p = np.arange(p_true.shape[0]) / plant.sample_rate
+    summary = _summarise(cfg, plant, loop, latency, t_p, p_true, t_hat, p_hat, thrusts, clipped, lost, wall)
+    summary["engine"] = "library"
+    n_steps = thrusts.shape[0]
+    return _finish(summary, cfg, loop, output, {"t_p": t_p, "p": p_true, "t_hat": t_hat, "p_hat": p_hat,
+                                                "t_control": np.arange(1, n_steps + 1) / cfg.control_rate,
+                                                "thrust": thrusts} if traces else None)
+
+
+def _finish(summary: dict[str, Any], cfg: DragFreeConfig, loop, output: str | Path | None,
+            traces: dict[str, np.ndarray] | None) -> dict[str, Any]:
+    """The summary with its ``traces`` (when given) and, with ``output``, its plots written
+    there (see :func:`run_dragfree`); the spectra the plots are drawn from taken out."""
+    if traces is not None:
+        summary["traces"] = traces
+    if output is not None:
+        summary["plots"] = _plots(Path(output), loop, linear_plant(cfg.spacecraft), summary.pop("_spectra"))
+    else:
+        summary.pop("_spectra")
+    return summary
+
+
+def _close_loop(cfg: DragFreeConfig, plant: Plant, est, loop, on_progress):
+    """Step the loop over ``cfg.duration``, one control period at a time (see the module
+    notes); the true p at every sample, the estimator's times and rows, the thrust at the end
+    of every period, the times a command was clipped and the rows lost to dropouts."""
     scenario = cfg.scenario
-    plant = Plant(scenario, attitude_input=True)
     fs = plant.sample_rate
     sc = cfg.spacecraft
-    est = loop_estimator(cfg, plant)
     rate = cfg.control_rate
     chunk = _control_chunk(cfg, fs)
-    latency, loop = loop_design(cfg)
     dropouts = DropoutSchedule(cfg.dropouts)  # also when a list was assigned after construction
     held = HeldController(loop.to_controller(), hold_without_new_input=True)
     # disturbances drawn one control period at a time, as the loop drew them before the
@@ -177,7 +203,6 @@ def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
     thrust = np.zeros(3)  # within ±thrust_max: the stepper's limit leaves it as it is
     # Before the estimator has rows the controller has no measurement: it holds zero thrust.
     p_true, p_hat, t_hat, thrusts, clipped, lost, latest, measured = [], [], [], [], [], 0, None, 0
-    start = time.perf_counter()
     for i in range(n_steps):
         moved = spacecraft.step_chunk(thrust, chunk)
         p_true.append(moved.p)
@@ -202,21 +227,8 @@ def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
         thrusts.append(thrust.copy())
         if on_progress is not None and (i + 1) % max(1, int(round(10 * rate))) == 0:
             on_progress(10)
-    wall = time.perf_counter() - start
-    p_true = np.concatenate(p_true)
-    t_p = np.arange(p_true.shape[0]) / fs
-    t_hat, p_hat, thrusts = np.concatenate(t_hat), np.concatenate(p_hat), np.array(thrusts)
-    summary = _summarise(cfg, plant, loop, latency, t_p, p_true, t_hat, p_hat, thrusts, np.array(clipped), lost,
-                         wall)
-    summary["engine"] = "library"
-    if traces:
-        summary["traces"] = {"t_p": t_p, "p": p_true, "t_hat": t_hat, "p_hat": p_hat,
-                             "t_control": np.arange(1, n_steps + 1) / rate, "thrust": thrusts}
-    if output is not None:
-        summary["plots"] = _plots(Path(output), loop, linear_plant(sc), summary.pop("_spectra"))
-    else:
-        summary.pop("_spectra")
-    return summary
+    return (np.concatenate(p_true), np.concatenate(t_hat), np.concatenate(p_hat), np.array(thrusts),
+            np.array(clipped), lost)
 
 
 def _control_chunk(cfg: DragFreeConfig, fs: float) -> int:
@@ -228,40 +240,41 @@ def _control_chunk(cfg: DragFreeConfig, fs: float) -> int:
     return chunk
 
 
-def _summarise(cfg: DragFreeConfig, plant: Plant, loop, latency: float, t_p: np.ndarray, p_true: np.ndarray,
-               t_hat: np.ndarray, p_hat: np.ndarray, thrusts: np.ndarray, clipped: np.ndarray, lost: int,
-               wall: float) -> dict[str, Any]:
-    """The figures of a run from its records: the true p at times ``t_p`` (the sample times
-    of the plant), the estimator rows, the thrust at the control rate and the times at
-    which a command was clipped."""
-    scenario = cfg.scenario
-    sc = cfg.spacecraft
-    rate = cfg.control_rate
+def _measurement_error(plant: Plant, t_p: np.ndarray, p_true: np.ndarray, t_hat: np.ndarray, p_hat: np.ndarray,
+                       settle: float):
+    """p̂ − p after ``settle`` [s] (p at the rows' times less the readout delay, means taken
+    out), its ASD over 1 mHz to min(1 Hz, 0.4 × the row rate), that upper frequency, and the
+    ASD's median in the band per axis."""
     delay_aa = plant.readout_delay
-    settle = min(cfg.settle, 0.5 * cfg.duration)
-    p_step = max(1, int(round(1.0 / (rate * float(np.median(np.diff(t_p)))))))
-    resid = p_true[t_p > settle][::p_step]  # the residual at the control rate
-    f, asd, _ = asd_log(resid - resid.mean(axis=0), rate, f_min=1e-3, f_max=0.5 * rate)
-    band = (f >= 1e-3) & (f <= 3e-2)
     truth_at_rows = np.stack([np.interp(t_hat, t_p - delay_aa, p_true[:, a]) for a in range(3)], axis=1)
     err = p_hat[t_hat > settle] - truth_at_rows[t_hat > settle]
     err = err - err.mean(axis=0)
-    # Measurement error in the science band against the sensor-noise floor through S† and
-    # the attitude systematic of Eq. 16–18.
     rows_rate = 1.0 / float(np.median(np.diff(t_hat)))
     f_hi = min(1.0, 0.4 * rows_rate)
     fe, asd_err, _ = asd_log(err, rows_rate, f_min=1e-3, f_max=f_hi)
     in_band = (fe >= 1e-3) & (fe <= f_hi)
+    return err, fe, asd_err, f_hi, np.median(asd_err[in_band], axis=0)
+
+
+def _attitude_check(cfg: DragFreeConfig, plant: Plant, measured: np.ndarray):
+    """The measurement error in the science band against the sensor-noise floor through S†
+    and the attitude systematic of Eq. 16–18: the floor, the MC error per radian, the
+    attitude's predicted MC error, and the attitude ASD bound predicted and measured."""
+    scenario, sc = cfg.scenario, cfg.spacecraft
     floor = mc_noise_floor(geometry_matrix(plant.sensor_direction), scenario.sensors.noise_asd)
     transfer = attitude_mc_transfer(plant.shape, plant.sensor_direction, scenario.spin.axis)
     predicted_att = attitude_mc_asd(transfer, np.full(3, sc.attitude_asd))
-    measured = np.median(asd_err[in_band], axis=0)
     sensitivity = np.sqrt(np.sum(transfer**2, axis=1))  # m/rad per axis, for the same jitter on all three
     bound_pred = attitude_jitter_bound(float(sensitivity.max()))
     excess = np.sqrt(np.maximum(measured**2 - floor**2, 0.0))  # m/√Hz the attitude adds to the floor
     bound_meas = attitude_jitter_bound(float((excess / sc.attitude_asd).max())) if sc.attitude_asd > 0 else math.inf
-    late = thrusts[int(settle * rate):]
-    schedule = DropoutSchedule(cfg.dropouts)
+    return floor, transfer, predicted_att, bound_pred, bound_meas
+
+
+def _dropout_figures(cfg: DragFreeConfig, schedule: DropoutSchedule, t_p: np.ndarray, p_true: np.ndarray,
+                     clipped: np.ndarray) -> list[dict[str, Any]]:
+    """Per dropout, the largest excursion of p in it and in the recovery after it (10 /
+    crossover seconds, or up to the next dropout), and whether a command was clipped then."""
     dropouts = []
     recovery = 10.0 / cfg.crossover  # s after a dropout in which its transient is judged
     starts = sorted(a for a, _ in schedule)
@@ -278,6 +291,27 @@ def _summarise(cfg: DragFreeConfig, plant: Plant, loop, latency: float, t_p: np.
                          "max_residual_after_m": (float(np.abs(p_true[after] - ref).max()) if after.any()
                                                   else None),
                          "saturated_after": bool(np.any((clipped >= a) & (clipped < end)))})
+    return dropouts
+
+
+def _summarise(cfg: DragFreeConfig, plant: Plant, loop, latency: float, t_p: np.ndarray, p_true: np.ndarray,
+               t_hat: np.ndarray, p_hat: np.ndarray, thrusts: np.ndarray, clipped: np.ndarray, lost: int,
+               wall: float) -> dict[str, Any]:
+    """The figures of a run from its records: the true p at times ``t_p`` (the sample times
+    of the plant), the estimator rows, the thrust at the control rate and the times at
+    which a command was clipped."""
+    sc = cfg.spacecraft
+    rate = cfg.control_rate
+    settle = min(cfg.settle, 0.5 * cfg.duration)
+    p_step = max(1, int(round(1.0 / (rate * float(np.median(np.diff(t_p)))))))
+    resid = p_true[t_p > settle][::p_step]  # the residual at the control rate
+    f, asd, _ = asd_log(resid - resid.mean(axis=0), rate, f_min=1e-3, f_max=0.5 * rate)
+    band = (f >= 1e-3) & (f <= 3e-2)
+    err, fe, asd_err, f_hi, measured = _measurement_error(plant, t_p, p_true, t_hat, p_hat, settle)
+    floor, transfer, predicted_att, bound_pred, bound_meas = _attitude_check(cfg, plant, measured)
+    late = thrusts[int(settle * rate):]
+    schedule = DropoutSchedule(cfg.dropouts)
+    dropouts = _dropout_figures(cfg, schedule, t_p, p_true, clipped)
     return {
         "estimator": cfg.estimator, "duration_s": cfg.duration, "control_rate_hz": rate,
         "crossover_hz": cfg.crossover, "block_s": cfg.block_duration, "latency_s": latency, "settle_s": settle,
@@ -302,241 +336,6 @@ def _summarise(cfg: DragFreeConfig, plant: Plant, loop, latency: float, t_p: np.
         "real_time_factor": cfg.duration / wall,
         "_spectra": (f, asd, fe, asd_err, floor, predicted_att),
     }
-
-
-SYSTEM_NAMES = ("spacecraft", "plant", "estimator", "controller")
-#: the FMU loop's communication steps: a block of samples (the control period by default) or one sample
-FMU_STEPS = ("block", "sample")
-
-
-def fmu_block_samples(cfg: DragFreeConfig, fmu_step: str = "block", block_samples: int | None = None) -> int:
-    """The samples one communication step of the FMU loop moves [1].
-
-    Parameters
-    ----------
-    cfg : DragFreeConfig
-        The loop.
-    fmu_step : str
-        ``"block"``: ``block_samples`` samples a step, handed between the FMUs as blocks
-        (default: the control period's samples); ``"sample"``: one sample a step (1 ms at
-        1 kHz), the FMUs' single-sample variables.
-    block_samples : int, optional
-        With ``"block"``: the block [1], a divisor of the control period's samples.
-
-    Raises
-    ------
-    ValueError
-        ``fmu_step`` not one of :data:`FMU_STEPS`; ``block_samples`` given with
-        ``"sample"`` (other than 1) or not a divisor of the control period's samples.
-    """
-    if fmu_step not in FMU_STEPS:
-        raise ValueError(f"fmu_step: expected one of {', '.join(map(repr, FMU_STEPS))}, got {fmu_step!r}")
-    fs = cfg.scenario.sensors.sample_rate
-    chunk = _control_chunk(cfg, fs)
-    if fmu_step == "sample":
-        if block_samples not in (None, 1):
-            raise ValueError(f"block_samples: expected 1 (or none) with fmu_step 'sample', got {block_samples!r}")
-        return 1
-    if block_samples is None:
-        return chunk
-    if (isinstance(block_samples, bool) or not isinstance(block_samples, int) or block_samples < 1
-            or chunk % block_samples):
-        divisors = [d for d in range(1, chunk + 1) if chunk % d == 0]
-        shown = ", ".join(map(str, divisors if len(divisors) <= 12 else divisors[:6] + ["..."] + divisors[-3:]))
-        raise ValueError(f"block_samples: expected a divisor of the control period's {chunk} samples "
-                         f"({1 / cfg.control_rate:g} s at {fs:g} Hz: {shown}), got {block_samples!r}")
-    return block_samples
-
-
-def build_dragfree_system(cfg: DragFreeConfig, directory: str | Path, *, fmu_step: str = "sample",
-                          block_samples: int | None = None) -> Path:
-    """Build the four FMUs of the loop (spacecraft, plant, estimator, controller) into
-    ``directory`` and write ``dragfree_system.toml``, the system file for ``mgrs cosim``
-    and :func:`run_dragfree_fmu`; return its path.
-
-    ``fmu_step`` and ``block_samples`` as :func:`fmu_block_samples` takes them (default here:
-    ``"sample"``, one sample a step). With blocks of N samples the step is N/fs for all four
-    FMUs: the spacecraft moves N samples under the thrust held over them and outputs them
-    as ``p_block``/``attitude_block``, the plant computes them (``z_block``) and the
-    estimator takes them in one call — the library loop's calls (:func:`run_dragfree`) —
-    and the controller steps once per control period; ``samples``/``input_samples`` tell
-    a consumer whether its input block is new (an engine with one step of delay per
-    connection delivers the first block a step later). The system records p at every
-    sample (``spacecraft.p_block.*``) and the others once a step.
-    """
-    from ..fmi.export.builder import (
-        build_controller_fmu,
-        build_estimator_fmu,
-        build_plant_fmu,
-        build_spacecraft_fmu,
-    )
-
-    block = fmu_block_samples(cfg, fmu_step, block_samples)
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    scenario = cfg.scenario
-    fs = scenario.sensors.sample_rate
-    _, loop = loop_design(cfg)
-    build_spacecraft_fmu(directory / "MgrsSpacecraft.fmu", cfg.spacecraft, sample_rate=fs,
-                         seed=scenario.simulation.seed + 1000, block_samples=block)
-    build_plant_fmu(directory / "MgrsPlant.fmu", scenario, block_samples=block)
-    build_estimator_fmu(directory / "MgrsEstimator.fmu", scenario, method=_estimator_options(cfg)[0],
-                        output_rate=cfg.output_rate, block_duration=cfg.block_duration, attenuation=cfg.attenuation,
-                        dropouts=str(DropoutSchedule(cfg.dropouts)), block_samples=block)
-    # the controller steps on new estimates only: through a dropout it holds its command
-    build_controller_fmu(directory / "MgrsController.fmu", loop.to_controller(), hold_without_new_input=True)
-    axes = "xyz"
-    p_record = ([f'"spacecraft.p.{a}"' for a in axes] if block == 1
-                else [f'"spacecraft.p_block.{a}[*]"' for a in axes])
-    what = "one sample a step" if block == 1 else f"blocks of {block} samples a step"
-    lines = [f"# The drag-free loop as four FMUs (mgrs dragfree --fmu), stepped in this order, {what}.",
-             f"stop_time = {round(cfg.duration * fs / block) * block / fs!r}", f"step = {block / fs!r}",
-             "record = [" + ", ".join(p_record + [f'"estimator.p_hat.{a}"' for a in axes]
-                                      + ['"estimator.estimate_time"', '"estimator.estimates"']
-                                      + [f'"controller.thrust.{a}"' for a in axes]
-                                      + ['"spacecraft.saturated_steps"']) + "]", ""]
-    for name, fmu in zip(SYSTEM_NAMES, ("MgrsSpacecraft.fmu", "MgrsPlant.fmu", "MgrsEstimator.fmu",
-                                        "MgrsController.fmu")):
-        lines += ["[[component]]", f'name = "{name}"', f'fmu = "{fmu}"', ""]
-    if block == 1:
-        handover = ([(f"spacecraft.p.{a}", f"plant.p.{a}") for a in axes]
-                    + [(f"spacecraft.attitude.{a}", f"plant.attitude.{a}") for a in axes]
-                    + [("plant.z[*]", "estimator.z[*]")])
-    else:
-        handover = ([(f"spacecraft.p_block.{a}[*]", f"plant.p_block.{a}[*]") for a in axes]
-                    + [(f"spacecraft.attitude_block.{a}[*]", f"plant.attitude_block.{a}[*]") for a in axes]
-                    + [("spacecraft.samples", "plant.input_samples"), ("plant.z_block[*]", "estimator.z_block[*]"),
-                       ("plant.samples", "estimator.input_samples")])
-    pairs = (handover
-             + [(f"estimator.p_hat.{a}", f"controller.p_hat.{a}") for a in axes]
-             + [("estimator.estimates", "controller.input_count")]
-             + [(f"controller.thrust.{a}", f"spacecraft.thrust.{a}") for a in axes])
-    for src, dst in pairs:
-        lines += ["[[connection]]", f'from = "{src}"', f'to = "{dst}"', ""]
-    path = directory / "dragfree_system.toml"
-    path.write_text("\n".join(lines))
-    return path
-
-
-def run_dragfree_fmu(cfg: DragFreeConfig, *, engine: str = "python", output: str | Path | None = None,
-                     fmu_dir: str | Path | None = None, record_rate: float = 100.0,
-                     traces: bool = False, system: str | Path | None = None, on_progress=None,
-                     fmu_step: str = "block", block_samples: int | None = None,
-                     timing: dict[str, float] | None = None) -> dict[str, Any]:
-    """The loop as a pure FMU co-simulation: build the four FMUs (into ``fmu_dir``, default
-    ``output/fmus`` or a temporary directory; ``fmu_step``, ``block_samples``: as
-    :func:`build_dragfree_system` takes them, default here blocks of one control period),
-    run them with ``engine`` (``python``: the harness, Gauss–Seidel; ``libcosim``: one step
-    of delay per connection; ``system``: a system file written before by
-    :func:`build_dragfree_system`, run instead, its step whatever it was built with), and
-    summarise as :func:`run_dragfree` does (with ``traces``: the same arrays, the thrust at
-    the control rate; ``on_progress(s)`` is called with the simulated seconds done).
-
-    One sample a step: p is recorded at ``record_rate`` [Hz]. Blocks: p at every sample,
-    the rest once a step. In the harness with blocks of one control period the FMUs make
-    the library loop's calls in its order, and the summary's figures are
-    :func:`run_dragfree`'s bit for bit (``tests/test_loop_blocks.py``; ``rows_lost`` and the
-    timing aside). libcosim delays every connection by one step: with blocks, the plant
-    sees the spacecraft's block, the estimator the plant's and the controller the
-    estimator's one step later, three steps more latency in the loop than the library's
-    (3 ms with one sample a step, 0.3 s with blocks of 0.1 s): smaller blocks bring it
-    closer (``block_samples``). ``timing``, a dict, receives the engine's timings
-    (:meth:`mgrs_fmu.fmi.host.master.Master.run`, :func:`mgrs_fmu.fmi.host.libcosim.run_libcosim`).
-    """
-    import tempfile
-
-    from ..fmi.host.system import load_system
-
-    if engine not in ("python", "libcosim"):
-        raise ValueError(f"engine: expected 'python' or 'libcosim', got {engine!r}")
-    check_duration(cfg)
-    with tempfile.TemporaryDirectory(prefix="mgrs_dragfree_") as tmp:
-        where = Path(fmu_dir) if fmu_dir else (Path(output) / "fmus" if output is not None else Path(tmp))
-        system = load_system(system if system is not None else build_dragfree_system(
-            cfg, where, fmu_step=fmu_step, block_samples=block_samples))
-        plant = Plant(cfg.scenario, attitude_input=True)
-        fs = plant.sample_rate
-        block = round(system.step * fs)
-        blocks = any(c == "spacecraft" and v.startswith("p_block.") for c, v in system.record)
-        every = 1 if blocks else max(1, int(round(fs / record_rate)))
-        if every * cfg.control_rate > fs:
-            raise ValueError(f"record_rate: expected at least the control rate {cfg.control_rate:g} Hz, got {record_rate!r}")
-        start = time.perf_counter()
-
-        def tick(steps: int) -> None:
-            if on_progress is not None:
-                on_progress(steps * system.step)
-
-        if engine == "python":
-            from ..fmi.host.master import FmuComponent, Master
-
-            parts = [FmuComponent(c["fmu"], c["name"], c["parameters"]) for c in system.components]
-            series = Master(parts, system.connections).run(cfg.duration, system.step, record=system.record,
-                                                           record_every=every, on_progress=tick, timing=timing)
-        else:
-            from ..fmi.host.libcosim import LibcosimFmu, run_libcosim
-
-            parts = [LibcosimFmu(c["fmu"], c["name"], c["parameters"]) for c in system.components]
-            series = run_libcosim(parts, system.connections, cfg.duration, system.step, record=system.record,
-                                  record_every=every, on_progress=tick, timing=timing)
-        wall = time.perf_counter() - start
-    latency, loop = loop_design(cfg)
-    if blocks:
-        t_p, p_true, t_control, thrusts, clipped, series = _block_records(cfg, series, block, fs)
-    else:
-        t_p = series["time"]
-        p_true = np.stack([series[f"spacecraft.p.{a}"] for a in "xyz"], axis=1)
-        # The thrust applied over period k: the controller output just after t_k (it updates
-        # in the step that starts on the period).
-        t_control = np.arange(1, int(round(cfg.duration * cfg.control_rate))) / cfg.control_rate
-        after = np.searchsorted(t_p, t_control + 1e-9, side="right")
-        t_control = t_control[after < t_p.size]
-        after = after[after < t_p.size]
-        thrusts = np.stack([series[f"controller.thrust.{a}"][after] for a in "xyz"], axis=1)
-        steps_clipped = series["spacecraft.saturated_steps"]
-        clipped = t_p[np.flatnonzero(np.diff(steps_clipped, prepend=0) > 0)]  # to the record interval
-    count = series["estimator.estimates"]
-    new = np.flatnonzero(np.diff(count, prepend=0) > 0)  # points where a new row was out
-    t_hat = series["estimator.estimate_time"][new]
-    p_hat = np.stack([series[f"estimator.p_hat.{a}"][new] for a in "xyz"], axis=1)
-    summary = _summarise(cfg, plant, loop, latency, t_p, p_true, t_hat, p_hat, thrusts, clipped, 0, wall)
-    summary["engine"] = engine
-    summary["fmu_step"] = "block" if blocks else "sample"
-    summary["block_samples"] = block if blocks else 1
-    summary["rows_missed_by_record"] = int(count[-1] - new.size)
-    if traces:
-        summary["traces"] = {"t_p": t_p, "p": p_true, "t_hat": t_hat, "p_hat": p_hat,
-                             "t_control": t_control, "thrust": thrusts}
-    if output is not None:
-        summary["plots"] = _plots(Path(output), loop, linear_plant(cfg.spacecraft), summary.pop("_spectra"))
-    else:
-        summary.pop("_spectra")
-    return summary
-
-
-def _block_records(cfg: DragFreeConfig, series: dict[str, np.ndarray], block: int, fs: float):
-    """From the records of a run in blocks of ``block`` samples (one row a step, the harness's
-    first at t = 0 with no block yet): the sample times and p at every sample as
-    :func:`run_dragfree` keeps them, the thrust at the control rate as it keeps it (the
-    command of the controller step that used the rows of the period ending at t_k: the step
-    ending at t_k when it is one period long, the step starting at t_k otherwise), the times
-    a clipped command was computed, and the rows of the steps (t > 0)."""
-    stepped = series["time"] > 0.5 * block / fs
-    rows = {key: values[stepped] for key, values in series.items()}
-    t_rec = rows["time"]
-    p_true = np.concatenate([np.stack([rows[f"spacecraft.p_block.{a}[{j}]"] for a in "xyz"], axis=-1)
-                             [:, None, :] for j in range(1, block + 1)], axis=1).reshape(-1, 3)
-    t_p = np.arange(p_true.shape[0]) / fs
-    period = 1.0 / cfg.control_rate
-    ratio = round(period * fs / block)
-    t_control = np.arange(1, round(cfg.duration * cfg.control_rate) + 1) / cfg.control_rate
-    at = np.searchsorted(t_rec, t_control + (block / fs if ratio > 1 else 0.0) - 1e-9, side="left")
-    t_control, at = t_control[at < t_rec.size], at[at < t_rec.size]
-    thrusts = np.stack([rows[f"controller.thrust.{a}"][at] for a in "xyz"], axis=1)
-    # a clipped command counts in the step that applies it, one period after it was computed
-    applied = np.flatnonzero(np.diff(rows["spacecraft.saturated_steps"], prepend=0) > 0)
-    clipped = t_rec[applied] - period
-    return t_p, p_true, t_control, thrusts, clipped, rows
 
 
 def _plots(out_dir: Path, loop, plant, spectra) -> list[str]:
