@@ -86,6 +86,44 @@ class SimulationSummary:
         return out
 
 
+def _scenario(scenario: Any, **overrides: Any):
+    """The scenario (read from its TOML file when given a path) with the ``simulation``
+    fields given (not None) replaced."""
+    from models.scenario_toml import load_scenario
+
+    if isinstance(scenario, (str, os.PathLike)):
+        scenario = load_scenario(scenario)
+    overrides = {key: value for key, value in overrides.items() if value is not None}
+    if overrides:
+        scenario = scenario.replace("simulation", **overrides)
+    return scenario
+
+
+def _write(plant, output: str | os.PathLike[str], n_total: int, n_chunk: int, seed: int,
+           on_progress: Callable[[int], None] | None) -> None:
+    """Step ``plant`` ``n_chunk`` samples at a time and write its ``n_total`` samples, with
+    truth (and the polhode's where it has one), to the sensor-data file ``output``."""
+    from ..io import SensorDataWriter
+
+    attrs = {key: value for key, value in plant.metadata.items() if key not in _FORMAT_ATTRS}
+    attrs.update(seed=seed, software=software_version())
+    polhode = plant.polhode_truth
+    with SensorDataWriter(output, sample_rate=plant.sample_rate, sensor_direction=plant.sensor_direction,
+                          truth=True, polhode=polhode, attrs=attrs) as out:
+        done = 0
+        while done < n_total:
+            n = min(n_chunk, n_total - done)
+            chunk = plant.step(n)
+            if chunk.time.shape[0] != n:
+                raise RuntimeError(f"Plant.step({n}) returned {chunk.time.shape[0]} samples")
+            extra = {"polhode_phase": chunk.polhode_phase, "polhode_frequency": chunk.polhode_frequency}
+            out.append(chunk.time, chunk.z, p=chunk.p, spin_frequency=chunk.spin_frequency,
+                       spin_phase=chunk.spin_phase, **(extra if polhode else {}))
+            done += n
+            if on_progress is not None:
+                on_progress(n)
+
+
 def simulate_to_file(
     scenario: Any,
     output: str | os.PathLike[str],
@@ -128,18 +166,10 @@ def simulate_to_file(
         ``output``'s directory is missing, or ``output`` is a directory.
     """
     from models.plant import Plant
-    from models.scenario_toml import load_scenario
     from models.validation import fail
 
-    from ..io import SensorDataWriter
-
     start = time.perf_counter()
-    if isinstance(scenario, (str, os.PathLike)):
-        scenario = load_scenario(scenario)
-    overrides = {key: value for key, value in
-                 {"duration": duration, "seed": seed, "chunk_duration": chunk_duration}.items() if value is not None}
-    if overrides:
-        scenario = scenario.replace("simulation", **overrides)
+    scenario = _scenario(scenario, duration=duration, seed=seed, chunk_duration=chunk_duration)
     sim = scenario.simulation
     plant = Plant(scenario)
     rate = plant.sample_rate
@@ -148,25 +178,8 @@ def simulate_to_file(
         fail("simulation.duration", f"at least one sample period 1/sample_rate = {1 / rate:g} s",
              f"{sim.duration!r} s", shown=True)
     n_chunk = max(1, round(sim.chunk_duration * rate))
-    attrs = {key: value for key, value in plant.metadata.items() if key not in _FORMAT_ATTRS}
-    attrs.update(seed=sim.seed, software=software_version())
     log.info("simulating %d samples x %d sensors in chunks of %d", n_total, plant.n_sensors, n_chunk)
     setup = time.perf_counter() - start
-
-    polhode = plant.polhode_truth
-    with SensorDataWriter(output, sample_rate=rate, sensor_direction=plant.sensor_direction, truth=True,
-                          polhode=polhode, attrs=attrs) as out:
-        done = 0
-        while done < n_total:
-            n = min(n_chunk, n_total - done)
-            chunk = plant.step(n)
-            if chunk.time.shape[0] != n:
-                raise RuntimeError(f"Plant.step({n}) returned {chunk.time.shape[0]} samples")
-            extra = {"polhode_phase": chunk.polhode_phase, "polhode_frequency": chunk.polhode_frequency}
-            out.append(chunk.time, chunk.z, p=chunk.p, spin_frequency=chunk.spin_frequency,
-                       spin_phase=chunk.spin_phase, **(extra if polhode else {}))
-            done += n
-            if on_progress is not None:
-                on_progress(n)
+    _write(plant, output, n_total, n_chunk, sim.seed, on_progress)
     return SimulationSummary(Path(output), n_total, plant.n_sensors, rate, n_total / rate, sim.seed, setup,
                              time.perf_counter() - start)
