@@ -374,7 +374,7 @@ def _stepped(inertia: FloatArray, omega0: FloatArray, quat0: FloatArray, n_steps
              every: int) -> tuple[FloatArray, FloatArray]:
     """``omega_body`` and ``q`` at ``t = 0`` and after every ``every``-th of ``n_steps`` steps of
     ``h``, block by block: the angular velocity stepped, then the attitude of the block."""
-    i1, i2, i3 = map(float, inertia)  # Python floats: NumPy scalars are ~3x slower here
+    i1, i2, i3 = map(float, inertia)  # Python floats: the scalar loop is much slower on NumPy scalars
     alpha = ((i2 - i3) / i1, (i3 - i1) / i2, (i1 - i2) / i3)
     state = [*map(float, omega0), *([0.0] * 13)]
     n_out = n_steps // every + 1

@@ -15,7 +15,6 @@ from typing import Final
 
 import numpy as np
 import numpy.typing as npt
-from scipy import optimize
 
 from .sensors import opposing_pairs  # the pairing rule lives with the modes that use it
 from .validation import InputTypeError, choice, fail, integer, unit_vectors, vector_rows
@@ -176,6 +175,8 @@ def _polish(axes: np.ndarray) -> np.ndarray:
 @functools.cache
 def _even_axes(n_axes: int) -> tuple[tuple[float, float, float], ...]:
     """Minimum-energy pair axes for ``n_axes`` pairs (cached, immutable)."""
+    from scipy import optimize  # here: a scenario or a named polyhedron needs no scipy
+
     results = []
     for trial in range(_N_STARTS):
         res = optimize.minimize(

@@ -175,7 +175,8 @@ class SpacecraftDisturbances:
     sample_rate : float
         Rate of the streams [Hz].
     seed : int
-        Seed of the four streams (force, TM acceleration, two spare ones before the attitude) [1].
+        Seed of the four streams, one per source: solar-pressure fluctuation, thruster noise, TM
+        acceleration, attitude [1].
     """
 
     parameters: SpacecraftParameters
@@ -187,7 +188,7 @@ class SpacecraftDisturbances:
         positive("sample_rate", self.sample_rate, "Hz")
         from .noise import AttitudeJitter
 
-        children = np.random.SeedSequence(int(self.seed)).spawn(4)  # the first three as before
+        children = np.random.SeedSequence(int(self.seed)).spawn(4)  # SRP, thrusters, TM acceleration, attitude
         self._rngs = [np.random.Generator(np.random.SFC64(c)) for c in children]
         prm = self.parameters
         if prm.attitude_corner >= 0.5 * self.sample_rate:

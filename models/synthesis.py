@@ -26,7 +26,8 @@ __all__ = ["NUFFT_TOLERANCE", "LineSeries", "UniformSpinSynth"]
 NUFFT_TOLERANCE = 1e-14
 # FFTW_ESTIMATE | FFTW_UNALIGNED: a plan chosen without timing runs and independent of the
 # arrays' alignment, so the same inputs give the same bits in every process (FINUFFT's
-# default, FFTW_MEASURE, picks plans by timing and changed the last bits between runs).
+# default, FFTW_MEASURE, picks plans by timing, which can change the last bits from one
+# process to the next).
 _FFTW_FLAGS = 64 | 2
 
 
