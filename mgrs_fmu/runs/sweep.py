@@ -316,52 +316,73 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
     points_dir.mkdir(parents=True, exist_ok=True)
     points = sweep_points(spec)
     todo = _costliest_first(spec, [p for p in points if not (points_dir / f"{p['key']}.json").is_file()])
-    records: list[dict[str, Any]] = []
-    where, n_workers = "local process pool", workers or os.cpu_count() or 1
-
-    def finished(point: dict[str, Any], record: dict[str, Any]) -> None:
-        record["key"] = point["key"]
-        _write_atomic(points_dir / f"{point['key']}.json", json.dumps(record, sort_keys=True))
-        records.append(record)
-        if on_point is not None:
-            on_point(record)
-        if len(todo) - len(records) == n_workers - 1:  # a worker fell idle: nothing is left to hand out
-            _load_table_libraries()
-
+    where = "local process pool"
+    finished = _Collector(points_dir, len(todo), workers or os.cpu_count() or 1, on_point)
     args = [(spec.scenario_toml, p["values"], p["seed"], spec.duration, _methods(spec, p["values"])) for p in todo]
     compute_start = time.perf_counter()
     if todo and scheduler is not None:
-        from distributed import Client, as_completed
-
         where = f"dask scheduler {scheduler}"
-        try:
-            client = Client(scheduler)
-        except OSError as error:  # nothing there, or not a scheduler: before any point is handed out
-            for d in reversed(created):  # the directories this call made, still empty
-                d.rmdir()
-            raise ValueError(f"scheduler: expected the address of a running Dask scheduler, got {scheduler!r} "
-                             f"({error})") from None
-        with client:
-            n_workers = sum(client.nthreads().values())  # the points that can run at once
-            compute_start = time.perf_counter()
-            # the costliest first: a higher priority runs earlier
-            futures = {client.submit(run_point, *a, pure=False, priority=len(todo) - i): p
-                       for i, (a, p) in enumerate(zip(args, todo))}
-            for future in as_completed(futures):
-                finished(futures[future], future.result())
+        compute_start = _run_on_dask(scheduler, args, todo, finished, created)
     elif todo:
-        _run_on_pool(run_point, args, todo, n_workers, finished)
+        _run_on_pool(run_point, args, todo, finished.n_workers, finished)
     compute_time = time.perf_counter() - compute_start if todo else 0.0
     rows = _table(spec, points, points_dir)
     paths = _write_table(spec, rows, out_dir)
     plot = str(_plot(spec, rows, out_dir / "summary.png"))
     wall = time.perf_counter() - start
-    per_worker = _per_worker(records)
+    per_worker = _per_worker(finished.records)
     return {"points": len(points), "run": len(todo), "skipped": len(points) - len(todo), "where": where,
-            "n_workers": n_workers, "wall_time_s": wall, "compute_time_s": compute_time,
+            "n_workers": finished.n_workers, "wall_time_s": wall, "compute_time_s": compute_time,
             "points_per_second": len(todo) / wall, "workers": per_worker,
             "worker_peak_rss_mb": max((w["peak_rss_mb"] for w in per_worker.values()), default=None),
             "rows": rows, **paths, "plot": plot}
+
+
+class _Collector:
+    """What becomes of each finished point: its file written at once (atomically), its record
+    kept and handed to ``on_point``; when a worker falls idle (nothing left to hand out) the
+    table's libraries are loaded on its core."""
+
+    def __init__(self, points_dir: Path, n_todo: int, n_workers: int,
+                 on_point: Callable[[dict[str, Any]], None] | None) -> None:
+        self.points_dir, self.n_todo, self.n_workers, self.on_point = points_dir, n_todo, n_workers, on_point
+        self.records: list[dict[str, Any]] = []
+
+    def __call__(self, point: dict[str, Any], record: dict[str, Any]) -> None:
+        record["key"] = point["key"]
+        _write_atomic(self.points_dir / f"{point['key']}.json", json.dumps(record, sort_keys=True))
+        self.records.append(record)
+        if self.on_point is not None:
+            self.on_point(record)
+        if self.n_todo - len(self.records) == self.n_workers - 1:  # a worker fell idle: nothing is left to hand out
+            _load_table_libraries()
+
+
+def _run_on_dask(scheduler: str, args: list[tuple[Any, ...]], todo: list[dict[str, Any]], finished: _Collector,
+                 created: list[Path]) -> float:
+    """Run the points on the Dask scheduler at ``scheduler``, the costliest first; return
+    when the computing started (``time.perf_counter``). ``finished.n_workers`` becomes the
+    points that can run at once (the workers' threads). An address with no scheduler is a
+    ValueError, before any point is handed out, and the directories ``created`` by this
+    sweep (still empty) are removed."""
+    from distributed import Client, as_completed
+
+    try:
+        client = Client(scheduler)
+    except OSError as error:  # nothing there, or not a scheduler: before any point is handed out
+        for d in reversed(created):  # the directories this call made, still empty
+            d.rmdir()
+        raise ValueError(f"scheduler: expected the address of a running Dask scheduler, got {scheduler!r} "
+                         f"({error})") from None
+    with client:
+        finished.n_workers = sum(client.nthreads().values())  # the points that can run at once
+        compute_start = time.perf_counter()
+        # the costliest first: a higher priority runs earlier
+        futures = {client.submit(run_point, *a, pure=False, priority=len(todo) - i): p
+                   for i, (a, p) in enumerate(zip(args, todo))}
+        for future in as_completed(futures):
+            finished(futures[future], future.result())
+    return compute_start
 
 
 def _load_table_libraries() -> None:
