@@ -243,21 +243,6 @@ class Instance:
         slave, attribute, start, stop = self.slave, run[0].attribute, run[0].index, run[-1].index + 1
         return lambda: list(map(float, getattr(slave, attribute)[start:stop]))
 
-    def _writer(self, run: list[Variable]):
-        """For a run of Real inputs or parameters (see :func:`_runs`): a function that sets them
-        from a list of values as one slice and returns True, or returns False, setting nothing,
-        when a value is not one the variables take (the values then go one by one)."""
-        slave, attribute, start, stop = self.slave, run[0].attribute, run[0].index, run[-1].index + 1
-        allow_nan = run[0].allow_nan
-
-        def put(values) -> bool:
-            values = [float(v) for v in values]
-            if not (not any(map(math.isinf, values)) if allow_nan else all(map(math.isfinite, values))):
-                return False
-            getattr(slave, attribute)[start:stop] = values
-            return True
-        return put
-
     def _set(self, references, values, kind: str) -> int:
         try:
             key = (kind, tuple(references))
@@ -268,7 +253,8 @@ class Instance:
                 one_by_one = all(len(run) == 1 for run in runs)
                 plan = self._setters[key] = (one_by_one, [(v, self.slave.setter(v)) for v in variables] if one_by_one
                                              else [(run, [(v, self.slave.setter(v)) for v in run],
-                                                    self._writer(run) if len(run) > 1 else None) for run in runs])
+                                                    _slice_writer(self.slave, run) if len(run) > 1 else None)
+                                                   for run in runs])
             one_by_one, entries = plan
             if one_by_one:  # no block
                 status = self._set_each(entries, values)
@@ -346,7 +332,6 @@ class Instance:
             return self._fail(ERROR, f"setFMUState failed: {_text(error)}")
         return self._done(OK)
 
-
     # ---- serialised FMU state ----
     def serialize_state(self, state) -> bytes | int:
         """The bytes of ``state`` (from :meth:`get_state`): :data:`STATE_MAGIC`, a JSON header
@@ -355,10 +340,7 @@ class Instance:
         if cached is not None and cached[0] is state:
             return cached[1]
         try:
-            payload = pickle.dumps(state, protocol=5)
-            header = json.dumps({"kind": self.kind, "digest": self.digest, "bytes": len(payload),
-                                 "sha256": hashlib.sha256(payload).hexdigest()}).encode()
-            data = STATE_MAGIC + len(header).to_bytes(4, "little") + header + payload
+            data = _state_bytes(state, self.kind, self.digest)
         except Exception as error:  # noqa: BLE001
             return self._fail(ERROR, f"SerializeFMUState failed: {_text(error)}")
         self._serialized = (state, data)
@@ -369,33 +351,46 @@ class Instance:
         that says why not: not such bytes, another kind's or another build's state, cut
         short or altered."""
         try:
-            return self._state_of(bytes(data))
+            return _state_from_bytes(bytes(data), self.kind, self.digest, self.bundle)
         except _Refused as refusal:
             return self._fail(ERROR, f"DeserializeFMUState refused: {refusal}")
         except Exception as error:  # noqa: BLE001
             return self._fail(ERROR, f"DeserializeFMUState failed: {_text(error)}")
 
-    def _state_of(self, data: bytes):
-        if not data.startswith(STATE_MAGIC):
-            raise _Refused(f"these {len(data)} bytes are not a serialised state of an mgrs-fmu FMU")
-        at = len(STATE_MAGIC) + 4
-        size = int.from_bytes(data[len(STATE_MAGIC):at], "little")
-        try:
-            header = json.loads(data[at:at + size])
-            kind, digest, length, digest_payload = header["kind"], header["digest"], header["bytes"], header["sha256"]
-        except (ValueError, KeyError, TypeError):
-            raise _Refused(f"the state's header is cut short or unreadable ({len(data)} bytes)") from None
-        if kind != self.kind:
-            raise _Refused(f"a state of the {kind} FMU, this FMU is the {self.kind}")
-        if digest != self.digest:
-            raise _Refused(f"a state of another build of the {kind} FMU (build {digest}, this FMU's {self.digest})")
-        payload = data[at + size:]
-        if len(payload) != length:
-            raise _Refused(f"the state is cut short or extended: {len(payload)} bytes of payload, its header says "
-                           f"{length}")
-        if hashlib.sha256(payload).hexdigest() != digest_payload:
-            raise _Refused("the state's bytes were altered (their SHA-256 is not the one recorded)")
-        return _StateUnpickler(io.BytesIO(payload), self.bundle).load()
+
+def _state_bytes(state, kind: str, digest: str) -> bytes:
+    """``state`` serialised: :data:`STATE_MAGIC`, the JSON header's length (4 bytes, little
+    endian), the header (``kind``, build ``digest``, payload length and SHA-256) and the
+    pickled state."""
+    payload = pickle.dumps(state, protocol=5)
+    header = json.dumps({"kind": kind, "digest": digest, "bytes": len(payload),
+                         "sha256": hashlib.sha256(payload).hexdigest()}).encode()
+    return STATE_MAGIC + len(header).to_bytes(4, "little") + header + payload
+
+
+def _state_from_bytes(data: bytes, kind: str, digest: str, bundle: str):
+    """The state :func:`_state_bytes` made, checked to be one of the ``kind`` FMU of build
+    ``digest`` (bundle ``bundle``), whole and unaltered; :class:`_Refused` says why not."""
+    if not data.startswith(STATE_MAGIC):
+        raise _Refused(f"these {len(data)} bytes are not a serialised state of an mgrs-fmu FMU")
+    at = len(STATE_MAGIC) + 4
+    size = int.from_bytes(data[len(STATE_MAGIC):at], "little")
+    try:
+        header = json.loads(data[at:at + size])
+        its_kind, its_digest, length, digest_payload = header["kind"], header["digest"], header["bytes"], header["sha256"]
+    except (ValueError, KeyError, TypeError):
+        raise _Refused(f"the state's header is cut short or unreadable ({len(data)} bytes)") from None
+    if its_kind != kind:
+        raise _Refused(f"a state of the {its_kind} FMU, this FMU is the {kind}")
+    if its_digest != digest:
+        raise _Refused(f"a state of another build of the {its_kind} FMU (build {its_digest}, this FMU's {digest})")
+    payload = data[at + size:]
+    if len(payload) != length:
+        raise _Refused(f"the state is cut short or extended: {len(payload)} bytes of payload, its header says "
+                       f"{length}")
+    if hashlib.sha256(payload).hexdigest() != digest_payload:
+        raise _Refused("the state's bytes were altered (their SHA-256 is not the one recorded)")
+    return _StateUnpickler(io.BytesIO(payload), bundle).load()
 
 
 #: the first bytes of a serialised state
@@ -423,6 +418,22 @@ class _StateUnpickler(pickle.Unpickler):
 
 class _Refused(Exception):
     pass
+
+
+def _slice_writer(slave: Slave, run: list[Variable]):
+    """For a run of Real inputs or parameters of ``slave`` (see :func:`_runs`): a function that
+    sets them from a list of values as one slice and returns True, or returns False, setting
+    nothing, when a value is not one the variables take (the values then go one by one)."""
+    attribute, start, stop = run[0].attribute, run[0].index, run[-1].index + 1
+    allow_nan = run[0].allow_nan
+
+    def put(values) -> bool:
+        values = [float(v) for v in values]
+        if not (not any(map(math.isinf, values)) if allow_nan else all(map(math.isfinite, values))):
+            return False
+        getattr(slave, attribute)[start:stop] = values
+        return True
+    return put
 
 
 def _values(readers) -> list:
