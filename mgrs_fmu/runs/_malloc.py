@@ -4,19 +4,17 @@ Dask's nanny starts its workers with ``MALLOC_TRIM_THRESHOLD_=65536``
 (``distributed.nanny.pre-spawn-environ``), so that memory freed by a task goes back to the
 system. Setting any of glibc's malloc thresholds also turns off its dynamic mmap threshold:
 every array above 128 KiB is then mapped afresh and its pages faulted in anew each time it
-is made. A sweep point makes many such arrays (the plant's chunks, the estimators' blocks):
-six of ``mgrs bench sweep``'s points on one worker took 29.4 s in a process pool, 38.0 s in
-a pool started with that variable and 40.2 s on a Dask worker.
+is made. A sweep point makes many such arrays (the plant's chunks, the estimators' blocks),
+so a point on a Dask worker runs markedly slower than in the local pool (the figures are in
+the documentation's notes on the harness).
 
 :func:`point_heap` gives a point the thresholds that glibc's dynamic rule grows to on a
 64-bit machine (mmap 32 MiB, trim twice that), so its arrays are reused from the heap,
 and afterwards sets back the thresholds the environment asked for and trims the heap
 (``malloc_trim(0)``): what the point freed goes back to the system, as the worker's
 settings meant. Where no threshold was set (glibc dynamic, the local pool's workers) or
-the C library is not glibc, it does nothing. Measured on the same six points, alternating
-(two rounds): pool 32.2 / 35.5 s, Dask without this 44.9 / 43.6 s, with it 34.4 / 32.0 s
-(with mmap and trim thresholds of 4 and 8 MiB instead, 38.3 / 35.6 s); the worker's peak memory
-480 → 526–537 MB, the price of keeping freed arrays for reuse.
+the C library is not glibc, it does nothing. The price is a higher peak memory of the
+worker: freed arrays are kept for reuse.
 """
 
 from __future__ import annotations

@@ -240,8 +240,8 @@ def _fmu_walls(tmp: Path, scenario: Scenario, step: float, n: int, mode: str) ->
 
 def _library_walls(scenario: Scenario, n: int) -> tuple[float, float]:
     """The library references [s]: ``n`` samples one at a time (``Plant.sample_stepper``)
-    and in one chunk (``Plant.step``), the shortest of three runs each, each from a fresh
-    plant (a single run moved 2x between runs on an idle machine)."""
+    and in one chunk (``Plant.step``), the shortest of three runs each (the least disturbed),
+    each from a fresh plant."""
     p = np.zeros(3)
     one_wall = chunk_wall = math.inf
     for _ in range(3):

@@ -6,10 +6,10 @@ timed); each estimator is warmed up, then timed on the rest of the data.
 
 The floor
 ---------
-A real-time factor alone says as much about the machine as about the code: this VM's speed
-changes by up to 2x between spells. So each figure comes with the time the estimator's
-arithmetic would take at the machine's BLAS rate, measured in the same process, on one
-thread, just before the timing:
+A real-time factor alone says as much about the machine as about the code: a machine's
+speed changes between spells (its clock, what else runs on it). So each figure comes with
+the time the estimator's arithmetic would take at the machine's BLAS rate, measured in the
+same process, on one thread, just before the timing:
 
 - ``flops_per_second_of_data`` [1/s]: the floating-point operations (an add, subtract,
   multiply, divide or comparison of two doubles; a multiply-add is two) the algorithm needs

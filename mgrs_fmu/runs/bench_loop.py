@@ -177,8 +177,7 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
 def _time_host(cfg, host: str, engine: str, system, step: float, n_steps: int, repeats: int, tmp: str,
                library: dict[str, Any], library_factor: float) -> dict[str, Any]:
     """The ``{host}_…`` figures of :func:`bench_loop`: the loop's FMUs through ``engine`` and
-    the floor through ``host``, the shortest of ``repeats`` runs each (one run moved by a
-    third on an idle VM)."""
+    the floor through ``host``, the shortest of ``repeats`` runs each (the least disturbed)."""
     from .loop_fmu import run_dragfree_fmu
 
     per_step = floor = setup = wall = math.inf

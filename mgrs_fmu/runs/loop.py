@@ -109,9 +109,8 @@ def shortest_duration(cfg: DragFreeConfig) -> float:
     measurement-error ASD up to min(1 Hz, 0.4 × the row rate) needs
     :func:`estimators.metrics.shortest_record` rows, plus one for the row grid, after the
     settle time (``loop.settle``, at most half the run), and the last row refers at worst
-    to the estimator's latency before the end; rounded up to whole control periods. A bound:
-    the Kalman loop of ``scenarios/dragfree.toml`` runs at 4.5 s and not at 4 s (bound 5.1 s),
-    the batch-LS loop of ``dragfree_ls.toml`` at 13 s and not at 11 s (bound 15 s)."""
+    to the estimator's latency before the end; rounded up to whole control periods. It is a
+    bound: a somewhat shorter run may still give its figures."""
     return _shortest(cfg)[0]
 
 
@@ -196,8 +195,8 @@ def _close_loop(cfg: DragFreeConfig, plant: Plant, est, loop, on_progress):
     chunk = _control_chunk(cfg, fs)
     dropouts = DropoutSchedule(cfg.dropouts)  # also when a list was assigned after construction
     held = HeldController(loop.to_controller(), hold_without_new_input=True)
-    # disturbances drawn one control period at a time, as the loop drew them before the
-    # stepper (the streams are chunk-invariant anyway)
+    # disturbances drawn one control period at a time (the streams are chunk-invariant: the
+    # numbers do not depend on it)
     spacecraft = SpacecraftStepper(sc, fs, seed=scenario.simulation.seed + 1000, block=chunk)
     n_steps = int(round(cfg.duration * rate))
     thrust = np.zeros(3)  # within ±thrust_max: the stepper's limit leaves it as it is

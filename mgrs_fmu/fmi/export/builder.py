@@ -3,7 +3,7 @@
 An FMU written here holds:
 
 - ``modelDescription.xml``, written from the slave's declaration (:mod:`.description`);
-- ``binaries/<platform>/<model>.so``, the native library (:mod:`.native`), the same for
+- ``binaries/<platform>/<model>.so``, the native library (:mod:`.c_library`), the same for
   every kind: it loads the Python recorded in ``resources/mgrs_python.txt`` when the host
   has none, so a host needs no environment set (see ``native/mgrs_fmi.c``);
 - ``resources/<bundle>/``: the slave runtime, the kind's slave module and copies of

@@ -300,7 +300,7 @@ def write_runtime(runtime: Runtime, home: Path) -> None:
             dest.chmod(0o755)
         if dest.name.endswith(".so") or ".so." in dest.name:
             shared.append(str(dest))
-    # The symbol tables and debug sections no loader reads (libpython 23 -> 6 MB): binutils'
+    # The symbol tables and debug sections no loader reads (most of libpython's size): binutils'
     # strip, as distributions strip their shared libraries; the code is not changed. A file
     # that patchelf rewrote (the wheels' .libs) can come out of strip with segments the loader
     # refuses: such a file is kept as it was.
