@@ -218,42 +218,19 @@ def search_polhode(z: np.ndarray, fs: float, *, false_alarm: float = 1e-6, sideb
     zg = z[:, good]
     duration = m / fs
     t = (np.arange(m) - 0.5 * (m - 1)) / fs
-    # The spin frequency from the first block, refined over the whole stretch: over several
-    # blocks the sidebands of a nearly commensurate polhode (f_s ≈ q f_p) make the comb of
-    # f_s/q explain more lines than f_s itself, and a longer guess can take it.
-    first = zg[: max(32, min(m, round(block_duration * fs)))]
-    f_s, f_s_std = acquisition_frequency(first, fs, None, block_duration)
-    n = spin_harmonics(f_s, fs, block_duration)
-    f_s, f_s_std = refine_frequency(zg, fs, f_s, f_s_std, n)
-    # Harmonics between Nyquist and fs alias into the band (through the readout's
-    # anti-alias filter they are weak, not nil): on a grid of their own they would look like
-    # sidebands of a polhode at f_s − (fs mod f_s). They are fitted with the others.
-    n_alias = aliased_harmonics(f_s, fs, duration)
-    main = distinct_lines(np.column_stack([np.arange(1, n_alias + 1), np.zeros(n_alias, int)]), f_s, 0.0, fs,
-                          duration)
-    x = _line_design(t, main, f_s, 0.0)
-    coef, *_ = np.linalg.lstsq(x, zg, rcond=None)
-    grid, stat, count = _statistic(zg - x @ coef, fs, f_s, n)
+    f_s, f_s_std, n, main, resid = _spin_fit(zg, fs, block_duration)
+    grid, stat, count = _statistic(resid, fs, f_s, n)
     if not grid.size:
         raise ValueError(f"polhode acquisition: {duration:g} s of data leave no candidate polhode frequency "
                          f"below f_s/2 = {0.5 * f_s:g} Hz; expected at least {16.0 / f_s:g} s")
-    best = int(np.argmax(stat))
-    f_p = float(grid[best])
-    if 0 < best < grid.size - 1:  # parabola through the peak
-        y0, y1, y2 = stat[best - 1 : best + 2]
-        den = y0 - 2.0 * y1 + y2
-        if den < 0:
-            f_p += 0.5 * (y0 - y2) / den * (grid[1] - grid[0])
-    trials = max(1.0, (grid[-1] - grid[0]) * duration)  # independent candidates
-    p_one = float(gammaincc(count[best], stat[best])) if count[best] > 0 else 1.0
-    p_any = min(1.0, p_one * trials)
+    best, f_p, p_any = _best_candidate(grid, stat, count, duration)
     detected = bool(p_any < false_alarm)
+    found = {"detected": detected, "statistic": float(stat[best]), "count": int(count[best]),
+             "false_alarm_probability": p_any}
     if not (refine or (refine is None and detected)):
-        return PolhodeSearch(detected=detected, spin_frequency=float(f_s), spin_frequency_std=float(f_s_std),
-                             polhode_frequency=f_p, polhode_frequency_std=float(grid[1] - grid[0]),
-                             statistic=float(stat[best]), count=int(count[best]), false_alarm_probability=p_any,
-                             lines=np.zeros((0, 2), int), coefficients=np.zeros((0, k), complex),
-                             noise_variance=np.full(k, np.nan))
+        return PolhodeSearch(spin_frequency=float(f_s), spin_frequency_std=float(f_s_std), polhode_frequency=f_p,
+                             polhode_frequency_std=float(grid[1] - grid[0]), lines=np.zeros((0, 2), int),
+                             coefficients=np.zeros((0, k), complex), noise_variance=np.full(k, np.nan), **found)
     # Joint refinement with the sidebands |j| <= sidebands of the harmonics below Nyquist.
     cand = [(nn, jj) for nn in range(n + 1) for jj in range(-sidebands, sidebands + 1) if jj and (nn or jj > 0)]
     lines = distinct_lines(np.vstack([main, np.array(cand, dtype=int)]), f_s, f_p, fs, duration)
@@ -264,7 +241,49 @@ def search_polhode(z: np.ndarray, fs: float, *, false_alarm: float = 1e-6, sideb
     c[:, good] = 0.5 * (ab[:nl] - 1j * ab[nl:])
     noise = np.full(k, np.nan)
     noise[good] = sigma2
-    return PolhodeSearch(detected=detected, spin_frequency=float(f_s),
-                         spin_frequency_std=float(f_s_std), polhode_frequency=float(f_p),
-                         polhode_frequency_std=float(f_p_std), statistic=float(stat[best]), count=int(count[best]),
-                         false_alarm_probability=p_any, lines=lines, coefficients=c, noise_variance=noise)
+    return PolhodeSearch(spin_frequency=float(f_s), spin_frequency_std=float(f_s_std), polhode_frequency=float(f_p),
+                         polhode_frequency_std=float(f_p_std), lines=lines, coefficients=c, noise_variance=noise,
+                         **found)
+
+
+def _spin_fit(zg: np.ndarray, fs: float, block_duration: float
+              ) -> tuple[float, float, int, np.ndarray, np.ndarray]:
+    """Step 1: the spin frequency and its σ [Hz], the harmonics below Nyquist, the lines
+    (n, 0) up to fs and the residual (M, K) [m] of their fit with a cubic.
+
+    The spin frequency comes from the first block, refined over the whole stretch: over
+    several blocks the sidebands of a nearly commensurate polhode (f_s ≈ q f_p) make the
+    comb of f_s/q explain more lines than f_s itself, and a longer guess can take it.
+    Harmonics between Nyquist and fs alias into the band (through the readout's anti-alias
+    filter they are weak, not nil): on a grid of their own they would look like sidebands
+    of a polhode at f_s − (fs mod f_s). They are fitted with the others.
+    """
+    m = zg.shape[0]
+    duration = m / fs
+    t = (np.arange(m) - 0.5 * (m - 1)) / fs
+    first = zg[: max(32, min(m, round(block_duration * fs)))]
+    f_s, f_s_std = acquisition_frequency(first, fs, None, block_duration)
+    n = spin_harmonics(f_s, fs, block_duration)
+    f_s, f_s_std = refine_frequency(zg, fs, f_s, f_s_std, n)
+    n_alias = aliased_harmonics(f_s, fs, duration)
+    main = distinct_lines(np.column_stack([np.arange(1, n_alias + 1), np.zeros(n_alias, int)]), f_s, 0.0, fs,
+                          duration)
+    x = _line_design(t, main, f_s, 0.0)
+    coef, *_ = np.linalg.lstsq(x, zg, rcond=None)
+    return f_s, f_s_std, n, main, zg - x @ coef
+
+
+def _best_candidate(grid: np.ndarray, stat: np.ndarray, count: np.ndarray, duration: float
+                    ) -> tuple[int, float, float]:
+    """Step 3: the grid index of max S, the peak's frequency (a parabola through it) [Hz] and
+    the chance that noise alone reaches it anywhere on the grid [1]."""
+    best = int(np.argmax(stat))
+    f_p = float(grid[best])
+    if 0 < best < grid.size - 1:  # parabola through the peak
+        y0, y1, y2 = stat[best - 1 : best + 2]
+        den = y0 - 2.0 * y1 + y2
+        if den < 0:
+            f_p += 0.5 * (y0 - y2) / den * (grid[1] - grid[0])
+    trials = max(1.0, (grid[-1] - grid[0]) * duration)  # independent candidates
+    p_one = float(gammaincc(count[best], stat[best])) if count[best] > 0 else 1.0
+    return best, f_p, min(1.0, p_one * trials)

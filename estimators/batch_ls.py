@@ -84,20 +84,22 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from models.sensors import pseudo_inverse
 from models.validation import choice, integer, non_negative, positive
 
+from ._batch_steps import (
+    NoiseScale,
+    SpinScatter,
+    UnwrappedPhases,
+    batch_centre,
+    learn_noise_scale,
+    phase_rates,
+    spin_scatter,
+)
 from ._inputs import check_block, check_samples
 from ._robust import screen_blocks
 from ._threads import one_blas_thread
 from .base import Estimates, SensorLayout
-from .equations import (
-    elapsed_phase,
-    first_harmonic_phase,
-    harmonic_design,
-    mass_centre,
-    spin_rate,
-)
+from .equations import first_harmonic_phase, harmonic_design
 from .spin_acquisition import initial_spin_frequency
 
 __all__ = [
@@ -217,44 +219,6 @@ class HarmonicFit:
         return coef, resid
 
 
-class _RunningLine:
-    """Least-squares slope of y(t) for several channels, from running centred sums (Welford)."""
-
-    def __init__(self, channels: int) -> None:
-        self.n = 0
-        self.mean_t = 0.0
-        self.mean_y = np.zeros(channels)
-        self.c_tt = 0.0
-        self.c_ty = np.zeros(channels)
-
-    def update(self, t: float, y: np.ndarray) -> None:
-        self.n += 1
-        dt = t - self.mean_t
-        self.mean_t += dt / self.n
-        dy = y - self.mean_y
-        self.mean_y = self.mean_y + dy / self.n
-        self.c_tt += dt * (t - self.mean_t)
-        self.c_ty = self.c_ty + dt * (y - self.mean_y)
-
-    def slope(self) -> np.ndarray:
-        return self.c_ty / self.c_tt
-
-
-class _PhaseTrack:
-    """The unwrapped phases of the sensors since the first batch with a phase, and the
-    running line through them that gives the long-baseline frequency."""
-
-    def __init__(self, phase: np.ndarray, t_ref: float) -> None:
-        self.previous = phase
-        self.unwrapped = phase.copy()
-        self.first_unwrapped = phase.copy()
-        self.weight_sum = np.zeros_like(phase)
-        self.line = _RunningLine(phase.size)
-        self.line.update(0.0, np.zeros_like(phase))
-        self.first_time = t_ref
-        self.previous_time = t_ref
-
-
 class BatchLSEstimator(SensorLayout):
     """Streaming batch least-squares estimator (paper Sec. VII.C), an
     :class:`~estimators.base.Estimator`.
@@ -292,24 +256,17 @@ class BatchLSEstimator(SensorLayout):
         self._pending: list[np.ndarray] = []  # batches kept for acquisition
         self._fit: HarmonicFit | None = None
         self._frequency: float | None = self.config.initial_frequency
-        self._track: _PhaseTrack | None = None
+        self._track: UnwrappedPhases | None = None
         self._fit_frequency: float | None = self._frequency
         self._offset_mean = np.zeros(self.n_sensors)
         self._offset_count = 0
         # In-band scale of Cov p̂ (module notes): the residual statement as one batch's prior.
         hat = np.eye(self.n_sensors) - self.sensor_direction @ self.s_pinv
         self._hat_squared = hat * hat
-        self._noise_scale = 1.0
-        self._noise_batches = 1.0
+        self._noise = NoiseScale()
         self._noise_memory_batches = max(1.0, self.config.noise_memory / self.block_duration)
-        # Stated σ of f̂ (module notes): the last f̂ at the batch cadence and the running
-        # moments of consecutive differences.
-        self._spin_previous: float | None = None
-        self._spin_second: float | None = None  # running mean of (d − d̄)²
-        self._spin_excess = 0.0  # of (d − d̄)(d' − d̄) + ⅔(d − d̄)², 0 for independent batch phases
-        self._spin_deviation: float | None = None  # the last d − d̄ at the batch cadence
-        self._spin_step = 0.0
-        self._spin_batches = 1.0
+        # Stated σ of f̂ (module notes): the running moments of consecutive differences.
+        self._spin = SpinScatter()
         self._last_row: np.ndarray | None = None
         self.refits = 0
 
@@ -452,31 +409,17 @@ class BatchLSEstimator(SensorLayout):
         n = fit.n_harmonics
         z0 = coef[0].copy() if complete else np.where(good, coef[0], np.nan)
         var_z0 = resid * fit.c00
-        # MC estimate from the sensors with data in this batch. With all of them, the
-        # cross-sensor residual z0 − S p̂ (the sensors' static offsets, which S† ignores) is
-        # averaged; without some, that average is taken off the others first, so losing a
-        # sensor does not step p̂.
-        if complete:
-            s_pinv = self.s_pinv
-            p = mass_centre(s_pinv, coef[0])
-            resid0 = coef[0] - self.sensor_direction @ p
-            dev, var_used, hat_squared = resid0 - self._offset_mean, var_z0, self._hat_squared
-        else:
-            if good.sum() < 3 or np.linalg.matrix_rank(self.sensor_direction[good]) < 3:
-                raise ValueError(f"batch at {t0:g} s: the sensors with data ({int(good.sum())} of "
-                                 f"{self.n_sensors}) do not span 3-D; expected at least 3 independent directions")
-            s_pinv = pseudo_inverse(self.sensor_direction[good])
-            z0_good = coef[0, good] - self._offset_mean[good]
-            p = mass_centre(s_pinv, z0_good)
-            hat = np.eye(s_pinv.shape[1]) - self.sensor_direction[good] @ s_pinv
-            dev, var_used, hat_squared = z0_good - self.sensor_direction[good] @ p, var_z0[good], hat * hat
+        centre = batch_centre(coef[0], var_z0, good, self.sensor_direction, self.s_pinv, self._hat_squared,
+                              self._offset_mean, t0)
         # The in-band scale as the batches before this one left it: a batch's statement does
         # not depend on its own residual. Then this batch's residual into the scale and the offsets.
-        p_cov = self._noise_scale * ((s_pinv * var_used[None, :]) @ s_pinv.T)
-        self._learn_noise_scale(dev, var_used, hat_squared)
+        s_pinv = centre.s_pinv
+        p_cov = self._noise.scale * ((s_pinv * centre.var_z0[None, :]) @ s_pinv.T)
+        self._noise = learn_noise_scale(self._noise, centre.dev, centre.var_z0, centre.hat_squared,
+                                        self._offset_count, self._noise_memory_batches)
         if complete:
             self._offset_count += 1
-            self._offset_mean += dev / self._offset_count  # dev = resid0 − the mean before
+            self._offset_mean += centre.dev / self._offset_count  # dev = resid0 − the mean before
         # Spin phase per sensor from the first harmonic, at t_ref.
         a1, b1 = coef[1], coef[1 + n]
         amp = np.hypot(a1, b1)
@@ -487,44 +430,7 @@ class BatchLSEstimator(SensorLayout):
             amp = np.where(good, amp, np.nan)
         phase = first_harmonic_phase(a1, b1)
         f_batch, f_std = self._frequency_update(phase, snr, t_ref)
-        return t_mid - self.delay, p, p_cov, f_batch, f_std, z0, fit.frequency, amp
-
-    def _learn_noise_scale(self, dev: np.ndarray, var_z0: np.ndarray, hat_squared: np.ndarray) -> None:
-        """One batch's cross-sensor residual about the sensors' offsets, ``dev`` (k,) [m], into
-        the in-band scale of Cov p̂ (module notes): ``var_z0`` (k,) [m²] the residual statement
-        of the k sensors with data, ``hat_squared`` (k, k) the elementwise square of their
-        I − S S†. The offsets' mean over n batches adds 1/n of the residual's variance to dev's
-        (exact with every sensor, to O(1/n) without some)."""
-        n = self._offset_count  # batches in the offset mean before this one
-        if n == 0 or dev.size <= 3 or var_z0.min() <= 0.0:
-            return
-        inv = 1.0 / var_z0
-        sample = float(dev @ (dev * inv)) * n / ((n + 1) * float(hat_squared @ var_z0 @ inv))
-        self._noise_batches = min(self._noise_batches + 1.0, self._noise_memory_batches)
-        self._noise_scale += (sample - self._noise_scale) / self._noise_batches
-
-    def _spin_std(self, f_batch: float, cross_std: float, dt: float) -> float:
-        """The stated σ of ``f_batch`` (module notes), from consecutive estimates; the
-        cross-sensor statement ``cross_std`` is the first batch's prior."""
-        if self._spin_second is None:  # independent batch phases: var d = 3σ²
-            self._spin_second = 3.0 * cross_std * cross_std
-        ratio = dt / self.block_duration
-        cadence = abs(ratio - 1.0) <= 1e-9
-        if cadence and self._spin_previous is not None:
-            deviation = f_batch - self._spin_previous - self._spin_step  # about d̄ of the batches before
-            self._spin_batches = min(self._spin_batches + 1.0, self._noise_memory_batches)
-            self._spin_step += deviation / self._spin_batches
-            self._spin_second += (deviation * deviation - self._spin_second) / self._spin_batches
-            if self._spin_deviation is not None:
-                excess = deviation * self._spin_deviation + 2.0 / 3.0 * deviation * deviation
-                self._spin_excess += (excess - self._spin_excess) / self._noise_memory_batches
-            self._spin_deviation = deviation
-        else:
-            self._spin_deviation = None
-        self._spin_previous = f_batch if cadence else None
-        second = self._spin_second
-        var = second * min(max(1.0 / 3.0 + self._spin_excess / second, 1.0 / 3.0), 1.0) if second > 0 else 0.0
-        return math.sqrt(var) / max(ratio, 1.0)
+        return t_mid - self.delay, centre.p, p_cov, f_batch, f_std, z0, fit.frequency, amp
 
     def _frequency_update(self, phase: np.ndarray, snr: np.ndarray, t_ref: float) -> tuple[float, float]:
         """Eq. 26–27 between this batch and the previous one, averaged over the sensors."""
@@ -538,50 +444,18 @@ class BatchLSEstimator(SensorLayout):
         f_prev = self._frequency
         track = self._track
         if track is None:
-            self._track = _PhaseTrack(phase, t_ref)
+            self._track = UnwrappedPhases(phase, t_ref)
             return f_prev, 1.0 / (2.0 * self.block_duration)  # acquisition: within 1/(2T)
         dt = t_ref - track.previous_time
-        advance = elapsed_phase(track.previous, phase, f_prev, dt)
-        every = bool(use.all())  # the usual batch: no selection to make
-        omega = spin_rate(advance if every else advance[use], dt)  # per sensor [rad/s]
-        w = snr**2 if every else snr[use] ** 2  # inverse phase variance
-        w_sum = np.sum(w)
-        mean = float(np.sum(w * omega) / w_sum)
-        # A sensor without a phase in this batch (missing samples, or too weak) is carried
-        # at the consensus advance, so its unwrapped phase and the long-baseline fit stay
-        # consistent and its cycle count is right when its data return.
-        if not every:
-            advance = np.where(use, advance, mean * dt)
-        track.unwrapped = track.unwrapped + advance
-        if every:
-            track.previous = phase
-        else:
-            carried = np.mod(track.previous + mean * dt + np.pi, 2.0 * np.pi) - np.pi
-            track.previous = np.where(use, phase, carried)
-        track.previous_time = t_ref
+        advance, mean, f_std, w = phase_rates(track, phase, snr, use, f_prev, dt)
+        track.advance(advance, phase, use, mean, dt, t_ref)
         f_batch = mean / (2.0 * np.pi)
-        used = w.size
-        if used > 1:
-            # Standard error of an inverse-variance weighted mean, the common scale of
-            # the variances estimated from the scatter over the sensors.
-            scatter = np.sum(w * (omega - mean) ** 2) / (used - 1)
-            f_std = math.sqrt(scatter / w_sum) / (2.0 * np.pi)
-        else:
-            f_std = math.sqrt(2.0) / (snr[use][0] * dt) / (2.0 * np.pi)
         self._frequency = f_batch
-        f_std = self._spin_std(f_batch, f_std, dt)
-        # Fit frequency: slope of a straight-line fit to each sensor's unwrapped phase over
-        # all batches so far (running, centred sums), the sensors weighted by their
-        # accumulated SNR². It converges as T^-3/2 and moves little from batch to batch, so
-        # the factorisation of step 1 is rarely redone.
-        track.line.update(t_ref - track.first_time, track.unwrapped - track.first_unwrapped)
-        track.weight_sum = track.weight_sum + (w if every else np.where(use, snr**2, 0.0))
-        slope = track.line.slope()
-        acc = track.weight_sum > 0
-        ws = track.weight_sum
-        if not acc.all():
-            ws, slope = ws[acc], slope[acc]
-        self._fit_frequency = float(np.sum(ws * slope) / np.sum(ws)) / (2.0 * np.pi)
+        self._spin, f_std = spin_scatter(self._spin, f_batch, f_std, dt / self.block_duration,
+                                         self._noise_memory_batches)
+        # Fit frequency: it converges as T^-3/2 and moves little from batch to batch, so the
+        # factorisation of step 1 is rarely redone.
+        self._fit_frequency = track.fit_frequency(t_ref, w if use.all() else np.where(use, snr**2, 0.0))
         if self.config.fit_frequency == "batch":
             self._fit_frequency = f_batch
         return f_batch, f_std

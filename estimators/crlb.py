@@ -178,6 +178,20 @@ def harmonic_information(
 
     fs = positive("sample_rate", sample_rate, "Hz")
     f0 = positive("frequency", frequency, "Hz")
+    x, ph, n_h = _check_record(z, phase, fs, f0, n_harmonics)
+    lines, f_p, arg = _line_phases(ph, fs, f0, n_h, polhode_phase, sidebands)
+    coef, resid = _fit_lines(x, arg, polhode_phase is not None)
+    nl = lines.shape[0]
+    amp = np.hypot(coef[4 : 4 + nl], coef[4 + nl :]).T  # (K, lines)
+    noise = _line_noise(resid, lines, f0, f_p, fs, segment)
+    harmonic = lines[:, 1] == 0
+    return HarmonicInformation(amp[:, harmonic], noise[:, harmonic], _information(lines, amp, noise,
+                                                                                 polhode_phase is not None), fs)
+
+
+def _check_record(z: npt.ArrayLike, phase: npt.ArrayLike, fs: float, f0: float, n_harmonics: int | None
+                  ) -> tuple[np.ndarray, np.ndarray, int]:
+    """The sensors with finite samples (N, K'), the phase (N,) and the harmonics fitted."""
     x = np.asarray(z, dtype=float)
     x = x[:, None] if x.ndim == 1 else x
     ph = np.asarray(phase, dtype=float)
@@ -188,43 +202,61 @@ def harmonic_information(
     n_h = int(n_harmonics) if n_harmonics is not None else math.floor((0.5 * fs - 1.0) / f0)
     if n_h < 1 or x.shape[1] == 0:
         fail("z", "a harmonic below Nyquist and a sensor with finite samples", "none", shown=True)
-    m = x.shape[0]
-    t = np.linspace(-1.0, 1.0, m)
+    return x, ph, n_h
+
+
+def _line_phases(ph: np.ndarray, fs: float, f0: float, n_h: int, polhode_phase: npt.ArrayLike | None,
+                 sidebands: int) -> tuple[np.ndarray, float, np.ndarray]:
+    """The lines (n, j) fitted, f_p [Hz] (0 without a polhode) and each line's phase
+    (N, lines) [rad] along the true phases."""
+    m = ph.shape[0]
     lines = np.column_stack([np.arange(1, n_h + 1), np.zeros(n_h, int)])  # (n, j)
-    f_p = 0.0
     if polhode_phase is None:
-        arg = np.outer(ph, lines[:, 0])
-    else:
-        pp = np.unwrap(np.asarray(polhode_phase, dtype=float))
-        if pp.shape != (x.shape[0],):
-            fail("polhode_phase", f"shape ({x.shape[0]},)", f"shape {pp.shape}", InputShapeError, shown=True)
-        f_p = abs(float(pp[-1] - pp[0])) / (2.0 * math.pi) * fs / max(m - 1, 1)
-        lines = _polhode_lines(f0, f_p, fs, n_h, integer("sidebands", sidebands, minimum=1), m / fs)
-        sign = 1.0 if pp[-1] >= pp[0] else -1.0
-        arg = np.outer(ph, lines[:, 0]) + np.outer(sign * pp, lines[:, 1])
+        return lines, 0.0, np.outer(ph, lines[:, 0])
+    pp = np.unwrap(np.asarray(polhode_phase, dtype=float))
+    if pp.shape != (m,):
+        fail("polhode_phase", f"shape ({m},)", f"shape {pp.shape}", InputShapeError, shown=True)
+    f_p = abs(float(pp[-1] - pp[0])) / (2.0 * math.pi) * fs / max(m - 1, 1)
+    lines = _polhode_lines(f0, f_p, fs, n_h, integer("sidebands", sidebands, minimum=1), m / fs)
+    sign = 1.0 if pp[-1] >= pp[0] else -1.0
+    return lines, f_p, np.outer(ph, lines[:, 0]) + np.outer(sign * pp, lines[:, 1])
+
+
+def _fit_lines(x: np.ndarray, arg: np.ndarray, polhode: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The coefficients [cubic | cos | sin] and the residual (N, K) [m] of the lines of phase
+    ``arg`` fitted with a cubic for the MC drift."""
+    t = np.linspace(-1.0, 1.0, x.shape[0])
     design = np.hstack([np.vander(t, 4, increasing=True), np.cos(arg), np.sin(arg)])
-    if polhode_phase is None:
+    if not polhode:
         coef, *_ = np.linalg.lstsq(design, x, rcond=None)
     else:  # ~10x the columns: the normal equations (lines ≥ 2/T apart, well conditioned)
         coef = scipy.linalg.cho_solve(scipy.linalg.cho_factor(design.T @ design), design.T @ x)
-    resid = x - design @ coef
-    nl = lines.shape[0]
-    amp = np.hypot(coef[4 : 4 + nl], coef[4 + nl :]).T  # (K, lines)
+    return coef, x - design @ coef
+
+
+def _line_noise(resid: np.ndarray, lines: np.ndarray, f0: float, f_p: float, fs: float, segment: float
+                ) -> np.ndarray:
+    """σ (K, lines) [m] at each line: the residual's Welch PSD (``segment`` [s] Hann segments)
+    averaged over ±1 Hz (or 1.5 bins) about the line, as a per-sample deviation."""
+    m = resid.shape[0]
     nper = max(16, min(m, round(segment * fs)))
     freq, psd = signal.welch(resid, fs, nperseg=nper, axis=0)
-    noise = np.empty_like(amp)
+    noise = np.empty((lines.shape[0], resid.shape[1])).T  # (K, lines) in the amplitudes' memory order
     for i, (n, j) in enumerate(lines):
         band = np.abs(freq - abs(n * f0 + j * f_p)) <= max(1.0, 1.5 * fs / nper)
         noise[:, i] = np.sqrt(psd[band].mean(axis=0) * fs / 2.0)
-    if polhode_phase is None:
-        info = float(np.sum((lines[None, :, 0] * amp) ** 2 / (2.0 * noise**2)))
-    else:
-        snr = np.sum(amp**2 / (2.0 * noise**2), axis=0)  # per line, summed over sensors
-        n_l, j_l = lines[:, 0].astype(float), lines[:, 1].astype(float)
-        j_pp = float(np.sum(j_l**2 * snr))
-        info = float(np.sum(n_l**2 * snr)) - (float(np.sum(n_l * j_l * snr)) ** 2 / j_pp if j_pp > 0 else 0.0)
-    harmonic = lines[:, 1] == 0
-    return HarmonicInformation(amp[:, harmonic], noise[:, harmonic], info, fs)
+    return noise
+
+
+def _information(lines: np.ndarray, amp: np.ndarray, noise: np.ndarray, polhode: bool) -> float:
+    """Σ n² a²/(2σ²) over harmonics and sensors [1]; with a polhode that of every line (n, j)
+    along its gradient in (f, f_p), f_p unknown: J_ff − J_fp²/J_pp."""
+    if not polhode:
+        return float(np.sum((lines[None, :, 0] * amp) ** 2 / (2.0 * noise**2)))
+    snr = np.sum(amp**2 / (2.0 * noise**2), axis=0)  # per line, summed over sensors
+    n_l, j_l = lines[:, 0].astype(float), lines[:, 1].astype(float)
+    j_pp = float(np.sum(j_l**2 * snr))
+    return float(np.sum(n_l**2 * snr)) - (float(np.sum(n_l * j_l * snr)) ** 2 / j_pp if j_pp > 0 else 0.0)
 
 
 def _polhode_lines(f0: float, f_p: float, fs: float, n_h: int, sidebands: int, duration: float) -> np.ndarray:

@@ -96,17 +96,27 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from models.phase import wrapped_phase
 from models.validation import fail
 
-from .fir import Decimator as _Decimator
 from ._inputs import check_block, check_samples
 from ._kalman_config import KalmanConfig, output_filter_taps
-from ._mc_noise import McNoise, mc_positions
+from ._kalman_steps import (
+    BlockRow,
+    HarmonicNoise,
+    initial_covariance,
+    keep_rotation,
+    learn_harmonic_noise,
+    noise_weight,
+    phase_innovation,
+    row_arrays,
+    white_levels,
+)
+from ._mc_noise import McNoise
 from ._robust import screen_blocks
 from ._spin_models import ModelBank
 from ._template import (
@@ -121,24 +131,11 @@ from ._template import (
 )
 from ._threads import one_blas_thread
 from .base import Estimates, SensorLayout
+from .fir import Decimator
 
 __all__ = ["KalmanConfig", "KalmanEstimator", "output_filter_taps"]
 
 _TWO_PI = 2.0 * math.pi
-
-
-class _Row(NamedTuple):
-    """The FIR outputs of one block with the filter state they are reported with."""
-
-    centres: np.ndarray  # (r,) global sample index of each output
-    z0: np.ndarray  # (r, K) z_0 [m]
-    t_block: float  # block centre, since the first sample [s]
-    x: np.ndarray  # (3,) filter state [θ, δω, ω̇] after the block
-    p: np.ndarray  # (3, 3) its covariance
-    drift_probability: float  # [1]
-    scale: float  # in-band noise scale [1]
-    offsets: np.ndarray  # (K,) static sensor offsets [m]
-    band_var: np.ndarray  # (K,) relative in-band noise [m²]
 
 
 # ---------------------------------------------------------------------------- estimator
@@ -185,7 +182,7 @@ class KalmanEstimator(SensorLayout):
             self.config.acquisition_duration * fs / self.block_samples - 1e-9)
         m, k = self.block_samples, self.n_sensors
         self._buffer = np.zeros((0, k))
-        self._collected: list[_Row] = []
+        self._collected: list[BlockRow] = []
         self._started = False
         self._next_index = 0  # global index of the next block's first sample
         self._last_row: np.ndarray | None = None  # last sample of the previous block (glitch test)
@@ -204,7 +201,7 @@ class KalmanEstimator(SensorLayout):
         self._ref_offset = 0.0  # reference phase at sample 0 [cycles]
         self._basis = np.zeros((m, 0))  # (M, b) orthonormal low-frequency subspace projected out
         self._taps = np.ones(1)  # output FIR
-        self._decimator: _Decimator | None = None
+        self._decimator: Decimator | None = None
         self._gram_sum = np.zeros((0, 0))  # template normal equations, (2N, 2N) and (2N, K)
         self._rhs_sum = np.zeros((0, k))
         self._gram_missing: dict[int, np.ndarray] = {}  # Gram of the blocks a sensor missed
@@ -213,9 +210,7 @@ class KalmanEstimator(SensorLayout):
         self._coef_both = np.zeros((0, 2 * k))  # [α β | ∂T/∂φ] (2N, 2K), with the template
         self._weight = np.zeros((0, k))  # 1/σ² per harmonic, cos and sin rows (2N, K), with the noise
         self._sigma2 = np.zeros(k)  # broadband per-sample noise variance [m²]
-        self._harm_var = np.zeros((0, k))  # noise per harmonic and sensor (N, K) [m²]
-        self._harm_mean = np.zeros((0, k))  # mean residual phasor (2N, K)
-        self._harm_count = np.zeros((0, k))  # blocks learnt per harmonic and sensor
+        self._noise = HarmonicNoise(np.zeros((0, k)), np.zeros((0, k)), np.zeros((0, k)))  # per harmonic and sensor
         self._mc: McNoise | None = None  # in-band noise of z_0
         self._bank: ModelBank | None = None  # the spin filters
         self._blocks_since_solve = 0
@@ -274,74 +269,84 @@ class KalmanEstimator(SensorLayout):
 
     # ------------------------------------------------------------------ set-up
     def _start(self, acquisition: np.ndarray) -> None:
+        """Acquisition (module notes): f_0, the reference phase, the low-frequency subspace,
+        the output FIR, the first template and noise levels, and the filters' prior."""
         cfg = self.config
         fs = self.sample_rate
-        m = self.block_samples
-        f0, f0_std = acquisition_frequency(acquisition, fs, cfg.initial_frequency, cfg.block_duration)
-        nyquist = math.floor((0.5 * fs - 1.0 / cfg.block_duration) / f0)
-        n = nyquist if cfg.n_harmonics is None else min(int(cfg.n_harmonics), nyquist)
-        if n < 1:
-            raise ValueError(f"spin frequency {f0:g} Hz leaves no harmonic below Nyquist at {fs:g} Hz")
-        f0, f0_std = refine_frequency(acquisition, fs, f0, f0_std, n)
+        f0, f0_std = self._acquire_frequency(acquisition)
         self.frequency0 = f0
-        self.n_harmonics = n
-        self._harmonic = np.arange(1, n + 1, dtype=float)
+        self._harmonic = np.arange(1, self.n_harmonics + 1, dtype=float)
         # Reference phase: zero at the acquisition centre, in cycles per sample.
         self._rate = f0 / fs
         i_ref = 0.5 * (acquisition.shape[0] - 1)
         self._ref_offset = -math.fmod(self._rate * i_ref, 1.0)
         # Low-frequency subspace projected out of every block.
-        self._basis = low_frequency_basis(m, min(2.0 * cfg.band_edge, 0.4 * f0) * cfg.block_duration, self._tau)
+        self._basis = low_frequency_basis(self.block_samples, min(2.0 * cfg.band_edge, 0.4 * f0) * cfg.block_duration,
+                                          self._tau)
         # MC low-pass and decimation.
         self._taps = output_filter_taps(fs, cfg, f0)
-        self._decimator = _Decimator(self._taps, self.decimation, self.n_sensors)
+        self._decimator = Decimator(self._taps, self.decimation, self.n_sensors)
         self.fir_delay = 0.5 * (self._taps.size - 1) / fs
-        # Template from the acquisition blocks at the reference phase.
-        k = self.n_sensors
+        blocks = acquisition.reshape(-1, self.block_samples, self.n_sensors)
+        good = np.all(np.isfinite(blocks), axis=1)
+        self._set_template(self._first_template(blocks, good))
+        sigma2 = self._white_levels(blocks, good)
+        self._sigma2 = sigma2  # broadband per-sample variance (relative levels for the MC noise)
+        n, k = self.n_harmonics, self.n_sensors
+        self._set_noise(HarmonicNoise(np.zeros((2 * n, k), dtype=float), np.broadcast_to(sigma2, (n, k)).copy(),
+                                      np.full((n, k), 2.0)))  # prior weight in blocks
+        # MC noise scale (cross-sensor residual) with a white-noise prior.
+        self._mc = McNoise(sigma2, self._taps, self.sensor_direction, self.s_pinv,
+                           max(1.0, cfg.noise_memory * cfg.output_rate))
+        p0 = initial_covariance(f0_std, acquisition.shape[0] / fs, cfg.drift_prior)
+        self._bank = ModelBank(cfg.spin_model, p0, (_TWO_PI * cfg.frequency_noise) ** 2, cfg.drift_model_probability)
+        self._blocks_since_solve = 0
+        self._solve_every = max(1, round(cfg.template_interval / cfg.block_duration))
+        self._noise_blocks = max(1.0, cfg.noise_memory / cfg.block_duration)
+        self._started = True
+
+    def _acquire_frequency(self, acquisition: np.ndarray) -> tuple[float, float]:
+        """f_0 and its σ [Hz] from the acquisition, and the harmonics N of the template."""
+        cfg = self.config
+        fs = self.sample_rate
+        f0, f0_std = acquisition_frequency(acquisition, fs, cfg.initial_frequency, cfg.block_duration)
+        nyquist = math.floor((0.5 * fs - 1.0 / cfg.block_duration) / f0)
+        n = nyquist if cfg.n_harmonics is None else min(int(cfg.n_harmonics), nyquist)
+        if n < 1:
+            raise ValueError(f"spin frequency {f0:g} Hz leaves no harmonic below Nyquist at {fs:g} Hz")
+        self.n_harmonics = n
+        return refine_frequency(acquisition, fs, f0, f0_std, n)
+
+    def _first_template(self, blocks: np.ndarray, good: np.ndarray) -> np.ndarray:
+        """The template (2N, K) from the acquisition blocks (b, M, K) at the reference phase;
+        the normal equations are emptied after it (the filter runs over the same blocks again,
+        learning restarts with its phase)."""
+        n, m, k = self.n_harmonics, self.block_samples, self.n_sensors
         self._gram_sum = np.zeros((2 * n, 2 * n), order="F")  # as each G̃ is: the sums run contiguous
         self._rhs_sum = np.zeros((2 * n, k))
         self._gram_missing: dict[int, np.ndarray] = {}
-        blocks = acquisition.reshape(-1, m, k)
-        good = np.all(np.isfinite(blocks), axis=1)
         for b, zb in enumerate(blocks):
             design = self._design(self._centre_phase(b * m), _TWO_PI * self._rate)
             self._accumulate(design, np.where(good[b], zb, 0.0), good[b])
         coef = self._solve_template()
         if coef is None:
             raise ValueError("acquisition data have no sensor without missing samples")
-        self._set_template(coef)
-        # The filter runs over the same blocks again: learning restarts with its phase.
         self._gram_sum[:] = 0.0
         self._rhs_sum[:] = 0.0
         self._gram_missing = {}
-        # White noise level per sensor from the acquisition residuals (block-projected).
+        return coef
+
+    def _white_levels(self, blocks: np.ndarray, good: np.ndarray) -> np.ndarray:
+        """White noise level (K,) [m²] per sensor from the acquisition residuals (block-projected)."""
+        m, k = self.block_samples, self.n_sensors
         resid = np.zeros(k)
         count_b = np.zeros(k)
         for b, zb in enumerate(blocks):
             design = self._design(self._centre_phase(b * m), _TWO_PI * self._rate)
-            r = self._project(np.where(good[b], zb, 0.0) - design.values(coef))
+            r = self._project(np.where(good[b], zb, 0.0) - design.values(self._coef))
             resid += np.where(good[b], np.einsum("ij,ij->j", r, r), 0.0)
             count_b += good[b]
-        dof = m - self._basis.shape[1] - 2 * n
-        sigma2 = resid / np.maximum(count_b * dof, 1)
-        sigma2 = np.where(sigma2 > 0, sigma2, np.nanmax(sigma2[sigma2 > 0]) if np.any(sigma2 > 0) else 1.0)
-        self._sigma2 = sigma2  # broadband per-sample variance (relative levels for the MC noise)
-        self._set_noise(np.broadcast_to(sigma2, (n, k)).copy())  # per harmonic and sensor
-        self._harm_mean = np.zeros((2 * n, k), dtype=float)
-        self._harm_count = np.full((n, k), 2.0)  # prior weight in blocks
-        # MC noise scale (cross-sensor residual) with a white-noise prior.
-        self._mc = McNoise(sigma2, self._taps, self.sensor_direction, self.s_pinv,
-                           max(1.0, cfg.noise_memory * cfg.output_rate))
-        # Filters.
-        t_acq = acquisition.shape[0] / fs
-        sw = _TWO_PI * f0_std * 3.0
-        p0 = np.diag([(sw * t_acq) ** 2 + 1e-6, sw**2, (_TWO_PI * cfg.drift_prior) ** 2])
-        q = (_TWO_PI * cfg.frequency_noise) ** 2
-        self._bank = ModelBank(cfg.spin_model, p0, q, cfg.drift_model_probability)
-        self._blocks_since_solve = 0
-        self._solve_every = max(1, round(cfg.template_interval / cfg.block_duration))
-        self._noise_blocks = max(1.0, cfg.noise_memory / cfg.block_duration)
-        self._started = True
+        return white_levels(resid, count_b, m - self._basis.shape[1] - 2 * self.n_harmonics)
 
     # ------------------------------------------------------------------ block algebra
     def _set_template(self, coef: np.ndarray) -> None:
@@ -350,10 +355,10 @@ class KalmanEstimator(SensorLayout):
         self._coef_d = derivative(coef, self._harmonic)
         self._coef_both = np.hstack([coef, self._coef_d])
 
-    def _set_noise(self, harm_var: np.ndarray) -> None:
-        """The noise per harmonic and sensor (N, K) [m²] and its weights, kept until it changes."""
-        self._harm_var = harm_var
-        self._weight = 1.0 / np.concatenate([harm_var, harm_var])
+    def _set_noise(self, noise: HarmonicNoise) -> None:
+        """The noise per harmonic and sensor and its weights, kept until it changes."""
+        self._noise = noise
+        self._weight = noise_weight(noise.var)
 
     def _project(self, x: np.ndarray) -> np.ndarray:
         q = self._basis
@@ -417,18 +422,11 @@ class KalmanEstimator(SensorLayout):
         return coef
 
     def _update_template(self) -> None:
-        self._mc.refresh_levels(self._harm_var, self._taps)
+        self._mc.refresh_levels(self._noise.var, self._taps)
         new = self._solve_template()
         if new is None:
             return
-        old = self._coef
-        v = self._coef_d
-        w = self._weight
-        change = new - old
-        vv = float(np.sum(w * v * v))
-        if vv > 0:
-            change -= v * (float(np.sum(w * v * change)) / vv)  # keep the common rotation
-        self._set_template(old + change)
+        self._set_template(keep_rotation(self._coef, new, self._coef_d, self._weight))
 
     # ------------------------------------------------------------------ streaming
     @one_blas_thread
@@ -479,25 +477,15 @@ class KalmanEstimator(SensorLayout):
         zg = zb if complete else np.where(good[None, :], zb, 0.0)
         design = self._design(centre_phase + theta, delta)
         gram = design.gram
-        coef = self._coef
         rhs = self._accumulate(design, zg, good)
         # Residual phasors and the phase measurement (harmonic domain).
-        rho = rhs - gram @ coef
-        c_d = self._coef_d
-        g_cd = gram @ c_d
-        w_cd = self._weight * c_d
-        if complete:  # sums over all elements: what np.sum computes, without its wrapper
-            num = np.add.reduce(w_cd * rho, axis=None)
-            den = np.add.reduce(w_cd * g_cd, axis=None)
-        else:
-            num = np.add.reduce(np.where(good[None, :], w_cd * rho, 0.0), axis=None)
-            den = np.add.reduce(np.where(good[None, :], w_cd * g_cd, 0.0), axis=None)
+        rho, g_cd, num, den = phase_innovation(rhs, gram, self._coef, self._coef_d, self._weight, good, complete)
         if den > 0:
             y = num / den
             bank.update(theta + y, 1.0 / den)
             # Noise of each harmonic from the scatter of the phase-corrected phasors.
-            resid = rho - g_cd * y
-            self._learn_noise(resid, good, complete)
+            self._set_noise(learn_harmonic_noise(self._noise, rho - g_cd * y, good, complete, self._noise_blocks,
+                                                 self.block_samples))
         x_post, _, _ = bank.combined()
         # Template-free residual with the updated phase (first order) for the MC path.
         both = design.values(self._coef_both)
@@ -511,24 +499,6 @@ class KalmanEstimator(SensorLayout):
             self._blocks_since_solve = 0
         centres, z0 = self._decimator.push(u)
         self._collect(centres, z0, t_centre)
-
-    def _learn_noise(self, resid: np.ndarray, good: np.ndarray, complete: bool) -> None:
-        n = self.n_harmonics
-        scale = 0.5 * self.block_samples
-        count = self._harm_count
-        gain = 1.0 / np.minimum(count + 1.0, self._noise_blocks)
-        gain2 = np.concatenate([gain, gain])
-        dev = resid - self._harm_mean
-        power = 0.5 * (dev[:n] ** 2 + dev[n:] ** 2) / scale
-        new = (1.0 - gain) * self._harm_var + gain * power
-        if complete:  # every sensor learns
-            self._harm_mean = self._harm_mean + gain2 * dev
-            self._set_noise(new)
-            self._harm_count = count + 1.0
-            return
-        self._harm_mean = np.where(good[None, :], self._harm_mean + gain2 * dev, self._harm_mean)
-        self._set_noise(np.where(good[None, :], new, self._harm_var))
-        self._harm_count = np.where(good[None, :], count + 1.0, count)
 
     def _collect(self, centres: np.ndarray, z0: np.ndarray, t_block: float) -> None:
         """Keep the FIR outputs of a block with the filter state they are reported with."""
@@ -545,39 +515,16 @@ class KalmanEstimator(SensorLayout):
         # The sensor offsets (for rows without some sensor) and noise levels as learnt up to
         # this block: taken at the block, not at the emit, so no row depends on the chunking.
         offsets = np.zeros(self.n_sensors) if self._mc.first else self._mc.mean.copy()
-        self._collected.append(_Row(centres, z0, t_block, x, p, drift_prob, self._mc.scale, offsets,
-                                self._mc.band_var.copy()))
+        self._collected.append(BlockRow(centres, z0, t_block, x, p, drift_prob, self._mc.scale, offsets,
+                                        self._mc.band_var.copy()))
 
     def _emit(self) -> Estimates:
         """Output rows of everything collected since the last call (vectorised)."""
         if not self._collected:
             return self._empty()
         parts, self._collected = self._collected, []
-        counts = [c.centres.size for c in parts]
-        centres = np.concatenate([c.centres for c in parts])
-        z0 = np.concatenate([c.z0 for c in parts])
-        t_block = np.repeat([c.t_block for c in parts], counts)
-        x = np.repeat(np.array([c.x for c in parts]), counts, axis=0)
-        p = np.repeat(np.array([c.p for c in parts]), counts, axis=0)
-        drift_prob = np.repeat([c.drift_probability for c in parts], counts)
-        scale = np.repeat([c.scale for c in parts], counts)
-        offsets = np.repeat(np.array([c.offsets for c in parts]), counts, axis=0)
-        band_var = np.repeat(np.array([c.band_var for c in parts]), counts, axis=0)
-        fs = self.sample_rate
-        rows = centres.size
-        t_data = centres / fs
-        dt = t_data - t_block
-        # Frequency at each row time and its variance, from the state after the block.
-        h = np.stack([np.zeros(rows), np.ones(rows), dt], axis=1) / _TWO_PI
-        f = self.frequency0 + np.einsum("ri,ri->r", h, x)
-        f_var = np.einsum("ri,rij,rj->r", h, p, h)
-        phase = wrapped_phase(centres, self._rate, offset=self._ref_offset) \
-            + (x[:, 0] + x[:, 1] * dt + 0.5 * x[:, 2] * dt * dt)
-        phase = np.mod(phase + math.pi, _TWO_PI) - math.pi
-        # MC position (Eq. 24-25) from the sensors with data.
-        p_hat, p_cov = mc_positions(z0, self.s_pinv, self.sensor_direction, scale, band_var, offsets)
-        extras = {"z0": z0, "spin_drift": x[:, 2] / _TWO_PI,
-                  "spin_drift_std": np.sqrt(np.maximum(p[:, 2, 2], 0.0)) / _TWO_PI,
-                  "drift_probability": drift_prob, "spin_phase": phase, **self.mode_extras(z0)}
-        return Estimates(self.start_time + t_data - self.delay, p_hat, p_cov, f, np.sqrt(np.maximum(f_var, 0.0)),
-                         extras, self.attributes)
+        t_data, p_hat, p_cov, f, f_std, extras = row_arrays(
+            parts, frequency0=self.frequency0, rate=self._rate, ref_offset=self._ref_offset,
+            sample_rate=self.sample_rate, s_pinv=self.s_pinv, sensor_direction=self.sensor_direction)
+        extras.update(self.mode_extras(extras["z0"]))
+        return Estimates(self.start_time + t_data - self.delay, p_hat, p_cov, f, f_std, extras, self.attributes)

@@ -61,42 +61,58 @@ def truth_batch_average(
         on wrong shapes, a non-increasing ``time``, a batch without samples, or a
         delayed batch reaching outside ``time``.
     """
-    t = np.asarray(time, dtype=float)
-    if t.ndim != 1 or t.shape[0] < 2:
-        fail("time", "shape (N,) with N >= 2", f"shape {t.shape}", InputShapeError, shown=True)
-    step = np.diff(t)
-    if not np.all(np.isfinite(t)) or np.any(step <= 0.0):
-        fail("time", "finite values, strictly increasing", "a non-increasing step", shown=True)
-    v = np.asarray(values, dtype=float)
-    if v.ndim not in (1, 2) or v.shape[0] != t.shape[0] or not np.all(np.isfinite(v)):
-        fail("values", f"finite values of shape ({t.shape[0]},) or ({t.shape[0]}, C)", f"shape {v.shape}", shown=True)
+    t, v, s = _check_series(time, values, starts)
     columns = v[:, None] if v.ndim == 1 else v
-    s = np.asarray(starts, dtype=float)
-    if s.ndim != 1 or not np.all(np.isfinite(s)):
-        fail("starts", "a finite array of shape (B,)", f"shape {s.shape}", shown=True)
     span = positive("length", length, "s")
     lag = real("delay", delay, "s")
     if s.shape[0] == 0:
         return np.empty((0,) + columns.shape[1:] if v.ndim == 2 else (0,))
-    tol = _EDGE_TOLERANCE * float(step.min())
-    lo = np.searchsorted(t, s - tol, side="left")
-    hi = np.searchsorted(t, s + span - tol, side="left")
+    tol = _EDGE_TOLERANCE * float(np.diff(t).min())
+    lo, hi = _batch_samples(t, s, span, lag, tol)
     count = hi - lo
-    if np.any(count < 1):
-        b = int(np.argmax(count < 1))
-        fail(f"starts[{b}]", "a batch [start, start + length) that holds a sample of time", f"{s[b]:g} s", shown=True)
     first, last = int(lo.min()), int(hi.max())
-    shifted = t[first:last] - lag
-    if shifted.min() < t[0] - tol or shifted.max() > t[-1] + tol:
-        fail("delay", f"a delay that keeps every batch inside the truth series [{t[0]:g}, {t[-1]:g}] s",
-             f"{lag:g} s", shown=True)
-    samples = np.column_stack([np.interp(shifted, t, col) for col in columns.T])
+    samples = np.column_stack([np.interp(t[first:last] - lag, t, col) for col in columns.T])
     # Centred cumulative sums keep the rounding at the scale of the variations.
     centre = samples.mean(axis=0)
     cumulative = np.zeros((samples.shape[0] + 1, samples.shape[1]))
     np.cumsum(samples - centre, axis=0, out=cumulative[1:])
     means = (cumulative[hi - first] - cumulative[lo - first]) / count[:, None] + centre
     return means[:, 0] if v.ndim == 1 else means
+
+
+def _check_series(time: npt.ArrayLike, values: npt.ArrayLike, starts: npt.ArrayLike
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``time`` (N,), ``values`` (N,) or (N, C) and ``starts`` (B,) as float arrays, checked."""
+    t = np.asarray(time, dtype=float)
+    if t.ndim != 1 or t.shape[0] < 2:
+        fail("time", "shape (N,) with N >= 2", f"shape {t.shape}", InputShapeError, shown=True)
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0.0):
+        fail("time", "finite values, strictly increasing", "a non-increasing step", shown=True)
+    v = np.asarray(values, dtype=float)
+    if v.ndim not in (1, 2) or v.shape[0] != t.shape[0] or not np.all(np.isfinite(v)):
+        fail("values", f"finite values of shape ({t.shape[0]},) or ({t.shape[0]}, C)", f"shape {v.shape}", shown=True)
+    s = np.asarray(starts, dtype=float)
+    if s.ndim != 1 or not np.all(np.isfinite(s)):
+        fail("starts", "a finite array of shape (B,)", f"shape {s.shape}", shown=True)
+    return t, v, s
+
+
+def _batch_samples(t: np.ndarray, starts: np.ndarray, span: float, lag: float, tol: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The sample range [lo, hi) of each batch; checks that each holds a sample and that the
+    delayed batches stay inside the series."""
+    lo = np.searchsorted(t, starts - tol, side="left")
+    hi = np.searchsorted(t, starts + span - tol, side="left")
+    count = hi - lo
+    if np.any(count < 1):
+        b = int(np.argmax(count < 1))
+        fail(f"starts[{b}]", "a batch [start, start + length) that holds a sample of time", f"{starts[b]:g} s",
+             shown=True)
+    shifted = t[int(lo.min()) : int(hi.max())] - lag
+    if shifted.min() < t[0] - tol or shifted.max() > t[-1] + tol:
+        fail("delay", f"a delay that keeps every batch inside the truth series [{t[0]:g}, {t[-1]:g}] s",
+             f"{lag:g} s", shown=True)
+    return lo, hi
 
 
 # ------------------------------------------------------------------------------ NEES
@@ -167,6 +183,27 @@ def nees_band(dof: int, n: int, confidence: float = 0.95) -> tuple[float, float]
 
 
 # ----------------------------------------------------------------------- compare helpers
+def _filter_rows(read: Callable[[int, int], np.ndarray], h: np.ndarray, first: np.ndarray, frac: np.ndarray,
+                 idx: np.ndarray, n_rows: int, rows_per_read: int) -> np.ndarray | None:
+    """Rows ``idx`` of the filtered truth (the others NaN), read slice by slice: each row the
+    taps ``h`` over the windows starting at ``first`` and ``first + 1``, mixed by ``frac``.
+    None without a row to evaluate."""
+    length = h.size
+    out: np.ndarray | None = None
+    for k in range(0, idx.size, max(1, int(rows_per_read))):
+        rows = idx[k : k + rows_per_read]
+        lo, hi = int(first[rows].min()), int(first[rows].max()) + length + 1
+        x = np.asarray(read(lo, hi), dtype=float)
+        x = x[:, None] if x.ndim == 1 else x
+        if out is None:
+            out = np.full((n_rows, x.shape[1]), np.nan)
+        win = np.lib.stride_tricks.sliding_window_view(x, length, axis=0)  # (n, C, L)
+        a = win[first[rows] - lo] @ h
+        b = win[first[rows] - lo + 1] @ h
+        out[rows] = (1.0 - frac[rows, None]) * a + frac[rows, None] * b
+    return out
+
+
 def filtered_truth(
     read: Callable[[int, int], np.ndarray],
     n_samples: int,
@@ -212,19 +249,7 @@ def filtered_truth(
     first = np.floor(pos).astype(np.int64)
     frac = pos - first
     ok = np.isfinite(pos) & (first >= 0) & (first + length < n_samples)
-    out: np.ndarray | None = None
-    idx = np.flatnonzero(ok)
-    for k in range(0, idx.size, max(1, int(rows_per_read))):
-        rows = idx[k : k + rows_per_read]
-        lo, hi = int(first[rows].min()), int(first[rows].max()) + length + 1
-        x = np.asarray(read(lo, hi), dtype=float)
-        x = x[:, None] if x.ndim == 1 else x
-        if out is None:
-            out = np.full((t.size, x.shape[1]), np.nan)
-        win = np.lib.stride_tricks.sliding_window_view(x, length, axis=0)  # (n, C, L)
-        a = win[first[rows] - lo] @ h
-        b = win[first[rows] - lo + 1] @ h
-        out[rows] = (1.0 - frac[rows, None]) * a + frac[rows, None] * b
+    out = _filter_rows(read, h, first, frac, np.flatnonzero(ok), t.size, rows_per_read)
     if out is None:
         probe = np.asarray(read(0, min(1, n_samples)), dtype=float)
         out = np.full((t.size, 1 if probe.ndim == 1 else probe.shape[1]), np.nan)

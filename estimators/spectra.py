@@ -203,7 +203,32 @@ def asd_log(
         bad = int(np.argwhere(~np.isfinite(data))[0, 0])
         fail("x", "finite values", f"a non-finite value at sample {bad}", shown=True)
     columns = data[:, None] if data.ndim == 1 else data
-    n = columns.shape[0]
+    plan = _lpsd_plan(columns.shape[0], sample_rate, f_min=f_min, f_max=f_max, n_frequencies=n_frequencies,
+                      target_averages=target_averages, window=window, overlap=overlap, detrend=detrend,
+                      min_bin=min_bin)
+    freq, asd, nu = _lpsd(columns, plan)
+    return freq, (asd[:, 0] if data.ndim == 1 else asd), 0.5 * nu
+
+
+class _LpsdPlan(NamedTuple):
+    """The checked settings of one :func:`asd_log` call."""
+
+    n: int  # samples [1]
+    fs: float  # [Hz]
+    low: float  # f_min [Hz]
+    high: float  # f_max [Hz]
+    j_des: int  # target frequencies [1]
+    k_des: int  # target averages [1]
+    window: Window
+    olap: float  # segment overlap [1]
+    bmin: float  # smallest f/r [bins]
+    order: int  # detrending polynomial order, −1 for none
+
+
+def _lpsd_plan(n: int, sample_rate: float, *, f_min: float, f_max: float | None, n_frequencies: int,
+               target_averages: int, window: Window, overlap: float | None, detrend: Detrend,
+               min_bin: float | None) -> _LpsdPlan:
+    """:func:`asd_log`'s options checked against a record of ``n`` samples."""
     fs = positive("sample_rate", sample_rate, "Hz")
     props = _window_props(check_window(window))
     low = real("f_min", f_min, "Hz")
@@ -224,23 +249,27 @@ def asd_log(
     if high <= max(low, bmin * fs / n):
         fail("f_max", f"a frequency above max(f_min, min_bin*fs/N) = {max(low, bmin * fs / n):.6g} Hz "
              f"(N = {n} samples at {fs:g} Hz)", f"{high:.6g} Hz", shown=True)
+    return _LpsdPlan(n, fs, low, high, j_des, k_des, window, olap, bmin, _DETREND_ORDER[detrend])
+
+
+def _lpsd(columns: np.ndarray, plan: _LpsdPlan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """speckit's LPSD of each column (N, C): the frequencies (J,) [Hz], the ASD (J, C) and
+    the equivalent degrees of freedom ν (J,) [1]."""
     speckit = load_speckit()
     psd = []
     for column in columns.T:
         try:
             result = speckit.compute_spectrum(
-                np.ascontiguousarray(column), fs=fs, Jdes=j_des, Kdes=k_des, win=window,
-                psll=_KAISER_PSLL, olap=olap, bmin=bmin, Lmin=1,
-                order=_DETREND_ORDER[detrend], scheduler="ltf", band=(low, high))
+                np.ascontiguousarray(column), fs=plan.fs, Jdes=plan.j_des, Kdes=plan.k_des, win=plan.window,
+                psll=_KAISER_PSLL, olap=plan.olap, bmin=plan.bmin, Lmin=1,
+                order=plan.order, scheduler="ltf", band=(plan.low, plan.high))
         except ValueError as exc:
             raise ValueError(
-                f"no LPSD frequency in [f_min, f_max] = [{low:g}, {high:g}] Hz for N = {n} "
-                f"samples at {fs:g} Hz and n_frequencies = {j_des}: widen the band or "
+                f"no LPSD frequency in [f_min, f_max] = [{plan.low:g}, {plan.high:g}] Hz for N = {plan.n} "
+                f"samples at {plan.fs:g} Hz and n_frequencies = {plan.j_des}: widen the band or "
                 f"raise n_frequencies ({exc})") from exc
         psd.append(np.asarray(result.psd, dtype=float))
-    asd = np.sqrt(np.column_stack(psd))
-    freq = np.array(result.f, dtype=float)
-    return freq, (asd[:, 0] if data.ndim == 1 else asd), 0.5 * np.array(result.nu, dtype=float)
+    return np.array(result.f, dtype=float), np.sqrt(np.column_stack(psd)), np.array(result.nu, dtype=float)
 
 
 # ---------------------------------------------------------------------------- floors
@@ -321,23 +350,24 @@ def batch_average_floor(
     m = round(samples)
     if m < 1 or abs(samples - m) > 1e-9 * m:
         fail("block_duration*sample_rate", "a whole number of samples", f"{samples:.12g}", shown=True)
-    factor = 1.0
-    if design is not None:
-        matrix = np.asarray(design, dtype=float)
-        if matrix.ndim != 2 or matrix.shape[0] != m or not 1 <= matrix.shape[1] <= m:
-            fail("design", f"shape ({m}, P) with 1 <= P <= {m}", f"shape {matrix.shape}", InputShapeError,
-                 shown=True)
-        if not np.all(np.isfinite(matrix)):
-            fail("design", "finite values", "non-finite entries", shown=True)
-        r = np.linalg.qr(matrix, mode="r")
-        diag = np.abs(np.diag(r))
-        if diag.min() <= 1e-12 * diag.max():
-            fail("design", f"full column rank {matrix.shape[1]}", "a rank-deficient matrix", shown=True)
-        # [(AᵀA)⁻¹]₀₀ = ‖row 0 of R⁻¹‖², the row solving Rᵀu = e₀.
-        u = linalg.solve_triangular(r, np.eye(matrix.shape[1])[0], trans="T")
-        factor = math.sqrt(m * float(u @ u))
-    out = a * factor
+    out = a * (1.0 if design is None else _design_factor(design, m))
     return float(out) if out.ndim == 0 else out
+
+
+def _design_factor(design: npt.ArrayLike, m: int) -> float:
+    """√(M·[(AᵀA)⁻¹]₀₀) of the design A (M, P) [1], checked for shape and rank."""
+    matrix = np.asarray(design, dtype=float)
+    if matrix.ndim != 2 or matrix.shape[0] != m or not 1 <= matrix.shape[1] <= m:
+        fail("design", f"shape ({m}, P) with 1 <= P <= {m}", f"shape {matrix.shape}", InputShapeError, shown=True)
+    if not np.all(np.isfinite(matrix)):
+        fail("design", "finite values", "non-finite entries", shown=True)
+    r = np.linalg.qr(matrix, mode="r")
+    diag = np.abs(np.diag(r))
+    if diag.min() <= 1e-12 * diag.max():
+        fail("design", f"full column rank {matrix.shape[1]}", "a rank-deficient matrix", shown=True)
+    # [(AᵀA)⁻¹]₀₀ = ‖row 0 of R⁻¹‖², the row solving Rᵀu = e₀.
+    u = linalg.solve_triangular(r, np.eye(matrix.shape[1])[0], trans="T")
+    return math.sqrt(m * float(u @ u))
 
 
 # ----------------------------------------------------------------------- band ratios
@@ -409,24 +439,14 @@ def asd_ratio_by_decade(
         on shapes that do not agree, a non-increasing or non-positive ``f``, negative or
         non-finite values, or ``f_min``, ``f_max`` out of order.
     """
-    freq = np.asarray(f, dtype=float)
-    if freq.ndim != 1 or freq.shape[0] < 1:
-        fail("f", "shape (J,) with J >= 1", f"shape {freq.shape}", InputShapeError, shown=True)
+    freq, amp = _check_spectrum(f, asd)
     j = freq.shape[0]
-    if not np.all(np.isfinite(freq)) or freq[0] <= 0.0 or np.any(np.diff(freq) <= 0.0):
-        fail("f", "finite values > 0 [Hz], strictly increasing", freq)
-    amp = np.asarray(asd, dtype=float)
-    if amp.shape != (j,):
-        fail("asd", f"shape ({j},) like f", f"shape {amp.shape}", InputShapeError, shown=True)
-    if not np.all(np.isfinite(amp)) or np.any(amp < 0.0):
-        fail("asd", "finite values >= 0", amp)
     power = (amp / per_channel("floor", floor, j, "[unit/sqrt(Hz)]")) ** 2
     weight = 1.0 / np.sqrt(per_channel("n_averages", n_averages, j, "[1]"))
     low, high = positive("f_min", f_min, "Hz"), positive("f_max", f_max, "Hz")
     if high <= low:
         fail("f_max", f"a frequency > f_min = {low:g} Hz", f"{high:g} Hz", shown=True)
     win = check_window(window)
-    reach = _window_props(win).half_width + 1.0  # beyond it ρ < 1e-4
     spacing = np.diff(freq)
     resolution = np.append(spacing, spacing[-1]) if j > 1 else np.ones(1)
     edges = _decade_edges(low, high)
@@ -439,18 +459,44 @@ def asd_ratio_by_decade(
             bands.append(DecadeRatio(f_low=lo, f_high=hi, ratio=math.nan, ratio_std=math.nan,
                                      n_points=0))
             continue
-        w = weight[idx]
-        total = float(np.sum(w**2))
-        for lag in range(1, min(m, _MAX_LAG + 1)):
-            a, b = idx[:-lag], idx[lag:]
-            offset = (freq[b] - freq[a]) / np.sqrt(resolution[a] * resolution[b])
-            if offset.min() > reach:
-                break
-            total += 2.0 * float(np.sum(_bin_correlation(win, offset) * w[:-lag] * w[lag:]))
+        total = _correlated_weight(freq, resolution, weight, idx, win)
         ratio = math.sqrt(float(np.mean(power[idx])))
         bands.append(DecadeRatio(f_low=lo, f_high=hi, ratio=ratio,
                                  ratio_std=0.5 * ratio * math.sqrt(total) / m, n_points=m))
     return bands
+
+
+def _check_spectrum(f: npt.ArrayLike, asd: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """``f`` (J,) increasing > 0 [Hz] and ``asd`` (J,) finite >= 0, as float arrays."""
+    freq = np.asarray(f, dtype=float)
+    if freq.ndim != 1 or freq.shape[0] < 1:
+        fail("f", "shape (J,) with J >= 1", f"shape {freq.shape}", InputShapeError, shown=True)
+    j = freq.shape[0]
+    if not np.all(np.isfinite(freq)) or freq[0] <= 0.0 or np.any(np.diff(freq) <= 0.0):
+        fail("f", "finite values > 0 [Hz], strictly increasing", freq)
+    amp = np.asarray(asd, dtype=float)
+    if amp.shape != (j,):
+        fail("asd", f"shape ({j},) like f", f"shape {amp.shape}", InputShapeError, shown=True)
+    if not np.all(np.isfinite(amp)) or np.any(amp < 0.0):
+        fail("asd", "finite values >= 0", amp)
+    return freq, amp
+
+
+def _correlated_weight(freq: np.ndarray, resolution: np.ndarray, weight: np.ndarray, idx: np.ndarray,
+                       win: Window) -> float:
+    """Σ_ij ρ_ij w_i w_j over the estimates ``idx`` of a band, w = 1/√n (the neighbours up
+    to ``_MAX_LAG`` apart, while within the window's reach, beyond which ρ < 1e-4)."""
+    reach = _window_props(win).half_width + 1.0
+    m = idx.shape[0]
+    w = weight[idx]
+    total = float(np.sum(w**2))
+    for lag in range(1, min(m, _MAX_LAG + 1)):
+        a, b = idx[:-lag], idx[lag:]
+        offset = (freq[b] - freq[a]) / np.sqrt(resolution[a] * resolution[b])
+        if offset.min() > reach:
+            break
+        total += 2.0 * float(np.sum(_bin_correlation(win, offset) * w[:-lag] * w[lag:]))
+    return total
 
 
 # ------------------------------------------------------------------ Cramér-Rao bound

@@ -417,8 +417,35 @@ def initial_spin_frequency(
     in_range("false_alarm", false_alarm, 0.0, 1.0, low_open=True, high_open=True)
     in_range("tie_fraction", tie_fraction, 0.0, 1.0, high_open=True)
     choice("interpolator", interpolator, _INTERPOLATORS)
-    n, k_all = x.shape
+    n = x.shape[0]
     df, nyquist = fs / n, fs / 2
+    lo, hi = _band(f_min, f_max, df, fs)
+    window = _blackman_harris(n)
+    # 1. lines
+    top = min(nyquist - 2 * df, (max_harmonic + 0.5) * hi)
+    peaks, evidence = _found_lines(x, live, window, lo, top, df, false_alarm)
+    # 2. the fundamental
+    cands = _candidates(peaks, evidence, df, lo, hi, top, n_peaks, max_harmonic)
+    best = max(s for _, s in cands)
+    coarse = max(f for f, s in cands if s >= (1 - tie_fraction) * best)
+    # 3. refinement
+    orders = np.array([h for h in range(1, max_harmonic + 1) if 1.5 * df <= h * coarse <= nyquist - 2 * df])
+    fit = _refine(x, live, window, coarse, fs, orders, _INTERPOLATORS[interpolator], leakage_passes)
+    return SpinFrequencyGuess(coarse_frequency=coarse, resolution=df, record_length=n / fs,
+                              candidates=tuple((float(f), float(sc)) for f, sc in cands), missing=missing,
+                              harmonics=tuple(int(h) for h in orders),
+                              **_refined(fit, coarse, orders, df, live))
+
+
+def _blackman_harris(n: int) -> np.ndarray:
+    """The four-term Blackman–Harris window of ``n`` samples (periodic) [1]."""
+    m = np.arange(n)
+    return sum((-1) ** i * a * np.cos(2 * np.pi * i * m / n) for i, a in enumerate(_BLACKMAN_HARRIS))
+
+
+def _band(f_min: float | None, f_max: float | None, df: float, fs: float) -> tuple[float, float]:
+    """The band of the fundamental [Hz]: ``f_min`` (default 5 bins) to ``f_max`` (fs/4), checked."""
+    nyquist = fs / 2
     lo = 5 * df if f_min is None else float(f_min)
     hi = fs / 4 if f_max is None else float(f_max)
     if not lo >= 2 * df:
@@ -426,11 +453,14 @@ def initial_spin_frequency(
     if not lo < hi <= nyquist - 2 * df:
         fail("f_max", f"a frequency in (f_min, fs/2 − 2 bins] = ({lo:g}, {nyquist - 2 * df:g}] Hz", f"{hi:g} Hz",
              shown=True)
-    m = np.arange(n)
-    window = sum((-1) ** i * a * np.cos(2 * np.pi * i * m / n) for i, a in enumerate(_BLACKMAN_HARRIS))
+    return lo, hi
 
-    # 1. lines
-    top = min(nyquist - 2 * df, (max_harmonic + 0.5) * hi)
+
+def _found_lines(x: np.ndarray, live: np.ndarray, window: np.ndarray, lo: float, top: float, df: float,
+                 false_alarm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Step 1: the lines between ``lo`` and ``top`` [Hz] (:func:`_lines`: positions [bin] and
+    evidence [1]); raises when none stands above the noise."""
+    n = x.shape[0]
     j_lo, j_hi = max(int(lo / df), 5), min(math.ceil(top / df) + 1, n // 2 - 3)
     peaks, evidence, lam, largest = _lines(x, live, window, j_lo, j_hi, false_alarm)
     if not peaks.size:
@@ -439,8 +469,13 @@ def initial_spin_frequency(
             f"normalised power averaged over {int(live.sum())} sensor(s) is {largest:.3g}, the detection "
             f"threshold {lam:.3g} (false_alarm={false_alarm:g}); check that z carries the spin signal, or widen "
             f"f_min/f_max")
+    return peaks, evidence
 
-    # 2. the fundamental
+
+def _candidates(peaks: np.ndarray, evidence: np.ndarray, df: float, lo: float, hi: float, top: float,
+                n_peaks: int, max_harmonic: int) -> list[tuple[float, float]]:
+    """Step 2: the candidate fundamentals in [lo, hi] [Hz] with their scores, by frequency:
+    each of the ``n_peaks`` strongest lines divided by 1 … ``max_harmonic`` and matched."""
     cands: list[tuple[float, float]] = []
     for seed in np.argsort(evidence)[::-1][:n_peaks]:
         for order in range(1, max_harmonic + 1):
@@ -452,12 +487,14 @@ def initial_spin_frequency(
         raise ValueError(f"no candidate fundamental between f_min={lo:g} and f_max={hi:g} Hz explains the lines at "
                          f"{', '.join(f'{p * df:.4g}' for p in peaks[:8])} Hz; widen f_min/f_max")
     cands.sort()
-    best = max(s for _, s in cands)
-    coarse = max(f for f, s in cands if s >= (1 - tie_fraction) * best)
+    return cands
 
-    # 3. refinement
-    orders = np.array([h for h in range(1, max_harmonic + 1) if 1.5 * df <= h * coarse <= nyquist - 2 * df])
-    fit = _refine(x, live, window, coarse, fs, orders, _INTERPOLATORS[interpolator], leakage_passes)
+
+def _refined(fit: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None, coarse: float, orders: np.ndarray,
+             df: float, live: np.ndarray) -> dict[str, object]:
+    """Step 3's fields of :class:`SpinFrequencyGuess` from :func:`_refine`'s result (None: the
+    coarse estimate, its uncertainty a bin over √12)."""
+    k_all = live.shape[0]
     if fit is None:  # no line strong enough to interpolate: the coarse estimate
         f_hat, uncertainty, harmonic = coarse, df / math.sqrt(12), int(orders[0])
         share, sensor_f, noise = np.zeros(k_all), np.full(k_all, np.nan), np.full(k_all, np.nan)
@@ -472,10 +509,6 @@ def initial_spin_frequency(
         sensor_f = np.divide((wts * f_tk).sum(axis=0), per_sensor, out=np.full(k_all, np.nan), where=per_sensor > 0)
         harmonic = int(orders[np.argmax(wts.sum(axis=1))])
         noise = np.where(live, np.sqrt(sigma2), np.nan)
-    return SpinFrequencyGuess(
-        frequency=f_hat, uncertainty=uncertainty, harmonic=harmonic, harmonics=tuple(int(h) for h in orders),
-        coarse_frequency=coarse, resolution=df, record_length=n / fs,
-        candidates=tuple((float(f), float(sc)) for f, sc in cands),
-        sensor_frequency=tuple(float(v) for v in sensor_f), sensor_weight=tuple(float(v) for v in share),
-        noise_rms=tuple(float(v) for v in noise), missing=missing,
-    )
+    return {"frequency": f_hat, "uncertainty": uncertainty, "harmonic": harmonic,
+            "sensor_frequency": tuple(float(v) for v in sensor_f), "sensor_weight": tuple(float(v) for v in share),
+            "noise_rms": tuple(float(v) for v in noise)}
