@@ -17,7 +17,7 @@ from models.phase import wrapped_phase
 
 from ._mc_noise import mc_positions
 
-__all__ = ["BlockRow", "HarmonicNoise", "PhaseInnovation", "initial_covariance", "keep_rotation",
+__all__ = ["BlockRow", "HarmonicNoise", "PhaseInnovation", "TemplateNormals", "initial_covariance", "keep_rotation",
            "learn_harmonic_noise", "noise_weight", "phase_innovation", "row_arrays", "white_levels"]
 
 _TWO_PI = 2.0 * math.pi
@@ -94,6 +94,43 @@ def learn_harmonic_noise(noise: HarmonicNoise, resid: np.ndarray, good: np.ndarr
         return HarmonicNoise(noise.mean + gain2 * dev, new, count + 1.0)
     return HarmonicNoise(np.where(good[None, :], noise.mean + gain2 * dev, noise.mean),
                          np.where(good[None, :], new, noise.var), np.where(good[None, :], count + 1.0, count))
+
+
+class TemplateNormals:
+    """The template's normal equations Σ_b G̃_b c = Σ_b X_bᵀ z̃_b over the blocks (2N, 2N) and
+    (2N, K), with the Gram of the blocks each sensor missed (taken off its own solve)."""
+
+    def __init__(self, n_harmonics: int, n_sensors: int) -> None:
+        self.gram = np.zeros((2 * n_harmonics, 2 * n_harmonics), order="F")  # as each G̃ is: the sums run contiguous
+        self.rhs = np.zeros((2 * n_harmonics, n_sensors))
+        self.missing: dict[int, np.ndarray] = {}
+
+    def add(self, gram: np.ndarray, rhs: np.ndarray, good: np.ndarray) -> None:
+        """A block's Gram G̃ and phasors Xᵀz̃, the sensors not ``good`` left out of theirs."""
+        self.gram += gram
+        if good.all():
+            self.rhs += rhs
+            return
+        for j in np.flatnonzero(~good):
+            self.missing[j] = self.missing.get(j, 0.0) + gram
+        self.rhs += np.where(good[None, :], rhs, 0.0)
+
+    def solve(self) -> np.ndarray | None:
+        """The template (2N, K); None when the equations are singular."""
+        coef = np.zeros(self.rhs.shape)
+        try:
+            coef[:] = np.linalg.solve(self.gram, self.rhs)
+            for j, missing in self.missing.items():
+                coef[:, j] = np.linalg.solve(self.gram - missing, self.rhs[:, j])
+        except np.linalg.LinAlgError:
+            return None
+        return coef
+
+    def clear(self) -> None:
+        """No block learnt (the arrays kept, zeroed)."""
+        self.gram[:] = 0.0
+        self.rhs[:] = 0.0
+        self.missing = {}
 
 
 def keep_rotation(old: np.ndarray, new: np.ndarray, c_d: np.ndarray, weight: np.ndarray) -> np.ndarray:

@@ -108,6 +108,7 @@ from ._kalman_config import KalmanConfig, output_filter_taps
 from ._kalman_steps import (
     BlockRow,
     HarmonicNoise,
+    TemplateNormals,
     initial_covariance,
     keep_rotation,
     learn_harmonic_noise,
@@ -202,9 +203,7 @@ class KalmanEstimator(SensorLayout):
         self._basis = np.zeros((m, 0))  # (M, b) orthonormal low-frequency subspace projected out
         self._taps = np.ones(1)  # output FIR
         self._decimator: Decimator | None = None
-        self._gram_sum = np.zeros((0, 0))  # template normal equations, (2N, 2N) and (2N, K)
-        self._rhs_sum = np.zeros((0, k))
-        self._gram_missing: dict[int, np.ndarray] = {}  # Gram of the blocks a sensor missed
+        self._normals = TemplateNormals(0, k)  # the template's normal equations
         self._coef = np.zeros((0, k))  # template (α, β) (2N, K)
         self._coef_d = np.zeros((0, k))  # its derivative ∂T/∂φ (2N, K), with the template
         self._coef_both = np.zeros((0, 2 * k))  # [α β | ∂T/∂φ] (2N, 2K), with the template
@@ -322,18 +321,14 @@ class KalmanEstimator(SensorLayout):
         the normal equations are emptied after it (the filter runs over the same blocks again,
         learning restarts with its phase)."""
         n, m, k = self.n_harmonics, self.block_samples, self.n_sensors
-        self._gram_sum = np.zeros((2 * n, 2 * n), order="F")  # as each G̃ is: the sums run contiguous
-        self._rhs_sum = np.zeros((2 * n, k))
-        self._gram_missing: dict[int, np.ndarray] = {}
+        self._normals = TemplateNormals(n, k)
         for b, zb in enumerate(blocks):
             design = self._design(self._centre_phase(b * m), _TWO_PI * self._rate)
             self._accumulate(design, np.where(good[b], zb, 0.0), good[b])
         coef = self._solve_template()
         if coef is None:
             raise ValueError("acquisition data have no sensor without missing samples")
-        self._gram_sum[:] = 0.0
-        self._rhs_sum[:] = 0.0
-        self._gram_missing = {}
+        self._normals.clear()
         return coef
 
     def _white_levels(self, blocks: np.ndarray, good: np.ndarray) -> np.ndarray:
@@ -399,26 +394,13 @@ class KalmanEstimator(SensorLayout):
     def _accumulate(self, design: BlockDesign, z: np.ndarray, good: np.ndarray) -> np.ndarray:
         """Add a block to the template's normal equations; return Xᵀz̃ (2N, K)."""
         rhs = design.rhs(self._project(z))
-        gram = design.gram
-        self._gram_sum += gram
-        if good.all():
-            self._rhs_sum += rhs
-            return rhs
-        for j in np.flatnonzero(~good):
-            self._gram_missing[j] = self._gram_missing.get(j, 0.0) + gram
-        self._rhs_sum += np.where(good[None, :], rhs, 0.0)
+        self._normals.add(design.gram, rhs, good)
         return rhs
 
     def _solve_template(self) -> np.ndarray | None:
-        k = self.n_sensors
-        coef = np.zeros((2 * self.n_harmonics, k))
-        try:
-            coef[:] = np.linalg.solve(self._gram_sum, self._rhs_sum)
-            for j, missing in self._gram_missing.items():
-                coef[:, j] = np.linalg.solve(self._gram_sum - missing, self._rhs_sum[:, j])
-        except np.linalg.LinAlgError:
-            return None
-        self.template_solves += 1
+        coef = self._normals.solve()
+        if coef is not None:
+            self.template_solves += 1
         return coef
 
     def _update_template(self) -> None:
