@@ -4,6 +4,7 @@ its description, outputs, state, and the refusals of bad calls and inputs."""
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -423,3 +424,31 @@ def test_check_of_a_failing_fmu_gives_its_reason_and_leaves_nothing(plant_fmu, t
     problems, summary = check_fmu(path, duration=0.01)
     assert problems == [] and "valid FMI 2.0" in summary
     assert list(temp.iterdir()) == []
+
+
+def test_each_bundle_carries_the_core_modules_its_kind_imports(tmp_path):
+    """A bundle carries the modules of models/ and estimators/ that its slave imports, and
+    theirs in turn, not the whole packages: the controller (a discrete state space) needs no
+    estimator and no plant, the pass-through nothing; and the FMU runs from what it carries."""
+    import zipfile
+
+    from mgrs_fmu.fmi.export.builder import build_controller_fmu, build_passthrough_fmu
+    from mgrs_fmu.fmi.host.check import check_fmu
+    from models.controller import DiscreteController
+
+    controller = DiscreteController(a=[[0.5]], b=[[1.0, 0.0, 0.0]], c=[[1.0], [0.0], [0.0]], d=[[0.0] * 3] * 3,
+                                    dt=0.1)
+    carried = {}
+    for name, path in (("controller", build_controller_fmu(tmp_path / "c.fmu", controller)),
+                       ("passthrough", build_passthrough_fmu(tmp_path / "t.fmu"))):
+        with zipfile.ZipFile(path) as fmu:
+            files = [n.split("/", 2)[2] for n in fmu.namelist()
+                     if n.startswith("resources/mgrs_") and n.endswith(".py") and n.count("/") == 3]
+        carried[name] = sorted(f for f in files if f.startswith(("models/", "estimators/")))
+        problems, _ = check_fmu(path, duration=0.2)
+        assert problems == [], (name, problems)
+    assert "models/controller.py" in carried["controller"], carried["controller"]
+    assert not [f for f in carried["controller"] if f.startswith(("estimators/", "models/plant"))], carried
+    all_models = len(list((Path(__file__).resolve().parents[1] / "models").glob("*.py")))
+    assert len(carried["controller"]) < all_models // 2, carried["controller"]
+    assert carried["passthrough"] == []

@@ -6,8 +6,9 @@ An FMU written here holds:
 - ``binaries/<platform>/<model>.so``, the native library (:mod:`.c_library`), the same for
   every kind: it loads the Python recorded in ``resources/mgrs_python.txt`` when the host
   has none, so a host needs no environment set (see ``native/mgrs_fmi.c``);
-- ``resources/<bundle>/``: the slave runtime, the kind's slave module and copies of
-  ``models`` and ``estimators``, under a package name unique to their content
+- ``resources/<bundle>/``: the slave runtime, the kind's slave module and copies of the
+  modules of ``models`` and ``estimators`` it imports (found from the import statements of
+  its slave module and theirs), under a package name unique to their content
   (``mgrs_<kind>_<hash>``; the copies' imports of ``models``/``estimators`` point into it),
   so two FMUs in one process, or a host that imported its own ``models``, cannot swap code;
   ``fmu.json`` beside them holds the kind, the build's settings, the token and the
@@ -25,6 +26,7 @@ site-packages (``MGRS_FMU_LIBPYTHON``/``MGRS_FMU_PYTHONHOME`` point it at anothe
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib
 import json
@@ -61,25 +63,73 @@ FMI_VERSIONS = (2, 3)
 _ROOT = Path(__file__).resolve().parents[3]
 _EXPORT = Path(__file__).resolve().parent
 _VERSION = "0.1.0"
+#: the project's packages a bundle carries the modules of (those its kind imports)
+_CORE_PACKAGES = ("models", "estimators")
 # lines importing the project's core packages, pointed into the bundle
 _CORE_IMPORT = re.compile(r"^(\s*)(from|import) (models|estimators)\b", re.M)
 #: the runtime found for a bundle in this process (a bundle's name carries its content's hash)
 _RUNTIMES: dict[str, standalone.Runtime] = {}
 
 
+def _imported_modules(text: str, package: str | None) -> set[str]:
+    """The modules of the core packages (``"models.plant"``, …) that the Python source
+    ``text`` imports anywhere in it (function bodies too); ``package``: the core package the
+    source belongs to (for its relative imports), or None."""
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names if a.name.split(".")[0] in _CORE_PACKAGES)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                if package is None or node.level > 1:
+                    continue  # the bundle's own modules, or above the core package
+                base = package
+            else:
+                base = node.module.split(".")[0] if node.module else ""
+                if base not in _CORE_PACKAGES:
+                    continue
+            module = f"{base}.{node.module}" if node.level and node.module else (node.module or base)
+            if module == base:  # from models import plant: the names are submodules
+                found.update(f"{base}.{a.name}" for a in node.names)
+            else:
+                found.add(module)
+    return found
+
+
+def _core_modules(kind: str) -> list[str]:
+    """The modules of ``models`` and ``estimators`` the FMU of ``kind`` imports: those its
+    slave module imports, and theirs in turn (an import inside a function counts)."""
+    slave = (_EXPORT / "slaves" / f"{SLAVES[kind][0]}.py").read_text()
+    todo, seen = sorted(_imported_modules(slave, None)), set()
+    while todo:
+        module = todo.pop()
+        if module in seen:
+            continue
+        package, _, name = module.partition(".")
+        path = _ROOT / package / f"{name}.py"
+        if not name or not path.is_file():
+            raise RuntimeError(f"the {kind} FMU imports {module}, which is no module of {package}/: the bundle's "
+                               f"{package} package is its modules alone (import names from their module)")
+        seen.add(module)
+        todo.extend(sorted(_imported_modules(path.read_text(), package) - seen))
+    return sorted(seen)
+
+
 def _bundle_files(kind: str) -> dict[str, str]:
-    """Bundle-relative path → text of every module the FMU of ``kind`` carries."""
+    """Bundle-relative path → text of every module the FMU of ``kind`` carries: the slave
+    runtime, the kind's slave module and the modules of ``models`` and ``estimators`` it
+    imports (:func:`_core_modules`)."""
     files = {"__init__.py": (_EXPORT / "_entry.py").read_text(),
              "slave.py": (_EXPORT / "slave.py").read_text(),
              "runtime.py": (_EXPORT / "runtime.py").read_text(),
              "child.py": (_EXPORT / "child.py").read_text(),
              "slaves/__init__.py": (_EXPORT / "slaves" / "__init__.py").read_text(),
              f"slaves/{SLAVES[kind][0]}.py": (_EXPORT / "slaves" / f"{SLAVES[kind][0]}.py").read_text()}
-    for package in ("models", "estimators"):
-        for path in sorted((_ROOT / package).glob("*.py")):
-            files[f"{package}/{path.name}"] = path.read_text()
-        # The slaves import submodules by name: a package __init__ that imports every submodule
-        # would make each FMU import (and a self-contained one carry) what only others need.
+    for module in _core_modules(kind):
+        package, _, name = module.partition(".")
+        files[f"{package}/{name}.py"] = (_ROOT / package / f"{name}.py").read_text()
+        # A package __init__ that imports its submodules would make each FMU import what only
+        # others need: the bundle's imports them by name.
         files[f"{package}/__init__.py"] = f'"""The project\'s ``{package}``, its submodules imported by name."""\n'
     return files
 
