@@ -19,8 +19,8 @@ from ._polhode_search import PolhodeSearch, aliased_harmonics, distinct_lines, s
 from ._polhode_track import PhaseMeasurement, PhaseReference, RotationBasis, rotation_projection, solve_normal
 
 __all__ = ["LineGrid", "SpanFilter", "Template", "demodulate", "exponentials", "grow", "initial_template",
-           "learn_template", "line_grid", "projection_gain", "rotated_phasors", "shrinkage_factors", "shrinkage_risk", "span_filter",
-           "span_phasors", "template_risk", "template_values"]
+           "learn_template", "line_grid", "projection_gain", "rotated_phasors", "shrinkage_factors", "shrinkage_risk",
+           "span_filter", "span_phasors", "template_risk", "template_values"]
 
 _TWO_PI = 2.0 * math.pi
 _HIGHPASS_ORDER = 4  # Butterworth high-pass of S†r for the lines (0, j) (module notes, step 3)
@@ -241,8 +241,8 @@ def learn_template(template: Template, grid: LineGrid, phasors: np.ndarray, resi
     sigma2 = np.where(good, (1.0 - gain_k) * template.sigma2 + gain_k * var, template.sigma2)
     dvar = template.dvar.copy()
     old = template.dvar[:, cols]
-    dvar[:, cols] = np.where(mask[..., None] & good[None, None, :], (1.0 - gain_k) * old + gain_k * np.abs(phasors) ** 2,
-                             old)
+    learnt = mask[..., None] & good[None, None, :]
+    dvar[:, cols] = np.where(learnt, (1.0 - gain_k) * old + gain_k * np.abs(phasors) ** 2, old)
     step = phasors * gain_k[None, None, :]
     if rotation is not None:
         basis, measurement = rotation

@@ -68,7 +68,7 @@ def screen_spikes(z: np.ndarray, previous: np.ndarray | None = None, *,
     if (factor * (1.4826 * level) >= largest).all() and \
             ((magnitude >= level[:, None]).sum(axis=1) >= magnitude.shape[1] - mid).all():
         return z, np.ones(z.shape[1], dtype=bool)
-    magnitude.partition(mid, axis=1)  # a partition is 10x faster than a median
+    magnitude.partition(mid, axis=1)  # a partition, not a full median: only the middle is needed
     scatter = 1.4826 * magnitude[:, mid]
     threshold = factor * np.where(np.isfinite(scatter) & (scatter > 0), scatter, np.inf)
     if not (largest > threshold).any():

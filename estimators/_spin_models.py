@@ -3,8 +3,7 @@ the phase correction, weighted by their likelihoods (multiple-model adaptive est
 with static models). Their arithmetic is filterpy's function form (``predict``, ``update``):
 :func:`kf_predict` and :func:`kf_update` form its products in its order, so their numbers are
 filterpy's bit for bit (``tests/test_kalman.py`` checks), without its argument handling,
-which was half the bank's time: a block's predicts, updates and weights take 115 µs this way
-and took 235 µs through filterpy's functions (AMD EPYC VM).
+which would dominate the time of such small matrices.
 
 States ``(n,)`` column vectors ``(n, 1)`` as filterpy keeps them: θ [rad], δω [rad/s] and,
 for the spin-down model, ω̇ [rad/s²].

@@ -1,9 +1,8 @@
 """One BLAS thread for the estimators' work.
 
 Their matrices are small (blocks of 100–1000 samples by K sensors or 2N harmonics), and
-BLAS threads only contend for them: with OpenBLAS's default of one thread per core,
-``mgrs estimate`` ran 1.3× slower on an idle 2-core machine and 20–100× slower with the
-other core busy. :func:`one_blas_thread` wraps a method so that it runs with one BLAS
+BLAS threads only contend for them, the more so when the other cores are busy.
+:func:`one_blas_thread` wraps a method so that it runs with one BLAS
 thread and gives the caller's setting back after.
 """
 
@@ -22,7 +21,7 @@ _controller: ThreadpoolController | None = None  # made at the first call: the B
 
 
 def one_blas_thread(method: _F) -> _F:
-    """Run ``method`` with BLAS limited to one thread (about 13 µs a call)."""
+    """Run ``method`` with BLAS limited to one thread."""
     @functools.wraps(method)
     def limited(*args: Any, **kwargs: Any) -> Any:
         global _controller

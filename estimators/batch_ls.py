@@ -8,62 +8,60 @@ The combined algorithm of Sec. VII.C, streamed batch by batch (default 1 s at 1 
 1. Harmonic fit (Eq. 22) of every sensor's batch at the current spin frequency f̂:
    z^k ≈ z_0^k + Σ_{n=1}^{N} A_n^k cos(nφ) + B_n^k sin(nφ), φ = 2π f̂ (t − t_ref), all K
    sensors in one solve with a precomputed QR factorisation of the (M × 2N+1) design.
-2. MC estimate p̂ = S† z_0 (Eq. 24–25, :func:`estimators.equations.mass_centre`), S† precomputed; covariance from the residuals:
-   var z_0^k = s_k² [(XᵀX)⁻¹]_00 with s_k² the residual variance, Cov p̂ = c·S† diag(var z_0) S†ᵀ,
-   c the in-band scale learnt from the cross-sensor residual (below).
+2. MC estimate p̂ = S† z_0 (Eq. 24–25, :func:`estimators.equations.mass_centre`), S†
+   precomputed; covariance from the residuals: var z_0^k = s_k² [(XᵀX)⁻¹]_00 with s_k² the
+   residual variance, Cov p̂ = c·S† diag(var z_0) S†ᵀ, c the in-band scale learnt from the
+   cross-sensor residual (below).
 3. Spin phase of each sensor at t_ref from its first harmonic, ϑ^k = −atan2(−A_1^k, B_1^k)
    (Eq. 28, :func:`estimators.equations.first_harmonic_phase`, where the sign is explained;
    ϑ^k is φ_s(t_ref) plus a constant of the sensor, which cancels below).
 4. Phase differencing (Eq. 26–27, :func:`estimators.equations.elapsed_phase` and
    :func:`~estimators.equations.spin_rate`) between consecutive batches, with the integer
-   cycle count from the previous estimate, gives one frequency per sensor; their average weighted by
-   the inverse phase variance (first-harmonic SNR²) is f̂ for this batch, and the standard
+   cycle count from the previous estimate, gives one frequency per sensor; their average
+   weighted by the inverse phase variance (first-harmonic SNR²) is f̂ for this batch, and the standard
    error of that weighted mean over the sensors is its stated uncertainty. Sensors whose
    first harmonic is too weak for a phase (near the spin axis: SNR below ``min_snr``) are
    left out of steps 3–4 and still used in step 2.
 
-Design choices beyond the paper, with the reasons measured in ``scenarios/paper_fig4.py``:
+Design choices beyond the paper (the figures behind them: the documentation's notes on
+the estimators):
 
 - The fit frequency of step 1 is the long-baseline estimate (Θ_i − Θ_first)/(t_i −
   t_first) from the same unwrapped phases (the mean of all Eq. 27 estimates), and the QR
   factorisation is redone only when it moves by more than ``refit_tolerance`` (relative):
-  a wrong fit frequency δ leaks about A_1·δ/f into z_0 (0.1 pm for δ/f = 1e-6), and a
-  fixed factorisation is what makes the estimator fast.
+  a wrong fit frequency δ leaks about A_1·δ/f into z_0, and a fixed factorisation is what
+  makes the estimator fast.
 - ``phase_reference``: the paper references the phase at the batch start; the default is
   the batch middle, where the fitted phase does not depend on the fit frequency.
 - ``n_harmonics``: by default every harmonic below Nyquist (n f̂ < fs/2 − 1/T), not only
   those below the anti-alias cut-off: a Butterworth filter passes lines between its cut-off
-  and Nyquist at up to nanometres, and leaving them out of Eq. 22 leaks them into z_0.
-- The in-band scale c: the residual variance s_k² holds everything the fit leaves, at every
-  frequency, while z_0 sees only the noise near 0 Hz. Spin lines above Nyquist aliased
-  between the fitted harmonics (a shape to l = 1000 behind the anti-alias filter) are in s_k²
-  and not in z_0: with six sensors the residual statement was 3.4× the measured variance
-  of p̂ (NEES of p 1.1 against 3). With K > 3 sensors the cross-sensor residual
-  e = z_0 − S p̂ of a batch, about the sensors' static offsets (of the sensors with data
-  when some have none), is the noise of z_0 alone (the MC motion drops out): its energy Σ e_k²/var z_0^k has expectation
+  and Nyquist, and leaving them out of Eq. 22 leaks them into z_0.
+- The in-band scale c of Cov p̂: the residual variance s_k² holds everything the fit
+  leaves, at every frequency, while z_0 sees only the noise near 0 Hz (spin lines above
+  Nyquist aliased between the fitted harmonics are in s_k² and not in z_0). With K > 3
+  sensors the cross-sensor residual e = z_0 − S p̂ of a batch, about the sensors' static
+  offsets (of the sensors with data when some have none), is the noise of z_0 alone (the
+  MC motion drops out): its energy Σ e_k²/var z_0^k has expectation
   c·trace(H diag(var z_0) Hᵀ diag(1/var z_0)), H = I − S S†, K − 3 degrees of freedom a
   batch; c is their average with the residual statement (c = 1) as one batch's prior and an
   exponential memory of ``noise_memory``. Coloured noise, whose level near 0 Hz exceeds
   the broadband residual's, gives c > 1 the same way. The estimates themselves do not
   depend on c.
 - The stated σ of Eq. 27's f̂: the scatter of the sensors' rates about their weighted mean
-  misses the part of the phase error the sensors share (on the paper's configuration f̂ − f
-  was 2.3× that statement, NEES 7.5): the MC motion at the spin harmonics, the drag-free
-  residual of ``paper_six_sensors.toml`` (5 pm/√Hz at 10 Hz), makes 3.5× the error without
-  it. Each f̂_i is a difference of two batch phases fitted on disjoint data, so its error
-  correlates with the next one's and no other (ρ = −½ for independent batch phases), and
-  consecutive estimates differ by d_i = f̂_i − f̂_{i−1} with var f̂ = var d + cov(d_i,
-  d_{i−1}): var d / 3 at ρ = −½. The batch phases are not quite independent (the MC
-  motion and the lines aliased between the fitted harmonics carry over; ρ = −0.41 … −0.48
-  measured, where var d / 3 states 0.8–0.9 of the variance on six sensors). The statement
-  is the running mean of (d_i − d̄)² (d̄, the spin-down's step over the batches before,
-  with the same memory) times 1/3 + x̄ / that mean, x̄ the mean of x_i = (d_i − d̄)
-  (d_{i−1} − d̄) + ⅔ (d_i − d̄)² (0 at ρ = −½), the factor held in [1/3, 1] (ρ from −½
-  to ½). x̄ has the memory of ``noise_memory`` from 0, so the statement begins at ρ = −½
-  and learns ρ over that memory; the mean of (d_i − d̄)² has the same memory with the
-  first cross-sensor statement as one batch's prior. Only batches at the batch cadence
-  count; a batch after a gap of k batch lengths states σ/k (the phase errors divided by a
-  k times longer baseline).
+  misses the part of the phase error the sensors share (the MC motion at the spin
+  harmonics, such as a drag-free residual). Each f̂_i is a difference of two batch phases
+  fitted on disjoint data, so its error correlates with the next one's and no other
+  (ρ = −½ for independent batch phases), and consecutive estimates differ by
+  d_i = f̂_i − f̂_{i−1} with var f̂ = var d + cov(d_i, d_{i−1}): var d / 3 at ρ = −½. The
+  batch phases are not quite independent (the MC motion and the lines aliased between the
+  fitted harmonics carry over), so ρ is learnt: the statement is the running mean of
+  (d_i − d̄)² (d̄, the spin-down's step over the batches before, with the same memory)
+  times 1/3 + x̄ / that mean, x̄ the mean of x_i = (d_i − d̄) (d_{i−1} − d̄) + ⅔ (d_i − d̄)²
+  (0 at ρ = −½), the factor held in [1/3, 1] (ρ from −½ to ½). x̄ has the memory of
+  ``noise_memory`` from 0, so the statement begins at ρ = −½ and learns ρ over that memory;
+  the mean of (d_i − d̄)² has the same memory with the first cross-sensor statement as one
+  batch's prior. Only batches at the batch cadence count; a batch after a gap of k batch
+  lengths states σ/k (the phase errors divided by a k times longer baseline).
 - The estimate time is the batch mid-time minus the readout's anti-alias group delay when
   the data file states it (attribute ``antialias_group_delay``), so p̂ refers to the instant
   whose p it measures.

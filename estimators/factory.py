@@ -9,9 +9,7 @@ one row per batch of ``block_duration``; ``kf``, the Kalman filter
 Acquisition rule (``kf``): the Kalman filter needs at least one block of acquisition data
 (``KalmanConfig`` refuses ``acquisition_duration < block_duration``), so the acquisition is
 ``max(KalmanConfig's default acquisition_duration, block_duration)``: the default (3 s)
-for blocks up to 3 s, one block beyond. Before this module the three callers differed:
-``mgrs estimate`` applied this rule; the drag-free loop and the estimator FMU kept 3 s,
-so a Kalman block longer than 3 s failed there.
+for blocks up to 3 s, one block beyond, the same for every caller.
 """
 
 from __future__ import annotations

@@ -55,8 +55,8 @@ the block centre (H = [1, 0(, 0)]).
 
 Phase wrapping and cycle counts: none are needed beyond the reference's integer cycles:
 θ stays a small real number (the filter's frequency error times the elapsed time), and
-the measurement is a linearisation about the predicted phase, valid while n_max·|δθ| ≪ 1
-(it is ~1e-6 rad after acquisition).
+the measurement is a linearisation about the predicted phase, valid while n_max·|δθ| ≪ 1,
+as it is once the filter has acquired.
 
 Template learning
 -----------------

@@ -16,66 +16,66 @@ contract):
    spin harmonics against the local noise. Without them, the wrapped estimator gets the
    data as they are: its results are those without the wrapper, bit for bit (they come
    out once the decision is made). ``mode = "on"`` takes the polhode as present.
-2. **Tracking**, :class:`PolhodeCanceller`, in blocks of ``block_duration``: both phases
-   φ_s(t) = 2π f_s0 t + ε_s and φ_p(t) = 2π f_p0 t + ε_p (exact references of integer
-   cycles, :func:`models.phase.wrapped_phase`), a Kalman filter (filterpy) on
-   [ε, δω, ω̇] of each (no process noise: the weighted least-squares fit of the phase
-   measurements, ``phase_measurements``, with the acquisition's prior ``prior_covariance``
-   at its centre, where the phases are zero: t = 0, not the first block's time),
-   measured every block from the template's residual phasors:
-   for a phase error (δ_s, δ_p) the residual of line (n, j) is i(nδ_s + jδ_p) c_nj, and the
+2. **Tracking**, :class:`PolhodeCanceller` (:mod:`estimators._polhode_track`), in blocks of
+   ``block_duration``: both phases φ_s(t) = 2π f_s0 t + ε_s and φ_p(t) = 2π f_p0 t + ε_p
+   (exact references of integer cycles, :func:`models.phase.wrapped_phase`), a Kalman
+   filter (filterpy) on [ε, δω, ω̇] of each, without process noise, so that its state is
+   the weighted least-squares fit of the phase measurements (``phase_measurements``) with
+   the acquisition's prior (``prior_covariance``). The prior holds at the acquisition's
+   centre, where the phases are zero (t = 0), not at the first block: the first block is
+   predicted from there, so its phases carry the frequency prior's spread over the time
+   between. Each block is measured from the template's residual phasors: for a phase
+   error (δ_s, δ_p) the residual of line (n, j) is i(nδ_s + jδ_p) c_nj, and the
    least-squares (δ_s, δ_p) over all lines and sensors is the measurement, with its 2 × 2
    covariance. That covariance takes the lines for independent, which they are not (lines
    nearer than 1/T_block share their noise within a block, the template's error persists
-   over blocks): on a development record (k1 = 0.127, θ_p = 1e-3) the polhode phase
-   measurements scatter 1.9× their stated σ about the truth, their 32-block means 2.4×.
-   So the stated σ of f_p is the filter's times √λ, λ the long-run variance of the
-   polhode phase's normalised innovations by batch means (:class:`InnovationScale`); the
-   filter itself is left as it is.
-3. **Template**, c_nj^k for the spin harmonics up to fs (those above Nyquist alias and are
-   fitted where they land) and the sidebands |j| ≤ J of the harmonics below Nyquist: each
-   block's residual, demodulated at every line (after the block's constant and slope are
-   taken off, the MC motion; a line's loss to that projection is divided out), is added
-   with gain 1/min(blocks, ``memory``/T): a running mean at first, then an exponential
-   memory that follows a decaying polhode's fading lines. The common rotation of the
-   template (n α + j β, which a phase offset also gives) is kept fixed, so the phases
-   carry it and learning cannot feed on tracking errors. J starts at the acquisition's 2
-   and grows by 2 (to ``max_sidebands``) while the outermost sidebands are significant.
-   The lines (0, j) at j f_p, next to the band, are learnt apart in the span of S (their
-   part S S†c, which p̂ would take for MC motion): the block projection leaves a share of
-   the MC motion at f − 1 Hz, f − 2 Hz … in every 1 s block's phasor at f, so the mean
-   over blocks learns that motion as a line at f. That part comes instead from S†r (the
-   residual before the projection) through a Butterworth high-pass at f_p/2, continuous
-   across blocks, demodulated over the block with its gain divided out, in a running mean
-   of its own from the first filtered block (the acquisition's, a 4 s fit with a cubic for
-   the MC motion, is left behind). What is left is the MC motion at f itself, which one
-   record cannot tell from a line: S(f)/(2 n) over n blocks.
+   over blocks), so the stated σ of f_p is the filter's times √λ, λ the long-run variance
+   of the polhode phase's normalised innovations by batch means (:class:`InnovationScale`);
+   the filter itself is left as it is.
+3. **Template** (:mod:`estimators._polhode_template`), c_nj^k for the spin harmonics up to
+   fs (those above Nyquist alias and are fitted where they land) and the sidebands
+   |j| ≤ J of the harmonics below Nyquist: each block's residual, demodulated at every line
+   (after the block's constant and slope are taken off, the MC motion; a line's loss to
+   that projection is divided out), is added with gain 1/min(blocks, ``memory``/T): a
+   running mean at first, then an exponential memory that follows a decaying polhode's
+   fading lines. The common rotation of the template (n α + j β, which a phase offset also
+   gives) is kept fixed, so the phases carry it and learning cannot feed on tracking
+   errors. J starts at the acquisition's 2 and grows by 2 (to ``max_sidebands``) while the
+   outermost sidebands are significant. The lines (0, j) at j f_p, next to the band, are
+   learnt apart in the span of S (their part S S†c, which p̂ would take for MC motion): the
+   block projection leaves a share of the MC motion at f − 1 Hz, f − 2 Hz … in every 1 s
+   block's phasor at f, so the mean over blocks would learn that motion as a line at f.
+   That part comes instead from S†r (the residual before the projection) through a
+   Butterworth high-pass at f_p/2, continuous across blocks, demodulated over the block
+   with its gain divided out, in a running mean of its own from the first filtered block
+   (the acquisition's, a fit with a cubic for the MC motion, is left behind). What is left
+   is the MC motion at f itself, which one record cannot tell from a line: S(f)/(2 n) over
+   n blocks. Each coefficient is subtracted shrunk by max(0, 1 − var ĉ/|ĉ|²), so a line
+   that does not stand above its noise adds no learning noise to the data.
 4. **Output**: the block minus its sidebands j ≠ 0 (n = 0 included) at the updated phases,
    to the wrapped estimator; the rows it returns get the extras ``polhode_frequency``,
    ``polhode_frequency_std`` [Hz] and ``polhode_phase`` [rad] of the latest block at or
    before each row's data instant, and the attributes ``polhode_detected`` and the
    acquisition's figures. Their ``p_covariance`` carries, beside the estimator's own, what
-   the template's learning error adds to p̂ (:meth:`PolhodeCanceller.template_covariance`):
-   a line subtracted with the error δc puts 2 Re(δc e^{iΦ}) into the sensors, which p̂ sees
-   as 2 Re(H(f) S†δc e^{iΦ}) (H the output filter at the line's frequency f). The variance
-   of each line's S†δc is learnt from its block phasors projected by S† (the MC motion at
-   f, which one record cannot tell from a line, among it): from the scatter of their means
-   over groups of ``_GROUP`` blocks, since the 1 s blocks alias the MC motion at f ± 1 Hz,
-   2 Hz … onto f and their phasors are correlated from block to block; scaled by the
-   weight that the running mean / exponential memory gives its blocks, and by the shrunk
-   coefficient's error over that variance (:func:`shrinkage_risk`, Stein's unbiased risk
-   estimate: a weak line's subtracted k·ĉ errs by up to 2.2x more than k × var ĉ says), and
-   by ν/(ν − 2) (:func:`predictive_factor`): the learnt variance is itself a draw of ν = 2/Σw²
-   real degrees of freedom (w the weights of the group moments in it, two a complex group
-   mean), and an error whose variance is so estimated has the predictive variance ν/(ν − 2)
-   times the estimate (Student's t): 1.5 after 3 groups (24 s), 1.04 after 25 (200 s, the
-   memory) and 1.02 in the memory's steady state. The
+   the template's learning error adds to p̂ (:meth:`PolhodeCanceller.template_covariance`,
+   :mod:`estimators._polhode_error`): a line subtracted with the error δc puts
+   2 Re(δc e^{iΦ}) into the sensors, which p̂ sees as 2 Re(H(f) S†δc e^{iΦ}) (H the output
+   filter at the line's frequency f). The variance of each line's S†δc is learnt from its
+   block phasors projected by S† (the MC motion at f among it), from the scatter of their
+   means over groups of blocks, since the 1 s blocks alias the MC motion at f ± 1 Hz,
+   2 Hz … onto f and their phasors are correlated from block to block; it is scaled by the
+   weight that the running mean or memory gives its blocks, by the shrunk coefficient's
+   error over that variance (:func:`shrinkage_risk`, Stein's unbiased risk estimate, which
+   a weak line's error exceeds k × var ĉ by), and by ν/(ν − 2) (:func:`predictive_factor`):
+   the learnt variance is itself a draw of ν = 2/Σw² real degrees of freedom (w the weights
+   of the group moments in it, two a complex group mean), and an error whose variance is so
+   estimated has the predictive variance ν/(ν − 2) times the estimate (Student's t). The
    lines (0, j) at j f_p, just above the band, are what counts.
 
-Limits, in numbers in the README: a line closer to DC than about 1/T_block (T_block =
-``block_duration``) is not learnt (the block's projection takes it with the MC motion: the
-loss exceeds ``max_loss``), and lines closer than 1/(2 T_acq) are one line (a nearly
-commensurate f_s/f_p): both are left to the estimator as they were.
+Limits: a line closer to DC than about 1/T_block (T_block = ``block_duration``) is not
+learnt (the block's projection takes it with the MC motion: the loss exceeds
+``max_loss``), and lines closer than 1/(2 T_acq) are one line (a nearly commensurate
+f_s/f_p): both are left to the estimator as they were.
 """
 
 from __future__ import annotations

@@ -10,10 +10,9 @@ LPSD library: :func:`asd_log` wraps ``speckit`` (Dovale & Heinzel, BSD-3), whose
 scheduler (Heinzel, S2-AEI-TN-3052) refines LPSD (Tröbs & Heinzel 2006).  It returns the
 equivalent degrees of freedom of every frequency (Percival & Walden 1993, Eq. 292b), which
 confidence bands need, and its normalisation matches ``scipy.signal.welch`` and exact model
-spectra (``tests/test_spectra.py``).  ``pylpsd`` was not taken: it gives no number of
-averages, works in 1-D only and is slower.  Both are biased low where a segment spans
-< ~2 Hann bins of the frequency (0.85 at bin 1 over 100 records), so frequencies below the
-window's half main-lobe width (``min_bin``) are dropped.  Importing ``speckit`` sets
+spectra (``tests/test_spectra.py``).  LPSD is biased low where a segment spans < ~2 Hann
+bins of the frequency, so frequencies below the window's half main-lobe width
+(``min_bin``) are dropped.  Importing ``speckit`` sets
 ``OMP/MKL/OPENBLAS_NUM_THREADS=1`` in ``os.environ``; it is imported lazily and those
 variables restored, so child processes keep their BLAS threads.
 
@@ -82,11 +81,10 @@ def _compile_afresh(package: str) -> int:
     """Keep ``package``'s Numba kernels out of Numba's on-disk cache; returns how many.
 
     speckit's kernels are compiled with ``fastmath`` and ``cache=True``, and a kernel loaded
-    from the cache rounds otherwise than the same kernel compiled in the process: the same
-    LPSD gave 10–31 of 69–129 values different by ~1e-16 relative depending on whether the
-    process found the cache (so a sweep's table changed with which worker compiled first).
-    Compiled in every process (~3 s, once), the same input gives the same bits in each.
-    A kernel already compiled in this process is left as it is.
+    from the cache rounds otherwise than the same kernel compiled in the process, so the
+    same LPSD would depend on whether the process found the cache (a sweep's table on which
+    worker compiled first). Compiled in every process (once), the same input gives the same
+    bits in each. A kernel already compiled in this process is left as it is.
     """
     try:
         from numba.core.caching import NullCache
@@ -408,9 +406,8 @@ def asd_ratio_by_decade(
     ``ρ_ij = |Σ w² e^{-2πiΔn/L}|²/(Σ w²)²`` at ``Δ = (f_j − f_i)/√(r_i r_j)`` [bins],
     ``r_j = f_{j+1} − f_j`` (the LTF spacing; ρ = 4/9 at one Hann bin).  Hence
     ``ratio_std = ratio·√(Σ_ij ρ_ij/√(n_i n_j))/(2M)``, for a ratio flat within the band.
-    Correlation through overlapping segments of different lengths is neglected: over 200
-    white records (N = 2e4, Hann) the scatter of ``ratio`` was 0.92–1.05 × ``ratio_std``
-    in the four decades, within that Monte Carlo's ±5%.
+    Correlation through overlapping segments of different lengths is neglected (the
+    documentation's notes on the estimators give its Monte Carlo check).
 
     Parameters
     ----------
