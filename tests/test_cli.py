@@ -482,3 +482,20 @@ def test_bench_prints_its_figures_as_text_or_one_json_line(monkeypatch, capsys):
     assert json.loads(capsys.readouterr().out) == figures
 
 
+
+
+def test_the_parsers_estimator_names_are_the_estimators_lists():
+    """The parser spells out the method and polhode-mode names (building it imports no
+    estimator); they are estimators.METHODS and estimators.POLHODE_MODES, in their order."""
+    from estimators import METHODS, POLHODE_MODES
+    from mgrs_fmu.cli.parser import UsageError, _METHOD_NAMES, _POLHODE_NAMES
+
+    assert (_METHOD_NAMES, _POLHODE_NAMES) == (METHODS, POLHODE_MODES)
+    listed = ", ".join(map(repr, METHODS))
+    for argv in (["estimate", "d.h5", "-o", "e.h5", "--method"], ["bench", "estimate", "--method"],
+                 ["fmu", "build", "estimator", "-o", "x", "--method"]):
+        with pytest.raises(UsageError, match=rf"invalid choice: 'x' \(choose from {listed}\)"):
+            cli.build_parser().parse_args([*argv, "x"])
+    for argv in (["estimate", "d.h5", "-o", "e.h5"], ["compare", "d.h5"]):
+        with pytest.raises(UsageError, match=rf"choose from {', '.join(map(repr, POLHODE_MODES))}\)"):
+            cli.build_parser().parse_args([*argv, "--polhode", "x"])
