@@ -93,8 +93,9 @@ def _logging(verbose: int, quiet: bool) -> Iterator[None]:
 
 @contextlib.contextmanager
 def _warnings_as_lines() -> Iterator[None]:
-    """Show the project's DeprecationWarnings (an old TOML spelling, say) as one line
-    ``mgrs: warning: …`` each; third-party warnings keep Python's defaults."""
+    """Show each warning as one line ``mgrs: warning: …``; the project's DeprecationWarnings,
+    which Python hides outside ``__main__``, are shown too, the other packages' filters are
+    Python's defaults."""
     import warnings
 
     def show(message, category, filename, lineno, file=None, line=None) -> None:
