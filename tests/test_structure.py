@@ -30,6 +30,14 @@ MAX_FUNCTION_LINES = 60
 
 PRIVATE_ALLOWED: dict[tuple[str, str], str] = {
     ("mgrs_fmu/fmi/host/master.py", "_type_"): "ctypes' public API (an array's element type), spelt with underscores",
+    ("estimators/spectra.py", "_cache"):
+        "Numba's dispatcher has enable_caching() but no public call to turn its disk cache off",
+    ("mgrs_fmu/fmi/host/libcosim.py", "_internal"):
+        "libcosimpy has no public call for libcosim's last error message; its own modules import it from there",
+    ("mgrs_fmu/fmi/host/libcosim.py", "_CosimExecution__connect_int_variables"):
+        "libcosimpy's connect_integer_variables calls a wrapper it never defines (0.0.6, 0.0.7): "
+        "_connect_integer calls the one it stores",
+    ("mgrs_fmu/fmi/host/libcosim.py", "_CosimExecution__ptr"): "the execution's C pointer that wrapper takes",
 }
 """(file, name) that looks private but is read across a package seam on purpose, and why."""
 

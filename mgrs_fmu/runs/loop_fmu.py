@@ -192,14 +192,12 @@ def run_dragfree_fmu(cfg: DragFreeConfig, *, engine: str = "python", output: str
 
     One sample a step: p is recorded at ``record_rate`` [Hz]. Blocks: p at every sample,
     the rest once a step. In the harness with blocks of one control period the FMUs make
-    the library loop's calls in its order, and the summary's figures are
-    :func:`~mgrs_fmu.runs.loop.run_dragfree`'s bit for bit (``tests/test_loop_blocks.py``;
-    ``rows_lost`` and the timing aside). libcosim delays every connection by one step: with
-    blocks, the plant sees the spacecraft's block, the estimator the plant's and the
-    controller the estimator's one step later, three steps more latency in the loop than the
-    library's (3 ms with one sample a step, 0.3 s with blocks of 0.1 s): smaller blocks bring
-    it closer (``block_samples``). ``timing``, a dict, receives the engine's timings
-    (:meth:`mgrs_fmu.fmi.host.master.Master.run`, :func:`mgrs_fmu.fmi.host.libcosim.run_libcosim`).
+    the library loop's calls in its order: the summary's figures are the library loop's bit
+    for bit (``rows_lost`` and the timing aside). libcosim delays every connection by one
+    step: the plant sees the spacecraft's block, the estimator the plant's and the
+    controller the estimator's one step later, three steps more latency than the library's
+    (3 ms with one sample a step, 0.3 s with blocks of 0.1 s; smaller blocks bring it
+    closer). ``timing``, a dict, receives the engine's timings (``Master.run``, ``run_libcosim``).
     """
     import tempfile
 

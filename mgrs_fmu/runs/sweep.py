@@ -300,9 +300,10 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
         ``points`` (total), ``run`` (now), ``skipped`` (finished before), ``where`` they ran,
         ``n_workers`` (pool processes, or the Dask workers' threads), ``wall_time_s`` (the
         whole call) [s], ``compute_time_s`` (from the first point handed out to the last one
-        back) [s], ``points_per_second`` (``run`` over ``wall_time_s``) [1/s], ``workers`` (per worker that ran a point now: ``pid``,
-        ``points``, ``busy_s`` [s], ``cpu_s`` [s], ``setup_s`` [s], ``peak_rss_mb`` [MB]),
-        ``worker_peak_rss_mb`` (the largest over the workers, None when none ran) [MB],
+        back) [s], ``points_per_second`` (``run`` over ``wall_time_s``) [1/s], ``workers``
+        (per worker that ran a point now: ``pid``, ``points``, ``busy_s``, ``cpu_s``,
+        ``setup_s`` [s], ``peak_rss_mb`` [MB]), ``worker_peak_rss_mb`` (the largest over the
+        workers, None when none ran) [MB],
         ``rows`` (the table as a list of dicts) and the paths ``csv``, ``hdf5``, ``plot``.
     """
     from models.validation import integer
@@ -312,7 +313,7 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
         workers = integer("workers", workers, minimum=1)
     out_dir = Path(output)
     points_dir = out_dir / "points"
-    created = [d for d in (out_dir, points_dir) if not d.exists()]
+    created = [d for d in (out_dir, points_dir) if not d.exists()]  # removed if no scheduler answers
     points_dir.mkdir(parents=True, exist_ok=True)
     points = sweep_points(spec)
     todo = _costliest_first(spec, [p for p in points if not (points_dir / f"{p['key']}.json").is_file()])
@@ -330,12 +331,18 @@ def run_sweep(spec: SweepSpec, output: str | Path, *, scheduler: str | None = No
     paths = _write_table(spec, rows, out_dir)
     plot = str(_plot(spec, rows, out_dir / "summary.png"))
     wall = time.perf_counter() - start
-    per_worker = _per_worker(finished.records)
     return {"points": len(points), "run": len(todo), "skipped": len(points) - len(todo), "where": where,
             "n_workers": finished.n_workers, "wall_time_s": wall, "compute_time_s": compute_time,
-            "points_per_second": len(todo) / wall, "workers": per_worker,
-            "worker_peak_rss_mb": max((w["peak_rss_mb"] for w in per_worker.values()), default=None),
-            "rows": rows, **paths, "plot": plot}
+            "points_per_second": len(todo) / wall, **_worker_figures(finished.records), "rows": rows, **paths,
+            "plot": plot}
+
+
+def _worker_figures(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """``workers`` (:func:`_per_worker`) and ``worker_peak_rss_mb``, the largest [MB] (None
+    when no worker ran a point)."""
+    per_worker = _per_worker(records)
+    return {"workers": per_worker,
+            "worker_peak_rss_mb": max((w["peak_rss_mb"] for w in per_worker.values()), default=None)}
 
 
 class _Collector:
