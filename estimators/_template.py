@@ -188,7 +188,8 @@ class BlockDesign:
 
         Both rotations run on C-order operands with the cosines and sines repeated along
         the rows: products of operands of one shape run faster than ones broadcast from
-        (N, 1) or on the halves of a column-major array, by more than the two copies cost. The numbers are those of the elementwise formula either way."""
+        (N, 1) or on the halves of a column-major array, by more than the two copies cost.
+        The numbers are those of the elementwise formula either way."""
         if self._gram is None:
             width = self._gram_base.shape[1]
             c = np.repeat(self.c, width, axis=1)

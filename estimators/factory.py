@@ -22,12 +22,11 @@ from models.validation import InputError, choice, fail, positive
 
 from .base import Estimator
 from .batch_ls import BatchLSConfig, BatchLSEstimator
+from .choices import METHODS, POLHODE_MODES
 from .kalman import KalmanConfig, KalmanEstimator
-from .polhode import POLHODE_MODES, PolhodeConfig, PolhodeEstimator
+from .polhode import PolhodeConfig, PolhodeEstimator
 
-__all__ = ["METHODS", "estimator_config", "make_estimator"]
-
-METHODS = ("ls", "kf")
+__all__ = ["estimator_config", "make_estimator"]
 
 
 def _check_option(name: str, value: Any, unit: str) -> float | None:

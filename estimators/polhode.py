@@ -136,11 +136,11 @@ from ._polhode_track import (
 )
 from ._threads import one_blas_thread
 from .base import Estimates, Estimator
+from .choices import POLHODE_MODES
 
-__all__ = ["POLHODE_MODES", "InnovationScale", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator",
-           "predictive_factor", "shrinkage_risk"]
+__all__ = ["InnovationScale", "PolhodeCanceller", "PolhodeConfig", "PolhodeEstimator", "predictive_factor",
+           "shrinkage_risk"]
 
-POLHODE_MODES = ("auto", "on", "off")
 _TWO_PI = 2.0 * math.pi
 
 

@@ -131,19 +131,10 @@ def _bin_correlation(window: Window, offset: np.ndarray) -> np.ndarray:
 
 
 # -------------------------------------------------------------------------- spectra
-def asd_log(
-    x: npt.ArrayLike,
-    sample_rate: float,
-    *,
-    f_min: float = 1e-4,
-    f_max: float | None = None,
-    n_frequencies: int = 500,
-    target_averages: int = 100,
-    window: Window = "hann",
-    overlap: float | None = None,
-    detrend: Detrend = "mean",
-    min_bin: float | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def asd_log(x: npt.ArrayLike, sample_rate: float, *, f_min: float = 1e-4, f_max: float | None = None,
+            n_frequencies: int = 500, target_averages: int = 100, window: Window = "hann",
+            overlap: float | None = None, detrend: Detrend = "mean",
+            min_bin: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One-sided ASD on a logarithmic frequency axis (LPSD/LTF via ``speckit``).
 
     Each frequency ``f_j`` has its own segment length ``L_j``, resolution
@@ -184,9 +175,8 @@ def asd_log(
     asd : numpy.ndarray
         ``(J,)`` or ``(J, C)`` one-sided ASD [unit/√Hz].
     n_averages : numpy.ndarray
-        ``(J,)`` equivalent independent averages [1] (``ν/2``), the same for every
-        channel: use ``scipy.stats.chi2`` with ``ν = 2·n_averages``, or
-        :func:`models.noise.psd_confidence_band` with ``floor(n_averages)`` (wider).
+        ``(J,)`` equivalent independent averages [1] (``ν/2``), the same for every channel:
+        ``scipy.stats.chi2`` with ``ν = 2·n_averages``, or :func:`models.noise.psd_confidence_band`.
 
     Raises
     ------
@@ -194,18 +184,24 @@ def asd_log(
         if ``x`` is not a finite 1-D or 2-D array, an option is out of range, or no
         scheduled frequency falls in ``[f_min, f_max]``.
     """
-    data = np.asarray(x, dtype=float)
-    if data.ndim not in (1, 2) or 0 in data.shape:
-        fail("x", "shape (N,) or (N, C)", f"shape {data.shape}", InputShapeError, shown=True)
-    if not np.all(np.isfinite(data)):
-        bad = int(np.argwhere(~np.isfinite(data))[0, 0])
-        fail("x", "finite values", f"a non-finite value at sample {bad}", shown=True)
+    data = _record(x)
     columns = data[:, None] if data.ndim == 1 else data
     plan = _lpsd_plan(columns.shape[0], sample_rate, f_min=f_min, f_max=f_max, n_frequencies=n_frequencies,
                       target_averages=target_averages, window=window, overlap=overlap, detrend=detrend,
                       min_bin=min_bin)
     freq, asd, nu = _lpsd(columns, plan)
     return freq, (asd[:, 0] if data.ndim == 1 else asd), 0.5 * nu
+
+
+def _record(x: npt.ArrayLike) -> np.ndarray:
+    """``x`` as a finite (N,) or (N, C) float array."""
+    data = np.asarray(x, dtype=float)
+    if data.ndim not in (1, 2) or 0 in data.shape:
+        fail("x", "shape (N,) or (N, C)", f"shape {data.shape}", InputShapeError, shown=True)
+    if not np.all(np.isfinite(data)):
+        bad = int(np.argwhere(~np.isfinite(data))[0, 0])
+        fail("x", "finite values", f"a non-finite value at sample {bad}", shown=True)
+    return data
 
 
 class _LpsdPlan(NamedTuple):
@@ -387,16 +383,9 @@ def _decade_edges(f_min: float, f_max: float) -> list[float]:
     return [f_min, *inner, f_max]
 
 
-def asd_ratio_by_decade(
-    f: npt.ArrayLike,
-    asd: npt.ArrayLike,
-    floor: float | npt.ArrayLike,
-    n_averages: float | npt.ArrayLike,
-    *,
-    f_min: float,
-    f_max: float,
-    window: Window = "hann",
-) -> list[DecadeRatio]:
+def asd_ratio_by_decade(f: npt.ArrayLike, asd: npt.ArrayLike, floor: float | npt.ArrayLike,
+                        n_averages: float | npt.ArrayLike, *, f_min: float, f_max: float,
+                        window: Window = "hann") -> list[DecadeRatio]:
     """ASD over a floor, averaged in power over each decade, with its 1σ uncertainty.
 
     Bands are the decades ``[10^k, 10^(k+1))`` between ``f_min`` and ``f_max``, partial
@@ -451,16 +440,19 @@ def asd_ratio_by_decade(
     for k, (lo, hi) in enumerate(itertools.pairwise(edges)):
         top = freq <= hi if k == len(edges) - 2 else freq < hi
         idx = np.flatnonzero((freq >= lo) & top)
-        m = idx.shape[0]
-        if m == 0:
-            bands.append(DecadeRatio(f_low=lo, f_high=hi, ratio=math.nan, ratio_std=math.nan,
-                                     n_points=0))
-            continue
-        total = _correlated_weight(freq, resolution, weight, idx, win)
-        ratio = math.sqrt(float(np.mean(power[idx])))
-        bands.append(DecadeRatio(f_low=lo, f_high=hi, ratio=ratio,
-                                 ratio_std=0.5 * ratio * math.sqrt(total) / m, n_points=m))
+        bands.append(_band_ratio(lo, hi, idx, power, freq, resolution, weight, win))
     return bands
+
+
+def _band_ratio(lo: float, hi: float, idx: np.ndarray, power: np.ndarray, freq: np.ndarray,
+                resolution: np.ndarray, weight: np.ndarray, win: Window) -> DecadeRatio:
+    """The ratio of the band [lo, hi) [Hz] over its estimates ``idx`` (NaN without any)."""
+    m = idx.shape[0]
+    if m == 0:
+        return DecadeRatio(f_low=lo, f_high=hi, ratio=math.nan, ratio_std=math.nan, n_points=0)
+    total = _correlated_weight(freq, resolution, weight, idx, win)
+    ratio = math.sqrt(float(np.mean(power[idx])))
+    return DecadeRatio(f_low=lo, f_high=hi, ratio=ratio, ratio_std=0.5 * ratio * math.sqrt(total) / m, n_points=m)
 
 
 def _check_spectrum(f: npt.ArrayLike, asd: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:

@@ -362,19 +362,10 @@ def _refine(x: np.ndarray, live: np.ndarray, window: np.ndarray, f0: float, fs: 
     return out
 
 
-def initial_spin_frequency(
-    z: npt.ArrayLike,
-    sample_rate: float,
-    *,
-    f_min: float | None = None,
-    f_max: float | None = None,
-    max_harmonic: int = 10,
-    n_peaks: int = 5,
-    false_alarm: float = 1e-6,
-    tie_fraction: float = 0.1,
-    interpolator: str = "quinn",
-    leakage_passes: int = 2,
-) -> SpinFrequencyGuess:
+def initial_spin_frequency(z: npt.ArrayLike, sample_rate: float, *, f_min: float | None = None,
+                           f_max: float | None = None, max_harmonic: int = 10, n_peaks: int = 5,
+                           false_alarm: float = 1e-6, tie_fraction: float = 0.1, interpolator: str = "quinn",
+                           leakage_passes: int = 2) -> SpinFrequencyGuess:
     """Initial spin-frequency estimate from one or more batches of sensor data (Sec. VII.C).
 
     Parameters
@@ -410,13 +401,7 @@ def initial_spin_frequency(
         on invalid arguments, and if no line stands above the noise in the band.
     """
     x, missing, live = _prepare(z)
-    for name, value, low in (("max_harmonic", max_harmonic, 1), ("n_peaks", n_peaks, 1),
-                             ("leakage_passes", leakage_passes, 0)):
-        integer(name, value, minimum=low)
-    fs = positive("sample_rate", sample_rate, "Hz")
-    in_range("false_alarm", false_alarm, 0.0, 1.0, low_open=True, high_open=True)
-    in_range("tie_fraction", tie_fraction, 0.0, 1.0, high_open=True)
-    choice("interpolator", interpolator, _INTERPOLATORS)
+    fs = _check_options(sample_rate, max_harmonic, n_peaks, leakage_passes, false_alarm, tie_fraction, interpolator)
     n = x.shape[0]
     df, nyquist = fs / n, fs / 2
     lo, hi = _band(f_min, f_max, df, fs)
@@ -435,6 +420,19 @@ def initial_spin_frequency(
                               candidates=tuple((float(f), float(sc)) for f, sc in cands), missing=missing,
                               harmonics=tuple(int(h) for h in orders),
                               **_refined(fit, coarse, orders, df, live))
+
+
+def _check_options(sample_rate: float, max_harmonic: int, n_peaks: int, leakage_passes: int, false_alarm: float,
+                   tie_fraction: float, interpolator: str) -> float:
+    """The options of :func:`initial_spin_frequency` checked; fs [Hz]."""
+    for name, value, low in (("max_harmonic", max_harmonic, 1), ("n_peaks", n_peaks, 1),
+                             ("leakage_passes", leakage_passes, 0)):
+        integer(name, value, minimum=low)
+    fs = positive("sample_rate", sample_rate, "Hz")
+    in_range("false_alarm", false_alarm, 0.0, 1.0, low_open=True, high_open=True)
+    in_range("tie_fraction", tie_fraction, 0.0, 1.0, high_open=True)
+    choice("interpolator", interpolator, _INTERPOLATORS)
+    return fs
 
 
 def _blackman_harris(n: int) -> np.ndarray:

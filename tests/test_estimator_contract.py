@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -159,6 +160,26 @@ def test_the_package_exports_every_public_name():
         assert set(module.__all__) <= set(estimators.__all__), (name, set(module.__all__) - set(estimators.__all__))
     for name in estimators.__all__:
         assert getattr(estimators, name) is not None, name
+
+
+@pytest.mark.parametrize(("statement", "modules"), [
+    ("import estimators.equations", ["estimators", "estimators.equations"]),
+    ("from estimators import METHODS, POLHODE_MODES", ["estimators", "estimators.choices"]),
+])
+def test_the_package_imports_a_submodule_alone(statement, modules):
+    """The package imports its submodules on first use of a name: a light one loads neither
+    scipy nor filterpy, nor the other estimators (a fresh process, so nothing is cached)."""
+    import json
+    import subprocess
+    import sys
+
+    probe = (f"{statement}\nimport json, sys\n"
+             "print(json.dumps([sorted(m for m in sys.modules if m.split('.')[0] == 'estimators'),"
+             " 'scipy' in sys.modules, 'filterpy' in sys.modules]))")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == [modules, False, False]
 
 
 def test_screen_spikes_marks_as_mark_spikes_and_tells_the_complete_sensors():

@@ -358,7 +358,7 @@ def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | No
     :func:`build_plant_fmu`).
     """
     from estimators.dropouts import DropoutSchedule
-    from estimators.factory import METHODS
+    from estimators.choices import METHODS
 
     block = _block_samples(block_samples)
     if method not in METHODS:

@@ -27,8 +27,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from estimators.choices import METHODS
 from estimators.dropouts import DropoutSchedule
-from estimators.factory import METHODS, make_estimator
+from estimators.factory import make_estimator
 from models.validation import choice, positive
 
 from ..slave import Slave

@@ -1,0 +1,16 @@
+"""The names a caller chooses an estimator by: the methods of :func:`estimators.factory.make_estimator`
+and the modes of the polhode stage (:class:`estimators.polhode.PolhodeConfig`). One list of
+each, for every caller (the command line, the runs, the FMUs, the scenarios) to check
+against; importing them imports nothing else.
+"""
+
+from __future__ import annotations
+
+__all__ = ["METHODS", "POLHODE_MODES"]
+
+METHODS = ("ls", "kf")
+"""``"ls"``: the paper's batch least squares (:mod:`estimators.batch_ls`); ``"kf"``: the
+Kalman filter (:mod:`estimators.kalman`)."""
+
+POLHODE_MODES = ("auto", "on", "off")
+"""The polhode stage: decided from the data, always, or never (:mod:`estimators.polhode`)."""
