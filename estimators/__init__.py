@@ -24,65 +24,7 @@ gathers the names of ``spectra``, ``crlb`` and ``scores``, which are their home.
 
 from __future__ import annotations
 
-import functools
-import importlib
-import re
-from pathlib import Path
-from types import ModuleType
-from typing import Any
+from models.lazy_package import lazy_exports
 
-_NAMESPACES = ("metrics",)  # public submodules that gather other submodules' names
-_ALL = re.compile(r"^__all__\s*=\s*(\[[^\]]*\])", re.MULTILINE)
-
-
-@functools.cache
-def _listing() -> dict[str, tuple[str, ...]]:
-    """Each public submodule (by the files of the package's directory) → its ``__all__``, the
-    list literal read from its source (from the module imported where it is not one)."""
-    import ast
-
-    listing: dict[str, tuple[str, ...]] = {}
-    for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
-        if path.stem.startswith("_"):
-            continue
-        found = _ALL.search(path.read_text(encoding="utf-8"))
-        try:
-            names = ast.literal_eval(found.group(1)) if found else None
-        except (ValueError, SyntaxError):
-            names = None
-        listing[path.stem] = tuple(names if names is not None else _submodule(path.stem).__all__)
-    return listing
-
-
-def _submodule(name: str) -> ModuleType:
-    return importlib.import_module(f"{__name__}.{name}")
-
-
-@functools.cache
-def _home() -> dict[str, str]:
-    """Public name → the submodule whose ``__all__`` lists it (each name listed once, the
-    gathering namespaces aside)."""
-    home: dict[str, str] = {}
-    for sub, names in _listing().items():
-        for name in () if sub in _NAMESPACES else names:
-            if home.setdefault(name, sub) != sub:
-                raise ImportError(f"{__name__}: {name!r} is listed in the __all__ of both "
-                                  f"{__name__}.{home[name]} and {__name__}.{sub}")
-    return home
-
-
-def __getattr__(name: str) -> Any:
-    if name == "__all__":
-        return list(_home())
-    if name in _listing():
-        return _submodule(name)
-    sub = _home().get(name)
-    if sub is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(_submodule(sub), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_listing(), *_home()})
+# ``metrics`` gathers the names of ``spectra``, ``crlb`` and ``scores``, which are their home.
+__getattr__, __dir__ = lazy_exports(__name__, __path__, globals(), gatherers=("metrics",))

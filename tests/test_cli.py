@@ -485,12 +485,11 @@ def test_bench_prints_its_figures_as_text_or_one_json_line(monkeypatch, capsys):
 
 
 def test_the_parsers_estimator_names_are_the_estimators_lists():
-    """The parser spells out the method and polhode-mode names (building it imports no
-    estimator); they are estimators.METHODS and estimators.POLHODE_MODES, in their order."""
+    """The parser's method and polhode-mode choices are estimators.METHODS and
+    estimators.POLHODE_MODES, in their order, and a refusal lists them."""
     from estimators import METHODS, POLHODE_MODES
-    from mgrs_fmu.cli.parser import UsageError, _METHOD_NAMES, _POLHODE_NAMES
+    from mgrs_fmu.cli.parser import UsageError
 
-    assert (_METHOD_NAMES, _POLHODE_NAMES) == (METHODS, POLHODE_MODES)
     listed = ", ".join(map(repr, METHODS))
     for argv in (["estimate", "d.h5", "-o", "e.h5", "--method"], ["bench", "estimate", "--method"],
                  ["fmu", "build", "estimator", "-o", "x", "--method"]):

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import models
+from models.lazy_package import _public_names
 
 ROOT = Path(__file__).resolve().parents[1]
 SUBMODULES = sorted(info.name for info in pkgutil.iter_modules(models.__path__))
@@ -31,8 +32,8 @@ def test_the_models_package_exports_every_public_name_of_its_modules():
     ``models.__all__`` and in ``dir(models)``; every submodule has an ``__all__`` (found by walking
     the package, so a new module cannot be forgotten)."""
     assert "validation" in SUBMODULES and len(SUBMODULES) >= 20
-    assert list(models._submodules()) == SUBMODULES
     listed = dir(models)
+    assert set(SUBMODULES) <= set(listed)
     for name in SUBMODULES:
         module = importlib.import_module(f"models.{name}")
         assert module.__all__, name
@@ -49,16 +50,17 @@ def test_each_public_name_is_defined_by_the_module_that_lists_it():
         module = importlib.import_module(f"models.{name}")
         defined = _top_level_names(ROOT / "models" / f"{name}.py")
         assert set(module.__all__) <= defined, (name, sorted(set(module.__all__) - defined))
-        assert models._public_names(name) == list(module.__all__), name
+        assert _public_names("models", name) == list(module.__all__), name
     assert not set(models.__all__) & set(SUBMODULES)
 
 
 def test_importing_one_light_module_loads_neither_the_others_nor_scipy():
-    """``import models.validation`` runs no other submodule: the package imports nothing itself."""
+    """``import models.validation`` runs no other submodule: the package imports nothing but its
+    lazy lookup (:mod:`models.lazy_package`)."""
     code = ("import sys, models.validation; "
             "print(sorted(m for m in sys.modules if m.startswith(('models', 'scipy', 'finufft'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
-    assert out.stdout.strip() == "['models', 'models.validation']"
+    assert out.stdout.strip() == "['models', 'models.lazy_package', 'models.validation']"
 
 
 def test_the_models_package_has_no_import_cycles():

@@ -12,6 +12,8 @@ import math
 from pathlib import Path
 from typing import Any, Final, NoReturn
 
+from estimators.choices import METHODS, POLHODE_MODES
+
 __all__ = ["PAPER_SCENARIO", "UsageError", "build_parser"]
 
 PAPER_SCENARIO: Final[Path] = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
@@ -32,13 +34,6 @@ class _Version(argparse.Action):
 
         print(software_version())
         parser.exit()
-
-
-#: the names of the options that name estimators or a polhode mode: estimators.METHODS and
-#: estimators.POLHODE_MODES (a test checks they are equal), spelt out here because building
-#: the parser imports no estimator and argparse reads an option's choices as it is added
-_METHOD_NAMES: Final = ("ls", "kf")
-_POLHODE_NAMES: Final = ("auto", "on", "off")
 
 
 class UsageError(Exception):
@@ -63,10 +58,10 @@ def _positive_float(text: str) -> float:
 
 def _methods(text: str) -> list[str]:
     names = [name.strip() for name in text.split(",") if name.strip()]
-    bad = [name for name in names if name not in _METHOD_NAMES]
+    bad = [name for name in names if name not in METHODS]
     if not names or bad:
         raise argparse.ArgumentTypeError(
-            f"expected comma-separated names from {', '.join(_METHOD_NAMES)}, got {text!r}")
+            f"expected comma-separated names from {', '.join(METHODS)}, got {text!r}")
     return list(dict.fromkeys(names))
 
 
@@ -181,7 +176,7 @@ def _estimate(commands: Any, common: argparse.ArgumentParser) -> None:
         "Kalman filter that tracks all spin harmonics (estimators/kalman.py).",
     )
     estimate.add_argument("data", metavar="DATA.h5", type=Path)
-    estimate.add_argument("--method", default="ls", choices=_METHOD_NAMES, help="estimator (default: ls)")
+    estimate.add_argument("--method", default="ls", choices=METHODS, help="estimator (default: ls)")
     estimate.add_argument(
         "-o", "--output", required=True, type=Path, metavar="EST.h5",
         help="estimate file to write (replaced only when the run completes)",
@@ -190,7 +185,7 @@ def _estimate(commands: Any, common: argparse.ArgumentParser) -> None:
                           help="batch (ls) or phase-measurement block (kf) length [s] (default 1)")
     estimate.add_argument("--rate", type=_positive_float, metavar="HZ",
                           help="output rate of method kf [Hz] (default 10; a divisor of the sample rate)")
-    estimate.add_argument("--polhode", default="auto", choices=_POLHODE_NAMES,
+    estimate.add_argument("--polhode", default="auto", choices=POLHODE_MODES,
                           help="undamped-polhode stage: decided from the data (auto, the default), on, or off")
     estimate.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     estimate.set_defaults(handler="estimate")
@@ -210,7 +205,7 @@ def _compare(commands: Any, common: argparse.ArgumentParser) -> None:
                          help="comma-separated methods (default: ls,kf)")
     compare.add_argument("-o", "--output", type=Path, default=Path("out/compare"), metavar="DIR",
                          help="directory for the estimate files and plots (default: out/compare)")
-    compare.add_argument("--polhode", default="auto", choices=_POLHODE_NAMES,
+    compare.add_argument("--polhode", default="auto", choices=POLHODE_MODES,
                          help="undamped-polhode stage of both estimators (default: auto, decided from the data)")
     compare.add_argument("--json", action="store_true",
                          help="print the table as JSON: one object per method, keyed by its name")
@@ -252,7 +247,7 @@ def _fmu_build(fmu_commands: Any, common: argparse.ArgumentParser) -> None:
     fmu_build.add_argument("--controller", type=Path, metavar="CONTROLLER.json",
                            help="for 'controller', instead of --dragfree: the discrete state space (keys a, b, "
                            "c, d, dt; inputs p_hat.x/y/z [m], outputs thrust.x/y/z [N])")
-    fmu_build.add_argument("--method", choices=_METHOD_NAMES, default="kf",
+    fmu_build.add_argument("--method", choices=METHODS, default="kf",
                            help="start value of the estimator's method parameter (default kf)")
     fmu_build.add_argument("--fmi-version", type=int, choices=[2, 3], default=2, metavar="{2,3}",
                            help="FMI version of the FMU: 2 (2.0, the default) or 3 (3.0)")
@@ -343,7 +338,7 @@ def _bench(commands: Any, common: argparse.ArgumentParser) -> None:
     bench.add_argument("target", choices=["plant", "estimate", "fmu", "loop", "sweep"],
                        help="plant, estimate (--method), fmu (the plant FMU at 1 ms), loop (60 s of the four-FMU "
                        "drag-free loop, harness and libcosim), sweep (1 and 2 workers, local pool and Dask)")
-    bench.add_argument("--method", default="ls", choices=_METHOD_NAMES,
+    bench.add_argument("--method", default="ls", choices=METHODS,
                        help="estimator timed by 'bench estimate' (default: ls)")
     bench.add_argument("--mode", default="linked", choices=["linked", "self-contained", "out-of-process"],
                        help="for 'bench fmu': linked FMUs (default), self-contained ones in process, or "
