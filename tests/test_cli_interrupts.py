@@ -194,7 +194,7 @@ def test_a_ctrl_c_while_the_command_still_imports_is_exit_130(tmp_path):
 
     data = tmp_path / "data.h5"
     simulate_to_file(scenario_from_dict({"simulation": {"duration": 2.0}}), data)
-    for event, target, signum in (("import", "h5py", signal.SIGINT), ("import", "estimators", signal.SIGTERM),
+    for event, target, signum in (("import", "h5py", signal.SIGINT), ("import", "estimators.factory", signal.SIGTERM),
                                   ("open", str(data), signal.SIGINT)):
         out = tmp_path / f"est-{event}-{signum}.h5"
         run = subprocess.Popen([sys.executable, "-c", _HELD_AT, event, target, "estimate", str(data), "-o", str(out)],
