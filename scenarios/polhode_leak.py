@@ -42,13 +42,10 @@ SCENARIO = ROOT / "scenarios" / "paper.toml"
 
 def _in_band_lines(plant: Plant, f_max: float, floor_amplitude: float) -> list[dict[str, float]]:
     """Lines of the plant's series below ``f_max`` [Hz] with an amplitude above ``floor_amplitude`` [m]."""
-    coeff = plant.readout.series.coefficients[0]  # (K, N+1, 2B+1)
-    band = (coeff.shape[2] - 1) // 2
-    n = np.arange(coeff.shape[1])[:, None]
-    j = np.arange(-band, band + 1)[None, :]
+    amp, n, j = plant.readout.line_amplitudes()  # (K, N+1, 2B+1): each real line's peak
+    band = (amp.shape[2] - 1) // 2
     freq = plant.motion.line_frequencies(n, j)
-    # Peak of the real line: 2|c| (n > 0 pairs with −n; for n = 0, j pairs with −j).
-    amp = 2.0 * np.abs(coeff).max(axis=0)
+    amp = amp.max(axis=0)
     keep = (np.abs(freq) < f_max) & (amp > floor_amplitude) & ~((n == 0) & (j <= 0))
     rows = [{"n": int(a), "j": int(jj - band), "frequency_hz": float(abs(freq[a, jj])),
              "amplitude_m": float(amp[a, jj])} for a, jj in zip(*np.nonzero(keep))]

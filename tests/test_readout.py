@@ -186,3 +186,32 @@ def test_eq20_output_one_sample_equals_a_chunk():
     expected = (p[:, None, :] * s[None]).sum(axis=2) - lines[0].T - sum(lines[q].T * att[:, q - 1: q] for q in (1, 2, 3))
     # Round-off of terms up to ~4e-7 m: a few ulp, ~1e-22 m; allowed 1e-21 m.
     assert np.abs(simplified_output(p, s, lines, att) - expected).max() < 1e-21
+
+
+def test_line_amplitudes_are_the_peaks_of_the_lines_in_the_output():
+    """``SensorReadout.line_amplitudes`` gives each real line's peak as it is in z: with no
+    polhode the lines are the spin harmonics n f_s, and a least-squares fit of those
+    harmonics (f_s known, 10 s after the anti-alias filter's first second) to the output
+    with no noise and no drag-free motion recovers each n >= 1 peak. The output is exactly that sum of lines, so the fit
+    agrees to round-off of the line sums (1e-9 relative for the lines above 1e-3 of the
+    largest; smaller lines carry the larger lines' round-off)."""
+    scenario = scenario_from_dict({"testmass": {"l_max": 20, "shape_seed": 7},
+                                   "spin": {"polhode_angle": 0.0}, "sensors": {"model": "full"},
+                                   "motion": {"residual_asd": 0.0}, "simulation": {"duration": 11.0}})
+    plant = Plant(scenario).without_noise()
+    amp, n, j = plant.readout.line_amplitudes()
+    band = (amp.shape[2] - 1) // 2
+    fs = plant.sample_rate
+    line_f = np.abs(plant.motion.line_frequencies(n, j))[1:, band]  # n f_s, n >= 1
+    z = plant.step(int(round(11.0 * fs))).z[int(fs):]
+    t = (np.arange(z.shape[0]) + int(fs)) / fs
+    keep = line_f < 0.5 * fs - 1.0
+    w = 2.0 * np.pi * line_f[keep]
+    design = np.column_stack([np.ones_like(t), np.cos(np.outer(t, w)), np.sin(np.outer(t, w))])
+    coef = np.linalg.lstsq(design, z, rcond=None)[0]
+    m = int(keep.sum())
+    fitted = np.hypot(coef[1:1 + m], coef[1 + m:])  # (harmonics, K)
+    stated = amp[:, 1:, band][:, keep].T
+    big = stated > 1e-3 * stated.max()
+    assert big.sum() >= 10
+    np.testing.assert_allclose(fitted[big], stated[big], rtol=1e-9)
