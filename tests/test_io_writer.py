@@ -175,6 +175,45 @@ def test_truth_false_refuses_truth_arrays(tmp_path):
         out.append(**{**samples(3), "p": None, "spin_frequency": None, "spin_phase": None})
 
 
+def test_attitude_truth_is_written_only_when_asked_and_read_back(tmp_path):
+    """``attitude=True`` writes ``truth/attitude`` (n, 3), which every append must pass; without
+    it an attitude is refused, and without truth the flag is."""
+    rows = np.random.default_rng(5).normal(scale=3e-5, size=(6, 3))
+    with SensorDataWriter(tmp_path / "a.h5", sample_rate=FS, sensor_direction=DIRS, attitude=True) as out:
+        with pytest.raises(ValueError, match=r"truth=True, attitude=True: expected p, spin_frequency, spin_phase "
+                                             r"and attitude, got no attitude"):
+            out.append(**samples(3))
+        out.append(**samples(3), attitude=rows[:3])
+        out.append(**samples(3, start=3), attitude=rows[3:])
+    data = read_sensor_data(tmp_path / "a.h5")
+    assert data.truth["attitude"].shape == (6, 3) and same_bits(data.truth["attitude"], rows)
+    with SensorDataWriter(tmp_path / "b.h5", sample_rate=FS, sensor_direction=DIRS) as out:
+        with pytest.raises(ValueError, match=r"attitude=False: expected no attitude truth, got attitude"):
+            out.append(**samples(3), attitude=rows[:3])
+        out.append(**samples(3))
+    assert "attitude" not in read_sensor_data(tmp_path / "b.h5").truth
+    with pytest.raises(ValueError, match=r"attitude: expected False with truth=False, got True"):
+        SensorDataWriter(tmp_path / "c.h5", sample_rate=FS, sensor_direction=DIRS, truth=False, attitude=True)
+
+
+def test_simulated_files_carry_the_plants_attitude_input_when_there_is_jitter(tmp_path):
+    """``mgrs simulate``'s file has ``truth/attitude``: the housing rotation the plant applied,
+    the same bits as :meth:`Plant.step`'s ``attitude`` for the same seed; with no jitter the
+    file has none (and is as before)."""
+    from mgrs_fmu.runs.simulate import simulate_to_file
+    from models.plant import Plant
+    from models.scenario import scenario_from_dict
+
+    jitter = scenario_from_dict({"testmass": {"l_max": 20}, "attitude": {"jitter_asd": 3e-5, "jitter_corner": 1.0},
+                                 "simulation": {"duration": 2.0, "chunk_duration": 0.7, "seed": 11}})
+    simulate_to_file(jitter, tmp_path / "j.h5")
+    truth = read_sensor_data(tmp_path / "j.h5").truth
+    chunk = Plant(jitter).step(2000)
+    assert np.any(chunk.attitude != 0) and same_bits(truth["attitude"], chunk.attitude)
+    simulate_to_file(jitter.replace("attitude", jitter_asd=0.0), tmp_path / "n.h5")
+    assert "attitude" not in read_sensor_data(tmp_path / "n.h5").truth
+
+
 @pytest.mark.parametrize(
     ("sizes", "nan_column", "match"),
     [

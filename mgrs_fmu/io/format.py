@@ -8,8 +8,10 @@ Sensor-data file: root attributes ``format = "mgrs-sensor-data"``, ``format_vers
 ``sample_rate`` [Hz]; datasets ``time`` ``(N,)`` [s], ``z`` ``(N, K)`` [m] (the sensor
 outputs of Eq. 8, NaN for a missing sample) and ``sensor_direction`` ``(K, 3)`` [1];
 optional group ``truth/`` with ``p`` ``(N, 3)`` [m], ``spin_frequency`` ``(N,)`` [Hz] and
-``spin_phase`` ``(N,)`` [rad], and for a polhode optionally ``polhode_phase`` ``(N,)`` [rad]
-and ``polhode_frequency`` ``(N,)`` [Hz].
+``spin_phase`` ``(N,)`` [rad], for a polhode optionally ``polhode_phase`` ``(N,)`` [rad]
+and ``polhode_frequency`` ``(N,)`` [Hz], and with attitude jitter optionally ``attitude``
+``(N, 3)`` [rad] (the housing's small rotation vector that turns the sensors' nominal
+directions into their actual ones, right-handed, in housing axes).
 
 Estimate file: root attributes ``format = "mgrs-estimate"``, ``format_version = 1``,
 ``method``; datasets ``time`` ``(M,)`` [s], ``p`` ``(M, 3)`` [m], ``p_covariance``
@@ -60,11 +62,16 @@ TIME_TOLERANCE: Final[float] = 1e-3
 repeated sample, fails."""
 
 _TRUTH_SHAPES: Final[dict[str, tuple[int, ...]]] = {"p": (3,), "spin_frequency": (), "spin_phase": (),
-                                                   "polhode_phase": (), "polhode_frequency": ()}
+                                                   "polhode_phase": (), "polhode_frequency": (),
+                                                   "attitude": (3,)}
 """Per-sample shape of each known ``truth/`` dataset."""
 
 _POLHODE_TRUTH: Final[tuple[str, ...]] = ("polhode_phase", "polhode_frequency")
 """The optional ``truth/`` items of a polhode: φ_p wrapped to [−π, π) [rad] and Ω_p/2π [Hz]."""
+
+_ATTITUDE_TRUTH: Final[tuple[str, ...]] = ("attitude",)
+"""The optional ``truth/`` item of attitude jitter: the housing's rotation vector α [rad]
+(ŝ^k actual = ŝ^k + α × ŝ^k, housing axes), the plant's own attitude input."""
 
 _ESTIMATE_SHAPES: Final[dict[str, tuple[int, ...]]] = {
     "time": (),
@@ -140,7 +147,8 @@ class SensorData:
     truth : dict of str to numpy.ndarray, or None
         The ``truth/`` datasets the file has among ``p`` ``(N, 3)`` [m],
         ``spin_frequency`` ``(N,)`` [Hz], ``spin_phase`` ``(N,)`` [rad], ``polhode_phase``
-        ``(N,)`` [rad] and ``polhode_frequency`` ``(N,)`` [Hz]; None when the file has no
+        ``(N,)`` [rad], ``polhode_frequency`` ``(N,)`` [Hz] and ``attitude`` ``(N, 3)``
+        [rad]; None when the file has no
         ``truth/`` group or was read with ``load=False``.
     attrs : dict
         All root attributes, strings decoded, numpy scalars as Python scalars.

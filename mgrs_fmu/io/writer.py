@@ -30,6 +30,7 @@ from .atomic import AtomicH5Writer
 from .checks import _direction_problem, _SampleCheck
 from .format import (
     _ESTIMATE_SHAPES,
+    _ATTITUDE_TRUTH,
     _POLHODE_TRUTH,
     _TRUTH_SHAPES,
     ESTIMATE_FORMAT,
@@ -98,6 +99,9 @@ class SensorDataWriter(AtomicH5Writer):
     polhode : bool
         With ``truth``, also write ``truth/polhode_phase`` (φ_p wrapped to [−π, π) [rad])
         and ``truth/polhode_frequency`` (Ω_p/2π [Hz]), which :meth:`append` must then pass.
+    attitude : bool
+        With ``truth``, also write ``truth/attitude`` ``(N, 3)`` [rad], the housing's rotation
+        vector α (ŝ^k actual = ŝ^k + α × ŝ^k), which :meth:`append` must then pass.
     attrs : mapping, optional
         More root attributes (str, int, float, bool or numeric arrays), e.g. the scenario
         as a JSON string, the seed, the software version; not ``format``,
@@ -130,6 +134,7 @@ class SensorDataWriter(AtomicH5Writer):
         sensor_direction: Any,
         truth: bool = True,
         polhode: bool = False,
+        attitude: bool = False,
         attrs: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__(path, attrs)
@@ -143,8 +148,10 @@ class SensorDataWriter(AtomicH5Writer):
         self.sensor_direction = direction
         self.truth = bool(truth)
         self.polhode = bool(polhode)
-        if self.polhode and not self.truth:
-            raise InputValueError("polhode", "False with truth=False", "True")
+        self.attitude = bool(attitude)
+        for name, wanted in (("polhode", self.polhode), ("attitude", self.attitude)):
+            if wanted and not self.truth:
+                raise InputValueError(name, "False with truth=False", "True")
         self._check = _SampleCheck(self.sample_rate, direction.shape[0], _argument_failure)
 
     @property
@@ -162,11 +169,16 @@ class SensorDataWriter(AtomicH5Writer):
         if self.truth:
             group = f.create_group("truth")
             for name, rest in _TRUTH_SHAPES.items():
-                if self.polhode or name not in _POLHODE_TRUTH:
+                if name in self._truth_names():
                     _growing_dataset(group, name, rest)
 
+    def _truth_names(self) -> tuple[str, ...]:
+        """The ``truth/`` datasets this writer writes, in file order."""
+        return tuple(name for name in _TRUTH_SHAPES
+                     if (self.polhode or name not in _POLHODE_TRUTH) and (self.attitude or name not in _ATTITUDE_TRUTH))
+
     def append(self, time: Any, z: Any, p: Any = None, spin_frequency: Any = None, spin_phase: Any = None, *,
-               polhode_phase: Any = None, polhode_frequency: Any = None) -> None:
+               polhode_phase: Any = None, polhode_frequency: Any = None, attitude: Any = None) -> None:
         """Append the next samples.
 
         Parameters
@@ -183,6 +195,8 @@ class SensorDataWriter(AtomicH5Writer):
             ``(n,)`` spin phase φ_s [rad] (truth).
         polhode_phase, polhode_frequency : array_like, optional
             ``(n,)`` polhode phase φ_p [rad] and Ω_p/2π [Hz] (truth; with ``polhode=True`` only).
+        attitude : array_like, optional
+            ``(n, 3)`` housing rotation vector α [rad] (truth; with ``attitude=True`` only).
 
         Raises
         ------
@@ -197,17 +211,20 @@ class SensorDataWriter(AtomicH5Writer):
         n = time.shape[0]
         z = _rows("z", z, n, (self.sensor_direction.shape[0],))
         given = {"p": p, "spin_frequency": spin_frequency, "spin_phase": spin_phase}
-        polhode = {"polhode_phase": polhode_phase, "polhode_frequency": polhode_frequency}
-        if self.polhode:
-            given.update(polhode)
-        elif any(value is not None for value in polhode.values()):
-            raise InputValueError("polhode=False", "no polhode truth", ", ".join(k for k, v in polhode.items()
-                                                                                if v is not None))
+        optional = (("polhode", self.polhode, {"polhode_phase": polhode_phase, "polhode_frequency": polhode_frequency}),
+                    ("attitude", self.attitude, {"attitude": attitude}))
+        for flag, wanted, items in optional:
+            if wanted:
+                given.update(items)
+            elif any(value is not None for value in items.values()):
+                raise InputValueError(f"{flag}=False", f"no {flag} truth",
+                                      ", ".join(k for k, v in items.items() if v is not None))
         if self.truth:
             missing = [name for name, value in given.items() if value is None]
             if missing:
                 names = list(given)
-                raise InputValueError(f"truth=True{', polhode=True' if self.polhode else ''}",
+                flags = "".join(f", {flag}=True" for flag, wanted, _ in optional if wanted)
+                raise InputValueError(f"truth=True{flags}",
                                       f"{', '.join(names[:-1])} and {names[-1]}", f"no {', '.join(missing)}")
             truth = {name: _rows(name, v, n, _TRUTH_SHAPES[name]) for name, v in given.items()}
         else:

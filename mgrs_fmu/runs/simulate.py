@@ -102,23 +102,27 @@ def _scenario(scenario: Any, **overrides: Any):
 def _write(plant, output: str | os.PathLike[str], n_total: int, n_chunk: int, seed: int,
            on_progress: Callable[[int], None] | None) -> None:
     """Step ``plant`` ``n_chunk`` samples at a time and write its ``n_total`` samples, with
-    truth (and the polhode's where it has one), to the sensor-data file ``output``."""
+    truth (and the polhode's where it has one, the attitude where there is jitter), to the
+    sensor-data file ``output``."""
     from ..io import SensorDataWriter
 
     attrs = {key: value for key, value in plant.metadata.items() if key not in _FORMAT_ATTRS}
     attrs.update(seed=seed, software=software_version())
     polhode = plant.polhode_truth
+    attitude = plant.scenario.attitude.jitter_asd > 0
     with SensorDataWriter(output, sample_rate=plant.sample_rate, sensor_direction=plant.sensor_direction,
-                          truth=True, polhode=polhode, attrs=attrs) as out:
+                          truth=True, polhode=polhode, attitude=attitude, attrs=attrs) as out:
         done = 0
         while done < n_total:
             n = min(n_chunk, n_total - done)
             chunk = plant.step(n)
             if chunk.time.shape[0] != n:
                 raise RuntimeError(f"Plant.step({n}) returned {chunk.time.shape[0]} samples")
-            extra = {"polhode_phase": chunk.polhode_phase, "polhode_frequency": chunk.polhode_frequency}
+            extra = {"polhode_phase": chunk.polhode_phase, "polhode_frequency": chunk.polhode_frequency} if polhode else {}
+            if attitude:
+                extra["attitude"] = chunk.attitude
             out.append(chunk.time, chunk.z, p=chunk.p, spin_frequency=chunk.spin_frequency,
-                       spin_phase=chunk.spin_phase, **(extra if polhode else {}))
+                       spin_phase=chunk.spin_phase, **extra)
             done += n
             if on_progress is not None:
                 on_progress(n)
