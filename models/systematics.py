@@ -23,6 +23,19 @@ radian of attitude, the in-band systematic of a jitter a(t) (its sidebands aroun
 harmonics are out of band when the jitter rolls off below the spin frequency).
 :func:`attitude_mc_asd` turns an attitude ASD into the MC error ASD.
 
+The same rotation also moves every sensor across the spinning shape, so the spin harmonics
+n >= 1 carry it as well: :func:`tilt_bound` is the Cramér–Rao bound on the tilt of the spin
+axis in the housing read from them, from the gradients of the plant's line table along the
+housing axes (:class:`models.sensor_readout.SensorReadout`). A line of peak gradient G^k_a
+[m/rad] modulated by a slow rotation a(t) brings, per sample, the Fisher information
+½ Re(G^k_a G^k_b*)/σ² with σ² = a_n² f_s/2 for a white sensor noise of ASD a_n; summed over
+the lines and sensors into I [m²/rad²], the rotation's error in the band of the modulation
+(below the spin frequency) has a one-sided ASD of at least a_n/√λ(I) along each principal
+axis. The rotation about the spin axis is the spin phase, which the data do not tell from
+it: it is a nuisance taken out by the Schur complement, and the bound is for the two tilt
+axes perpendicular to the spin axis. A static tilt is not in the bound: it changes the
+lines, which an estimator that learns its template from the data takes as the shape.
+
 The rate limit: the finest harmonic the sensors resolve, l_max ≈ 1000, has an angular size
 2π/l_max ≈ 6 mrad; an angle drifting through it in 1/f_low = 1e4 s puts a signal at the
 bottom of the band, so the spacecraft angular rate and the polhode decay rate must stay
@@ -32,6 +45,7 @@ below 2π f_low / l_max ≈ 0.6 µrad/s.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import eval_legendre
@@ -50,6 +64,8 @@ __all__ = [
     "attitude_coupling",
     "attitude_mc_transfer",
     "attitude_mc_asd",
+    "TiltBound",
+    "tilt_bound",
     "systematics_report",
     "SCIENCE_REQUIREMENT",
     "SCIENCE_BAND",
@@ -180,6 +196,68 @@ def attitude_mc_asd(transfer: np.ndarray, attitude_asd) -> np.ndarray:
     """MC error ASD per axis (3,) [m/√Hz] for independent attitude ASDs per axis [rad/√Hz]."""
     asd = np.broadcast_to(np.asarray(attitude_asd, dtype=float), (3,))
     return np.sqrt((np.asarray(transfer) ** 2) @ asd**2)
+
+
+@dataclass(frozen=True)
+class TiltBound:
+    """The Cramér–Rao bound on the spin axis's tilt in the housing (:func:`tilt_bound`).
+
+    Attributes
+    ----------
+    information : ndarray, shape (3, 3)
+        Σ over the lines n >= 1 and sensors of ½ Re(G_a G_b*) [m²/rad²], housing axes a, b:
+        the per-sample Fisher information of a rotation vector times σ².
+    axes : ndarray, shape (2, 3)
+        The principal tilt axes perpendicular to the spin axis, housing frame [1].
+    asd : ndarray, shape (2,)
+        The bound along them, one-sided [rad/√Hz], most informative axis first.
+    spin_axis : ndarray, shape (3,)
+        The spin axis, housing frame [1] (the rotation about it is not in the data).
+    """
+
+    information: np.ndarray
+    axes: np.ndarray
+    asd: np.ndarray
+    spin_axis: np.ndarray
+
+
+def tilt_bound(gradients: np.ndarray, frequencies: np.ndarray, spin_axis, noise_asd: float,
+               sample_rate: float) -> TiltBound:
+    """Cramér–Rao bound on a slow tilt of the spin axis read from the spin harmonics.
+
+    Parameters
+    ----------
+    gradients : ndarray, shape (3, K, N+1, J)
+        The line table's gradients along the housing axes (the attitude terms of
+        :attr:`models.sensor_readout.SensorReadout.series`, rows 1–3): peak amplitudes per
+        radian [m/rad] of line (n, j) on sensor k for n >= 1.
+    frequencies : ndarray, shape (N+1, J)
+        The lines' frequencies [Hz] (:meth:`models.spin_motion.SpinMotion.line_frequencies`);
+        only the lines with |f| below ``sample_rate``/2 − 1 Hz count, as the estimators
+        model no aliased line.
+    spin_axis : array_like, shape (3,)
+        The spin axis in the housing frame.
+    noise_asd : float
+        White sensor noise, one-sided [m/√Hz].
+    sample_rate : float
+        [Hz].
+    """
+    g = np.asarray(gradients)
+    e = np.asarray(spin_axis, dtype=float)
+    e = e / np.linalg.norm(e)
+    use = (np.abs(np.asarray(frequencies)) < 0.5 * sample_rate - 1.0)
+    use[0] = False  # n = 0: the zonal term and its polhode sidebands, the systematic itself
+    flat = (g * use[None, None]).reshape(3, -1)
+    info = 0.5 * np.real(flat @ flat.conj().T)
+    # Housing → (two axes perpendicular to the spin axis, the spin axis); Schur complement on the last.
+    basis = np.linalg.svd(np.eye(3) - np.outer(e, e))[0][:, :2].T
+    full = np.vstack([basis, e])
+    j = full @ info @ full.T
+    perp = j[:2, :2] - np.outer(j[:2, 2], j[2, :2]) / j[2, 2]
+    values, vectors = np.linalg.eigh(perp)
+    order = np.argsort(values)[::-1]
+    return TiltBound(information=info, axes=(vectors[:, order].T @ basis),
+                     asd=noise_asd / np.sqrt(values[order]), spin_axis=e)
 
 
 def systematics_report(scenario) -> dict[str, dict[str, object]]:

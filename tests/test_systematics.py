@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from models.scenario import Scenario
+from models.scenario import Scenario, scenario_from_dict
 from models.systematics import (
     angular_rate_limit,
     annual_attitude_rate,
@@ -84,3 +84,71 @@ def test_attitude_coupling_is_the_plants_spin_averaged_gradient():
     assert transfer.shape == (3, 3)
     asd = attitude_mc_asd(transfer, 30e-6)
     np.testing.assert_allclose(asd, 30e-6 * np.sqrt(np.sum(transfer**2, axis=1)))
+
+
+def _tilt_plant(**sections):
+    """The paper's 12 sensors, a shape to l = 30 (every spin harmonic below Nyquist, so no line
+    aliases), no noise, no drag-free motion, attitude taken as an input."""
+    from models.plant import Plant
+
+    config = {"testmass": {"l_max": 30, "shape_seed": 4}, "sensors": {"noise_asd": 0.0},
+              "motion": {"residual_asd": 0.0}, "simulation": {"duration": 10.0}}
+    for name, values in sections.items():
+        config[name] = {**config.get(name, {}), **values}
+    return Plant(scenario_from_dict(config), attitude_input=True)
+
+
+def _bound_of(plant):
+    from models.systematics import tilt_bound
+
+    coeff = plant.readout.series.coefficients
+    band = (coeff.shape[3] - 1) // 2
+    n, j = np.arange(coeff.shape[2])[:, None], np.arange(-band, band + 1)[None, :]
+    return tilt_bound(coeff[1:4], plant.motion.line_frequencies(n, j), plant.scenario.spin.axis, 3e-12,
+                      plant.sample_rate)
+
+
+@pytest.mark.parametrize("axis", [(0.0, 0.0, 1.0), (0.3, -0.2, 0.93)])
+def test_tilt_information_is_that_of_the_plants_own_output(axis):
+    """The information of :func:`tilt_bound` is Σ_k mean_t X_a X_b of the harmonic part X_a of the
+    plant's output per radian of housing rotation about axis a, found by running the plant
+    with a small static rotation and without (the n = 0 part removed by the mean over whole
+    spin periods). The output is linear in the rotation, so they agree to the round-off of
+    that difference (1e-16 of z over 1e-6 rad: ~1e-10 relative; 1e-7 asked)."""
+    plant = _tilt_plant(spin={"axis": list(axis), "frequency": 10.0})
+    m = 10_000  # 100 whole spin periods at 10 Hz, 1 kHz
+    base = plant.step(m).z
+    eps = 1e-6
+    columns = []
+    for a in range(3):
+        other = _tilt_plant(spin={"axis": list(axis), "frequency": 10.0})
+        rotation = np.zeros((m, 3))
+        rotation[:, a] = eps
+        x = (other.step(m, attitude=rotation).z - base) / eps
+        columns.append(x - x.mean(axis=0))
+    numeric = np.array([[np.sum(ca * cb) / m for cb in columns] for ca in columns])
+    bound = _bound_of(plant)
+    np.testing.assert_allclose(bound.information, numeric, rtol=1e-7, atol=1e-7 * np.abs(numeric).max())
+    assert np.allclose(bound.axes @ bound.spin_axis, 0.0, atol=1e-15)
+    assert np.all(np.isfinite(bound.asd)) and bound.asd[0] <= bound.asd[1]
+
+
+def test_the_tilt_bound_drops_the_rotation_about_the_spin_axis():
+    """The rotation about the spin axis (a change of spin phase) is a nuisance: adding to a tilt
+    axis's gradient any multiple of the spin-axis gradient, or scaling that gradient, leaves
+    the bound as it is (Schur complement; 1e-12 relative for round-off), while another tilt
+    gradient changes it."""
+    from models.systematics import tilt_bound
+
+    rng = np.random.default_rng(2)
+    g = rng.normal(size=(3, 12, 8, 1)) + 1j * rng.normal(size=(3, 12, 8, 1))
+    f = np.arange(8.0)[:, None] * 10.0
+    axis = np.array([0.0, 0.0, 1.0])
+    one = tilt_bound(g, f, axis, 3e-12, 1000.0)
+    mixed, scaled, other = g.copy(), g.copy(), g.copy()
+    mixed[0] += 0.7 * g[2]
+    scaled[2] *= 5.0
+    other[0] = rng.normal(size=g[0].shape)
+    for same in (tilt_bound(mixed, f, axis, 3e-12, 1000.0), tilt_bound(scaled, f, axis, 3e-12, 1000.0)):
+        np.testing.assert_allclose(same.asd, one.asd, rtol=1e-12)
+    assert not np.allclose(tilt_bound(other, f, axis, 3e-12, 1000.0).asd, one.asd, rtol=1e-3, atol=0.0)
