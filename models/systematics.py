@@ -66,6 +66,7 @@ __all__ = [
     "attitude_mc_asd",
     "TiltBound",
     "tilt_bound",
+    "scenario_tilt_bound",
     "systematics_report",
     "SCIENCE_REQUIREMENT",
     "SCIENCE_BAND",
@@ -260,6 +261,21 @@ def tilt_bound(gradients: np.ndarray, frequencies: np.ndarray, spin_axis, noise_
                      asd=noise_asd / np.sqrt(values[order]), spin_axis=e)
 
 
+def scenario_tilt_bound(scenario) -> TiltBound:
+    """:func:`tilt_bound` of a scenario's plant at its sensor noise (the simplified model's lines
+    where the scenario asks for direct evaluation, which has no line table)."""
+    from .plant import Plant  # local: plant imports much more
+
+    if scenario.sensors.model == "direct":
+        scenario = scenario.replace("sensors", model="simplified")
+    plant = Plant(scenario, attitude_input=True)
+    coeff = plant.readout.series.coefficients
+    band = (coeff.shape[3] - 1) // 2
+    n, j = np.arange(coeff.shape[2])[:, None], np.arange(-band, band + 1)[None, :]
+    return tilt_bound(coeff[1:4], plant.motion.line_frequencies(n, j), scenario.spin.axis,
+                      scenario.sensors.noise_asd, plant.sample_rate)
+
+
 def systematics_report(scenario) -> dict[str, dict[str, object]]:
     """The Sec. V.B figures for a scenario: name -> {value, unit, description}."""
     from .plant import build_shape  # local: plant imports much more
@@ -269,6 +285,7 @@ def systematics_report(scenario) -> dict[str, dict[str, object]]:
     rss = attitude_sensitivity_rss(mc_offset_rms=tm.mc_offset_rms, shape_amplitude=tm.shape_amplitude,
                                    l_max=shape.l_max, spectral_index=tm.spectral_index)
     real = attitude_sensitivity(shape)
+    tilt = scenario_tilt_bound(scenario)
     return {
         "attitude_sensitivity_rss": {
             "value": rss, "unit": "m/rad",
@@ -285,6 +302,16 @@ def systematics_report(scenario) -> dict[str, dict[str, object]]:
         "attitude_jitter_bound_realisation": {
             "value": attitude_jitter_bound(real), "unit": "rad/√Hz",
             "description": "the same bound from this shape's slope",
+        },
+        "tilt_bound_best_axis": {
+            "value": float(tilt.asd[0]), "unit": "rad/√Hz",
+            "description": "Cramér–Rao bound on the spin axis's tilt read from the spin harmonics, "
+                           "its best-read axis (below the spin frequency; the rotation about the spin axis "
+                           "is the spin phase)",
+        },
+        "tilt_bound_worst_axis": {
+            "value": float(tilt.asd[1]), "unit": "rad/√Hz",
+            "description": "the same bound on the other tilt axis",
         },
         "harmonic_angular_size": {
             "value": harmonic_angular_size(shape.l_max), "unit": "rad",

@@ -99,13 +99,9 @@ def _tilt_plant(**sections):
 
 
 def _bound_of(plant):
-    from models.systematics import tilt_bound
+    from models.systematics import scenario_tilt_bound
 
-    coeff = plant.readout.series.coefficients
-    band = (coeff.shape[3] - 1) // 2
-    n, j = np.arange(coeff.shape[2])[:, None], np.arange(-band, band + 1)[None, :]
-    return tilt_bound(coeff[1:4], plant.motion.line_frequencies(n, j), plant.scenario.spin.axis, 3e-12,
-                      plant.sample_rate)
+    return scenario_tilt_bound(plant.scenario.replace("sensors", noise_asd=3e-12))
 
 
 @pytest.mark.parametrize("axis", [(0.0, 0.0, 1.0), (0.3, -0.2, 0.93)])
@@ -152,3 +148,16 @@ def test_the_tilt_bound_drops_the_rotation_about_the_spin_axis():
     for same in (tilt_bound(mixed, f, axis, 3e-12, 1000.0), tilt_bound(scaled, f, axis, 3e-12, 1000.0)):
         np.testing.assert_allclose(same.asd, one.asd, rtol=1e-12)
     assert not np.allclose(tilt_bound(other, f, axis, 3e-12, 1000.0).asd, one.asd, rtol=1e-3, atol=0.0)
+
+
+def test_the_report_gives_the_tilt_bound_of_the_scenario_inside_the_jitter_bound():
+    """``mgrs systematics`` lists the tilt bound of both axes, in the order best, worst, and on
+    the default (paper-like) scenario it is far inside the jitter that the zonal systematic
+    allows (the harmonics read the tilt better than the MC requirement needs it held)."""
+    from models.systematics import scenario_tilt_bound, systematics_report
+
+    scenario = scenario_from_dict({"testmass": {"l_max": 60}})
+    report = systematics_report(scenario)
+    best, worst = report["tilt_bound_best_axis"]["value"], report["tilt_bound_worst_axis"]["value"]
+    assert [best, worst] == scenario_tilt_bound(scenario).asd.tolist()
+    assert 0 < best <= worst < report["attitude_jitter_bound_rss"]["value"] / 10
