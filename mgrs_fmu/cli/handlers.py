@@ -279,6 +279,8 @@ def dragfree(args: argparse.Namespace) -> int:
     plots = [args.output / name for name in ("bode.png", "residual_asd.png", "measurement_error_asd.png")]
     _refuse_overwrite("--output", plots, {"DRAGFREE.toml": args.config})
     cfg = load_dragfree(args.config)
+    if args.robustness:
+        return _robustness(args, cfg)
     if args.duration is not None:
         cfg.duration = args.duration
     if args.fmu:
@@ -302,6 +304,21 @@ def dragfree(args: argparse.Namespace) -> int:
     if not args.json:
         print(format_report(s))
         print(f"plots in {args.output}")
+    _print_json(s)
+    return 0
+
+
+def _robustness(args: argparse.Namespace, cfg: Any) -> int:
+    """``mgrs dragfree --robustness``: the margins over the box, no loop run."""
+    from ..runs.loop_robustness import format_robustness, run_robustness
+
+    if args.fmu or args.duration is not None:
+        raise ValueError("--robustness: expected without --fmu and --duration (it runs no loop)")
+    _refuse_overwrite("--output", [args.output / "robustness.png"], {"DRAGFREE.toml": args.config})
+    s = run_robustness(cfg, output=args.output)
+    if not args.json:
+        print(format_robustness(s))
+        print(f"plot in {args.output}")
     _print_json(s)
     return 0
 

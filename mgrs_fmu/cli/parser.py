@@ -316,6 +316,10 @@ def _dragfree(commands: Any, common: argparse.ArgumentParser) -> None:
     dragfree.add_argument("-o", "--output", type=Path, default=Path("out/dragfree"), metavar="DIR",
                           help="directory for the plots (default out/dragfree)")
     dragfree.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    dragfree.add_argument("--robustness", action="store_true",
+                          help="instead of running the loop: its margins over the file's [robustness] box (mass, "
+                          "stiffness, latency; a grid with its corners), the worst case and a Bode family "
+                          "(DIR/robustness.png)")
     dragfree.add_argument("--fmu", action="store_true", help="run the loop as a pure FMU co-simulation")
     dragfree.add_argument("--engine", choices=["python", "libcosim"], default="python",
                           help="with --fmu: the co-simulation engine (default python, the harness)")

@@ -21,6 +21,13 @@ A drag-free file (TOML)::
     dropouts = [[3000.0, 60.0]]     # [start, length] s: estimator rows lost, command held
     settle = 200.0                  # s left out of the figures (at most half the run)
 
+    [robustness]                    # the box of ``mgrs dragfree --robustness`` (these are the defaults)
+    mass_factor = [0.5, 1.5]        # factors on the mass
+    stiffness = [-4e-6, 1e-6]       # 1/s^2
+    latency_factor = [0.5, 1.5]     # factors on the estimator's latency
+    added_latency = 0.0             # s, a co-simulation master's own
+    points = 5                      # values per parameter, ends included
+
 The estimator names are those of ``mgrs estimate`` and the estimate files' ``method``
 (:data:`estimators.METHODS`): ``kf`` and ``ls``.
 """
@@ -33,6 +40,7 @@ from pathlib import Path
 
 from estimators import METHODS
 from estimators.dropouts import DropoutSchedule
+from models.dragfree_robustness import RobustnessBox, box_from_table
 from models.scenario import Scenario
 from models.spacecraft import SpacecraftParameters
 
@@ -70,6 +78,8 @@ class DragFreeConfig:
         [start, length] pairs [s] or a schedule.
     settle : float
         Time left out of the figures [s] (at most half the run).
+    robustness : models.dragfree_robustness.RobustnessBox
+        The box ``mgrs dragfree --robustness`` checks the margins over.
     """
 
     scenario: Scenario
@@ -82,6 +92,7 @@ class DragFreeConfig:
     output_rate: float = 10.0
     dropouts: DropoutSchedule = field(default_factory=DropoutSchedule)
     settle: float = 200.0
+    robustness: RobustnessBox = field(default_factory=RobustnessBox)
 
     def __post_init__(self) -> None:
         if self.estimator not in METHODS:
@@ -112,7 +123,8 @@ def load_dragfree(path: str | Path) -> DragFreeConfig:
     """Read a drag-free file; unknown keys and bad values name the key and what is expected."""
     path = Path(path)
     data = read_toml(path)
-    refuse_unknown(data, {"plant_scenario", "duration", "seed", "spin_frequency", "spacecraft", "loop"}, path)
+    refuse_unknown(data, {"plant_scenario", "duration", "seed", "spin_frequency", "spacecraft", "loop", "robustness"},
+                   path)
     scenario = named_scenario(data, path)
     if "seed" in data:
         scenario = scenario.replace("simulation", seed=int(data["seed"]))
@@ -128,6 +140,7 @@ def load_dragfree(path: str | Path) -> DragFreeConfig:
     if "srp_direction" in sc:
         sc["srp_direction"] = tuple(sc["srp_direction"])
     try:
-        return DragFreeConfig(scenario, float(duration), SpacecraftParameters(**sc), **loop)
+        box = box_from_table(dict(data.get("robustness", {})))
+        return DragFreeConfig(scenario, float(duration), SpacecraftParameters(**sc), robustness=box, **loop)
     except (TypeError, ValueError) as error:
         raise ValueError(f"{path}: {error}") from None
