@@ -105,7 +105,7 @@ class BoxMargins:
         One per grid point: ``mass_factor``, ``stiffness`` [1/s²], ``latency`` [s] and the
         margins of :func:`models.dragfree.margins` there.
     nominal : dict
-        The row of the design point.
+        The margins at the design point (with the master's added latency).
     worst_gain : dict
         The row of the smallest gain margin (an unstable point first).
     worst_phase : dict
@@ -137,19 +137,17 @@ def margins_over_box(loop: DragFreeDesign, parameters: SpacecraftParameters, box
     masses = _axis(*box.mass_factor, 1.0, box.points)
     stiffnesses = _axis(*box.stiffness, parameters.stiffness, box.points)
     latencies = _axis(*box.latency_factor, 1.0, box.points)
-    rows = []
-    for m, k, f in itertools.product(masses, stiffnesses, latencies):
-        plant = linear_plant(replace(parameters, mass=parameters.mass * m, stiffness=k))
-        latency = loop.delay * f + box.added_latency
-        rows.append({"mass_factor": m, "stiffness": k, "latency": latency,
-                     **margins(loop_transfer(loop.discrete, plant, loop.dt, latency))})
-    nominal = next(r for r in rows if r["mass_factor"] == 1.0 and r["stiffness"] == parameters.stiffness
-                   and r["latency"] == loop.delay + box.added_latency) if _inside(box, parameters) else rows[0]
+    added = box.added_latency
+    rows = [_row(loop, parameters, m, k, loop.delay * f + added)
+            for m, k, f in itertools.product(masses, stiffnesses, latencies)]
+    nominal = _row(loop, parameters, 1.0, parameters.stiffness, loop.delay + added)
     return BoxMargins(rows, nominal, min(rows, key=lambda r: (r["stable"], r["gain_margin_db"])),
                       min(rows, key=lambda r: (r["stable"], r["phase_margin_deg"])))
 
 
-def _inside(box: RobustnessBox, parameters: SpacecraftParameters) -> bool:
-    """Whether the design point is in the box."""
-    return (box.mass_factor[0] <= 1.0 <= box.mass_factor[1] and box.latency_factor[0] <= 1.0 <= box.latency_factor[1]
-            and box.stiffness[0] <= parameters.stiffness <= box.stiffness[1])
+def _row(loop: DragFreeDesign, parameters: SpacecraftParameters, mass_factor: float, stiffness: float,
+         latency: float) -> dict:
+    """The margins of ``loop`` with the mass by ``mass_factor``, ``stiffness`` and ``latency``."""
+    plant = linear_plant(replace(parameters, mass=parameters.mass * mass_factor, stiffness=stiffness))
+    return {"mass_factor": mass_factor, "stiffness": stiffness, "latency": latency,
+            **margins(loop_transfer(loop.discrete, plant, loop.dt, latency))}

@@ -337,6 +337,16 @@ def _summarise(cfg: DragFreeConfig, plant: Plant, loop, latency: float, t_p: np.
     }
 
 
+def loop_response(loop_tf, dt: float, freq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The discrete loop ``loop_tf`` at ``freq`` [Hz]: its complex response and its phase [deg],
+    unwrapped and shifted by whole turns so that the phase at the gain crossover lies in
+    (−360°, 0°] (the phase margin is then its distance above the −180° line)."""
+    resp = np.array([complex(loop_tf(np.exp(2j * math.pi * fr * dt))) for fr in freq])
+    phase = np.unwrap(np.angle(resp)) * 180 / math.pi
+    phase -= 360.0 * math.ceil(phase[int(np.argmin(np.abs(np.abs(resp) - 1.0)))] / 360.0)
+    return resp, phase
+
+
 def _plots(out_dir: Path, loop, plant, spectra) -> list[str]:
     import matplotlib
 
@@ -345,20 +355,14 @@ def _plots(out_dir: Path, loop, plant, spectra) -> list[str]:
 
     f, asd, fe, asd_err, floor, predicted_att = spectra
     out_dir.mkdir(parents=True, exist_ok=True)
-    lg = loop_transfer(loop.discrete, plant, loop.dt, loop.delay)
     freq = np.logspace(-4, math.log10(0.45 / loop.dt), 400)
-    resp = np.array([complex(lg(np.exp(2j * math.pi * fr * loop.dt))) for fr in freq])
+    resp, phase = loop_response(loop_transfer(loop.discrete, plant, loop.dt, loop.delay), loop.dt, freq)
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     ax1.loglog(freq, np.abs(resp), color="tab:blue")
     ax1.axhline(1.0, color="0.5", lw=0.8)
     ax1.set_ylabel("|L|")
     ax1.set_title(f"loop with {loop.delay:.2f} s delay: GM {loop.margins['nominal']['gain_margin_db']:.1f} dB, "
                   f"PM {loop.margins['nominal']['phase_margin_deg']:.1f}°")
-    phase = np.unwrap(np.angle(resp)) * 180 / math.pi
-    # Shift by whole turns so that the phase at the gain crossover lies in (−360°, 0°]:
-    # the phase margin is then its distance above the −180° line.
-    at_crossover = phase[int(np.argmin(np.abs(np.abs(resp) - 1.0)))]
-    phase -= 360.0 * math.ceil(at_crossover / 360.0)
     ax2.semilogx(freq, phase, color="tab:blue")
     ax2.axhline(-180.0, color="0.5", lw=0.8)
     ax2.set_ylabel("phase [deg]")

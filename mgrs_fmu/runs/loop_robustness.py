@@ -20,7 +20,7 @@ from models.dragfree import loop_transfer
 from models.dragfree_robustness import margins_over_box
 from models.spacecraft import linear_plant
 
-from .loop import loop_design
+from .loop import loop_design, loop_response
 from .loop_config import DragFreeConfig
 
 __all__ = ["format_robustness", "run_robustness"]
@@ -71,10 +71,7 @@ def _plot(out_dir: Path, cfg: DragFreeConfig, loop, rows: list[dict]) -> str:
     for i, row in enumerate(rows):
         plant = linear_plant(replace(cfg.spacecraft, mass=cfg.spacecraft.mass * row["mass_factor"],
                                      stiffness=row["stiffness"]))
-        lg = loop_transfer(loop.discrete, plant, loop.dt, row["latency"])
-        resp = np.array([complex(lg(np.exp(2j * math.pi * fr * loop.dt))) for fr in freq])
-        phase = np.unwrap(np.angle(resp)) * 180 / math.pi
-        phase -= 360.0 * math.ceil(phase[int(np.argmin(np.abs(np.abs(resp) - 1.0)))] / 360.0)
+        resp, phase = loop_response(loop_transfer(loop.discrete, plant, loop.dt, row["latency"]), loop.dt, freq)
         style = {"color": "tab:blue", "lw": 1.6} if i == 0 else {"color": "0.6", "lw": 0.7}
         ax1.loglog(freq, np.abs(resp), **style)
         ax2.semilogx(freq, phase, **style)
