@@ -190,14 +190,14 @@ def test_a_drag_free_file_too_short_is_named(tmp_path, capsys):
 
 
 def test_the_shortest_loop_runs_in_libcosim(tmp_path):
-    """libcosim adds three steps of latency to the loop (0.3 s in blocks): the shortest run
-    still forms every figure there."""
+    """Unstaged, libcosim adds three steps of latency to the loop (0.3 s in blocks): the
+    shortest run still forms every figure there."""
     from mgrs_fmu.runs.loop import load_dragfree, shortest_duration
     from mgrs_fmu.runs.loop_fmu import run_dragfree_fmu
 
     cfg = load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree.toml")
     cfg.duration = shortest_duration(cfg)
-    s = run_dragfree_fmu(cfg, engine="libcosim", fmu_dir=tmp_path / "fmus")
+    s = run_dragfree_fmu(cfg, engine="libcosim", fmu_dir=tmp_path / "fmus", fmu_step="block")
     assert np.all(np.isfinite(s["measurement_error_asd_m_rthz"])) and np.all(np.isfinite(s["residual_rms_m"]))
 
 

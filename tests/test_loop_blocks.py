@@ -148,19 +148,20 @@ def test_block_refusals_name_the_field_and_the_expected_value(small, block_plant
     with pytest.raises(ValueError, match=r"block_samples: expected a divisor of the control period's 100 samples "
                                          r"\(0\.1 s at 1000 Hz: 1, 2, 4, 5, 10, 20, 25, 50, 100\), got 30"):
         fmu_block_samples(cfg, "block", 30)
-    with pytest.raises(ValueError, match=r"fmu_step: expected one of 'block', 'sample', got 'ms'"):
+    with pytest.raises(ValueError, match=r"fmu_step: expected one of 'block', 'sample', 'staged', got 'ms'"):
         fmu_block_samples(cfg, "ms")
     with pytest.raises(ValueError, match=r"block_samples: expected 1 \(or none\) with fmu_step 'sample', got 100"):
         fmu_block_samples(cfg, "sample", 100)
     with pytest.raises(ValueError, match=r"block_samples: expected an integer >= 1"):
         build_plant_fmu(small[0] / "bad.fmu", small[1], block_samples=0)
-    # a communication step that is not block_samples / sample_rate
+    # a communication step that does not divide block_samples / sample_rate
     plant = FmuComponent(block_plants[2], "plant")
     plant.enter_initialization(0.0)
     plant.exit_initialization()
-    with pytest.raises(FmuError, match=r"communication step 0\.001 s refused: this plant steps a block of 50 "
-                                       r"samples \(block_samples\), period 0\.05 s"):
-        plant.step(0.0, 0.001)
+    with pytest.raises(FmuError, match=r"communication step 0\.003 s refused: this plant steps a block of 50 "
+                                       r"samples \(block_samples\) a period, period = 0\.05 s, and a step must "
+                                       r"divide it"):
+        plant.step(0.0, 0.003)
     # a block whose count skips one
     plant.set("input_samples", 2 * N)
     with pytest.raises(FmuError, match=r"input_samples: expected 0 \(no new block\) or 50 \(the next block of 50 "

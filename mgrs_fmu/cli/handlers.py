@@ -274,7 +274,7 @@ def cosim(args: argparse.Namespace) -> int:
 
 def dragfree(args: argparse.Namespace) -> int:
     from ..runs.loop import check_duration, format_report, load_dragfree, run_dragfree
-    from ..runs.loop_fmu import fmu_block_samples, run_dragfree_fmu
+    from ..runs.loop_fmu import default_fmu_step, fmu_block_samples, run_dragfree_fmu
 
     plots = [args.output / name for name in ("bode.png", "residual_asd.png", "measurement_error_asd.png")]
     _refuse_overwrite("--output", plots, {"DRAGFREE.toml": args.config})
@@ -284,12 +284,13 @@ def dragfree(args: argparse.Namespace) -> int:
     if args.duration is not None:
         cfg.duration = args.duration
     if args.fmu:
+        fmu_step = args.fmu_step or default_fmu_step(args.engine)
         try:  # refused here, before any output, with the options' names
-            fmu_block_samples(cfg, args.fmu_step, args.block_samples)
+            fmu_block_samples(cfg, fmu_step, args.block_samples)
         except ValueError as error:
             text = str(error).replace("fmu_step", "--fmu-step").replace("block_samples", "--block-samples")
             raise ValueError(text) from None
-    elif args.fmu_step != "block" or args.block_samples is not None:
+    elif args.fmu_step is not None or args.block_samples is not None:
         raise ValueError("--fmu-step, --block-samples: expected with --fmu only")
     try:
         check_duration(cfg)
@@ -298,7 +299,7 @@ def dragfree(args: argparse.Namespace) -> int:
     with _bar(round(cfg.duration), "dragfree", "s", args) as bar:
         if args.fmu:
             s = run_dragfree_fmu(cfg, engine=args.engine, output=args.output, on_progress=checked(bar.update),
-                                 fmu_step=args.fmu_step, block_samples=args.block_samples)
+                                 fmu_step=fmu_step, block_samples=args.block_samples)
         else:
             s = run_dragfree(cfg, output=args.output, on_progress=checked(bar.update))
     if not args.json:

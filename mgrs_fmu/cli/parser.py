@@ -323,12 +323,14 @@ def _dragfree(commands: Any, common: argparse.ArgumentParser) -> None:
     dragfree.add_argument("--fmu", action="store_true", help="run the loop as a pure FMU co-simulation")
     dragfree.add_argument("--engine", choices=["python", "libcosim"], default="python",
                           help="with --fmu: the co-simulation engine (default python, the harness)")
-    dragfree.add_argument("--fmu-step", choices=["block", "sample"], default="block",
-                          help="with --fmu: 'block' (default) steps every FMU once per control period (or "
-                          "--block-samples samples), handing the samples over as blocks; 'sample' one sample a step")
+    dragfree.add_argument("--fmu-step", choices=["block", "sample", "staged"],
+                          help="with --fmu: 'block' (the harness's default) steps every FMU once per control period "
+                          "(or --block-samples samples), handing the samples over as blocks; 'staged' (libcosim's "
+                          "default) the same blocks, each block's period in four steps, one per FMU in the loop's "
+                          "order, so that libcosim runs the library's loop; 'sample' one sample a step")
     dragfree.add_argument("--block-samples", type=_count, metavar="N",
-                          help="with --fmu --fmu-step block: samples a step, a divisor of the control period's "
-                          "(default all of them)")
+                          help="with --fmu --fmu-step block or staged: samples a block, a divisor of the control "
+                          "period's (default all of them)")
     dragfree.set_defaults(handler="dragfree")
 
 

@@ -94,6 +94,7 @@ class Slave:
         self.config = config
         self.resources = Path(resources)
         self.variables: list[Variable] = []
+        self._substep = 0  # communication steps since the start of the period (:meth:`starts_period`)
 
     # ---- declaration ----
     def declare(self, name: str, type: str, causality: str, variability: str, description: str,
@@ -139,12 +140,16 @@ class Slave:
                              f"declared for it), got {self.block_samples!r}")
 
     @staticmethod
-    def next_block(input_samples: int, done: int, samples: int) -> bool:
+    def next_block(input_samples: int, done: int, samples: int, period_start: bool = True) -> bool:
         """Whether the input block held over this step is new: the source has stepped ``done`` +
         ``samples`` samples (True) or still ``done`` (False: an engine with a step of delay per
-        connection has not passed the source's first block yet); ``input_samples`` < 0 (not
-        connected): every step brings the next block. Any other count raises ValueError."""
-        if input_samples < 0 or input_samples == done + samples:
+        connection has not passed the source's first block yet, or the step is one of several
+        in the block's period and the block has not come yet or was taken); ``input_samples``
+        < 0 (not connected): every period brings the next block, on the step that starts it
+        (``period_start``, :meth:`starts_period`). Any other count raises ValueError."""
+        if input_samples < 0:
+            return period_start
+        if input_samples == done + samples:
             return True
         if input_samples == done:
             return False
@@ -199,6 +204,15 @@ class Slave:
         if self.period is not None and not math.isclose(step, self.period, rel_tol=STEP_RTOL, abs_tol=0.0):
             raise StepRefused(f"communication step {step!r} s refused: this {what}, "
                               f"period {self.period!r} s (a step equal to it within a relative {STEP_RTOL:g})")
+
+    def starts_period(self, step: float, what: str) -> bool:
+        """Whether this step is the first of one of the slave's periods, with :meth:`substeps`
+        steps a period (the first step after initialisation starts the first); counts the step.
+        A step that does not divide :attr:`period` raises :class:`StepRefused`."""
+        ratio = self.substeps(step, what)
+        first = self._substep == 0
+        self._substep = (self._substep + 1) % ratio
+        return first
 
     def substeps(self, step: float, what: str) -> int:
         """period/step when it is a whole number >= 1 (a step that divides the period, up to

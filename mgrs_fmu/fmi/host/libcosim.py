@@ -176,19 +176,21 @@ def _run_to_end(execution, n: int, step: float, step_ns: int, timing: dict[str, 
 
 
 def _run_recording(execution, values, n: int, step: float, record_every: int, on_progress,
-                   timing: dict[str, float] | None, started: float) -> dict[str, Any]:
-    """``n`` steps of ``step`` [s], the recorded ``values()`` after the first step and every
-    ``record_every`` steps after it, as arrays with ``time``."""
+                   timing: dict[str, float] | None, started: float, first: int = 1) -> dict[str, Any]:
+    """``n`` steps of ``step`` [s], the recorded ``values()`` after the ``first`` steps and
+    every ``record_every`` steps after that, as arrays with ``time``."""
     import time as clock
 
     import numpy as np
 
     # libcosim initialises the FMUs in its first step, and the last-value observer has values
-    # only after it: the first row is taken after that step and stamped with its end time.
+    # only after it: the first row is taken after that step (or later) and stamped with its end time.
     if not execution.step(1):
         _failed("failed its first step (the FMUs' initialisation and the step to t = {step:g} s)".format(step=step))
     initialised = clock.perf_counter()
-    rows, times, done = [], [], 1
+    if first > 1 and not execution.step(first - 1):
+        _failed(f"failed in the steps after t = {step:g} s")
+    rows, times, done = [], [], first
     rows.append(values())
     times.append(done * step)
     while done + record_every <= n:
@@ -209,12 +211,14 @@ def _run_recording(execution, values, n: int, step: float, record_every: int, on
 
 def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, str, str, str]], stop_time: float,
                  step: float, *, record: Sequence[tuple[str, str]] = (), record_every: int | None = None,
-                 on_progress=None, timing: dict[str, float] | None = None):
+                 record_first: int = 1, on_progress=None, timing: dict[str, float] | None = None):
     """Simulate to ``stop_time`` [s] at ``step`` [s]; return the last value of each recorded
     ``"instance.variable"`` (Real or Integer), or, with ``record_every``, ``time`` and each
-    recorded variable at every ``record_every``-th communication point from the start
-    (numpy arrays, as :meth:`mgrs_fmu.fmi.host.master.Master.run` returns them); then
-    ``on_progress(n)`` is called with the steps done at every recorded point.
+    recorded variable at the communication point after the first ``record_first`` steps
+    (default 1: libcosim has no values before its first step) and at every
+    ``record_every``-th point after it (numpy arrays, as
+    :meth:`mgrs_fmu.fmi.host.master.Master.run` returns them); then ``on_progress(n)`` is
+    called with the steps done at every recorded point after the first.
 
     ``timing``, a dict, receives ``initialisation_s`` (the check through fmpy, the set-up and
     libcosim's first step, in which it initialises the FMUs), ``steps_s`` (the steps after
@@ -240,6 +244,8 @@ def run_libcosim(fmus: Sequence[LibcosimFmu], connections: Sequence[tuple[str, s
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ValueError(f"record_every: expected an integer >= 1, got {record_every!r}")
     n = int(round(stop_time / step))
+    if isinstance(record_first, bool) or not isinstance(record_first, int) or not 1 <= record_first <= max(n, 1):
+        raise ValueError(f"record_first: expected an integer from 1 to the {n} steps, got {record_first!r}")
     if n < 1:
         raise ValueError(f"stop_time: expected at least one step of {step:g} s")
-    return _run_recording(run.execution, values, n, step, record_every, on_progress, timing, started)
+    return _run_recording(run.execution, values, n, step, record_every, on_progress, timing, started, record_first)

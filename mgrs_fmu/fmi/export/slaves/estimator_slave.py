@@ -20,7 +20,10 @@ outputs, by either estimator of :func:`estimators.factory.make_estimator` (the f
   next block; otherwise a step whose count has not advanced by N since the last block takes
   nothing). Each block goes to the estimator in one call, as the library drag-free loop
   hands it a control period. Sample 0 is at the time of the first step (the estimator's
-  start time), sample i at i/fs after it, whichever step brought it.
+  start time), sample i at i/fs after it, whichever step brought it. A communication step
+  may divide N/fs (the staged loop of :mod:`mgrs_fmu.runs.loop_fmu`): the block is taken in
+  the step in which ``input_samples`` has advanced by N (not connected: the first step of
+  each period).
 """
 
 from __future__ import annotations
@@ -135,11 +138,11 @@ class EstimatorSlave(Slave):
 
     def _step_block(self, time: float, step: float) -> None:
         b = self._block
-        self.check_step(step, f"estimator takes a block of {b} samples per step (block_samples)")
+        first = self.starts_period(step, f"estimator takes a block of {b} samples (block_samples) a period")
         if self._t0 is None:
             self._t0 = time
             self._make(time)
-        if not self.next_block(self.input_samples, self._taken, b):
+        if not self.next_block(self.input_samples, self._taken, b, first):
             return
         self._taken += b
         self._flush(np.array(self.z_block).reshape(b, len(self.sensor_direction)),

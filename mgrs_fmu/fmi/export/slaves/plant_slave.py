@@ -22,7 +22,10 @@
   computes nothing, as under an engine with one step of delay per connection). Outputs
   ``z_block[j,k]`` (sample j, sensor k), ``z[k]``, ``spin_phase`` and
   ``spin_frequency_true`` of the block's last sample, and ``samples``, the samples computed
-  so far. Nothing is computed at initialisation: block 1 is samples 0 … N − 1.
+  so far. Nothing is computed at initialisation: block 1 is samples 0 … N − 1. A
+  communication step may divide N/fs (the staged loop of :mod:`mgrs_fmu.runs.loop_fmu`):
+  the block is computed in the step in which its ``input_samples`` has advanced by N (not
+  connected: the first step of each period), whichever step of the period that is.
 """
 
 from __future__ import annotations
@@ -126,8 +129,8 @@ class PlantSlave(Slave):
             self._sample()
             return
         b = self._block
-        self.check_step(step, f"plant steps a block of {b} samples (block_samples)")
-        if not self.next_block(self.input_samples, self.samples, b):
+        first = self.starts_period(step, f"plant steps a block of {b} samples (block_samples) a period")
+        if not self.next_block(self.input_samples, self.samples, b, first):
             return
         p = np.ascontiguousarray(np.array(self.p_block).reshape(3, b).T)
         attitude = np.ascontiguousarray(np.array(self.attitude_block).reshape(3, b).T)

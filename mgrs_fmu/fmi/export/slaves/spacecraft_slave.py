@@ -15,7 +15,10 @@ disturbances, and the housing attitude (:class:`models.spacecraft.SpacecraftStep
   end) it outputs the block, ``p_block.x[j]`` … (p at the end of sample j, j = 1 … N) and
   ``attitude_block.x[j]`` … (attitude sample j − 1 of the block, at its start: the pairs the
   library loop hands the plant), and ``samples``, the samples stepped so far (a plant in
-  block mode takes it as ``input_samples`` to tell a new block from a repeated one).
+  block mode takes it as ``input_samples`` to tell a new block from a repeated one). A
+  communication step may divide the block's period N/fs (the staged loop of
+  :mod:`mgrs_fmu.runs.loop_fmu`): the block moves in the first step of each period, under
+  the command held over that step, and the outputs are held over the others.
 """
 
 from __future__ import annotations
@@ -104,7 +107,9 @@ class SpacecraftSlave(Slave):
             self.check_step(step, "spacecraft steps one sample")
             self._stepper.step(self.thrust)
         else:
-            self.check_step(step, f"spacecraft steps a block of {self._block} samples (block_samples)")
+            if not self.starts_period(step, f"spacecraft steps a block of {self._block} samples (block_samples) "
+                                      "a period"):
+                return  # a later step of the block's period: the block is out, the outputs held
             moved = self._stepper.step_chunk(self.thrust, self._block)
             self.p_block = moved.p.T.ravel().tolist()
             self.attitude_block = moved.attitude.T.ravel().tolist()
