@@ -10,6 +10,7 @@ import numpy as np
 
 from models.validation import choice, fail, in_range, integer, non_negative, positive
 
+from .choices import ATTITUDE_MODES
 from .fir import kaiser_lowpass
 
 __all__ = ["KalmanConfig", "output_filter_taps"]
@@ -50,6 +51,12 @@ class KalmanConfig:
     initial_frequency : float or None
         Start from this spin frequency (checked against the data) instead of the FFT
         acquisition [Hz].
+    attitude : str
+        The attitude stage (:mod:`estimators.attitude`): ``"off"``, ``"on"`` or ``"auto"``
+        (on when the acquisition shows a tilt).
+    attitude_bandwidth : float or None
+        Pass band of the tilt's per-sample fit [Hz]; None: the spin frequency plus
+        ``band_edge`` (the tilt whose harmonic-1 lines alias onto the MC band).
 
     Raises
     ------
@@ -70,6 +77,8 @@ class KalmanConfig:
     template_interval: float = 10.0
     noise_memory: float = 200.0
     initial_frequency: float | None = None
+    attitude: str = "off"
+    attitude_bandwidth: float | None = None
 
     def __post_init__(self) -> None:
         units = {"block_duration": "s", "output_rate": "Hz", "acquisition_duration": "s", "band_edge": "Hz",
@@ -79,6 +88,9 @@ class KalmanConfig:
         if self.n_harmonics is not None:
             integer("n_harmonics", self.n_harmonics, minimum=1)
         choice("spin_model", self.spin_model, _MODELS)
+        choice("attitude", self.attitude, ATTITUDE_MODES)
+        if self.attitude_bandwidth is not None:
+            positive("attitude_bandwidth", self.attitude_bandwidth, "Hz")
         positive("drift_prior", self.drift_prior, "Hz/s")
         in_range("drift_model_probability", self.drift_model_probability, 0.0, 1.0, low_open=True, high_open=True)
         non_negative("frequency_noise", self.frequency_noise, "Hz/sqrt(s)")

@@ -35,6 +35,7 @@ class BlockRow(NamedTuple):
     scale: float  # in-band noise scale [1]
     offsets: np.ndarray  # (K,) static sensor offsets [m]
     band_var: np.ndarray  # (K,) relative in-band noise [m²]
+    attitude: tuple[np.ndarray, np.ndarray] | None = None  # (r, 3) tilt [rad] and its (3, 3) covariance
 
 
 class PhaseInnovation(NamedTuple):
@@ -189,4 +190,7 @@ def row_arrays(parts: list[BlockRow], *, frequency0: float, rate: float, ref_off
     extras = {"z0": z0, "spin_drift": x[:, 2] / _TWO_PI,
               "spin_drift_std": np.sqrt(np.maximum(p[:, 2, 2], 0.0)) / _TWO_PI,
               "drift_probability": drift_prob, "spin_phase": phase}
+    if parts[0].attitude is not None:
+        extras["attitude"] = np.concatenate([c.attitude[0] for c in parts])
+        extras["attitude_covariance"] = np.repeat(np.array([c.attitude[1] for c in parts]), counts, axis=0)
     return t_data, p_hat, p_cov, f, np.sqrt(np.maximum(f_var, 0.0)), extras

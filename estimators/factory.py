@@ -22,7 +22,7 @@ from models.validation import InputError, choice, fail, positive
 
 from .base import Estimator
 from .batch_ls import BatchLSConfig, BatchLSEstimator
-from .choices import METHODS, POLHODE_MODES
+from .choices import ATTITUDE_MODES, METHODS, POLHODE_MODES
 from .kalman import KalmanConfig, KalmanEstimator
 from .polhode import PolhodeConfig, PolhodeEstimator
 
@@ -40,7 +40,7 @@ def _check_option(name: str, value: Any, unit: str) -> float | None:
 
 
 def estimator_config(method: str, *, block_duration: float | None = None, output_rate: float | None = None,
-                     attenuation: float | None = None) -> BatchLSConfig | KalmanConfig:
+                     attenuation: float | None = None, attitude: str = "off") -> BatchLSConfig | KalmanConfig:
     """The configuration of the estimator ``method`` (see the module notes).
 
     Parameters
@@ -54,6 +54,10 @@ def estimator_config(method: str, *, block_duration: float | None = None, output
         ``kf`` only: the row rate [Hz]; None: the default (10 Hz).
     attenuation : float or None
         ``kf`` only: stop-band attenuation of the output filter [dB]; None: the default (100 dB).
+    attitude : str
+        The attitude stage (:mod:`estimators.attitude`): ``"off"`` (default), ``"on"`` or
+        ``"auto"`` (on when the data show a tilt). The batch estimator has none: ``"auto"``
+        is ``"off"`` for it and ``"on"`` is refused.
 
     Returns
     -------
@@ -69,6 +73,7 @@ def estimator_config(method: str, *, block_duration: float | None = None, output
         the configuration refuses.
     """
     choice("method", method, METHODS)
+    choice("attitude", attitude, ATTITUDE_MODES)
     block_duration = _check_option("block_duration", block_duration, "s")
     output_rate = _check_option("output_rate", output_rate, "Hz")
     attenuation = _check_option("attenuation", attenuation, "dB")
@@ -77,8 +82,10 @@ def estimator_config(method: str, *, block_duration: float | None = None, output
             fail("output_rate", "None for method 'ls' (one estimate per batch)", output_rate)
         if attenuation is not None:
             fail("attenuation", "None for method 'ls' (it has no output filter)", attenuation)
+        if attitude == "on":
+            fail("attitude", "'auto' or 'off' for method 'ls' (it has no attitude stage)", attitude)
         return BatchLSConfig() if block_duration is None else BatchLSConfig(block_duration=block_duration)
-    settings: dict[str, float] = {}
+    settings: dict[str, float | str] = {"attitude": attitude}
     if block_duration is not None:
         settings["block_duration"] = block_duration
         settings["acquisition_duration"] = max(KalmanConfig.acquisition_duration, block_duration)
@@ -91,7 +98,8 @@ def estimator_config(method: str, *, block_duration: float | None = None, output
 
 def make_estimator(method: str, sample_rate: float, sensor_direction: np.ndarray, *, delay: float = 0.0,
                    start_time: float = 0.0, block_duration: float | None = None, output_rate: float | None = None,
-                   attenuation: float | None = None, polhode: str | PolhodeConfig = "off") -> Estimator:
+                   attenuation: float | None = None, polhode: str | PolhodeConfig = "off",
+                   attitude: str = "off") -> Estimator:
     """The estimator called ``method`` for data of this rate and sensor layout.
 
     Parameters
@@ -109,6 +117,8 @@ def make_estimator(method: str, sample_rate: float, sensor_direction: np.ndarray
         Time of the first sample [s].
     block_duration, output_rate, attenuation : float or None
         As in :func:`estimator_config` ([s], [Hz], [dB]).
+    attitude : str
+        As in :func:`estimator_config`.
     polhode : str or PolhodeConfig
         The polhode stage (:mod:`estimators.polhode`): ``"off"`` (default: none),
         ``"auto"`` (decided from the data; without a polhode the estimates are those of
@@ -128,7 +138,7 @@ def make_estimator(method: str, sample_rate: float, sensor_direction: np.ndarray
         as :func:`estimator_config`, and for arguments the estimator refuses (naming them).
     """
     config = estimator_config(method, block_duration=block_duration, output_rate=output_rate,
-                              attenuation=attenuation)
+                              attenuation=attenuation, attitude=attitude)
     if not isinstance(polhode, PolhodeConfig):
         polhode = PolhodeConfig(mode=choice("polhode", polhode, POLHODE_MODES))
     cls = BatchLSEstimator if method == "ls" else KalmanEstimator

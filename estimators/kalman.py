@@ -104,6 +104,7 @@ from models.phase import wrapped_phase
 from models.validation import fail
 
 from ._inputs import check_block, check_samples
+from .attitude import AttitudePath, attitude_stage
 from ._kalman_config import KalmanConfig, output_filter_taps
 from ._kalman_steps import (
     BlockRow,
@@ -215,6 +216,7 @@ class KalmanEstimator(SensorLayout):
         self._blocks_since_solve = 0
         self._solve_every = 1  # blocks between template solves
         self._noise_blocks = 1.0  # memory of the harmonic noise [blocks]
+        self._attitude: AttitudePath | None = None  # the attitude stage, unless off
 
     # ------------------------------------------------------------------ contract
     @property
@@ -224,13 +226,15 @@ class KalmanEstimator(SensorLayout):
 
     @property
     def latency(self) -> float:
-        """Half-length of the output FIR [s]; 0 before acquisition."""
-        return self.fir_delay
+        """Half-length of the output FIR, plus the attitude stage's smoothing when on [s]; 0
+        before acquisition."""
+        return self.fir_delay + (0.0 if self._attitude is None else self._attitude.delay_samples / self.sample_rate)
 
     @property
     def samples_needed(self) -> int:
         """Samples of the acquisition, plus the FIR half-length once known [1]."""
-        return self.acquisition_samples + (self._taps.size - 1) // 2
+        return self.acquisition_samples + (self._taps.size - 1) // 2 + (
+            0 if self._attitude is None else self._attitude.delay_samples)
 
     @property
     def low_frequency_columns(self) -> int:
@@ -259,6 +263,8 @@ class KalmanEstimator(SensorLayout):
     def _empty(self) -> Estimates:
         shapes = {"z0": (self.n_sensors,), "spin_drift": (), "spin_drift_std": (), "drift_probability": (),
                   "spin_phase": (), **self.mode_shapes()}
+        if self._attitude is not None:
+            shapes.update(attitude=(3,), attitude_covariance=(3, 3))
         return Estimates.empty(shapes, self.attributes)
 
     def finish(self) -> Estimates:
@@ -284,13 +290,14 @@ class KalmanEstimator(SensorLayout):
                                           self._tau)
         # MC low-pass and decimation.
         self._taps = output_filter_taps(fs, cfg, f0)
-        self._decimator = Decimator(self._taps, self.decimation, self.n_sensors)
-        self.fir_delay = 0.5 * (self._taps.size - 1) / fs
         blocks = acquisition.reshape(-1, self.block_samples, self.n_sensors)
         good = np.all(np.isfinite(blocks), axis=1)
         self._set_template(self._first_template(blocks, good))
         sigma2 = self._white_levels(blocks, good)
         self._sigma2 = sigma2  # broadband per-sample variance (relative levels for the MC noise)
+        self._attitude = self._attitude_path()
+        self._decimator = Decimator(self._taps, self.decimation, self.n_sensors)
+        self.fir_delay = 0.5 * (self._taps.size - 1) / fs
         n, k = self.n_harmonics, self.n_sensors
         self._set_noise(HarmonicNoise(np.zeros((2 * n, k), dtype=float), np.broadcast_to(sigma2, (n, k)).copy(),
                                       np.full((n, k), 2.0)))  # prior weight in blocks
@@ -330,6 +337,16 @@ class KalmanEstimator(SensorLayout):
             raise ValueError("acquisition data have no sensor without missing samples")
         self._normals.clear()
         return coef
+
+    def _attitude_path(self) -> AttitudePath | None:
+        """The attitude stage for ``config.attitude``, or None when off."""
+        cfg = self.config
+        if cfg.attitude == "off":
+            return None
+        stage = attitude_stage(coef=self._coef, n_harmonics=self.n_harmonics, s_pinv=self.s_pinv,
+                               sensor_direction=self.sensor_direction, sample_rate=self.sample_rate,
+                               bandwidth=cfg.attitude_bandwidth or self.frequency0 + cfg.band_edge)
+        return AttitudePath(stage, self._taps, self.decimation, acting=cfg.attitude == "on")
 
     def _white_levels(self, blocks: np.ndarray, good: np.ndarray) -> np.ndarray:
         """White noise level (K,) [m²] per sensor from the acquisition residuals (block-projected)."""
@@ -405,6 +422,8 @@ class KalmanEstimator(SensorLayout):
 
     def _update_template(self) -> None:
         self._mc.refresh_levels(self._noise.var, self._taps)
+        if self._attitude is not None:
+            self._attitude.update(self._coef_d, self._weight, self.block_samples, self._next_index - self.block_samples)
         new = self._solve_template()
         if new is None:
             return
@@ -462,8 +481,10 @@ class KalmanEstimator(SensorLayout):
         rhs = self._accumulate(design, zg, good)
         # Residual phasors and the phase measurement (harmonic domain).
         rho, g_cd, num, den = phase_innovation(rhs, gram, self._coef, self._coef_d, self._weight, good, complete)
+        rho_c = rho
         if den > 0:
             y = num / den
+            rho_c = rho - g_cd * y
             bank.update(theta + y, 1.0 / den)
             # Noise of each harmonic from the scatter of the phase-corrected phasors.
             self._set_noise(learn_harmonic_noise(self._noise, rho - g_cd * y, good, complete, self._noise_blocks,
@@ -479,6 +500,10 @@ class KalmanEstimator(SensorLayout):
         if self._blocks_since_solve >= self._solve_every:
             self._update_template()
             self._blocks_since_solve = 0
+        if self._attitude is not None:
+            v = self._project(np.where(good[None, :], u, 0.0)) if self._attitude.acting else None
+            u = self._attitude.block(u, design, v, rho_c, self._coef_d,
+                                     np.where(good, 1.0 / self._sigma2, 0.0), np.where(good[None, :], self._weight, 0.0))
         centres, z0 = self._decimator.push(u)
         self._collect(centres, z0, t_centre)
 
@@ -486,6 +511,10 @@ class KalmanEstimator(SensorLayout):
         """Keep the FIR outputs of a block with the filter state they are reported with."""
         if centres.size == 0:
             return
+        attitude = None
+        if self._attitude is not None:
+            z0, tilt, tilt_cov = self._attitude.rows(z0, centres)
+            attitude = (tilt, tilt_cov)
         full = np.all(np.isfinite(z0), axis=1)
         if full.all():  # the usual block: every row complete (z0[full] would be a copy of z0)
             self._mc.learn(z0 - (z0 @ self.s_pinv.T) @ self.sensor_direction.T, None)
@@ -498,7 +527,7 @@ class KalmanEstimator(SensorLayout):
         # this block: taken at the block, not at the emit, so no row depends on the chunking.
         offsets = np.zeros(self.n_sensors) if self._mc.first else self._mc.mean.copy()
         self._collected.append(BlockRow(centres, z0, t_block, x, p, drift_prob, self._mc.scale, offsets,
-                                        self._mc.band_var.copy()))
+                                        self._mc.band_var.copy(), attitude))
 
     def _emit(self) -> Estimates:
         """Output rows of everything collected since the last call (vectorised)."""

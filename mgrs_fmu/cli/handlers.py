@@ -141,7 +141,8 @@ def estimate(args: argparse.Namespace) -> int:
              "output_rate": None if args.rate is None else "--rate"}
     with _named_as_options(given), _bar(meta.n_samples, "estimate", "sample", args) as bar:
         summary = estimate_file(args.data, args.output, method=args.method, block_duration=args.block_duration,
-                                output_rate=args.rate, on_progress=checked(bar.update), polhode=args.polhode)
+                                output_rate=args.rate, on_progress=checked(bar.update), polhode=args.polhode,
+                                attitude=args.attitude)
     if args.json:
         _print_json(summary)
     else:
@@ -164,7 +165,8 @@ def compare(args: argparse.Namespace) -> int:
     total = read_sensor_data(args.data, load=False).n_samples * len(args.methods)
     with _bar(total, "compare", "sample", args) as bar:
         results = compare_file(args.data, methods=args.methods, output_dir=args.output,
-                               on_progress=checked(bar.update), polhode=args.polhode)
+                               on_progress=checked(bar.update), polhode=args.polhode,
+                               attitude=args.attitude)
     if args.json:
         _print_json(results)
     else:

@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import Any, Final, NoReturn
 
-from estimators.choices import METHODS, POLHODE_MODES
+from estimators.choices import ATTITUDE_MODES, METHODS, POLHODE_MODES
 
 __all__ = ["PAPER_SCENARIO", "UsageError", "build_parser"]
 
@@ -187,6 +187,9 @@ def _estimate(commands: Any, common: argparse.ArgumentParser) -> None:
                           help="output rate of method kf [Hz] (default 10; a divisor of the sample rate)")
     estimate.add_argument("--polhode", default="auto", choices=POLHODE_MODES,
                           help="undamped-polhode stage: decided from the data (auto, the default), on, or off")
+    estimate.add_argument("--attitude", default="auto", choices=ATTITUDE_MODES,
+                          help="attitude stage (the housing's tilt read from the spin harmonics and its systematic "
+                               "taken out of p): decided from the data (auto, the default), on, or off; kf only")
     estimate.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     estimate.set_defaults(handler="estimate")
 
@@ -207,6 +210,8 @@ def _compare(commands: Any, common: argparse.ArgumentParser) -> None:
                          help="directory for the estimate files and plots (default: out/compare)")
     compare.add_argument("--polhode", default="auto", choices=POLHODE_MODES,
                          help="undamped-polhode stage of both estimators (default: auto, decided from the data)")
+    compare.add_argument("--attitude", default="auto", choices=ATTITUDE_MODES,
+                         help="attitude stage of the Kalman filter (default: auto, decided from the data)")
     compare.add_argument("--json", action="store_true",
                          help="print the table as JSON: one object per method, keyed by its name")
     compare.set_defaults(handler="compare")

@@ -117,9 +117,10 @@ def compare_file(
     plots: bool = True,
     on_progress: Callable[[int], None] | None = None,
     polhode: str = "auto",
+    attitude: str = "auto",
 ) -> dict[str, dict[str, Any]]:
     """Run ``methods`` over ``data_path`` and score them (see the module notes); ``polhode``
-    as :func:`~mgrs_fmu.runs.estimate.estimate_file`.
+    and ``attitude`` as :func:`~mgrs_fmu.runs.estimate.estimate_file`.
 
     Estimate files go to ``output_dir/estimate_<method>.h5``, plots beside them. Returns one
     dict per method, keyed by its name: ``spin_rel_error_<T>s``, ``crlb_ratio_<T>s`` and
@@ -145,7 +146,8 @@ def compare_file(
     curves: dict[str, dict[str, np.ndarray]] = {}
     for method in methods:
         path = out_dir / f"estimate_{method}.h5"
-        summary = estimate_file(data_path, path, method=method, on_progress=on_progress, polhode=polhode)
+        summary = estimate_file(data_path, path, method=method, on_progress=on_progress, polhode=polhode,
+                                attitude=attitude)
         est = read_estimate(path)
         f_true = truth.spin_frequency(est.time)
         row = {"method": method, "rows": int(est.time.size), "real_time_factor": summary["real_time_factor"],

@@ -43,6 +43,12 @@ def _append(writer: EstimateWriter, out: Estimates) -> int:
     return len(out)
 
 
+def _readout_delay(meta) -> float:
+    """The file's anti-alias group delay [s] (0 when absent or not a finite delay)."""
+    delay = float(meta.attrs.get("antialias_group_delay", 0.0) or 0.0)
+    return delay if math.isfinite(delay) and delay >= 0 else 0.0
+
+
 def estimate_file(
     data_path: str | Path,
     output: str | Path,
@@ -53,19 +59,18 @@ def estimate_file(
     chunk_samples: int = 100_000,
     on_progress: Callable[[int], None] | None = None,
     polhode: str = "auto",
+    attitude: str = "auto",
 ) -> dict[str, Any]:
     """Estimate p and the spin frequency from ``data_path``; write ``output`` atomically.
 
-    ``polhode``: the polhode stage (:mod:`estimators.polhode`): ``"auto"`` (default: decided
-    from the data; without a polhode the estimates are those of ``"off"``, bit for bit),
-    ``"on"`` or ``"off"``.
+    ``polhode`` and ``attitude``: the polhode and attitude stages (:mod:`estimators.polhode`,
+    :mod:`estimators.attitude`): ``"auto"`` (default: decided from the data, the estimates
+    those of ``"off"`` bit for bit without a polhode or a tilt), ``"on"`` or ``"off"``.
 
     Returns a summary: batches, duration, wall time, real-time factor, method settings.
     """
     meta = read_sensor_data(data_path, load=False)
-    delay = float(meta.attrs.get("antialias_group_delay", 0.0) or 0.0)
-    if not math.isfinite(delay) or delay < 0:
-        delay = 0.0
+    delay = _readout_delay(meta)
     start = _time.perf_counter()
     estimator = None
     total = 0
@@ -76,7 +81,7 @@ def estimate_file(
                 t0 = float(chunk.time[0]) if chunk.time.size else 0.0
                 estimator = make_estimator(method, meta.sample_rate, meta.sensor_direction, delay=delay,
                                            start_time=t0, block_duration=block_duration,
-                                           output_rate=output_rate, polhode=polhode)
+                                           output_rate=output_rate, polhode=polhode, attitude=attitude)
             n_out += _append(writer, estimator.step(chunk.z))
             total += chunk.z.shape[0]
             if on_progress is not None:

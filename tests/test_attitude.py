@@ -1,0 +1,138 @@
+"""The attitude stage (estimators.attitude): the layout's tilt geometry against the plant's
+own attitude gradients, the spin axis from a template, "auto" on data without a tilt, and
+the tilt read and its systematic taken out on data with attitude jitter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from estimators.attitude import TiltGeometry, spin_axis
+from estimators.base import Estimates
+from estimators.factory import estimator_config, make_estimator
+from estimators.kalman import KalmanConfig
+from models.plant import Plant
+from models.scenario_toml import load_scenario
+from models.validation import InputError
+
+PAPER = "scenarios/paper.toml"
+
+
+def _scenario(jitter: float, duration: float, l_max: int = 1000):
+    sc = load_scenario(PAPER).replace("attitude", jitter_asd=jitter, jitter_corner=1.0)
+    return sc.replace("simulation", duration=duration).replace("testmass", l_max=l_max)
+
+
+def _gradients(plant: Plant):
+    coef = plant.readout.series.coefficients[:, :, :, 0]  # (Q, K, N+1): L0 and d/dα along housing axes
+    return coef[0], coef[1:]
+
+
+def test_a_rotation_moves_each_sensors_harmonics_by_its_longitude_change():
+    """The plant's attitude gradients (central differences, 1 µrad) against the layout's
+    geometry: a rotation e moves harmonic n of sensor k by i n L0 δφ^k(e) plus a part along
+    the latitude change δθ^k(e) alone. About the spin axis it is i n L0 exactly; across
+    δθ^k (where the latitude does not move) it is the longitude part exactly. The central
+    difference's error is ~(l ε)²/6 ≈ 2e-7 relative at l = 1000, ε = 1e-6: 1e-6 asked."""
+    plant = Plant(_scenario(30e-6, 1.0, l_max=300), seed=1)
+    l0, grad = _gradients(plant)
+    n = np.arange(l0.shape[1])[None, :]
+    geo = TiltGeometry.of(plant.readout.sensor_direction, np.array([0.0, 0.0, 1.0]))
+    about_spin = np.einsum("h,hkn->kn", geo.axes[:, 2], grad)
+    assert np.linalg.norm(about_spin - 1j * n * l0) <= 1e-6 * np.linalg.norm(about_spin)
+    lat = geo.lat[:, :2]
+    across = np.column_stack([-lat[:, 1], lat[:, 0]]) / np.linalg.norm(lat, axis=1)[:, None]
+    along = np.einsum("ha,hkn,ka->kn", geo.axes[:, :2], grad, across)
+    expected = 1j * n * l0 * np.einsum("ka,ka->k", geo.lon[:, :2], across)[:, None]
+    scale = np.linalg.norm(grad[:2], axis=(0, 2))
+    assert np.all(np.linalg.norm(along - expected, axis=1) <= 1e-6 * scale)
+
+
+def test_the_spin_axis_comes_from_the_first_harmonic():
+    """S†a × S†b of the first harmonic's cos and sin parts is the spin axis: its error is
+    the shape's share of the first harmonic seen through S† (l >= 2, m = 1, ~30/l nm
+    against the 300 nm offset). Measured 0.025 rad for this axis tilted 20° in the
+    icosahedral layout (4e-5 rad along the housing's z, where the layout's symmetry cancels
+    it): a limit of the stage's geometry, 0.05 rad asked."""
+    axis = np.array([0.3, -0.2, 1.0]) / np.linalg.norm([0.3, -0.2, 1.0])
+    plant = Plant(_scenario(0.0, 1.0, l_max=300).replace("spin", axis=axis.tolist()), seed=1)
+    l0, _ = _gradients(plant)
+    s = plant.readout.sensor_direction
+    # the estimator's template: z ⊃ a cos φ + b sin φ for the line L e^{-iφ} + c.c.
+    a, b = 2 * l0[:, 1].real, 2 * l0[:, 1].imag
+    found = spin_axis(a, b, np.linalg.pinv(s))
+    assert np.arccos(min(1.0, abs(found @ axis))) < 0.05
+    assert found @ axis > 0  # right-handed with the phase
+
+
+def _run(plant: Plant, attitude: str, seconds: float):
+    chunk = plant.step(int(seconds * plant.scenario.sensors.sample_rate))
+    est = make_estimator("kf", plant.scenario.sensors.sample_rate, plant.readout.sensor_direction,
+                         delay=plant.readout_delay, attitude=attitude)
+    out = Estimates.concatenate([est.step(chunk.z), est.finish()], est.step(np.zeros((0, 12))))
+    return out, chunk, est
+
+
+def test_auto_without_a_tilt_gives_the_estimates_of_off_bit_for_bit():
+    """No jitter: the stage gathers its statistics, never stands above the noise, and
+    changes nothing; its tilt rows are NaN."""
+    off, _, _ = _run(Plant(_scenario(0.0, 30.0), seed=3), "off", 30.0)
+    auto, _, _ = _run(Plant(_scenario(0.0, 30.0), seed=3), "auto", 30.0)
+    for name in ("time", "p", "p_covariance", "spin_frequency", "spin_frequency_std"):
+        assert np.array_equal(getattr(off, name), getattr(auto, name)), name
+    assert np.all(np.isnan(auto.extras["attitude"]))
+    assert "attitude" not in off.extras
+
+
+@pytest.fixture(scope="module")
+def jitter_run():
+    plant = Plant(_scenario(30e-6, 90.0), seed=2)
+    return plant, _run(plant, "auto", 90.0), _run(Plant(_scenario(30e-6, 90.0), seed=2), "off", 90.0)
+
+
+def _filtered(series: np.ndarray, taps: np.ndarray, index: np.ndarray) -> np.ndarray:
+    return np.stack([np.convolve(series[:, a], taps, mode="same") for a in range(series.shape[1])], 1)[index]
+
+
+def test_the_tilt_is_read_to_scale_and_the_systematic_leaves_the_mc(jitter_run):
+    """30 µrad/√Hz jitter (1 Hz corner), 90 s: once the latitude template stands (10 s of
+    blocks), the tilt follows the plant's attitude (through the same output filter) with
+    the scale of the truth within 5% per axis (measured 1.5% and 3% at 300 s) and an error
+    far below the jitter; the MC error's variance across 0.01–1 Hz falls by more than half
+    on both tilted axes against "off" (measured: ASD 3.4× → 1.4× the floor on x)."""
+    plant, (est, chunk, kf), (off, _, kf_off) = jitter_run
+    fs = plant.scenario.sensors.sample_rate
+    taps = kf.output_filter
+    index = np.rint((est.time + plant.readout_delay) * fs).astype(int)
+    h = (taps.size - 1) // 2
+    late = (est.time > 30.0) & (index >= h) & (index < chunk.z.shape[0] - h)
+    tilt = est.extras["attitude"][late]
+    assert np.all(np.isfinite(tilt))
+    truth = _filtered(chunk.attitude, taps, index[late])
+    for a in range(2):
+        scale = tilt[:, a] @ truth[:, a] / (truth[:, a] @ truth[:, a])
+        assert abs(scale - 1.0) < 0.05, (a, scale)
+        assert np.std(tilt[:, a] - truth[:, a]) < 0.2 * np.std(truth[:, a])
+    cov = est.extras["attitude_covariance"][late]
+    assert np.all(np.isnan(cov[:, 2, 2])) and np.all(cov[:, 0, 0] > 0)
+    err_on = est.p[late] - _filtered(chunk.p, taps, index[late])
+    index_off = np.rint((off.time + plant.readout_delay) * fs).astype(int)
+    late_off = (off.time > 30.0) & (index_off >= h) & (index_off < chunk.z.shape[0] - h)
+    err_off = off.p[late_off] - _filtered(chunk.p, kf_off.output_filter, index_off[late_off])
+    power_on, power_off = _band_power(err_on), _band_power(err_off)
+    assert np.all(power_on[:2] < 0.5 * power_off[:2]), (power_on, power_off)
+
+
+def _band_power(err: np.ndarray) -> np.ndarray:
+    """Mean PSD (3,) [m²/Hz] of 10 Hz rows across 0.05–1 Hz (Welch, 20 s segments)."""
+    f, psd = scipy.signal.welch(err - err.mean(axis=0), fs=10.0, nperseg=200, axis=0)
+    return psd[(f >= 0.05) & (f <= 1.0)].mean(axis=0)
+
+
+def test_the_batch_estimator_refuses_an_attitude_stage_it_has_not():
+    with pytest.raises(InputError, match="attitude"):
+        estimator_config("ls", attitude="on")
+    assert estimator_config("ls", attitude="auto") == estimator_config("ls")
+    with pytest.raises(InputError, match="attitude"):
+        KalmanConfig(attitude="sometimes")
