@@ -1,32 +1,42 @@
-"""The attitude stage shared by the estimators: the housing's tilt read from the spin
-harmonics, and its systematic taken out of the harmonic model and of the MC.
+"""The attitude stage of the Kalman estimator: the housing's tilt read from the spin
+harmonics, and its systematic (paper Sec. V.B, Eq. 16–18) taken out of the harmonic model
+and of the MC.
 
 A small rotation α of the housing (the sensors' directions move by α × ŝ^k) moves every
 sensor's longitude φ^k and latitude θ^k on the spinning shape. With the spin axis ŝ (of the
-estimator's phase, right-handed) the layout gives both, per unit rotation about an axis e:
+estimator's phase, right-handed; :func:`spin_axis`) the layout gives both, per unit
+rotation about an axis e (:class:`TiltGeometry`):
 
     δφ^k = e·(ŝ − cos θ^k ŝ^k) / sin²θ^k,   δθ^k = −e·(ŝ^k × ŝ) / sin θ^k.
 
 A sensor's template T^k depends on φ^k − φ (the body turns under it), so the longitude
 part of a rotation is −δφ^k ∂T^k/∂φ: known from the template alone, which fixes the tilt's
-scale. The latitude part δθ^k Λ^k(φ), Λ^k = ∂T^k/∂θ, is a property of the shape: learnt
-here as the template is, by least squares over the blocks against the tilt measured (its
-normal equations per sensor, a weak prior towards zero). A rotation about ŝ shifts every
-longitude alike: it is the spin phase and is kept only as the phase jitter within a block.
+scale. The latitude part δθ^k Λ^k(φ), Λ^k = ∂T^k/∂θ, is a property of the shape, learnt
+from the data (:meth:`AttitudeStage.update`): the whitened residual phasors of the latest
+blocks carry the two tilts' signature as the leading pair of their second moment (the
+common phase, which the phase filter takes, projected out), mixed by an unknown 2×2 matrix
+and a common-phase part; the known longitude part of every sensor fixes both. A rotation
+about ŝ shifts every longitude alike: it is the spin phase, kept only as the phase jitter
+within a block.
 
-Per sample t the residual of the K sensors (the low-frequency subspace projected out, so
-the MC motion does not enter) is fitted by the three rotation gradients: normal equations
-A_t α = b_t, weights 1/σ_k². Smoothed by a low-pass of bandwidth ``bandwidth`` (a local
-least-squares fit, streamed across blocks, so the samples leave the stage that many taps
-late), they give α̂(t): its modulation of the harmonics is subtracted from the residual
-the MC is read from, which removes the tilt's lines aliased onto the MC band (a tilt at
-n f_s ± f moves harmonic n's line to f), and α̂(t) is low-passed with the MC.
+Per sample the residual of the K sensors (the low-frequency subspace projected out, so the
+MC motion does not enter) is fitted by the three rotations' gradients, weights 1/σ_k²;
+the normal equations, smoothed by a low-pass (a local least-squares fit, streamed across
+blocks, so the samples leave the stage half its length late), give α̂(t). Its modulation
+of the harmonics is subtracted from the residual the MC is read from, which removes the
+tilt's lines aliased onto the MC band (a tilt at n f_s ± f moves harmonic n's line to f),
+and α̂(t) goes through the MC's own output filter into the rows.
 
-The zonal (n = 0) part of a shape does not turn with the spin: a tilt moves each sensor's
-constant by Λ_0^k δθ^k (paper Eq. 16–18), part of it along the MC directions. That
-response, H (K, 2) on the two tilt axes, is learnt from the MC path's rows by least squares
-of the rows' first differences against those of α̂ (differencing whitens the MC motion,
-which is red and does not follow the tilt), and H α̂ is taken off z_0 before p̂ = S† z_0.
+The zonal (n = 0) part of the shape does not turn with the spin: a tilt moves each sensor's
+constant by d^k δθ^k, part of it along the MC directions. The K scalars d^k are learnt from
+the cross-sensor residual (I − S S†) z_0, in which the MC motion does not enter
+(:meth:`AttitudeStage.correct_rows`), and d^k δθ^k is taken off z_0 before p̂ = S† z_0.
+The one combination the residual cannot see, d^k ∝ sin θ^k, is the MC offset along the
+spin axis, whose tilt response b ŝ × α is an MC shift: it stays in p̂.
+
+Nothing changes before the learnt signature stands above the noise (:attr:`AttitudeStage.
+calibrated`); :class:`AttitudePath` runs the stage in an estimator's MC path from the start
+(``"on"``) or from then (``"auto"``, which without a tilt leaves the estimates as they are).
 """
 
 from __future__ import annotations
@@ -109,10 +119,9 @@ class AttitudeStage:
         self._pending_u = np.zeros((self.half, k))  # residuals still waiting for their α̂
         self._pending_v = np.zeros((self.half, 3 * k))  # and their gradients
         self._started = False
-        self._zonal_gram = np.zeros((k, k))
-        self._zonal_rhs = np.zeros(k)
+        self._zonal_gram = np.zeros((2 * k, 2 * k))
+        self._zonal_rhs = np.zeros(2 * k)
         self._zonal_rows = 0
-        self._last_row: tuple[np.ndarray, np.ndarray] | None = None
         self._residual_map = np.eye(k) - sensor_direction @ np.linalg.pinv(sensor_direction)  # I − S S†
         self.zonal = np.zeros(k)  # d^k: each sensor's zonal term per rad of its latitude [m/rad]
         self.information = np.zeros((3, 3))  # mean per-sample A of the last block [1/rad²]
@@ -242,8 +251,8 @@ class AttitudeStage:
 
         Each sensor's zonal term moves with its own latitude, d^k δθ^k(α): K scalars d^k,
         learnt from the cross-sensor residual (I − S S†) z_0, in which the MC motion does
-        not enter, by least squares on first differences of the rows (the static offsets
-        drop out). The one combination the residual cannot see, d^k ∝ sin θ^k (the MC
+        not enter, by least squares on the rows with a constant per sensor (the static
+        offsets). The one combination the residual cannot see, d^k ∝ sin θ^k (the MC
         offset along the spin axis, whose response is an MC shift), is left at zero.
         """
         beta = alpha[:, :2] @ self.geometry.lat[:, :2].T  # δθ^k of each row (r, K)
@@ -254,19 +263,15 @@ class AttitudeStage:
         if not self.calibrated:  # no latitude template yet: the tilt is not yet to scale
             return out
         good = np.all(np.isfinite(z0), axis=1) & np.all(np.isfinite(beta), axis=1)
-        rows_z, rows_b = z0[good], beta[good]
-        if self._last_row is not None and rows_z.shape[0]:
-            rows_z = np.concatenate([self._last_row[0][None], rows_z])
-            rows_b = np.concatenate([self._last_row[1][None], rows_b])
-        if rows_z.shape[0] >= 2:
-            dz, db = np.diff(rows_z, axis=0), np.diff(rows_b, axis=0)
-            resid = self._residual_map
-            self._zonal_gram += np.einsum("ti,ij,tj->ij", db, resid, db)
-            self._zonal_rhs += np.einsum("ti,ij,tj->i", db, resid, dz)
-            self._zonal_rows += dz.shape[0]
-            self.zonal = np.linalg.lstsq(self._zonal_gram, self._zonal_rhs, rcond=1e-8)[0]
-        if rows_z.shape[0]:
-            self._last_row = (rows_z[-1].copy(), rows_b[-1].copy())
+        if good.any():
+            k = z0.shape[1]
+            x = np.concatenate([beta[good][:, :, None] * np.eye(k)[None], np.broadcast_to(np.eye(k), (int(good.sum()), k, k))],
+                               axis=2)  # (r, K, 2K): d^k δθ^k plus a constant per sensor
+            rx = np.einsum("ij,tjm->tim", self._residual_map, x)
+            self._zonal_gram += np.einsum("tim,tin->mn", x, rx)
+            self._zonal_rhs += np.einsum("tim,ti->m", rx, z0[good])
+            self._zonal_rows += int(good.sum())
+            self.zonal = np.linalg.lstsq(self._zonal_gram, self._zonal_rhs, rcond=1e-10)[0][:k]
         return out
 
     def housing(self, alpha: np.ndarray) -> np.ndarray:
