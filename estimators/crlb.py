@@ -21,7 +21,7 @@ from models.validation import InputShapeError, fail, integer, positive
 from ._inputs import per_channel
 from ._polhode_search import distinct_lines
 
-__all__ = ["HarmonicInformation", "crlb_from_asd", "harmonic_information", "spin_frequency_crlb"]
+__all__ = ["HarmonicInformation", "PhaseNoiseBound", "crlb_from_asd", "harmonic_information", "spin_frequency_crlb"]
 
 
 def spin_frequency_crlb(
@@ -127,6 +127,54 @@ class HarmonicInformation(NamedTuple):
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.sqrt(12.0 * self.sample_rate**2
                            / ((2.0 * math.pi) ** 2 * n * (n * n - 1.0) * self.information))
+
+
+class PhaseNoiseBound(NamedTuple):
+    """The spin-frequency bound of a record whose phase carries, besides the harmonics'
+    white noise (``information``), a common phase noise of its own: the housing's rotation
+    about the spin axis, which the sensors cannot tell from the spin phase.
+
+    The phase is taken in blocks of ``block`` [s]: each block's mean phase has the white
+    part's variance 1/(I·M) (M samples a block, I the per-sample information) and the
+    rotation's block means, whose covariance across blocks is the sample autocovariance of
+    ``phase_noise`` (its block means over the whole record, taken as stationary; the biased
+    estimate, which keeps the covariance positive semi-definite). The bound
+    is the generalised-least-squares variance of the phase's slope over the blocks of the
+    duration: the Cramér–Rao bound of a Gaussian phase noise with that covariance.
+
+    information : HarmonicInformation; phase_noise : ``(N,)`` the rotation [rad] at the
+    sample rate; block [s].
+    """
+
+    information: HarmonicInformation
+    phase_noise: np.ndarray
+    block: float = 1.0
+
+    @property
+    def noise(self) -> np.ndarray:
+        """The harmonics' noise, as :attr:`HarmonicInformation.noise`."""
+        return self.information.noise
+
+    def bound(self, duration: float | npt.ArrayLike) -> np.ndarray:
+        """The bound on the spin frequency for ``duration`` [s] (one value per duration) [Hz]."""
+        fs = self.information.sample_rate
+        m = max(1, round(self.block * fs))
+        n_blocks = self.phase_noise.size // m
+        means = self.phase_noise[: n_blocks * m].reshape(n_blocks, m).mean(axis=1)
+        means = means - means.mean()
+        white = 1.0 / (self.information.information * m)
+        out = []
+        for t in np.atleast_1d(np.asarray(duration, dtype=float)):
+            b = int(min(n_blocks, math.floor(t / self.block)))
+            if b < 2:
+                out.append(math.nan)
+                continue
+            lag = np.array([np.dot(means[: n_blocks - j], means[j:]) for j in range(b)]) / n_blocks  # biased: PSD
+            cov = scipy.linalg.toeplitz(lag) + white * np.eye(b)
+            h = np.column_stack([np.ones(b), np.arange(b) * self.block])
+            info = h.T @ scipy.linalg.solve(cov, h)
+            out.append(math.sqrt(scipy.linalg.solve(info, np.eye(2))[1, 1]) / (2.0 * math.pi))
+        return np.asarray(out) if np.ndim(duration) else np.asarray(out[0])
 
 
 def harmonic_information(

@@ -136,3 +136,47 @@ def test_the_batch_estimator_refuses_an_attitude_stage_it_has_not():
     assert estimator_config("ls", attitude="auto") == estimator_config("ls")
     with pytest.raises(InputError, match="attitude"):
         KalmanConfig(attitude="sometimes")
+
+
+def test_the_spin_bound_counts_the_rotation_about_the_spin_axis_as_phase_noise():
+    """PhaseNoiseBound: with no rotation it is the harmonics' bound taken on 1 s block
+    means (B blocks for N samples: within 2/B², measured 1.3e-3 at 20 s, 5e-5 at 100 s);
+    with a white rotation of known variance per block it is ordinary least squares with
+    that variance added (the slope's 12σ²/(T_b² B(B²−1))), to the scatter of the sample
+    autocovariance at lags >= 1 (~1/√400 per lag for 400 blocks): measured 1.1%, 10% asked."""
+    from estimators.crlb import HarmonicInformation, PhaseNoiseBound
+
+    fs, info = 100.0, 1e6
+    white = HarmonicInformation(np.zeros((1, 1)), np.zeros((1, 1)), info, fs)
+    quiet = PhaseNoiseBound(white, np.zeros(int(400 * fs)))
+    for t in (20.0, 100.0):
+        assert quiet.bound(t) == pytest.approx(white.bound(t), rel=2.0 / (t * t))
+    rng = np.random.default_rng(5)
+    per_block = rng.standard_normal(400)
+    per_block = (per_block - per_block.mean()) / per_block.std() * 1e-3  # variance exactly 1e-6 rad²
+    noisy = PhaseNoiseBound(white, np.repeat(per_block, int(fs)))
+    b = 20
+    sigma2 = 1e-6 + 1.0 / (info * fs)
+    expected = np.sqrt(12.0 * sigma2 / (b * (b * b - 1.0))) / (2.0 * np.pi)
+    # the sample autocovariance at lags >= 1 of a finite white record is not 0: its scatter
+    # ~1/sqrt(400) per lag moves the bound by a few percent
+    assert noisy.bound(float(b)) == pytest.approx(expected, rel=0.1)
+
+
+def test_compare_scores_the_spin_against_the_bound_with_the_rotation_and_writes_the_tilt(tmp_path):
+    """A 40 s file with 30 µrad/√Hz jitter through `mgrs compare`'s library call: the bound
+    counts the rotation about the spin axis (truth/attitude along the file's spin_axis), so
+    the Kalman spin at 20 s is within 2× of it (measured 0.88 at 300 s, seed 1; without the
+    rotation counted, 6.1×), and the estimate file carries the tilt rows."""
+    import h5py
+
+    from mgrs_fmu.runs.compare import compare_file
+    from mgrs_fmu.runs.simulate import simulate_to_file
+
+    data = tmp_path / "jitter.h5"
+    simulate_to_file(_scenario(30e-6, 40.0), data, seed=1)
+    result = compare_file(data, methods=["kf"], output_dir=tmp_path / "out", plots=False, polhode="off")["kf"]
+    assert result["crlb_ratio_20s"] < 2.0, result["crlb_ratio_20s"]
+    with h5py.File(result["estimate_file"]) as f:
+        assert f["attitude"].shape == (f["p"].shape[0], 3)
+        assert f["attitude_covariance"].shape == (f["p"].shape[0], 3, 3)

@@ -8,7 +8,10 @@ against the file's ``truth/`` group:
   harmonic amplitudes and the noise at each harmonic (:func:`estimators.metrics.harmonic_information`
   on the first ``bound_span`` seconds, phases from ``truth/spin_phase``), so it holds for
   coloured noise and data from any source; with ``truth/polhode_phase`` the polhode lines
-  are fitted too and bring their information (f_p unknown), instead of counting as noise.
+  are fitted too and bring their information (f_p unknown), instead of counting as noise;
+  with ``truth/attitude`` and the attribute ``spin_axis`` the housing's rotation about the
+  spin axis, which the sensors cannot tell from the spin phase, counts as the phase noise
+  it is (:class:`estimators.crlb.PhaseNoiseBound`).
 - MC: ASD of p̂ − p per decade over the noise floor √diag((SᵀS)⁻¹)·ASD_sensor (paper
   Eq. 25; the sensor ASD from the attribute ``noise_asd`` when the file states it, else
   the median noise at the harmonics). p is the truth seen through the method's output
@@ -34,6 +37,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from estimators.crlb import PhaseNoiseBound
 from estimators.metrics import (
     asd_log,
     asd_ratio_by_decade,
@@ -82,7 +86,23 @@ def _bound_information(path: Path, fs: float, span: float):
         polhode = None if polhode is None else np.asarray(polhode[:n], dtype=float)
     if polhode is not None and np.ptp(np.unwrap(polhode)) == 0.0:
         polhode = None  # no polhode motion (θ_p = 0): the harmonics alone
-    return harmonic_information(z, np.unwrap(phase), fs, f0, polhode_phase=polhode)
+    information = harmonic_information(z, np.unwrap(phase), fs, f0, polhode_phase=polhode)
+    rotation = _spin_rotation(path)
+    return information if rotation is None else PhaseNoiseBound(information, rotation)
+
+
+def _spin_rotation(path: Path) -> np.ndarray | None:
+    """The housing's rotation about the spin axis [rad] (truth/attitude along the file's
+    ``spin_axis``), the phase noise the spin's bound counts; None without either."""
+    with h5py.File(path, "r") as f:
+        attitude = f["truth"].get("attitude")
+        axis = f.attrs.get("spin_axis")
+        if attitude is None or axis is None:
+            return None
+        axis = np.asarray(axis, dtype=float).ravel()
+        if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.any(axis):
+            return None
+        return np.asarray(attitude[:], dtype=float) @ (axis / np.linalg.norm(axis))
 
 
 def _spin_scores(est, truth_f: np.ndarray, bound, checkpoints: Sequence[float]) -> dict[str, Any]:
