@@ -9,7 +9,13 @@ one scenario (shape realisation, sensor layout, spin axis) and a few environment
 - **attitude jitter** through Eq. 16–18: the zonal slope of every sensor
   (:func:`models.systematics.attitude_coupling`) through S†, times the attitude ASD (white,
   or rolling off above ``attitude_corner``); the paper's order of magnitude, 300 nm/rad of
-  Eq. 18, is listed beside it;
+  Eq. 18, is listed beside it; and what the Kalman filter's attitude stage
+  (:mod:`estimators.attitude`) leaves of it (:func:`attitude_after_stage`): the one zonal
+  response it cannot learn, dz^k/d cos ξ^k equal at every sensor (the MC offset along the
+  spin axis, whose tilt response is an MC shift), and the tilt's own noise at its
+  Cramér–Rao bound through the zonal slope. That line is beside the total, not in it (the
+  total is that of the estimators without the stage); :func:`attitude_limits` gives the
+  attitude ASD that keeps the MC within 10% of the sensor floor with and without it;
 - **angular rate** (spacecraft rotation or polhode decay) against the 0.6 µrad/s limit: an
   angle drifting at rate ω sweeps each sensor across the zonal harmonics, so harmonic l
   becomes a line at f_l = ω l / 2π of amplitude a_l = |A_l0| c_l0 |P_l(cos ξ)|, with
@@ -43,6 +49,7 @@ from .systematics import (
     angular_rate_limit,
     attitude_coupling,
     attitude_sensitivity_rss,
+    scenario_tilt_bound,
 )
 from .testmass import TestMassShape
 from .validation import non_negative
@@ -147,10 +154,74 @@ def error_budget(scenario, inputs: BudgetInputs | None = None,
     thermal = inp.expansion_coefficient * tm.radius**2 * inp.gradient_asd
     out.append(Contribution("temperature gradient", "change of A_10 = α G R²/c_10, read as p along the spin axis",
                             np.full((f.size, 3), thermal) * np.abs(e)[None, :]))
-    total = np.sqrt(sum(c.asd**2 for c in out if c.name != "attitude (Eq. 18 RSS)"))
+    residual, tilt_noise = attitude_after_stage(scenario)
+    after = np.sqrt((att[:, None] * np.sqrt(np.sum(residual**2, axis=1))[None, :]) ** 2 + tilt_noise[None, :] ** 2)
+    out.append(Contribution(AFTER_STAGE, "what the attitude stage leaves: the MC offset along the spin axis "
+                            "(its response an MC shift) and the tilt's noise at its bound", after))
+    beside = ("attitude (Eq. 18 RSS)", AFTER_STAGE)
+    total = np.sqrt(sum(c.asd**2 for c in out if c.name not in beside))
     out.append(Contribution("total", "root-sum-square of the above but the Eq. 18 line (the order-of-magnitude "
-                            "form of the attitude line)", total))
+                            "form of the attitude line) and the line after the attitude stage", total))
     return f, out
+
+
+AFTER_STAGE = "attitude after the stage"
+
+
+def attitude_after_stage(scenario) -> tuple[np.ndarray, np.ndarray]:
+    """What the attitude stage leaves of the attitude systematic: the MC transfer (3, 3)
+    [m/rad] of the zonal response it cannot learn, and the MC error ASD (3,) [m/√Hz] of the
+    tilt's noise at its Cramér–Rao bound through the full zonal transfer.
+
+    The stage learns each sensor's zonal response d^k δθ^k from the cross-sensor residual
+    by least squares of minimum norm; the combination the residual cannot see is
+    d^k ∝ sin ξ^k (dz^k/d cos ξ^k equal at every sensor), which it leaves whole.
+    """
+    from .plant import build_shape, sensor_direction
+
+    shape = build_shape(scenario)
+    s = sensor_direction(scenario)
+    e = np.asarray(scenario.spin.axis, dtype=float)
+    e = e / np.linalg.norm(e)
+    coupling = attitude_coupling(shape, s, e)  # (K, 3) = dz/dcos ξ^k · dcos ξ^k/dα
+    dcos = np.stack([np.cross(np.eye(3)[j], s) @ e for j in range(3)], axis=1)
+    slope = np.einsum("kj,kj->k", coupling, dcos) / np.maximum(np.einsum("kj,kj->k", dcos, dcos), 1e-300)
+    sin_xi = np.sqrt(np.clip(1.0 - (s @ e) ** 2, 0.0, 1.0))
+    d = -slope * sin_xi  # per unit latitude change
+    u = sin_xi / np.linalg.norm(sin_xi)
+    kept = -(u * (u @ d)) / np.maximum(sin_xi, 1e-12)  # back to dz/dcos ξ
+    pinv = pseudo_inverse(s)
+    residual = pinv @ (kept[:, None] * dcos)
+    bound = scenario_tilt_bound(scenario)
+    transfer = pinv @ coupling  # (3, 3) per housing rotation
+    along = transfer @ bound.axes.T  # (3, 2) per rad along the tilt's principal axes
+    noise = np.sqrt((along**2) @ bound.asd**2)
+    return residual, noise
+
+
+def attitude_limits(scenario, excess: float = 0.1) -> dict[str, float]:
+    """The attitude ASD (white, per axis) [rad/√Hz] that keeps the MC error within
+    ``excess`` of the sensor floor on every axis, without the attitude stage and with it
+    (its residual and the tilt's noise, :func:`attitude_after_stage`); inf when nothing
+    limits it."""
+    from .plant import build_shape, sensor_direction
+
+    s = sensor_direction(scenario)
+    e = np.asarray(scenario.spin.axis, dtype=float)
+    floor = scenario.sensors.noise_asd * np.sqrt(np.sum(pseudo_inverse(s) ** 2, axis=1))
+    room = ((1.0 + excess) ** 2 - 1.0) * floor**2  # (3,) power the attitude may add
+    full = pseudo_inverse(s) @ attitude_coupling(build_shape(scenario), s, e / np.linalg.norm(e))
+    residual, noise = attitude_after_stage(scenario)
+
+    def limit(transfer: np.ndarray, fixed: np.ndarray) -> float:
+        gain = np.sqrt(np.sum(transfer**2, axis=1))
+        left = room - fixed**2
+        if np.any(left <= 0):
+            return 0.0
+        with np.errstate(divide="ignore"):
+            return float(np.min(np.where(gain > 0, np.sqrt(left) / gain, np.inf)))
+
+    return {"without_stage_rad_rthz": limit(full, np.zeros(3)), "with_stage_rad_rthz": limit(residual, noise)}
 
 
 def _swept_shape(shape: TestMassShape, directions: np.ndarray, spin_axis: np.ndarray, rate: float,

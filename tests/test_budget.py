@@ -125,3 +125,28 @@ def test_error_budget_scenario_runs(tmp_path):
                        + "\n[attitude]\njitter_asd = 5e-6\njitter_corner = 0.5\n")
     _, inputs = load_budget(sc_file)
     assert inputs.attitude_asd == 5e-6 and inputs.attitude_corner == 0.5
+
+
+def test_what_the_attitude_stage_leaves_is_the_spin_axis_offset_and_the_tilt_noise():
+    """The line after the attitude stage: the zonal response the stage cannot learn is the
+    one with dz/d cos ξ equal at every sensor, the MC offset along the spin axis, whose MC
+    transfer is c [ŝ]× (a shift across the spin axis, none along it; ŝ = z here, so
+    [[0, −c, 0], [c, 0, 0], [0, 0, 0]] to round-off); with the tilt's noise at its bound it
+    relaxes the attitude ASD that keeps the MC within 10% of the floor (3.06 → 28.4 µrad/√Hz
+    measured on the paper's scenario), and the line sits beside the total, not in it."""
+    from models.budget import AFTER_STAGE, attitude_after_stage, attitude_limits
+
+    scenario = load_scenario(ROOT / "scenarios" / "paper.toml")
+    residual, noise = attitude_after_stage(scenario)
+    c = residual[1, 0]
+    expected = np.array([[0.0, -c, 0.0], [c, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    assert np.abs(residual - expected).max() <= 1e-9 * np.abs(residual).max()
+    assert np.all(noise[:2] > 0) and noise[2] < 1e-6 * noise[:2].min()
+    limits = attitude_limits(scenario)
+    assert limits["with_stage_rad_rthz"] > 3 * limits["without_stage_rad_rthz"] > 0
+    _, lines = _lines(scenario, attitude_asd=limits["with_stage_rad_rthz"])
+    floor = lines["sensor noise"][0]
+    after = lines[AFTER_STAGE][0]
+    assert np.max(np.sqrt(floor**2 + after**2) / floor) == pytest.approx(1.1, rel=1e-9)
+    others = [name for name in lines if name not in ("total", "attitude (Eq. 18 RSS)", AFTER_STAGE)]
+    assert np.allclose(lines["total"], np.sqrt(sum(lines[n] ** 2 for n in others)), rtol=1e-12)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from models.budget import BudgetInputs, budget_requirements, error_budget
+from models.budget import BudgetInputs, attitude_limits, budget_requirements, error_budget
 from models.scenario import Scenario
 from models.scenario_toml import load_scenario
 
@@ -65,6 +65,7 @@ def run_budget(scenario: Scenario, inputs: BudgetInputs, *, output: str | Path |
         "total_max_m_rthz": total.band_max(),
         "meets_requirement": bool(total.band_max() <= lines["science requirement"]),
         "within_optical_path_budget": bool(total.band_max() <= lines["optical-path budget"]),
+        "attitude_within_10pct_of_floor": attitude_limits(scenario),
     }
     if output is not None:
         out_dir = Path(output)
@@ -103,4 +104,7 @@ def format_budget(s: dict[str, Any]) -> str:
     rows.append(f"total {s['total_max_m_rthz'] * 1e12:.3g} pm/sqrt(Hz): requirement {req:g} "
                 f"{'met' if s['meets_requirement'] else 'NOT met'}; optical-path budget {opt:g} "
                 f"{'met' if s['within_optical_path_budget'] else 'NOT met'}")
+    lim = s["attitude_within_10pct_of_floor"]
+    rows.append(f"attitude ASD keeping the MC within 10% of the floor: {lim['without_stage_rad_rthz'] * 1e6:.3g} "
+                f"urad/sqrt(Hz) without the attitude stage, {lim['with_stage_rad_rthz'] * 1e6:.3g} with it")
     return "\n".join(rows)
