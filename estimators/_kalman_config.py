@@ -52,7 +52,7 @@ class KalmanConfig:
         Start from this spin frequency (checked against the data) instead of the FFT
         acquisition [Hz].
     attitude : str
-        The attitude stage (:mod:`estimators.attitude`): ``"off"``, ``"on"`` or ``"auto"``
+        The attitude stage (:mod:`estimators.attitude_stage`): ``"off"``, ``"on"`` or ``"auto"``
         (on when the acquisition shows a tilt).
     attitude_bandwidth : float or None
         Pass band of the tilt's per-sample fit [Hz]; None: the spin frequency plus

@@ -1,6 +1,6 @@
 """The names a caller chooses an estimator by: the methods of :func:`estimators.factory.make_estimator`
 and the modes of the polhode stage (:class:`estimators.polhode.PolhodeConfig`) and of the
-attitude stage (:mod:`estimators.attitude`). One list of
+attitude stage (:mod:`estimators.attitude_stage`). One list of
 each, for every caller (the command line, the runs, the FMUs, the scenarios) to check
 against; importing them imports nothing else.
 """

@@ -55,7 +55,7 @@ def estimator_config(method: str, *, block_duration: float | None = None, output
     attenuation : float or None
         ``kf`` only: stop-band attenuation of the output filter [dB]; None: the default (100 dB).
     attitude : str
-        The attitude stage (:mod:`estimators.attitude`): ``"off"`` (default), ``"on"`` or
+        The attitude stage (:mod:`estimators.attitude_stage`): ``"off"`` (default), ``"on"`` or
         ``"auto"`` (on when the data show a tilt). The batch estimator has none: ``"auto"``
         is ``"off"`` for it and ``"on"`` is refused.
 

@@ -104,7 +104,7 @@ from models.phase import wrapped_phase
 from models.validation import fail
 
 from ._inputs import check_block, check_samples
-from .attitude import AttitudePath, attitude_stage
+from .attitude_stage import AttitudePath, attitude_stage
 from ._kalman_config import KalmanConfig, output_filter_taps
 from ._kalman_steps import (
     BlockRow,

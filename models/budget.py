@@ -10,7 +10,7 @@ one scenario (shape realisation, sensor layout, spin axis) and a few environment
   (:func:`models.systematics.attitude_coupling`) through S†, times the attitude ASD (white,
   or rolling off above ``attitude_corner``); the paper's order of magnitude, 300 nm/rad of
   Eq. 18, is listed beside it; and what the Kalman filter's attitude stage
-  (:mod:`estimators.attitude`) leaves of it (:func:`attitude_after_stage`): the one zonal
+  (:mod:`estimators.attitude_stage`) leaves of it (:func:`attitude_after_stage`): the one zonal
   response it cannot learn, dz^k/d cos ξ^k equal at every sensor (the MC offset along the
   spin axis, whose tilt response is an MC shift), and the tilt's own noise at its
   Cramér–Rao bound through the zonal slope. That line is beside the total, not in it (the

@@ -1,4 +1,4 @@
-"""The attitude stage (estimators.attitude): the layout's tilt geometry against the plant's
+"""The attitude stage (estimators.attitude_stage): the layout's tilt geometry against the plant's
 own attitude gradients, the spin axis from a template, "auto" on data without a tilt, and
 the tilt read and its systematic taken out on data with attitude jitter."""
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from estimators.attitude import TiltGeometry, spin_axis
+from estimators.attitude_stage import TiltGeometry, spin_axis
 from estimators.base import Estimates
 from estimators.factory import estimator_config, make_estimator
 from estimators.kalman import KalmanConfig

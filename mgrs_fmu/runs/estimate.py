@@ -64,7 +64,7 @@ def estimate_file(
     """Estimate p and the spin frequency from ``data_path``; write ``output`` atomically.
 
     ``polhode`` and ``attitude``: the polhode and attitude stages (:mod:`estimators.polhode`,
-    :mod:`estimators.attitude`): ``"auto"`` (default: decided from the data, the estimates
+    :mod:`estimators.attitude_stage`): ``"auto"`` (default: decided from the data, the estimates
     those of ``"off"`` bit for bit without a polhode or a tilt), ``"on"`` or ``"off"``.
 
     Returns a summary: batches, duration, wall time, real-time factor, method settings.
