@@ -19,8 +19,10 @@ sensor samples and 600 spacecraft samples a step). Initialisation (instantiation
 plant's line tables, libcosim's first step, in which it initialises the FMUs) is timed
 apart and is in neither figure.
 
-The loop runs at its default FMU step: blocks of one control period (0.1 s: 10 FMI steps
-per simulated second per FMU, against 1000 at one sample a step).
+The loop runs in blocks of one control period (0.1 s: 10 FMI steps per simulated second
+per FMU, against 1000 at one sample a step) in both hosts, and staged in libcosim as well
+(each block's period in four steps, one per FMU: 40 FMI steps per simulated second per FMU,
+the library loop's figures; its floor is the pass-through ring at that step).
 """
 
 from __future__ import annotations
@@ -139,7 +141,9 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
         ``harness_equals_library`` / ``libcosim_equals_library``
         (the summary's residual, measurement-error and thrust figures equal bit for bit; in
         libcosim False by design: its step of delay per connection puts three steps, 0.3 s,
-        more latency in the loop, see :func:`mgrs_fmu.runs.loop_fmu.run_dragfree_fmu`),
+        more latency in the loop, see :func:`mgrs_fmu.runs.loop_fmu.run_dragfree_fmu`), the
+        same ``libcosim_staged_…`` figures for the staged loop in libcosim (its
+        ``libcosim_staged_equals_library`` True: no latency added),
         ``step_s``, ``block_samples``, ``n_fmus``, ``duration_s``.
 
     Raises
@@ -149,7 +153,7 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
         figures need (:func:`mgrs_fmu.runs.loop.check_duration`); ``repeats`` below 1.
     """
     from .loop import check_duration, load_dragfree, run_dragfree
-    from .loop_fmu import build_dragfree_system, fmu_block_samples
+    from .loop_fmu import STAGES, build_dragfree_system, fmu_block_samples
 
     cfg = load_dragfree(_ROOT / "scenarios" / "dragfree.toml")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
@@ -168,8 +172,10 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
         library = runs[0]
         out["library_real_time_factor"] = max(r["real_time_factor"] for r in runs)
         system = build_dragfree_system(cfg, Path(tmp) / "fmus", fmu_step="block")
-        for host, engine in (("harness", "python"), ("libcosim", "libcosim")):
-            out.update(_time_host(cfg, host, engine, system, step, n_steps, repeats, tmp, library,
+        staged = build_dragfree_system(cfg, Path(tmp) / "staged", fmu_step="staged")
+        for host, engine, built, stages in (("harness", "python", system, 1), ("libcosim", "libcosim", system, 1),
+                                            ("libcosim_staged", "libcosim", staged, STAGES)):
+            out.update(_time_host(cfg, host, engine, built, step / stages, n_steps * stages, repeats, tmp, library,
                                   out["library_real_time_factor"]))
     return out
 
@@ -177,7 +183,8 @@ def bench_loop(*, duration: float = 60.0, repeats: int = 3) -> dict[str, Any]:
 def _time_host(cfg, host: str, engine: str, system, step: float, n_steps: int, repeats: int, tmp: str,
                library: dict[str, Any], library_factor: float) -> dict[str, Any]:
     """The ``{host}_…`` figures of :func:`bench_loop`: the loop's FMUs through ``engine`` and
-    the floor through ``host``, the shortest of ``repeats`` runs each (the least disturbed)."""
+    the floor through ``host``'s engine at ``step``, the shortest of ``repeats`` runs each
+    (the least disturbed)."""
     from .loop_fmu import run_dragfree_fmu
 
     per_step = floor = setup = wall = math.inf
@@ -189,7 +196,7 @@ def _time_host(cfg, host: str, engine: str, system, step: float, n_steps: int, r
         steps = int(timing.get("steps_timed", n_steps))
         per_step = min(per_step, timing["steps_s"] / steps)
         setup = min(setup, timing["initialisation_s"])
-        floor = min(floor, trivial_fmu_wall(host, 4, step, steps, tmp) / steps)
+        floor = min(floor, trivial_fmu_wall(host.split("_")[0], 4, step, steps, tmp) / steps)
     return {f"{host}_wall_s": wall, f"{host}_setup_s": setup, f"{host}_real_time_factor": step / per_step,
             f"{host}_floor_real_time_factor": step / floor, f"{host}_floor_ratio": per_step / floor,
             f"{host}_library_slowdown": library_factor / (step / per_step),
