@@ -2,6 +2,10 @@
 
 :class:`DiscreteController` is x_{k+1} = A x_k + B u_k, y_k = C x_k + D u_k at a fixed
 period, inputs u = p̂ (m, 3 axes) and outputs y = thrust commands (N, 3 axes) by default.
+With a ``start`` matrix X the first step after a reset begins from x = X u instead of 0: a
+bumpless start, the state the law would hold had its input stood at that first u for ever
+with its integral action empty (a controller that differentiates would otherwise answer the
+first input, a step from 0, with its whole high-frequency gain).
 The design (python-control, models.dragfree) produces the matrices; this class runs them in the
 library and inside ``MgrsController.fmu`` (``mgrs fmu build controller``), with the same
 operations in both.
@@ -45,8 +49,12 @@ class DiscreteController:
         The matrices [SI, from u = p̂ in m to y = thrust in N by default].
     dt : float
         Period [s].
+    start : ndarray, shape (n, m), or None
+        X of the bumpless start (see the module notes); None: the first step starts from 0.
     state : ndarray, shape (n,)
         x_k, zero at construction.
+    started : bool
+        Whether a step has run since construction or the last :meth:`reset`.
     """
 
     a: np.ndarray
@@ -54,6 +62,7 @@ class DiscreteController:
     c: np.ndarray
     d: np.ndarray
     dt: float
+    start: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.a, self.b, self.c, self.d = (np.atleast_2d(real_array(name, m)) for name, m in
@@ -65,7 +74,12 @@ class DiscreteController:
             fail("b, c, d", f"shapes ({n}, m), (p, {n}), (p, m)",
                  f"{self.b.shape}, {self.c.shape}, {self.d.shape}", InputShapeError, shown=True)
         positive("dt", self.dt, "s")
-        self.state = np.zeros(n)
+        if self.start is not None:
+            self.start = np.atleast_2d(real_array("start", self.start))
+            if self.start.shape != self.b.shape:
+                fail("start", f"shape {self.b.shape} (that of b)", f"shape {self.start.shape}", InputShapeError,
+                     shown=True)
+        self.reset()
 
     @property
     def n_inputs(self) -> int:
@@ -77,10 +91,15 @@ class DiscreteController:
 
     def reset(self) -> None:
         self.state = np.zeros(self.a.shape[0])
+        self.started = False
 
     def step(self, u: np.ndarray) -> np.ndarray:
-        """Output for input ``u`` (m,) at this period, then advance the state."""
+        """Output for input ``u`` (m,) at this period, then advance the state (the first
+        step after a reset starts from ``start @ u`` when there is a ``start``)."""
         u = np.asarray(u, dtype=float).reshape(self.n_inputs)
+        if not self.started and self.start is not None:
+            self.state = self.start @ u
+        self.started = True
         y = self.c @ self.state + self.d @ u
         self.state = self.a @ self.state + self.b @ u
         return y
@@ -94,8 +113,10 @@ class DiscreteController:
         return cls(sys.A, sys.B, sys.C, sys.D, float(sys.dt))
 
     def to_json(self) -> str:
-        return json.dumps({"a": self.a.tolist(), "b": self.b.tolist(), "c": self.c.tolist(), "d": self.d.tolist(),
-                           "dt": self.dt})
+        data = {"a": self.a.tolist(), "b": self.b.tolist(), "c": self.c.tolist(), "d": self.d.tolist(), "dt": self.dt}
+        if self.start is not None:
+            data["start"] = self.start.tolist()
+        return json.dumps(data)
 
     @classmethod
     def from_json(cls, text: str) -> DiscreteController:
@@ -103,7 +124,7 @@ class DiscreteController:
         missing = sorted({"a", "b", "c", "d", "dt"} - set(data))
         if missing:
             fail("controller", "keys a, b, c, d, dt", f"no {missing[0]!r} (missing {missing[0]!r})", shown=True)
-        return cls(data["a"], data["b"], data["c"], data["d"], float(data["dt"]))
+        return cls(data["a"], data["b"], data["c"], data["d"], float(data["dt"]), data.get("start"))
 
     @classmethod
     def load(cls, path: str | Path) -> DiscreteController:

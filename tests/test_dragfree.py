@@ -70,10 +70,60 @@ def test_three_axis_controller_is_the_siso_law_with_the_feedback_sign():
     rng = np.random.default_rng(1)
     u = 1e-9 * rng.normal(size=(50, 3))
     y = np.array([ctrl.step(row) for row in u])
+    n = siso.nstates
     for axis in range(3):
-        ref = control.forced_response(siso, T=np.arange(50) * d.dt, U=u[:, axis]).outputs
+        # from the bumpless start: the state x = X u of the first input
+        x0 = ctrl.start[axis * n:(axis + 1) * n, axis] * u[0, axis]
+        ref = control.forced_response(siso, T=np.arange(50) * d.dt, U=u[:, axis], X0=x0).outputs
         # the same recursion summed in another order: round-off only (~50 steps of a few ulp)
         np.testing.assert_allclose(y[:, axis], -ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+def test_the_bumpless_start_answers_a_first_step_without_the_derivative_kick():
+    """The designed controller's first output for a constant input is its proportional part:
+    from then on the output grows by the same step every period (the integral action alone),
+    as it would had the input stood there for ever; started from 0 the same law answers the
+    step with its high-frequency gain, over 40 times more."""
+    d = design(crossover=0.1, delay=0.327)
+    u = np.array([1e-7, -2e-7, 0.0])
+    held = d.to_controller()
+    y = np.array([held.step(u) for _ in range(6)])
+    steps = np.diff(y, axis=0)
+    # one constant increment per period: the integrator's, to round-off (a few ulp of y)
+    np.testing.assert_allclose(steps, np.broadcast_to(steps[0], steps.shape), rtol=1e-9, atol=1e-15)
+    assert np.all(np.abs(steps[:, :2]) < 1e-2 * np.abs(y[0, :2]))
+    cold = d.to_controller()
+    cold.start = None
+    cold.reset()
+    kick = cold.step(u)
+    assert np.all(np.abs(kick[:2]) > 40 * np.abs(y[0, :2]))
+    assert np.all(kick[:2] * y[0, :2] > 0) and y[0, 2] == kick[2] == 0.0
+    held.reset()  # a reset starts again from the start state
+    np.testing.assert_array_equal(held.step(u), y[0])
+    from models.controller import DiscreteController
+
+    again = DiscreteController.from_json(held.to_json())
+    np.testing.assert_array_equal(again.start, held.start)
+
+
+def test_the_design_holds_its_margins_over_the_box_for_both_files():
+    """The default PID form keeps 6 dB and 35 degrees over the mass x0.5-1.5, stiffness
+    -4e-6..+1e-6 s^-2, latency x0.5-1.5 box at the corners and the middle of each range, for
+    the Kalman loop (10 Hz, 0.327 s, 0.1 Hz) and the batch-LS loop (1 Hz, 0.5 s, 0.03 Hz);
+    the lead form it replaces does not."""
+    from models.dragfree_robustness import RobustnessBox, margins_over_box
+
+    box = RobustnessBox(points=3)
+    prm = SpacecraftParameters()
+    for rate, delay, crossover in ((10.0, 0.327, 0.1), (1.0, 0.5, 0.03)):
+        found = margins_over_box(design(prm, control_rate=rate, delay=delay, crossover=crossover), prm, box)
+        assert not found.unstable
+        assert found.worst_gain["gain_margin_db"] >= 6.0 and found.worst_phase["phase_margin_deg"] >= 35.0, rate
+        old = margins_over_box(design(prm, control_rate=rate, delay=delay, crossover=crossover, shape="lead"),
+                               prm, box)
+        assert old.worst_gain["gain_margin_db"] < 6.0 and old.worst_phase["phase_margin_deg"] < 35.0
+    with pytest.raises(ValueError, match="shape: expected one of pid, lead"):
+        design(shape="pd")
 
 
 def test_design_rejects_a_crossover_too_close_to_the_rate():
@@ -350,7 +400,7 @@ def test_fmu_build_controller_designs_the_dragfree_files_loop(tmp_path, capsys):
         built = DiscreteController.from_json(fmu.read("resources/controller.json").decode())
     design = loop_controller(load_dragfree(tmp_path / "df.toml"))
     assert design.a.size > 0  # a real controller was compared
-    for name in ("a", "b", "c", "d"):
+    for name in ("a", "b", "c", "d", "start"):
         np.testing.assert_array_equal(getattr(built, name), getattr(design, name), err_msg=name)
     assert built.dt == design.dt == 0.1  # the file's 10 Hz control rate
     # and both sources at once, or none, are refused naming the options
