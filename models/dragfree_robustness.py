@@ -13,6 +13,9 @@ value among them, and every combination is a point of the grid (so the box's cor
 nominal plant are in it). At each point the margins are those of :func:`models.dragfree.margins`
 of the discrete loop :func:`models.dragfree.loop_transfer`; the worst gain and phase margins,
 and where they are, sum the box up.
+
+:func:`draw_plants` draws points uniformly in the box, for a Monte Carlo of the closed loop
+(``mgrs dragfree --robustness --monte-carlo``, :mod:`mgrs_fmu.runs.loop_robustness`).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import numpy as np
 from .dragfree import DragFreeDesign, loop_transfer, margins
 from .spacecraft import SpacecraftParameters, linear_plant
 
-__all__ = ["RobustnessBox", "BoxMargins", "box_from_table", "margins_over_box"]
+__all__ = ["RobustnessBox", "BoxMargins", "box_from_table", "draw_plants", "margins_over_box"]
 
 
 @dataclass(frozen=True)
@@ -151,3 +154,12 @@ def _row(loop: DragFreeDesign, parameters: SpacecraftParameters, mass_factor: fl
     plant = linear_plant(replace(parameters, mass=parameters.mass * mass_factor, stiffness=stiffness))
     return {"mass_factor": mass_factor, "stiffness": stiffness, "latency": latency,
             **margins(loop_transfer(loop.discrete, plant, loop.dt, latency))}
+
+
+def draw_plants(box: RobustnessBox, count: int, seed: int) -> list[dict[str, float]]:
+    """``count`` points drawn uniformly and independently in ``box`` from ``seed``: each a dict
+    of ``mass_factor`` [1], ``stiffness`` [1/s²] and ``latency_factor`` [1]."""
+    rng = np.random.default_rng(seed)
+    ranges = (box.mass_factor, box.stiffness, box.latency_factor)
+    return [{"mass_factor": float(rng.uniform(*ranges[0])), "stiffness": float(rng.uniform(*ranges[1])),
+             "latency_factor": float(rng.uniform(*ranges[2]))} for _ in range(count)]

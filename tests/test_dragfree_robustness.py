@@ -4,11 +4,12 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mgrs_fmu.cli import main
 from mgrs_fmu.runs.loop import load_dragfree, loop_design
-from models.dragfree_robustness import RobustnessBox, box_from_table, margins_over_box
+from models.dragfree_robustness import RobustnessBox, box_from_table, draw_plants, margins_over_box
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
@@ -95,4 +96,68 @@ def test_mgrs_dragfree_robustness(tmp_path, capsys):
     assert err.count("\n") == 1 and "robustness.stiffness: expected [low, high] with low <= high" in err
     assert "Traceback" not in err
     assert main(["-q", "dragfree", str(cfg), "--robustness", "--fmu"]) == 2
-    assert "--robustness: expected without --fmu and --duration" in capsys.readouterr().err
+    assert "--robustness: expected without --fmu, and without --duration unless with --monte-carlo" in \
+        capsys.readouterr().err
+
+
+def test_plants_are_drawn_in_the_box_from_their_seed():
+    box = RobustnessBox()
+    drawn = draw_plants(box, 50, seed=7)
+    assert drawn == draw_plants(box, 50, seed=7) and drawn != draw_plants(box, 50, seed=8)
+    assert draw_plants(box, 3, seed=7) == drawn[:3]  # more runs extend the same draws
+    for key, (low, high) in (("mass_factor", box.mass_factor), ("stiffness", box.stiffness),
+                             ("latency_factor", box.latency_factor)):
+        values = [d[key] for d in drawn]
+        assert low <= min(values) and max(values) <= high
+        # 50 uniform draws: each half of the range holds some (a miss has probability 2^-49)
+        assert min(values) < 0.5 * (low + high) < max(values)
+
+
+def test_a_flown_plant_is_flown_and_the_design_one_is_the_loop_itself(designed):
+    """run_dragfree(flown=(the design's spacecraft, 0 s)) is the plain loop bit for bit; a
+    lighter spacecraft, or the rows handed on later, each change the loop (and the
+    controller stays the design's: the margins reported are the nominal ones)."""
+    from dataclasses import replace
+
+    from mgrs_fmu.runs.loop import run_dragfree
+
+    cfg = replace(designed[0], duration=12.0)
+    plain = run_dragfree(cfg)
+    same = run_dragfree(cfg, flown=(cfg.spacecraft, 0.0))
+    for key in ("residual_rms_m", "measurement_error_rms_m", "thrust_min_n", "thrust_max_n"):
+        assert same[key] == plain[key], key
+    light = run_dragfree(cfg, flown=(replace(cfg.spacecraft, mass=0.5 * cfg.spacecraft.mass), 0.0))
+    late = run_dragfree(cfg, flown=(cfg.spacecraft, 0.15))
+    for other in (light, late):
+        assert other["gain_margin_db"] == plain["gain_margin_db"]
+        assert all(a != b for a, b in zip(other["thrust_min_n"], plain["thrust_min_n"]))
+
+
+def test_mgrs_dragfree_monte_carlo(tmp_path, capsys):
+    """``--robustness --monte-carlo N``: N closed loops, their worst residual and p_hat - p
+    with the point of each (the largest of the rows), the seed honoured; a bad N or the
+    option without --robustness is an error naming it (exit 2)."""
+    cfg = _file(tmp_path, "points = 2\n")
+    args = ["-q", "dragfree", str(cfg), "--robustness", "--monte-carlo", "2", "--duration", "10", "--json",
+            "-o", str(tmp_path / "out")]
+    assert main(args + ["--seed", "4"]) == 0
+    mc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["monte_carlo"]
+    assert mc["runs"] == len(mc["rows"]) == 2 and mc["seed"] == 4 and mc["duration_s"] == 10.0
+    assert mc["worst_residual_rms_m"] == max(max(r["residual_rms_m"]) for r in mc["rows"])
+    assert mc["worst_measurement_error_rms_m"] == max(max(r["measurement_error_rms_m"]) for r in mc["rows"])
+    assert set(mc["worst_residual_point"]) == {"mass_factor", "stiffness", "latency"}
+    points = [{k: r[k] for k in ("mass_factor", "stiffness")} for r in mc["rows"]]
+    drawn = draw_plants(RobustnessBox(points=2), 2, seed=4)
+    assert points == [{k: d[k] for k in ("mass_factor", "stiffness")} for d in drawn]
+    assert [r["latency"] for r in mc["rows"]] == pytest.approx([0.327 * d["latency_factor"] for d in drawn])
+    assert main(args + ["--seed", "5"]) == 0
+    other = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["monte_carlo"]
+    assert other["rows"][0]["mass_factor"] != mc["rows"][0]["mass_factor"]
+    for bad in ("0", "1.5", "x"):
+        assert main(["-q", "dragfree", str(cfg), "--robustness", "--monte-carlo", bad]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "--monte-carlo" in err and "expected an integer" in err
+    assert main(["-q", "dragfree", str(cfg), "--monte-carlo", "2"]) == 2
+    assert "--monte-carlo: expected with --robustness" in capsys.readouterr().err
+    assert main(["-q", "dragfree", str(cfg), "--robustness", "--seed", "2"]) == 2
+    assert "--seed: expected with --robustness --monte-carlo" in capsys.readouterr().err

@@ -280,6 +280,10 @@ def dragfree(args: argparse.Namespace) -> int:
 
     plots = [args.output / name for name in ("bode.png", "residual_asd.png", "measurement_error_asd.png")]
     _refuse_overwrite("--output", plots, {"DRAGFREE.toml": args.config})
+    if args.monte_carlo is not None and not args.robustness:
+        raise ValueError("--monte-carlo: expected with --robustness")
+    if args.seed is not None and args.monte_carlo is None:
+        raise ValueError("--seed: expected with --robustness --monte-carlo")
     cfg = load_dragfree(args.config)
     if args.robustness:
         return _robustness(args, cfg)
@@ -313,14 +317,30 @@ def dragfree(args: argparse.Namespace) -> int:
 
 def _robustness(args: argparse.Namespace, cfg: Any) -> int:
     """``mgrs dragfree --robustness``: the margins over the box, no loop run."""
-    from ..runs.loop_robustness import format_robustness, run_robustness
+    from dataclasses import replace
 
-    if args.fmu or args.duration is not None:
-        raise ValueError("--robustness: expected without --fmu and --duration (it runs no loop)")
+    from ..runs.loop import check_duration
+    from ..runs.loop_robustness import format_monte_carlo, format_robustness, run_monte_carlo, run_robustness
+
+    if args.fmu or (args.duration is not None and args.monte_carlo is None):
+        raise ValueError("--robustness: expected without --fmu, and without --duration unless with --monte-carlo "
+                         "(the margins run no loop)")
+    if args.monte_carlo is not None and args.duration is not None:
+        try:
+            check_duration(replace(cfg, duration=args.duration))
+        except ValueError as error:
+            raise ValueError(f"--{error}") from None
     _refuse_overwrite("--output", [args.output / "robustness.png"], {"DRAGFREE.toml": args.config})
     s = run_robustness(cfg, output=args.output)
+    if args.monte_carlo is not None:
+        seed = cfg.scenario.simulation.seed if args.seed is None else args.seed
+        with _bar(args.monte_carlo, "monte carlo", "run", args) as bar:
+            s["monte_carlo"] = run_monte_carlo(cfg, args.monte_carlo, seed=seed, duration=args.duration,
+                                               on_run=lambda _: bar.update(1))
     if not args.json:
         print(format_robustness(s))
+        if "monte_carlo" in s:
+            print(format_monte_carlo(s["monte_carlo"]))
         print(f"plot in {args.output}")
     _print_json(s)
     return 0

@@ -325,6 +325,12 @@ def _dragfree(commands: Any, common: argparse.ArgumentParser) -> None:
                           help="instead of running the loop: its margins over the file's [robustness] box (mass, "
                           "stiffness, latency; a grid with its corners), the worst case and a Bode family "
                           "(DIR/robustness.png)")
+    dragfree.add_argument("--monte-carlo", type=_count, metavar="N",
+                          help="with --robustness: also close the loop for N plants drawn uniformly in the box "
+                          "(the controller the nominal design; each run --duration S, default the file's) and "
+                          "print the worst residual RMS and p_hat - p RMS")
+    dragfree.add_argument("--seed", type=_seed, metavar="N",
+                          help="with --monte-carlo: the seed of the plants drawn (default the file's seed)")
     dragfree.add_argument("--fmu", action="store_true", help="run the loop as a pure FMU co-simulation")
     dragfree.add_argument("--engine", choices=["python", "libcosim"], default="python",
                           help="with --fmu: the co-simulation engine (default python, the harness)")

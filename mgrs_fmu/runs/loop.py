@@ -147,20 +147,25 @@ def loop_estimator(cfg: DragFreeConfig, plant: Plant):
 
 
 def run_dragfree(cfg: DragFreeConfig, *, output: str | Path | None = None,
-                 traces: bool = False, on_progress=None) -> dict[str, Any]:
+                 traces: bool = False, on_progress=None, flown: tuple[Any, float] | None = None) -> dict[str, Any]:
     """Run the closed loop in Python; return the summary; with ``output``, write ``bode.png``
     (loop gain and phase with the margins), ``residual_asd.png`` (against 3 nm/√Hz) and
     ``measurement_error_asd.png`` (against the floor, the attitude prediction and 10 pm/√Hz).
     With ``traces``, the summary also holds ``"traces"``: the true p at the sample rate
     (``t_p``, ``p``), the estimator rows (``t_hat``, ``p_hat``) and the applied thrust at the
     end of each control period (``t_control``, ``thrust``), numpy arrays. ``on_progress(s)``
-    is called with the simulated seconds done, every 10 s."""
+    is called with the simulated seconds done, every 10 s. ``flown`` = (spacecraft, latency
+    change [s]) flies another spacecraft (``SpacecraftParameters``: mass, stiffness) than
+    ``cfg.spacecraft``, which the controller stays designed for, and hands the controller each
+    row with its latency changed by that many seconds: p̂ plus the true p's motion between the
+    row's time and that time less the change (linear between samples; the figures of p̂ − p
+    are those of the estimator's own rows). (``mgrs dragfree --robustness --monte-carlo``.)"""
     check_duration(cfg)
     plant = Plant(cfg.scenario, attitude_input=True)
     est = loop_estimator(cfg, plant)
     latency, loop = loop_design(cfg)
     start = time.perf_counter()
-    p_true, t_hat, p_hat, thrusts, clipped, lost = _close_loop(cfg, plant, est, loop, on_progress)
+    p_true, t_hat, p_hat, thrusts, clipped, lost = _close_loop(cfg, plant, est, loop, on_progress, flown)
     wall = time.perf_counter() - start
     t_p = np.arange(p_true.shape[0]) / plant.sample_rate
     summary = _summarise(cfg, plant, loop, latency, t_p, p_true, t_hat, p_hat, thrusts, clipped, lost, wall)
@@ -184,10 +189,11 @@ def _finish(summary: dict[str, Any], cfg: DragFreeConfig, loop, output: str | Pa
     return summary
 
 
-def _close_loop(cfg: DragFreeConfig, plant: Plant, est, loop, on_progress):
+def _close_loop(cfg: DragFreeConfig, plant: Plant, est, loop, on_progress, flown=None):
     """Step the loop over ``cfg.duration``, one control period at a time (see the module
     notes); the true p at every sample, the estimator's times and rows, the thrust at the end
-    of every period, the times a command was clipped and the rows lost to dropouts."""
+    of every period, the times a command was clipped and the rows lost to dropouts (``flown``:
+    :func:`run_dragfree`'s)."""
     scenario = cfg.scenario
     fs = plant.sample_rate
     sc = cfg.spacecraft
@@ -197,7 +203,8 @@ def _close_loop(cfg: DragFreeConfig, plant: Plant, est, loop, on_progress):
     held = HeldController(loop.to_controller(), hold_without_new_input=True)
     # disturbances drawn one control period at a time (the streams are chunk-invariant: the
     # numbers do not depend on it)
-    spacecraft = SpacecraftStepper(sc, fs, seed=scenario.simulation.seed + 1000, block=chunk)
+    flown_sc, later = flown if flown is not None else (sc, 0.0)
+    spacecraft = SpacecraftStepper(flown_sc, fs, seed=scenario.simulation.seed + 1000, block=chunk)
     n_steps = int(round(cfg.duration * rate))
     thrust = np.zeros(3)  # within ±thrust_max: the stepper's limit leaves it as it is
     # Before the estimator has rows the controller has no measurement: it holds zero thrust.
@@ -215,6 +222,9 @@ def _close_loop(cfg: DragFreeConfig, plant: Plant, est, loop, on_progress):
         else:
             if out.time.size:
                 latest = out.p[-1]
+                if later:
+                    t_ref = out.time[-1] - plant.readout_delay  # the time the row's p̂ is of
+                    latest = latest + _truth_at(p_true, fs, t_ref - later) - _truth_at(p_true, fs, t_ref)
             if latest is not None:
                 measured += 1  # a row to act on: one controller step per period on the latest row
         if latest is not None:
@@ -228,6 +238,19 @@ def _close_loop(cfg: DragFreeConfig, plant: Plant, est, loop, on_progress):
             on_progress(10)
     return (np.concatenate(p_true), np.concatenate(t_hat), np.concatenate(p_hat), np.array(thrusts),
             np.array(clipped), lost)
+
+
+def _truth_at(chunks: list[np.ndarray], fs: float, t: float) -> np.ndarray:
+    """The true p at ``t`` [s] from the chunks of samples so far (sample k at k/fs), linear
+    between samples, held at the first and the last sample outside them."""
+    size = chunks[0].shape[0]
+    last = len(chunks) * size - 1
+    if last == 0:
+        return chunks[0][0]
+    x = min(max(t * fs, 0.0), float(last))
+    k = min(int(x), last - 1)
+    frac = x - k
+    return (1.0 - frac) * chunks[k // size][k % size] + frac * chunks[(k + 1) // size][(k + 1) % size]
 
 
 def _control_chunk(cfg: DragFreeConfig, fs: float) -> int:

@@ -5,6 +5,14 @@ controller is then held fixed while the mass, the parasitic stiffness and the la
 over the ``[robustness]`` box (:mod:`models.dragfree_robustness`). The summary gives the
 nominal and the worst margins with the point of each, the corners of the box, and a Bode
 family of the loop at the nominal point and the corners (``robustness.png``).
+
+:func:`run_monte_carlo` closes the loop itself for plants drawn uniformly in the box
+(:func:`models.dragfree_robustness.draw_plants`): each run is :func:`.loop.run_dragfree` with
+the controller designed for the file's spacecraft and latency, flying the drawn spacecraft
+(mass, stiffness) and handed the estimator's rows with the drawn latency (the design's by the
+drawn factor, plus the box's added latency). Every run keeps the file's noise seeds, so the
+runs differ by the plant alone; the draws come from their own seed. It reports each run's
+residual RMS and p̂ − p RMS per axis and the worst of each with its point.
 """
 
 from __future__ import annotations
@@ -17,13 +25,13 @@ from typing import Any
 import numpy as np
 
 from models.dragfree import loop_transfer
-from models.dragfree_robustness import margins_over_box
+from models.dragfree_robustness import draw_plants, margins_over_box
 from models.spacecraft import linear_plant
 
-from .loop import loop_design, loop_response
+from .loop import check_duration, loop_design, loop_response, run_dragfree
 from .loop_config import DragFreeConfig
 
-__all__ = ["format_robustness", "run_robustness"]
+__all__ = ["format_monte_carlo", "format_robustness", "run_monte_carlo", "run_robustness"]
 
 _POINT = ("mass_factor", "stiffness", "latency")
 
@@ -111,3 +119,50 @@ def format_robustness(s: dict[str, Any]) -> str:
         lines.append(f"  {at(row)}: GM {row['gain_margin_db']:.2f} dB, PM {row['phase_margin_deg']:.2f} deg"
                      + ("" if row["stable"] else " (unstable)"))
     return "\n".join(lines)
+
+
+def run_monte_carlo(cfg: DragFreeConfig, runs: int, *, seed: int, duration: float | None = None,
+                    on_run=None) -> dict[str, Any]:
+    """``runs`` closed loops of ``duration`` [s] (default the file's) for plants drawn in the
+    file's box from ``seed`` (see the module notes); ``on_run(i)`` after each. The summary:
+    ``runs``, ``seed``, ``duration_s``, ``worst_residual_rms_m`` and
+    ``worst_measurement_error_rms_m`` [m] (the largest axis of any run) with the point of
+    each, ``saturated_runs`` and ``rows`` (one per run: its point and figures)."""
+    latency, _ = loop_design(cfg)
+    box = cfg.robustness
+    short = replace(cfg, duration=cfg.duration if duration is None else duration)
+    check_duration(short)
+    rows = []
+    for i, drawn in enumerate(draw_plants(box, runs, seed)):
+        spacecraft = replace(cfg.spacecraft, mass=cfg.spacecraft.mass * drawn["mass_factor"],
+                             stiffness=drawn["stiffness"])
+        late = latency * drawn["latency_factor"] + box.added_latency
+        s = run_dragfree(short, flown=(spacecraft, late - latency))
+        rows.append({"mass_factor": drawn["mass_factor"], "stiffness": drawn["stiffness"], "latency": late,
+                     "residual_rms_m": s["residual_rms_m"], "measurement_error_rms_m": s["measurement_error_rms_m"],
+                     "residual_asd_max_1_30mHz_m_rthz": s["residual_asd_max_1_30mHz_m_rthz"],
+                     "thrust_saturated": s["thrust_saturated"]})
+        if on_run is not None:
+            on_run(i)
+    worst_r = max(rows, key=lambda r: max(r["residual_rms_m"]))
+    worst_e = max(rows, key=lambda r: max(r["measurement_error_rms_m"]))
+    return {"runs": runs, "seed": seed, "duration_s": short.duration, "latency_s": latency,
+            "worst_residual_rms_m": max(worst_r["residual_rms_m"]), "worst_residual_point": _point(worst_r),
+            "worst_measurement_error_rms_m": max(worst_e["measurement_error_rms_m"]),
+            "worst_measurement_error_point": _point(worst_e),
+            "saturated_runs": sum(r["thrust_saturated"] for r in rows), "rows": rows}
+
+
+def format_monte_carlo(s: dict[str, Any]) -> str:
+    """The summary of :func:`run_monte_carlo` as text lines."""
+
+    def at(point: dict) -> str:
+        return (f"mass x{point['mass_factor']:.3g}, stiffness {point['stiffness']:.3g} 1/s^2, "
+                f"latency {point['latency']:.3f} s")
+
+    return "\n".join([
+        f"Monte Carlo: {s['runs']} plants drawn in the box (seed {s['seed']}), {s['duration_s']:g} s each; "
+        f"{s['saturated_runs']} saturated",
+        f"worst residual RMS {s['worst_residual_rms_m'] * 1e9:.3g} nm at {at(s['worst_residual_point'])}",
+        f"worst p_hat - p RMS {s['worst_measurement_error_rms_m'] * 1e12:.3g} pm at "
+        f"{at(s['worst_measurement_error_point'])}"])
