@@ -11,7 +11,10 @@ sidebands are there, and gives f_p:
 2. the residual's periodogram (Hann window, zero-padded ×4), divided by its running median
    (the local noise: coloured noise and the anti-alias roll-off are normalised away), is
    summed over the sensors and over the candidate sideband frequencies f, n f_s ± f
-   (n = 1 … N below Nyquist), for every candidate f on the grid (0, f_s/2): S(f);
+   (n = 1 … N below Nyquist), for every candidate f on the grid (0, f_s/2): S(f); where
+   the harmonics' own skirts (offsets 2/T … 4/T, below the grid) have at least the best
+   candidate's excess, S is the tail of a continuum (the sidebands of attitude jitter fall
+   away from every harmonic), not a polhode's line, and that excess is taken off S;
 3. without a polhode, S(f) is a sum of ``count`` unit-mean exponentials (Gamma(count));
    the polhode is detected when the chance that noise alone reaches max S anywhere on the
    grid is below ``false_alarm``;
@@ -146,12 +149,30 @@ def _statistic(resid: np.ndarray, fs: float, f_s: float, n: int) -> tuple[np.nda
     df = fs / nfft
     duration = m / fs
     lo, hi = 4.0 / duration, 0.5 * f_s - 2.0 / duration
+    top = 0.5 * fs - 2.0 / duration
     grid = np.arange(math.ceil(lo / df), math.floor(hi / df) + 1) * df
-    lines = _candidate_lines(grid, f_s, n, 0.5 * fs - 2.0 / duration)
+    stat, count = _summed(norm, grid, f_s, n, top, df, k)
+    # The harmonics' own skirts, offsets 2/T … 4/T: a polhode's line stands above them at
+    # f_p; a continuum that falls away from the harmonics (the sidebands of attitude
+    # jitter, which spread every harmonic over the jitter's band) is highest there. Where
+    # the skirts' excess reaches the best candidate's, S is a continuum's tail, and that
+    # excess is taken off every candidate.
+    near = np.arange(math.ceil(2.0 / duration / df), math.ceil(lo / df)) * df
+    if near.size and grid.size:
+        s_near, c_near = _summed(norm, near, f_s, n, top, df, k)
+        excess = float(np.median(s_near - c_near))
+        if excess >= float(np.max(stat - count)):
+            stat = stat - excess
+    return grid, stat, count
+
+
+def _summed(norm: np.ndarray, grid: np.ndarray, f_s: float, n: int, top: float, df: float, k: int
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """S at the candidates ``grid`` and the terms summed (G,)."""
+    lines = _candidate_lines(grid, f_s, n, top)
     live = np.isfinite(lines)
     bins = np.where(live, np.rint(np.where(live, lines, 0.0) / df), 0).astype(int)
-    stat = np.where(live, norm[bins], 0.0).sum(axis=1)
-    return grid, stat, live.sum(axis=1) * k
+    return np.where(live, norm[bins], 0.0).sum(axis=1), live.sum(axis=1) * k
 
 
 def _refine(z: np.ndarray, t: np.ndarray, lines: np.ndarray, f_s: float, f_p: float, std: tuple[float, float],

@@ -180,3 +180,15 @@ def test_compare_scores_the_spin_against_the_bound_with_the_rotation_and_writes_
     with h5py.File(result["estimate_file"]) as f:
         assert f["attitude"].shape == (f["p"].shape[0], 3)
         assert f["attitude_covariance"].shape == (f["p"].shape[0], 3, 3)
+
+
+@pytest.mark.parametrize("jitter", [30e-6, 300e-6])
+def test_attitude_jitter_does_not_switch_the_polhode_stage_on(jitter):
+    """Jitter spreads every harmonic over its band; the polhode search sees the tail of
+    that continuum as its best candidate (at 1.6 Hz, false-alarm probability 3e-14 at
+    30 µrad/√Hz and 5e-159 at 300 before the skirts were compared) and now finds none."""
+    from estimators._polhode_search import search_polhode
+
+    plant = Plant(_scenario(jitter, 4.0), seed=1)
+    found = search_polhode(plant.step(4000).z, 1000.0, refine=None)
+    assert not found.detected, found.false_alarm_probability
