@@ -96,7 +96,9 @@ from ._batch_steps import (
 from ._inputs import check_block, check_samples
 from ._robust import screen_blocks
 from ._threads import one_blas_thread
+from .attitude_stage import BatchAttitude
 from .base import Estimates, SensorLayout
+from .choices import ATTITUDE_MODES
 from .equations import first_harmonic_phase, harmonic_design
 from .spin_acquisition import initial_spin_frequency
 
@@ -134,6 +136,10 @@ class BatchLSConfig:
     noise_memory : float
         Memory of the in-band noise scale of Cov p̂ and of the stated σ of f̂ (see the
         module notes) [s].
+    attitude : str
+        The attitude stage (:class:`estimators.attitude_stage.BatchAttitude`): ``"off"``,
+        or ``"on"``/``"auto"`` (both act once the tilt's signature stands above the noise,
+        the estimates those of ``"off"`` until then and without a tilt).
 
     Raises
     ------
@@ -150,9 +156,11 @@ class BatchLSConfig:
     initial_frequency: float | None = None
     fit_frequency: str = "long_baseline"
     noise_memory: float = 200.0
+    attitude: str = "off"
 
     def __post_init__(self) -> None:
         positive("block_duration", self.block_duration, "s")
+        choice("attitude", self.attitude, ATTITUDE_MODES)
         if self.n_harmonics is not None:
             integer("n_harmonics", self.n_harmonics, minimum=1)
         choice("phase_reference", self.phase_reference, ("middle", "start"))
@@ -267,6 +275,7 @@ class BatchLSEstimator(SensorLayout):
         self._spin = SpinScatter()
         self._last_row: np.ndarray | None = None
         self.refits = 0
+        self._attitude = None if self.config.attitude == "off" else BatchAttitude(self.sensor_direction, self.s_pinv)
 
     # ------------------------------------------------------------------ contract
     @property
@@ -309,8 +318,10 @@ class BatchLSEstimator(SensorLayout):
 
     def _empty(self) -> Estimates:
         k = self.n_sensors
-        return Estimates.empty({"z0": (k,), "fit_frequency": (), "first_harmonic": (k,), **self.mode_shapes()},
-                               self.attributes)
+        shapes = {"z0": (k,), "fit_frequency": (), "first_harmonic": (k,), **self.mode_shapes()}
+        if self._attitude is not None:
+            shapes.update(attitude=(3,), attitude_covariance=(3, 3))
+        return Estimates.empty(shapes, self.attributes)
 
     def finish(self) -> Estimates:
         """End of the record: no estimate (a partial batch gives none), the final attributes."""
@@ -370,8 +381,11 @@ class BatchLSEstimator(SensorLayout):
         """The rows of :meth:`_process` as one :class:`Estimates` (each field stacked once)."""
         if not rows:
             return self._empty()
-        t, p, p_cov, f, f_std, z0, fit_f, amp = (np.array(c) for c in zip(*rows))
+        columns = [np.array(c) for c in zip(*rows)]
+        t, p, p_cov, f, f_std, z0, fit_f, amp = columns[:8]
         extras = {"z0": z0, "fit_frequency": fit_f, "first_harmonic": amp, **self.mode_extras(z0)}
+        if self._attitude is not None:
+            extras.update(attitude=columns[8], attitude_covariance=columns[9])
         return Estimates(t, p, p_cov, f, f_std, extras, self.attributes)
 
     def _batch(self, batch: np.ndarray, good: np.ndarray, rows: list[tuple]) -> None:
@@ -405,6 +419,10 @@ class BatchLSEstimator(SensorLayout):
         zb = batch if complete else np.where(good[None, :], batch, 0.0)
         coef, resid = fit.solve(zb)
         n = fit.n_harmonics
+        tilt = ()
+        if self._attitude is not None:
+            z0_tilt, *tilt = self._attitude.batch(coef, resid, good, self.batch_samples)
+            coef = np.vstack([z0_tilt[None], coef[1:]])
         z0 = coef[0].copy() if complete else np.where(good, coef[0], np.nan)
         var_z0 = resid * fit.c00
         centre = batch_centre(coef[0], var_z0, good, self.sensor_direction, self.s_pinv, self._hat_squared,
@@ -428,7 +446,7 @@ class BatchLSEstimator(SensorLayout):
             amp = np.where(good, amp, np.nan)
         phase = first_harmonic_phase(a1, b1)
         f_batch, f_std = self._frequency_update(phase, snr, t_ref)
-        return t_mid - self.delay, centre.p, p_cov, f_batch, f_std, z0, fit.frequency, amp
+        return (t_mid - self.delay, centre.p, p_cov, f_batch, f_std, z0, fit.frequency, amp, *tilt)
 
     def _frequency_update(self, phase: np.ndarray, snr: np.ndarray, t_ref: float) -> tuple[float, float]:
         """Eq. 26–27 between this batch and the previous one, averaged over the sensors."""

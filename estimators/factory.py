@@ -56,8 +56,7 @@ def estimator_config(method: str, *, block_duration: float | None = None, output
         ``kf`` only: stop-band attenuation of the output filter [dB]; None: the default (100 dB).
     attitude : str
         The attitude stage (:mod:`estimators.attitude_stage`): ``"off"`` (default), ``"on"`` or
-        ``"auto"`` (on when the data show a tilt). The batch estimator has none: ``"auto"``
-        is ``"off"`` for it and ``"on"`` is refused.
+        ``"auto"`` (on when the data show a tilt).
 
     Returns
     -------
@@ -82,9 +81,9 @@ def estimator_config(method: str, *, block_duration: float | None = None, output
             fail("output_rate", "None for method 'ls' (one estimate per batch)", output_rate)
         if attenuation is not None:
             fail("attenuation", "None for method 'ls' (it has no output filter)", attenuation)
-        if attitude == "on":
-            fail("attitude", "'auto' or 'off' for method 'ls' (it has no attitude stage)", attitude)
-        return BatchLSConfig() if block_duration is None else BatchLSConfig(block_duration=block_duration)
+        settings = {"attitude": attitude} if block_duration is None else {"attitude": attitude,
+                                                                             "block_duration": block_duration}
+        return BatchLSConfig(**settings)
     settings: dict[str, float | str] = {"attitude": attitude}
     if block_duration is not None:
         settings["block_duration"] = block_duration

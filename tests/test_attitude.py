@@ -66,19 +66,20 @@ def test_the_spin_axis_comes_from_the_first_harmonic():
     assert found @ axis > 0  # right-handed with the phase
 
 
-def _run(plant: Plant, attitude: str, seconds: float):
+def _run(plant: Plant, attitude: str, seconds: float, method: str = "kf"):
     chunk = plant.step(int(seconds * plant.scenario.sensors.sample_rate))
-    est = make_estimator("kf", plant.scenario.sensors.sample_rate, plant.readout.sensor_direction,
+    est = make_estimator(method, plant.scenario.sensors.sample_rate, plant.readout.sensor_direction,
                          delay=plant.readout_delay, attitude=attitude)
     out = Estimates.concatenate([est.step(chunk.z), est.finish()], est.step(np.zeros((0, 12))))
     return out, chunk, est
 
 
-def test_auto_without_a_tilt_gives_the_estimates_of_off_bit_for_bit():
+@pytest.mark.parametrize("method", ["kf", "ls"])
+def test_auto_without_a_tilt_gives_the_estimates_of_off_bit_for_bit(method):
     """No jitter: the stage gathers its statistics, never stands above the noise, and
     changes nothing; its tilt rows are NaN."""
-    off, _, _ = _run(Plant(_scenario(0.0, 30.0), seed=3), "off", 30.0)
-    auto, _, _ = _run(Plant(_scenario(0.0, 30.0), seed=3), "auto", 30.0)
+    off, _, _ = _run(Plant(_scenario(0.0, 30.0), seed=3), "off", 30.0, method)
+    auto, _, _ = _run(Plant(_scenario(0.0, 30.0), seed=3), "auto", 30.0, method)
     for name in ("time", "p", "p_covariance", "spin_frequency", "spin_frequency_std"):
         assert np.array_equal(getattr(off, name), getattr(auto, name)), name
     assert np.all(np.isnan(auto.extras["attitude"]))
@@ -130,10 +131,31 @@ def _band_power(err: np.ndarray) -> np.ndarray:
     return psd[(f >= 0.05) & (f <= 1.0)].mean(axis=0)
 
 
-def test_the_batch_estimator_refuses_an_attitude_stage_it_has_not():
+def test_the_batch_estimator_reads_the_tilt_batch_by_batch():
+    """The batch estimator's stage (BatchAttitude), 90 s at 30 µrad/√Hz: after 30 s each
+    batch's tilt follows the truth's batch mean with its scale within 15% per axis (the
+    batch stage's scale converges slowly: measured 1.02 / 1.10 here, 0.96 / 1.01 at 300 s;
+    the Kalman stage's is within 2–3%), and the MC error's power in 0.05–0.5 Hz falls below
+    half of "off" on both tilted axes (measured ASD 3.4 → 1.6 × the floor on x at 300 s)."""
+    plant = Plant(_scenario(30e-6, 90.0), seed=2)
+    est, chunk, ls = _run(plant, "auto", 90.0, "ls")
+    off, _, _ = _run(Plant(_scenario(30e-6, 90.0), seed=2), "off", 90.0, "ls")
+    m = ls.batch_samples
+    start = np.rint((est.time + plant.readout_delay) * 1000.0).astype(int) - m // 2
+    late = (est.time > 30.0) & (start >= 0) & (start + m <= chunk.z.shape[0])
+    mean = lambda x: np.array([x[i: i + m].mean(axis=0) for i in start[late]])  # noqa: E731
+    tilt, truth = est.extras["attitude"][late], mean(chunk.attitude)
+    for a in range(2):
+        assert abs(tilt[:, a] @ truth[:, a] / (truth[:, a] @ truth[:, a]) - 1.0) < 0.15, a
+    p_true = mean(chunk.p)
+    on_power = scipy.signal.welch(est.p[late] - p_true, fs=1.0, nperseg=30, axis=0)[1][3:].mean(axis=0)
+    off_power = scipy.signal.welch(off.p[late] - p_true, fs=1.0, nperseg=30, axis=0)[1][3:].mean(axis=0)
+    assert np.all(on_power[:2] < 0.5 * off_power[:2]), (on_power, off_power)
+
+
+def test_bad_attitude_modes_are_refused_by_name():
     with pytest.raises(InputError, match="attitude"):
-        estimator_config("ls", attitude="on")
-    assert estimator_config("ls", attitude="auto") == estimator_config("ls")
+        estimator_config("ls", attitude="sometimes")
     with pytest.raises(InputError, match="attitude"):
         KalmanConfig(attitude="sometimes")
 
