@@ -41,6 +41,7 @@ calibrated`); :class:`AttitudePath` runs the stage in an estimator's MC path fro
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from dataclasses import dataclass
 
@@ -52,8 +53,10 @@ __all__ = ["AttitudePath", "AttitudeStage", "BatchAttitude", "TiltGeometry", "at
 
 _CALIBRATION_BLOCKS = 10  # blocks of phasors before the latitude template is derived
 _WINDOW_BLOCKS = 300  # latest blocks whose phasors the derivation uses
+_RECALIBRATE_EVERY = 3  # template updates between derivations once the window has filled
 _RIDGE = 1e-9  # relative ridge of the per-sample normal equations
 _ZONAL_ROWS = 100  # rows (10 s of the Kalman filter's) learnt before the zonal response is applied
+_ZONAL_EVERY = 10  # calls between re-solves of the zonal response, once it is applied
 _SMOOTH_ATTENUATION = 40.0  # dB, of the per-sample fit's low-pass
 
 
@@ -106,17 +109,21 @@ class AttitudeStage:
         The smoothing low-pass of the per-sample normal equations (odd length, unit sum).
     zonal_rows : int
         Rows learnt before the zonal response is taken off [1].
+    step : int
+        Samples between the solves of the smoothed fit, linear between [1].
     """
 
     def __init__(self, geometry: TiltGeometry, sensor_direction: np.ndarray, n_harmonics: int, taps: np.ndarray,
-                 zonal_rows: int = _ZONAL_ROWS) -> None:
+                 zonal_rows: int = _ZONAL_ROWS, step: int = 1) -> None:
         self.geometry = geometry
         n2, k = 2 * n_harmonics, sensor_direction.shape[0]
         self.latitude = np.zeros((n2, k))  # Λ^k, as the template (2N, K)
         self._phasors: deque[np.ndarray] = deque(maxlen=_WINDOW_BLOCKS)  # whitened, of the latest blocks
         self._mixing: np.ndarray | None = None  # M and κ of the last derivation (6,)
+        self._updates = 0
         self.taps = np.asarray(taps, dtype=float)
         self.half = (self.taps.size - 1) // 2
+        self.step = max(1, step)  # samples between the per-sample fit's solves
         self._tail_ab = np.zeros((2 * self.half, 12))  # normal equations of the samples before
         self._pending_u = np.zeros((self.half, k))  # residuals still waiting for their α̂
         self._pending_v = np.zeros((self.half, 3 * k))  # and their gradients
@@ -126,6 +133,7 @@ class AttitudeStage:
         self._zonal_rows = 0
         self._residual_map = np.eye(k) - sensor_direction @ np.linalg.pinv(sensor_direction)  # I − S S†
         self._zonal_min = int(zonal_rows)
+        self._zonal_updates = 0
         self.zonal = np.zeros(k)  # d^k: each sensor's zonal term per rad of its latitude [m/rad]
         self.information = np.zeros((3, 3))  # mean per-sample A of the last block [1/rad²]
 
@@ -149,8 +157,11 @@ class AttitudeStage:
         g = values.reshape(m, 3, k)
         gw = g * weight[None, None, :]
         out = np.empty((m, 12))
-        out[:, :9] = np.einsum("tak,tbk->tab", gw, g).reshape(m, 9)
-        out[:, 9:] = np.einsum("tak,tk->ta", gw, v)
+        for a in range(3):
+            for b in range(a, 3):
+                out[:, 3 * a + b] = np.einsum("tk,tk->t", gw[:, a], g[:, b])
+                out[:, 3 * b + a] = out[:, 3 * a + b]
+            out[:, 9 + a] = np.einsum("tk,tk->t", gw[:, a], v)
         return out
 
     def push(self, u: np.ndarray, values: np.ndarray, ab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -167,9 +178,8 @@ class AttitudeStage:
                 return u, alpha
             return u - np.einsum("tak,ta->tk", values.reshape(m, 3, k), alpha), alpha
         stacked = np.concatenate([self._tail_ab, ab])
-        smooth = _convolve_valid(stacked, self.taps)  # samples [start − h, start + M − h)
         self._tail_ab = stacked[-2 * h:]
-        alpha = _solve(smooth)
+        alpha = self._smoothed(stacked, m)  # samples [start − h, start + M − h)
         uu = np.concatenate([self._pending_u, u])
         vv = np.concatenate([self._pending_v, values])
         self._pending_u, self._pending_v = uu[m:].copy(), vv[m:].copy()
@@ -180,14 +190,28 @@ class AttitudeStage:
             return out_u[h:], alpha[h:]
         return out_u, alpha
 
+    def _smoothed(self, stacked: np.ndarray, m: int) -> np.ndarray:
+        """α̂ (m, 3) of the smoothed normal equations of ``stacked`` (m + 2h, 12): solved every
+        ``step``-th sample (the smoothing's pass band is far below their Nyquist) and
+        interpolated linearly between."""
+        at, lower, frac = _interpolation(m, self.step)
+        alpha = _solve(_convolve_valid(stacked, self.taps)[at])
+        return alpha[lower] * (1.0 - frac)[:, None] + alpha[np.minimum(lower + 1, at.size - 1)] * frac[:, None]
+
     def block(self, u: np.ndarray, design, v: np.ndarray, rho: np.ndarray, coef_d: np.ndarray,
-              weight: np.ndarray, phasor_weight: np.ndarray) -> np.ndarray:
+              weight: np.ndarray, phasor_weight: np.ndarray, deriv: np.ndarray | None = None) -> np.ndarray:
         """One block of an estimator's MC path: its residual ``u`` (M, K) and, projected,
-        ``v``, its design, phase-corrected phasors ``rho`` (2N, K), the template's derivative,
-        the sensors' weights (K,) and the phasors' (2N, K) [1/m²]. Adds the phasors to the
+        ``v``, its design, phase-corrected phasors ``rho`` (2N, K), the template's derivative
+        (and its values over the block (M, K), when the caller has them), the sensors'
+        weights (K,) and the phasors' (2N, K) [1/m²]. Adds the phasors to the
         latitude template's statistics; returns the ready samples' residual with the rotations'
         modulation subtracted, beside their α̂ on the axes: (M', K + 3)."""
-        values = design.values(self.gradients(coef_d))
+        g = self.geometry
+        if deriv is None:
+            deriv = design.values(coef_d)
+        lat = design.values(self.latitude) if self.calibrated else np.zeros_like(deriv)
+        # −δφ^k ∂T/∂φ + δθ^k Λ^k per axis, from the two time series (M, K) at once
+        values = np.concatenate([-deriv * g.lon[None, :, a] + lat * g.lat[None, :, a] for a in range(3)], axis=1)
         ab = self.normal_equations(values, v, weight)
         self.learn_block(rho, phasor_weight)
         out, alpha = self.push(u, values, ab)
@@ -231,7 +255,9 @@ class AttitudeStage:
         eigenvalue white phasors give (M/2 per block and direction, B blocks in D
         directions: B·M/2·(1 + √(D/B))²)."""
         blocks = len(self._phasors)
-        if blocks < _CALIBRATION_BLOCKS:
+        self._updates += 1
+        settled = self.calibrated and self._updates > _WINDOW_BLOCKS // _CALIBRATION_BLOCKS
+        if blocks < _CALIBRATION_BLOCKS or (settled and self._updates % _RECALIBRATE_EVERY):
             return
         root = np.sqrt(weight)
         c_w = coef_d * root
@@ -268,13 +294,22 @@ class AttitudeStage:
         good = np.all(np.isfinite(z0), axis=1) & np.all(np.isfinite(beta), axis=1)
         if good.any():
             k = z0.shape[1]
-            x = np.concatenate([beta[good][:, :, None] * np.eye(k)[None], np.broadcast_to(np.eye(k), (int(good.sum()), k, k))],
-                               axis=2)  # (r, K, 2K): d^k δθ^k plus a constant per sensor
-            rx = np.einsum("ij,tjm->tim", self._residual_map, x)
-            self._zonal_gram += np.einsum("tim,tin->mn", x, rx)
-            self._zonal_rhs += np.einsum("tim,ti->m", rx, z0[good])
+            r = self._residual_map
+            b, z = beta[good], z0[good]
+            # Σ_t x_tᵀ R x_t and Σ_t x_tᵀ R z_t for x_t = [diag(δθ_t), I] (d^k δθ^k plus a
+            # constant per sensor), in closed form
+            sb = b.sum(axis=0)
+            self._zonal_gram[:k, :k] += (b.T @ b) * r
+            self._zonal_gram[:k, k:] += sb[:, None] * r
+            self._zonal_gram[k:, :k] += r * sb[None, :]
+            self._zonal_gram[k:, k:] += b.shape[0] * r
+            rz = z @ r.T
+            self._zonal_rhs[:k] += np.sum(b * rz, axis=0)
+            self._zonal_rhs[k:] += rz.sum(axis=0)
             self._zonal_rows += int(good.sum())
-            self.zonal = np.linalg.lstsq(self._zonal_gram, self._zonal_rhs, rcond=1e-10)[0][:k]
+            self._zonal_updates += 1
+            if self._zonal_updates % _ZONAL_EVERY == 1 or self._zonal_rows < 2 * self._zonal_min:
+                self.zonal = np.linalg.lstsq(self._zonal_gram, self._zonal_rhs, rcond=1e-10)[0][:k]
         return out
 
     def housing(self, alpha: np.ndarray) -> np.ndarray:
@@ -315,7 +350,8 @@ def attitude_stage(*, coef: np.ndarray, n_harmonics: int, s_pinv: np.ndarray, se
     axis = spin_axis(coef[0], coef[n], s_pinv)
     stop = min(bandwidth * 1.5, 0.5 * sample_rate)
     taps = np.ones(1) if stop <= bandwidth else kaiser_lowpass(sample_rate, bandwidth, stop, _SMOOTH_ATTENUATION)
-    return AttitudeStage(TiltGeometry.of(sensor_direction, axis), sensor_direction, n, taps)
+    step = max(1, int(sample_rate / (8.0 * stop)))  # 8 solves a period of the stop band's edge
+    return AttitudeStage(TiltGeometry.of(sensor_direction, axis), sensor_direction, n, taps, step=step)
 
 
 class AttitudePath:
@@ -350,14 +386,14 @@ class AttitudePath:
         return self.stage.half if self.acting else 0
 
     def block(self, u: np.ndarray, design, v: np.ndarray, rho: np.ndarray, coef_d: np.ndarray, weight: np.ndarray,
-              phasor_weight: np.ndarray) -> np.ndarray:
+              phasor_weight: np.ndarray, deriv: np.ndarray | None = None) -> np.ndarray:
         """A block of the MC path (as :meth:`AttitudeStage.block`); returns the residual to
         filter for z_0."""
         if not self.acting:
             self.stage.learn_block(rho, phasor_weight)
             return u
         k = u.shape[1]
-        out = self.stage.block(u, design, v, rho, coef_d, weight, phasor_weight)
+        out = self.stage.block(u, design, v, rho, coef_d, weight, phasor_weight, deriv)
         self._rows.append(self._fir.push(np.ascontiguousarray(out[:, k:]))[1])
         return out[:, :k]
 
@@ -513,3 +549,18 @@ class BatchAttitude:
         alpha = cov @ rhs
         corrected = stage.correct_rows(np.where(good, z0, np.nan)[None], alpha[None])[0]
         return np.where(good, corrected, z0), stage.housing(alpha[None])[0], stage.housing_covariance(cov[:2, :2])
+
+
+@functools.lru_cache(maxsize=8)
+def _interpolation(m: int, step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The samples solved (every ``step``-th and the last of ``m``), and for every sample the
+    solved one below it and its fraction of the way to the next."""
+    at = np.unique(np.append(np.arange(0, m, step), m - 1))
+    index = np.arange(m)
+    lower = np.minimum(np.searchsorted(at, index, side="right") - 1, at.size - 1)
+    upper = np.minimum(lower + 1, at.size - 1)
+    span = np.where(upper > lower, at[upper] - at[lower], 1)
+    frac = np.where(upper > lower, (index - at[lower]) / span, 0.0)
+    for a in (at, lower, frac):
+        a.setflags(write=False)
+    return at, lower, frac

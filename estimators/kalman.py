@@ -502,8 +502,8 @@ class KalmanEstimator(SensorLayout):
             self._blocks_since_solve = 0
         if self._attitude is not None:
             v = self._project(np.where(good[None, :], u, 0.0)) if self._attitude.acting else None
-            u = self._attitude.block(u, design, v, rho_c, self._coef_d,
-                                     np.where(good, 1.0 / self._sigma2, 0.0), np.where(good[None, :], self._weight, 0.0))
+            u = self._attitude.block(u, design, v, rho_c, self._coef_d, np.where(good, 1.0 / self._sigma2, 0.0),
+                                     np.where(good[None, :], self._weight, 0.0), deriv)
         centres, z0 = self._decimator.push(u)
         self._collect(centres, z0, t_centre)
 
