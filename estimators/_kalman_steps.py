@@ -35,7 +35,7 @@ class BlockRow(NamedTuple):
     scale: float  # in-band noise scale [1]
     offsets: np.ndarray  # (K,) static sensor offsets [m]
     band_var: np.ndarray  # (K,) relative in-band noise [m²]
-    attitude: tuple[np.ndarray, np.ndarray] | None = None  # (r, 3) tilt [rad] and its (3, 3) covariance
+    attitude: list[np.ndarray] | None = None  # (r, 3) tilt [rad], its (3, 3) covariance and (3,) std
 
 
 class PhaseInnovation(NamedTuple):
@@ -193,4 +193,5 @@ def row_arrays(parts: list[BlockRow], *, frequency0: float, rate: float, ref_off
     if parts[0].attitude is not None:
         extras["attitude"] = np.concatenate([c.attitude[0] for c in parts])
         extras["attitude_covariance"] = np.repeat(np.array([c.attitude[1] for c in parts]), counts, axis=0)
+        extras["attitude_std"] = np.repeat(np.array([c.attitude[2] for c in parts]), counts, axis=0)
     return t_data, p_hat, p_cov, f, np.sqrt(np.maximum(f_var, 0.0)), extras

@@ -222,12 +222,13 @@ class AttitudeStage:
         zonal response and the tilt in housing axes (r, 3) [rad]."""
         return self.correct_rows(z0, alpha), self.housing(alpha)
 
-    def row_covariance(self, taps: np.ndarray) -> np.ndarray:
-        """The covariance (3, 3) [rad²] of a row's tilt through the output filter ``taps``:
-        Σh² times the per-sample covariance of the last block, NaN along the spin axis."""
+    def row_covariance(self, taps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The covariance (3, 3) [rad²] of a row's tilt through the output filter ``taps``
+        (Σh² times the per-sample covariance of the last block), NaN along the spin axis,
+        and the standard deviations (3,) [rad] of the reported vector's components."""
         a = self.information
         cov = np.linalg.solve(a + _RIDGE * np.trace(a) * np.eye(3), np.eye(3))[:2, :2] * float(np.sum(taps**2))
-        return self.housing_covariance(cov)
+        return self.housing_covariance(cov), self.housing_std(cov)
 
     def block_tilt(self, ab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The block's mean rotation (3,) [rad] and its covariance (3, 3) [rad²] from the sum
@@ -316,6 +317,13 @@ class AttitudeStage:
         """Rows of α̂ on the axes (r, 3) as the rotation vector across the spin axis in
         housing axes (r, 3) [rad]."""
         return alpha[:, :2] @ self.geometry.axes[:, :2].T
+
+    def housing_std(self, cov: np.ndarray) -> np.ndarray:
+        """The standard deviations (3,) [rad] of the reported vector's housing components for
+        a tilt covariance on e_1, e_2 (2, 2): the vector lies across the spin axis, so these
+        are finite (the rotation about the axis is not in the vector, nor its doubt)."""
+        e = self.geometry.axes[:, :2]
+        return np.sqrt(np.maximum(np.einsum("ia,ab,ib->i", e, cov, e), 0.0))
 
     def housing_covariance(self, cov: np.ndarray) -> np.ndarray:
         """A tilt covariance on e_1, e_2 (2, 2) [rad²] in housing axes (3, 3), NaN in the
@@ -407,17 +415,17 @@ class AttitudePath:
             self._fir.push(np.zeros((pushed, 3)))  # rows already given without a tilt
             self._start = pushed
 
-    def rows(self, z0: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def rows(self, z0: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """A block's z_0 rows (r, K) at sample ``centres`` as corrected, their tilt (r, 3)
-        [rad] in housing axes and its covariance (3, 3) [rad²] (NaN before the stage acts)."""
-        nan_cov = np.full((3, 3), np.nan)
+        [rad] in housing axes, its covariance (3, 3) [rad²] and its components' standard
+        deviations (3,) [rad] (NaN before the stage acts)."""
         if not self._rows:
-            return z0, np.full((z0.shape[0], 3), np.nan), nan_cov
+            return z0, np.full((z0.shape[0], 3), np.nan), np.full((3, 3), np.nan), np.full(3, np.nan)
         alpha = np.concatenate(self._rows)
         self._rows = []
         alpha[centres - (self._taps.size - 1) // 2 < self._start] = np.nan
         z0c, tilt = self.stage.rows(z0, alpha)
-        return z0c, tilt, self.stage.row_covariance(self._taps)
+        return (z0c, tilt, *self.stage.row_covariance(self._taps))
 
 
 def _leading_pair(rows: np.ndarray, common: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -509,13 +517,14 @@ class BatchAttitude:
         self._since = 0
 
     def batch(self, coef: np.ndarray, resid: np.ndarray, good: np.ndarray, batch_samples: int
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """A batch's fit ``coef`` (2N+1, K) (z_0, A_n, B_n), residual variances (K,) [m²]
         and sensors with data: its z_0 (K,) less the zonal response, its tilt (3,) [rad] in
-        housing axes and that tilt's covariance (3, 3) [rad²] (NaN before the stage stands)."""
+        housing axes, that tilt's covariance (3, 3) [rad²] and its components' standard
+        deviations (3,) [rad] (NaN before the stage stands)."""
         n = (coef.shape[0] - 1) // 2
         z0 = coef[0].copy()
-        nan = (np.full(3, np.nan), np.full((3, 3), np.nan))
+        nan = (np.full(3, np.nan), np.full((3, 3), np.nan), np.full(3, np.nan))
         c = coef[1: n + 1] + 1j * coef[n + 1:]  # C_n = (α + iβ) e^{−inΘ}
         if self._sum is None or self._sum.shape != c.shape:
             self.stage = AttitudeStage(TiltGeometry.of(self._directions, spin_axis(coef[1], coef[1 + n], self._s_pinv)),
@@ -548,7 +557,8 @@ class BatchAttitude:
         cov = np.linalg.solve(info + _RIDGE * np.trace(info) * np.eye(3), np.eye(3))
         alpha = cov @ rhs
         corrected = stage.correct_rows(np.where(good, z0, np.nan)[None], alpha[None])[0]
-        return np.where(good, corrected, z0), stage.housing(alpha[None])[0], stage.housing_covariance(cov[:2, :2])
+        return (np.where(good, corrected, z0), stage.housing(alpha[None])[0], stage.housing_covariance(cov[:2, :2]),
+                stage.housing_std(cov[:2, :2]))
 
 
 @functools.lru_cache(maxsize=8)

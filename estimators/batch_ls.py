@@ -320,7 +320,7 @@ class BatchLSEstimator(SensorLayout):
         k = self.n_sensors
         shapes = {"z0": (k,), "fit_frequency": (), "first_harmonic": (k,), **self.mode_shapes()}
         if self._attitude is not None:
-            shapes.update(attitude=(3,), attitude_covariance=(3, 3))
+            shapes.update(attitude=(3,), attitude_covariance=(3, 3), attitude_std=(3,))
         return Estimates.empty(shapes, self.attributes)
 
     def finish(self) -> Estimates:
@@ -385,7 +385,7 @@ class BatchLSEstimator(SensorLayout):
         t, p, p_cov, f, f_std, z0, fit_f, amp = columns[:8]
         extras = {"z0": z0, "fit_frequency": fit_f, "first_harmonic": amp, **self.mode_extras(z0)}
         if self._attitude is not None:
-            extras.update(attitude=columns[8], attitude_covariance=columns[9])
+            extras.update(attitude=columns[8], attitude_covariance=columns[9], attitude_std=columns[10])
         return Estimates(t, p, p_cov, f, f_std, extras, self.attributes)
 
     def _batch(self, batch: np.ndarray, good: np.ndarray, rows: list[tuple]) -> None:

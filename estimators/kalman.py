@@ -264,7 +264,7 @@ class KalmanEstimator(SensorLayout):
         shapes = {"z0": (self.n_sensors,), "spin_drift": (), "spin_drift_std": (), "drift_probability": (),
                   "spin_phase": (), **self.mode_shapes()}
         if self._attitude is not None:
-            shapes.update(attitude=(3,), attitude_covariance=(3, 3))
+            shapes.update(attitude=(3,), attitude_covariance=(3, 3), attitude_std=(3,))
         return Estimates.empty(shapes, self.attributes)
 
     def finish(self) -> Estimates:
@@ -513,8 +513,7 @@ class KalmanEstimator(SensorLayout):
             return
         attitude = None
         if self._attitude is not None:
-            z0, tilt, tilt_cov = self._attitude.rows(z0, centres)
-            attitude = (tilt, tilt_cov)
+            z0, *attitude = self._attitude.rows(z0, centres)
         full = np.all(np.isfinite(z0), axis=1)
         if full.all():  # the usual block: every row complete (z0[full] would be a copy of z0)
             self._mc.learn(z0 - (z0 @ self.s_pinv.T) @ self.sensor_direction.T, None)

@@ -214,3 +214,50 @@ def test_attitude_jitter_does_not_switch_the_polhode_stage_on(jitter):
     plant = Plant(_scenario(jitter, 4.0), seed=1)
     found = search_polhode(plant.step(4000).z, 1000.0, refine=None)
     assert not found.detected, found.false_alarm_probability
+
+
+def test_the_estimator_fmu_outputs_the_tilt_the_library_gives(tmp_path):
+    """The estimator FMU built with attitude "on" (block mode, 0.1 s blocks as in the loop),
+    fed 40 s of the plant's samples at 30 µrad/√Hz jitter through fmpy: its attitude.x/y/z
+    and attitude_std.x/y/z are the last row of the library estimator run over the same
+    blocks, to the bit (one machine, one build), with attitude_valid 1; an FMU built "off"
+    reports zeros and attitude_valid 0 (FMU outputs are finite)."""
+    from _fmus import open_fmu
+
+    from mgrs_fmu.fmi.export.builder import build_estimator_fmu
+    from models.scenario_toml import scenario_to_toml
+
+    sc = _scenario(30e-6, 40.0)
+    (tmp_path / "sc.toml").write_text(scenario_to_toml(sc))
+    plant = Plant(sc, seed=1)
+    z = plant.step(40000).z
+    block = 100
+    est = make_estimator("kf", 1000.0, plant.readout.sensor_direction, delay=plant.readout_delay,
+                         block_duration=0.1, output_rate=10.0, attenuation=100.0, attitude="on")
+    rows = Estimates.concatenate([est.step(z[i: i + block]) for i in range(0, z.shape[0], block)],
+                                 est.step(np.zeros((0, 12))))
+    for mode in ("on", "off"):
+        path = build_estimator_fmu(tmp_path / mode, tmp_path / "sc.toml", method="kf", block_duration=0.1,
+                                   block_samples=block, attitude=mode)
+        md, fmu, vr = open_fmu(path, "estimator")
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        inputs = [vr[f"z_block[{j + 1},{k + 1}]"] for j in range(block) for k in range(12)]
+        for b in range(z.shape[0] // block):
+            fmu.setReal(inputs, list(z[b * block: (b + 1) * block].ravel()))
+            fmu.doStep(currentCommunicationPoint=b * 0.1, communicationStepSize=0.1)
+        names = [f"attitude.{a}" for a in "xyz"] + [f"attitude_std.{a}" for a in "xyz"]
+        got = np.array(fmu.getReal([vr[n] for n in names]))
+        valid = fmu.getInteger([vr["attitude_valid"]])[0]
+        fmu.terminate()
+        fmu.freeInstance()
+        if mode == "off":
+            assert valid == 0 and np.all(got == 0.0)
+            continue
+        want = np.concatenate([rows.extras["attitude"][-1], rows.extras["attitude_std"][-1]])
+        assert valid == 1 and np.array_equal(got, want) and np.all(got[3:5] > 0)
+        # the file's covariance: the std's squares across the spin axis, NaN along it (z)
+        cov = rows.extras["attitude_covariance"][-1]
+        assert np.allclose(np.diagonal(cov)[:2], want[3:5] ** 2, rtol=1e-12) and np.isnan(cov[2, 2])

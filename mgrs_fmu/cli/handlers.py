@@ -199,7 +199,8 @@ def fmu_build(args: argparse.Namespace) -> int:
     elif args.kind == "plant":
         path = builder.build_plant_fmu(args.output, args.scenario, fmi_version=version, **runtime)
     elif args.kind == "estimator":
-        path = builder.build_estimator_fmu(args.output, args.scenario, method=args.method, fmi_version=version, **runtime)
+        path = builder.build_estimator_fmu(args.output, args.scenario, method=args.method, fmi_version=version,
+                                           attitude=args.attitude, **runtime)
     elif (args.controller is None) == (args.dragfree is None):
         given = "both" if args.controller is not None else "neither"
         raise InputValueError("--controller/--dragfree", "one of them for 'fmu build controller'", given)

@@ -254,6 +254,10 @@ def _fmu_build(fmu_commands: Any, common: argparse.ArgumentParser) -> None:
                            "c, d, dt; inputs p_hat.x/y/z [m], outputs thrust.x/y/z [N])")
     fmu_build.add_argument("--method", choices=METHODS, default="kf",
                            help="start value of the estimator's method parameter (default kf)")
+    fmu_build.add_argument("--attitude", choices=ATTITUDE_MODES, default="off",
+                           help="estimator: the start value of its attitude stage (default: off; auto: on when "
+                           "the data show a tilt), with the outputs attitude.x/y/z, attitude_std.x/y/z, "
+                           "attitude_valid")
     fmu_build.add_argument("--fmi-version", type=int, choices=[2, 3], default=2, metavar="{2,3}",
                            help="FMI version of the FMU: 2 (2.0, the default) or 3 (3.0)")
     fmu_build.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",

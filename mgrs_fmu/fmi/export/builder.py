@@ -346,28 +346,31 @@ def build_plant_fmu(output: str | Path, scenario: str | Path | Scenario | None =
 def build_estimator_fmu(output: str | Path, scenario: str | Path | Scenario | None = None, *,
                         method: str = "kf", output_rate: float = 10.0, block_duration: float = 1.0,
                         attenuation: float = 100.0, dropouts: str = "", fmi_version: int = 2,
-                        block_samples: int = 1, self_contained: bool = False) -> Path:
+                        block_samples: int = 1, self_contained: bool = False, attitude: str = "off") -> Path:
     """Build ``MgrsEstimator.fmu`` (:mod:`.slaves.estimator_slave`) into ``output``.
 
     The sensor layout (K, directions) and the start values of ``sample_rate`` and ``delay``
     (the anti-alias group delay) come from ``scenario`` (default: the paper's); ``method``
     (``ls`` or ``kf``), ``output_rate``, ``block_duration`` (the Kalman block or the LS
-    batch), ``attenuation`` (the Kalman output filter) and ``dropouts`` ("start:length,…" in
-    seconds: estimates not published then) are start values of its parameters;
+    batch), ``attenuation`` (the Kalman output filter), ``dropouts`` ("start:length,…" in
+    seconds: estimates not published then) and ``attitude`` (the attitude stage: off, on
+    or auto) are start values of its parameters;
     ``block_samples`` [1]: samples per communication step (N > 1: a block input, as
     :func:`build_plant_fmu`).
     """
     from estimators.dropouts import DropoutSchedule
-    from estimators.choices import METHODS
+    from estimators.choices import ATTITUDE_MODES, METHODS
 
     block = _block_samples(block_samples)
     if method not in METHODS:
         raise ValueError(f"method: expected {' or '.join(map(repr, METHODS))}, got {method!r}")
+    if attitude not in ATTITUDE_MODES:
+        raise ValueError(f"attitude: expected {', '.join(map(repr, ATTITUDE_MODES))}, got {attitude!r}")
     DropoutSchedule.parse(str(dropouts))  # refused here rather than at the FMU's initialisation
     scenario = _scenario(scenario)
     start = {"method": method, "sample_rate": scenario.sensors.sample_rate, "output_rate": float(output_rate),
              "delay": readout_delay(scenario), "block_duration": float(block_duration),
-             "attenuation": float(attenuation), "dropouts": str(dropouts)}
+             "attenuation": float(attenuation), "dropouts": str(dropouts), "attitude": str(attitude)}
     directions = [[float(c) for c in row] for row in sensor_direction(scenario)]
     config = {"start": start, "directions": directions, **({"block_samples": block} if block > 1 else {})}
     return build_fmu("estimator", output, config, fmi_version=fmi_version,

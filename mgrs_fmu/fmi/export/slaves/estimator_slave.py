@@ -5,12 +5,18 @@ outputs, by either estimator of :func:`estimators.factory.make_estimator` (the f
 - **Parameters** (fixed): ``method`` (``ls`` or ``kf``), ``sample_rate`` [Hz],
   ``output_rate`` [Hz] (kf rows), ``delay`` [s] (readout delay taken off the times),
   ``block_duration`` [s] (kf block, ls batch), ``attenuation`` [dB] (kf output filter),
-  ``dropouts`` ("start:length,…" [s]: the estimates of those times are not published).
+  ``dropouts`` ("start:length,…" [s]: the estimates of those times are not published),
+  ``attitude`` (``off``, ``on`` or ``auto``: the attitude stage, :mod:`estimators.attitude_stage`).
   The layout (K, sensor directions) is the build's.
 - **Inputs** ``z[1]`` … ``z[K]`` [m]; NaN is a missing sample.
 - **Outputs**: ``p_hat.x/y/z`` and ``p_std.x/y/z`` [m], ``spin_frequency`` and
   ``spin_frequency_std`` [Hz], ``estimate_time`` [s] (the time the latest estimate refers
-  to), ``estimates`` (how many so far; 0: none yet).
+  to), ``estimates`` (how many so far; 0: none yet); ``attitude.x/y/z`` and
+  ``attitude_std.x/y/z`` [rad]: the housing's tilt read from the spin harmonics (the
+  rotation vector across the spin axis, housing axes: the rotation about the axis is not
+  in the data, nor in the vector) and the stated standard deviations of its components,
+  with ``attitude_valid`` 1 once the stage reports a tilt (0 and zeros before, or ``off``:
+  an FMU's outputs are finite numbers).
 - The estimator is created at the first step: its first sample is the input held over that
   step, stamped with the step's end time (an engine such as libcosim has passed no output
   at initialisation). Samples go to it ten at a time.
@@ -30,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimators.choices import METHODS
+from estimators.choices import ATTITUDE_MODES, METHODS
 from estimators.dropouts import DropoutSchedule
 from estimators.factory import make_estimator
 from models.validation import choice, positive
@@ -45,7 +51,7 @@ CHUNK = 10  # samples handed to the estimator at once
 class EstimatorSlave(Slave):
     """MGRS estimator: MC position and spin frequency from K sensor outputs (ls or kf)."""
 
-    units = {"m": {"m": 1}, "Hz": {"s": -1}, "s": {"s": 1}, "dB": {}}
+    units = {"m": {"m": 1}, "Hz": {"s": -1}, "s": {"s": 1}, "dB": {}, "rad": {"rad": 1}}
     description = "MGRS estimator: MC position and spin frequency from K sensor outputs (ls or kf)"
 
     def __init__(self, config, resources) -> None:
@@ -59,6 +65,7 @@ class EstimatorSlave(Slave):
         self.block_duration = float(start["block_duration"])
         self.attenuation = float(start["attenuation"])
         self.dropouts = str(start.get("dropouts", ""))
+        self.attitude_mode = str(start.get("attitude", "off"))
         self.z = [0.0] * len(self.sensor_direction)
         self.p_hat = [0.0, 0.0, 0.0]
         self.p_std = [0.0, 0.0, 0.0]
@@ -66,6 +73,9 @@ class EstimatorSlave(Slave):
         self.spin_frequency_std = 0.0
         self.estimate_time = 0.0
         self.estimates = 0
+        self.attitude = [0.0] * 3
+        self.attitude_std = [0.0] * 3
+        self.attitude_valid = 0
         self._schedule = None
         self._estimator = None
         self._buffer: list[list[float]] = []
@@ -82,6 +92,8 @@ class EstimatorSlave(Slave):
         self.declare("attenuation", "Real", *fixed, "kf: stop-band attenuation of the output filter", "dB")
         self.declare("dropouts", "String", *fixed, "estimator dropouts 'start:length,...' [s]: the estimates of "
                      "those times are not published (outputs and estimates held)")
+        self.declare("attitude", "String", *fixed, "attitude stage: off, on, or auto (on when the data show a tilt)",
+                     attribute="attitude_mode")
         n = len(self.sensor_direction)
         if b == 1:
             for k in range(n):
@@ -99,15 +111,26 @@ class EstimatorSlave(Slave):
                                  index=j * n + k, allow_nan=True)
             self.declare("input_samples", "Integer", "input", "discrete",
                          "samples the source of the block has computed (-1: every step brings the next block)")
+        self._declare_outputs()
+
+    def _declare_outputs(self) -> None:
+        """The outputs (module notes)."""
         self.declare_axes("p_hat", "output", "discrete", "estimated MC position", "m")
         self.declare_axes("p_std", "output", "discrete", "stated standard deviation of p_hat", "m")
         self.declare("spin_frequency", "Real", "output", "discrete", "estimated spin frequency", "Hz")
         self.declare("spin_frequency_std", "Real", "output", "discrete", "its stated standard deviation", "Hz")
         self.declare("estimate_time", "Real", "output", "discrete", "time the latest estimate refers to", "s")
         self.declare("estimates", "Integer", "output", "discrete", "number of estimates so far (0: none yet)")
+        self.declare_axes("attitude", "output", "discrete", "housing tilt read from the spin harmonics (rotation "
+                          "vector across the spin axis; 0 until attitude_valid)", "rad")
+        self.declare_axes("attitude_std", "output", "discrete", "stated standard deviation of its components",
+                          "rad")
+        self.declare("attitude_valid", "Integer", "output", "discrete",
+                     "1 once the attitude stage reports a tilt, else 0 (off, or not yet acting)")
 
     def initialise(self) -> None:
         choice("method", self.method, METHODS)
+        choice("attitude", self.attitude_mode, ATTITUDE_MODES)
         positive("sample_rate", self.sample_rate, "Hz")
         self._schedule = DropoutSchedule.parse(self.dropouts)
         if self._block > 1:
@@ -121,7 +144,7 @@ class EstimatorSlave(Slave):
             self.method, self.sample_rate, np.array(self.sensor_direction), delay=self.delay, start_time=start_time,
             block_duration=self.block_duration,
             output_rate=self.output_rate if self.method == "kf" else None,
-            attenuation=self.attenuation if self.method == "kf" else None)
+            attenuation=self.attenuation if self.method == "kf" else None, attitude=self.attitude_mode)
 
     def step(self, time: float, step: float) -> None:
         if self._block > 1:
@@ -157,3 +180,8 @@ class EstimatorSlave(Slave):
             self.spin_frequency_std = float(out.spin_frequency_std[-1])
             self.estimate_time = float(out.time[-1])
             self.estimates += int(out.time.size)
+            tilt = out.extras.get("attitude")
+            if tilt is not None and np.all(np.isfinite(tilt[-1])):
+                self.attitude = [float(v) for v in tilt[-1]]
+                self.attitude_std = [float(v) for v in out.extras["attitude_std"][-1]]
+                self.attitude_valid = 1
