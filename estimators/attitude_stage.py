@@ -42,6 +42,7 @@ calibrated`); :class:`AttitudePath` runs the stage in an estimator's MC path fro
 from __future__ import annotations
 
 import functools
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -49,9 +50,12 @@ import numpy as np
 
 from .fir import Decimator, kaiser_lowpass
 
-__all__ = ["AttitudePath", "AttitudeStage", "BatchAttitude", "TiltGeometry", "attitude_stage", "spin_axis"]
+__all__ = ["AttitudePath", "AttitudeStage", "BatchAttitude", "TiltGeometry", "attitude_stage", "smoothing_taps",
+           "spin_axis"]
 
-_CALIBRATION_BLOCKS = 10  # blocks of phasors before the latitude template is derived
+_CALIBRATION_BLOCKS = 10  # blocks of phasors before the latitude template is derived, at least
+_CALIBRATION_SECONDS = 10.0  # and seconds of them
+_ZONAL_MEMORY = 1000  # rows: the zonal response's exponential memory (100 s of the Kalman filter's rows)
 _WINDOW_BLOCKS = 300  # latest blocks whose phasors the derivation uses
 _RECALIBRATE_EVERY = 3  # template updates between derivations once the window has filled
 _RIDGE = 1e-9  # relative ridge of the per-sample normal equations
@@ -111,14 +115,20 @@ class AttitudeStage:
         Rows learnt before the zonal response is taken off [1].
     step : int
         Samples between the solves of the smoothed fit, linear between [1].
+    min_blocks : int
+        Blocks of phasors before the latitude template is first derived [1].
+    zonal_memory : int
+        Rows of the zonal response's exponential memory [1].
     """
 
     def __init__(self, geometry: TiltGeometry, sensor_direction: np.ndarray, n_harmonics: int, taps: np.ndarray,
-                 zonal_rows: int = _ZONAL_ROWS, step: int = 1) -> None:
+                 zonal_rows: int = _ZONAL_ROWS, step: int = 1, min_blocks: int = _CALIBRATION_BLOCKS,
+                 zonal_memory: int = _ZONAL_MEMORY) -> None:
         self.geometry = geometry
         n2, k = 2 * n_harmonics, sensor_direction.shape[0]
         self.latitude = np.zeros((n2, k))  # Λ^k, as the template (2N, K)
-        self._phasors: deque[np.ndarray] = deque(maxlen=_WINDOW_BLOCKS)  # whitened, of the latest blocks
+        self._min_blocks = max(_CALIBRATION_BLOCKS, int(min_blocks))
+        self._phasors: deque[np.ndarray] = deque(maxlen=max(_WINDOW_BLOCKS, 3 * self._min_blocks))  # whitened
         self._mixing: np.ndarray | None = None  # M and κ of the last derivation (6,)
         self._updates = 0
         self.taps = np.asarray(taps, dtype=float)
@@ -127,12 +137,13 @@ class AttitudeStage:
         self._tail_ab = np.zeros((2 * self.half, 12))  # normal equations of the samples before
         self._pending_u = np.zeros((self.half, k))  # residuals still waiting for their α̂
         self._pending_v = np.zeros((self.half, 3 * k))  # and their gradients
-        self._started = False
+        self._before = self.half  # samples still to come out that precede the record
         self._zonal_gram = np.zeros((2 * k, 2 * k))
         self._zonal_rhs = np.zeros(2 * k)
         self._zonal_rows = 0
         self._residual_map = np.eye(k) - sensor_direction @ np.linalg.pinv(sensor_direction)  # I − S S†
         self._zonal_min = int(zonal_rows)
+        self._zonal_memory = float(zonal_memory)
         self._zonal_updates = 0
         self.zonal = np.zeros(k)  # d^k: each sensor's zonal term per rad of its latitude [m/rad]
         self.information = np.zeros((3, 3))  # mean per-sample A of the last block [1/rad²]
@@ -168,7 +179,7 @@ class AttitudeStage:
         """A block's residual ``u`` (M, K), gradient values (M, 3K) and normal equations
         (M, 12) in; out the residual of the samples whose smoothed α̂ is complete, with the
         rotations' modulation subtracted, and that α̂ (M, 3) on the axes [rad]. The first
-        call returns ``half`` samples fewer."""
+        ``half`` samples out precede the record and are not returned."""
         m, k = u.shape
         h = self.half
         self.information = ab[:, :9].mean(axis=0).reshape(3, 3)
@@ -185,10 +196,9 @@ class AttitudeStage:
         self._pending_u, self._pending_v = uu[m:].copy(), vv[m:].copy()
         ready_u, ready_v = uu[:m], vv[:m]
         out_u = ready_u - np.einsum("tak,ta->tk", ready_v.reshape(m, 3, k), alpha) if self.calibrated else ready_u
-        if not self._started:  # the samples before the record do not exist
-            self._started = True
-            return out_u[h:], alpha[h:]
-        return out_u, alpha
+        drop = min(self._before, m)  # the first h samples out precede the record: they do not exist
+        self._before -= drop
+        return out_u[drop:], alpha[drop:]
 
     def _smoothed(self, stacked: np.ndarray, m: int) -> np.ndarray:
         """α̂ (m, 3) of the smoothed normal equations of ``stacked`` (m + 2h, 12): solved every
@@ -252,13 +262,13 @@ class AttitudeStage:
         longitude part fixes M and κ (variable projection: Λ̂_k eliminated per sensor, the
         rest by least squares, U the observations); Λ^k is then each sensor's rest.
 
-        Nothing is derived while the pair does not stand above the noise: twice the largest
-        eigenvalue white phasors give (M/2 per block and direction, B blocks in D
-        directions: B·M/2·(1 + √(D/B))²)."""
+        Nothing is derived before ``min_blocks`` blocks, nor while the pair does not stand
+        above the noise: twice the largest eigenvalue white phasors give (M/2 per block and
+        direction, B blocks in D directions: B·M/2·(1 + √(D/B))²).""" 
         blocks = len(self._phasors)
         self._updates += 1
-        settled = self.calibrated and self._updates > _WINDOW_BLOCKS // _CALIBRATION_BLOCKS
-        if blocks < _CALIBRATION_BLOCKS or (settled and self._updates % _RECALIBRATE_EVERY):
+        settled = self.calibrated and blocks == self._phasors.maxlen
+        if blocks < self._min_blocks or (settled and self._updates % _RECALIBRATE_EVERY):
             return
         root = np.sqrt(weight)
         c_w = coef_d * root
@@ -300,6 +310,9 @@ class AttitudeStage:
             # Σ_t x_tᵀ R x_t and Σ_t x_tᵀ R z_t for x_t = [diag(δθ_t), I] (d^k δθ^k plus a
             # constant per sensor), in closed form
             sb = b.sum(axis=0)
+            forget = math.exp(-b.shape[0] / self._zonal_memory)  # the first rows' tilt, at a less
+            self._zonal_gram *= forget                             # settled scale, fades
+            self._zonal_rhs *= forget
             self._zonal_gram[:k, :k] += (b.T @ b) * r
             self._zonal_gram[:k, k:] += sb[:, None] * r
             self._zonal_gram[k:, :k] += r * sb[None, :]
@@ -351,15 +364,25 @@ def _convolve_valid(x: np.ndarray, taps: np.ndarray) -> np.ndarray:
 
 
 def attitude_stage(*, coef: np.ndarray, n_harmonics: int, s_pinv: np.ndarray, sensor_direction: np.ndarray,
-                   sample_rate: float, bandwidth: float) -> AttitudeStage:
+                   sample_rate: float, bandwidth: float, block_duration: float) -> AttitudeStage:
     """The stage for a template ``coef`` (2N, K): its spin axis from the first harmonic, its
-    per-sample fit smoothed to ``bandwidth`` [Hz]."""
+    per-sample fit smoothed to ``bandwidth`` [Hz], its latitude template first derived
+    after 10 s of blocks of ``block_duration`` [s] (and at least 10 blocks)."""
     n = n_harmonics
     axis = spin_axis(coef[0], coef[n], s_pinv)
     stop = min(bandwidth * 1.5, 0.5 * sample_rate)
-    taps = np.ones(1) if stop <= bandwidth else kaiser_lowpass(sample_rate, bandwidth, stop, _SMOOTH_ATTENUATION)
     step = max(1, int(sample_rate / (8.0 * stop)))  # 8 solves a period of the stop band's edge
-    return AttitudeStage(TiltGeometry.of(sensor_direction, axis), sensor_direction, n, taps, step=step)
+    return AttitudeStage(TiltGeometry.of(sensor_direction, axis), sensor_direction, n,
+                         smoothing_taps(sample_rate, bandwidth), step=step,
+                         min_blocks=math.ceil(_CALIBRATION_SECONDS / block_duration - 1e-9))
+
+
+def smoothing_taps(sample_rate: float, bandwidth: float) -> np.ndarray:
+    """The low-pass (odd length, unit sum) of the Kalman stage's per-sample fit for a pass
+    band to ``bandwidth`` [Hz] (stop band from 1.5 times it, 40 dB): the stage holds the MC
+    path back by half its length."""
+    stop = min(bandwidth * 1.5, 0.5 * sample_rate)
+    return np.ones(1) if stop <= bandwidth else kaiser_lowpass(sample_rate, bandwidth, stop, _SMOOTH_ATTENUATION)
 
 
 class AttitudePath:
@@ -528,7 +551,7 @@ class BatchAttitude:
         c = coef[1: n + 1] + 1j * coef[n + 1:]  # C_n = (α + iβ) e^{−inΘ}
         if self._sum is None or self._sum.shape != c.shape:
             self.stage = AttitudeStage(TiltGeometry.of(self._directions, spin_axis(coef[1], coef[1 + n], self._s_pinv)),
-                                       self._directions, n, np.ones(1), zonal_rows=10)
+                                       self._directions, n, np.ones(1), zonal_rows=10, zonal_memory=100)
             self._sum, self._count, self._since = np.where(good[None, :], c, 0.0), 1, 0
             return z0, *nan
         template = self._sum / self._count

@@ -345,7 +345,8 @@ class KalmanEstimator(SensorLayout):
             return None
         stage = attitude_stage(coef=self._coef, n_harmonics=self.n_harmonics, s_pinv=self.s_pinv,
                                sensor_direction=self.sensor_direction, sample_rate=self.sample_rate,
-                               bandwidth=cfg.attitude_bandwidth or self.frequency0 + cfg.band_edge)
+                               bandwidth=cfg.attitude_bandwidth or self.frequency0 + cfg.band_edge,
+                               block_duration=self.block_samples / self.sample_rate)
         return AttitudePath(stage, self._taps, self.decimation, acting=cfg.attitude == "on")
 
     def _white_levels(self, blocks: np.ndarray, good: np.ndarray) -> np.ndarray:

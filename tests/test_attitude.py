@@ -261,3 +261,25 @@ def test_the_estimator_fmu_outputs_the_tilt_the_library_gives(tmp_path):
         # the file's covariance: the std's squares across the spin axis, NaN along it (z)
         cov = rows.extras["attitude_covariance"][-1]
         assert np.allclose(np.diagonal(cov)[:2], want[3:5] ** 2, rtol=1e-12) and np.isnan(cov[2, 2])
+
+
+def test_with_blocks_shorter_than_the_smoothing_the_stream_stays_aligned():
+    """The drag-free loop's 0.1 s blocks are shorter than the stage's smoothing (its half
+    length ~0.2 s): the samples that precede the record come out over several blocks and
+    are all dropped, so the MC path stays sample-aligned. 60 s at 30 µrad/√Hz: the MC
+    error's power in 0.05–1 Hz falls below half of "off" on both tilted axes (a stream off
+    by the smoothing's half length leaves ~20× the floor on every axis)."""
+    runs = {}
+    for mode in ("auto", "off"):
+        plant = Plant(_scenario(30e-6, 60.0), seed=4)
+        chunk = plant.step(60000)
+        est = make_estimator("kf", 1000.0, plant.readout.sensor_direction, delay=plant.readout_delay,
+                             block_duration=0.1, attenuation=60.0, attitude=mode)
+        out = Estimates.concatenate([est.step(chunk.z[i: i + 100]) for i in range(0, 60000, 100)],
+                                    est.step(np.zeros((0, 12))))
+        taps = est.output_filter
+        h = (taps.size - 1) // 2
+        index = np.rint((out.time + plant.readout_delay) * 1000.0).astype(int)
+        late = (out.time > 25.0) & (index >= h) & (index < 60000 - h)
+        runs[mode] = _band_power(out.p[late] - _filtered(chunk.p, taps, index[late]))
+    assert np.all(runs["auto"][:2] < 0.5 * runs["off"][:2]), runs

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from estimators.attitude_stage import smoothing_taps
 from estimators.dropouts import DropoutSchedule
 from estimators.factory import estimator_config, make_estimator
 from estimators.kalman import output_filter_taps
@@ -72,8 +73,8 @@ def _estimator_options(cfg: DragFreeConfig) -> tuple[str, dict[str, float]]:
     """The factory's method name and options for the loop's estimator."""
     if cfg.estimator == "kf":
         return "kf", {"block_duration": cfg.block_duration, "output_rate": cfg.output_rate,
-                      "attenuation": cfg.attenuation}
-    return "ls", {"block_duration": cfg.block_duration}
+                      "attenuation": cfg.attenuation, "attitude": cfg.attitude}
+    return "ls", {"block_duration": cfg.block_duration, "attitude": cfg.attitude}
 
 
 def loop_design(cfg: DragFreeConfig):
@@ -84,8 +85,12 @@ def loop_design(cfg: DragFreeConfig):
     _control_chunk(cfg, fs)
     method, options = _estimator_options(cfg)
     if method == "kf":
-        taps = output_filter_taps(fs, estimator_config(method, **options), cfg.scenario.spin.frequency)
+        config = estimator_config(method, **options)
+        taps = output_filter_taps(fs, config, cfg.scenario.spin.frequency)
         latency = 0.5 * (taps.size - 1) / fs + cfg.block_duration
+        if cfg.attitude != "off":  # the stage's smoothing holds the MC path back (designed for it acting)
+            stage = smoothing_taps(fs, cfg.scenario.spin.frequency + config.band_edge)
+            latency += 0.5 * (stage.size - 1) / fs
     else:
         latency = 0.5 * cfg.block_duration
     return latency, design(cfg.spacecraft, control_rate=cfg.control_rate, delay=latency, crossover=cfg.crossover)

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from estimators import METHODS
+from estimators.choices import ATTITUDE_MODES
 from estimators.dropouts import DropoutSchedule
 from models.dragfree_robustness import RobustnessBox, box_from_table
 from models.scenario import Scenario
@@ -48,7 +49,7 @@ from ..io.tomlfiles import named_scenario, read_toml, refuse_unknown
 
 __all__ = ["DragFreeConfig", "load_dragfree"]
 
-_LOOP_KEYS = {"estimator", "crossover", "block_duration", "attenuation", "output_rate", "dropouts", "settle"}
+_LOOP_KEYS = {"estimator", "crossover", "block_duration", "attenuation", "output_rate", "dropouts", "settle", "attitude"}
 
 
 @dataclass
@@ -80,6 +81,10 @@ class DragFreeConfig:
         Time left out of the figures [s] (at most half the run).
     robustness : models.dragfree_robustness.RobustnessBox
         The box ``mgrs dragfree --robustness`` checks the margins over.
+    attitude : str
+        The estimator's attitude stage (:mod:`estimators.attitude_stage`): ``"off"``
+        (default), ``"on"`` or ``"auto"``; the controller is designed for the latency the
+        stage adds when it acts.
     """
 
     scenario: Scenario
@@ -93,10 +98,13 @@ class DragFreeConfig:
     dropouts: DropoutSchedule = field(default_factory=DropoutSchedule)
     settle: float = 200.0
     robustness: RobustnessBox = field(default_factory=RobustnessBox)
+    attitude: str = "off"
 
     def __post_init__(self) -> None:
         if self.estimator not in METHODS:
             raise ValueError(f"loop.estimator: expected one of {', '.join(sorted(METHODS))}, got {self.estimator!r}")
+        if self.attitude not in ATTITUDE_MODES:
+            raise ValueError(f"loop.attitude: expected one of {', '.join(ATTITUDE_MODES)}, got {self.attitude!r}")
         for name in ("crossover", "block_duration", "attenuation", "output_rate", "settle"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):

@@ -115,7 +115,7 @@ def _build_fmus(cfg: DragFreeConfig, directory: Path, block: int) -> None:
     build_plant_fmu(directory / "MgrsPlant.fmu", scenario, block_samples=block)
     build_estimator_fmu(directory / "MgrsEstimator.fmu", scenario, method=_estimator_options(cfg)[0],
                         output_rate=cfg.output_rate, block_duration=cfg.block_duration, attenuation=cfg.attenuation,
-                        dropouts=str(DropoutSchedule(cfg.dropouts)), block_samples=block)
+                        dropouts=str(DropoutSchedule(cfg.dropouts)), block_samples=block, attitude=cfg.attitude)
     # the controller steps on new estimates only: through a dropout it holds its command
     build_controller_fmu(directory / "MgrsController.fmu", loop.to_controller(), hold_without_new_input=True)
 
