@@ -50,18 +50,20 @@ import numpy as np
 
 from .fir import Decimator, kaiser_lowpass
 
-__all__ = ["AttitudePath", "AttitudeStage", "BatchAttitude", "TiltGeometry", "attitude_stage", "smoothing_taps",
+__all__ = ["AttitudePath", "AttitudeStage", "TiltGeometry", "attitude_stage", "ridge_inverse", "smoothing_taps",
            "spin_axis"]
 
 _CALIBRATION_BLOCKS = 10  # blocks of phasors before the latitude template is derived, at least
 _CALIBRATION_SECONDS = 10.0  # and seconds of them
+_RESTART_CHANGE = 0.3  # relative change of the latitude template that restarts the zonal response
 _ZONAL_MEMORY = 1000  # rows: the zonal response's exponential memory (100 s of the Kalman filter's rows)
 _WINDOW_BLOCKS = 300  # latest blocks whose phasors the derivation uses
 _RECALIBRATE_EVERY = 3  # template updates between derivations once the window has filled
 _RIDGE = 1e-9  # relative ridge of the per-sample normal equations
 _ZONAL_ROWS = 100  # rows (10 s of the Kalman filter's) learnt before the zonal response is applied
 _ZONAL_EVERY = 10  # calls between re-solves of the zonal response, once it is applied
-_SMOOTH_ATTENUATION = 40.0  # dB, of the per-sample fit's low-pass
+_SMOOTH_ATTENUATION = 30.0  # dB, of the per-sample fit's low-pass
+_SMOOTH_STOP = 2.5  # its stop band from this times its pass band's edge
 
 
 def spin_axis(first_cos: np.ndarray, first_sin: np.ndarray, s_pinv: np.ndarray) -> np.ndarray:
@@ -119,11 +121,14 @@ class AttitudeStage:
         Blocks of phasors before the latitude template is first derived [1].
     zonal_memory : int
         Rows of the zonal response's exponential memory [1].
+    restart_change : float
+        Relative change of the latitude template between derivations that restarts the
+        zonal response [1] (inf: never).
     """
 
     def __init__(self, geometry: TiltGeometry, sensor_direction: np.ndarray, n_harmonics: int, taps: np.ndarray,
                  zonal_rows: int = _ZONAL_ROWS, step: int = 1, min_blocks: int = _CALIBRATION_BLOCKS,
-                 zonal_memory: int = _ZONAL_MEMORY) -> None:
+                 zonal_memory: int = _ZONAL_MEMORY, restart_change: float = _RESTART_CHANGE) -> None:
         self.geometry = geometry
         n2, k = 2 * n_harmonics, sensor_direction.shape[0]
         self.latitude = np.zeros((n2, k))  # Λ^k, as the template (2N, K)
@@ -144,6 +149,7 @@ class AttitudeStage:
         self._residual_map = np.eye(k) - sensor_direction @ np.linalg.pinv(sensor_direction)  # I − S S†
         self._zonal_min = int(zonal_rows)
         self._zonal_memory = float(zonal_memory)
+        self._restart = float(restart_change)
         self._zonal_updates = 0
         self.zonal = np.zeros(k)  # d^k: each sensor's zonal term per rad of its latitude [m/rad]
         self.information = np.zeros((3, 3))  # mean per-sample A of the last block [1/rad²]
@@ -281,7 +287,12 @@ class AttitudeStage:
         if fit is None:
             return
         self._mixing, latitude = fit
-        self.latitude = latitude / root
+        previous, self.latitude = self.latitude, latitude / root
+        change = np.linalg.norm(self.latitude - previous) / max(float(np.linalg.norm(self.latitude)), 1e-300)
+        if change > self._restart:  # a template far from the last (the first ones, from few blocks):
+            self._zonal_gram[:] = 0.0  # the rows' tilt was not to scale, the zonal response starts anew
+            self._zonal_rhs[:] = 0.0
+            self._zonal_rows = 0
 
     # ------------------------------------------------------------------ zonal response
     def correct_rows(self, z0: np.ndarray, alpha: np.ndarray) -> np.ndarray:
@@ -349,6 +360,12 @@ class AttitudeStage:
         return out
 
 
+def ridge_inverse(information: np.ndarray) -> np.ndarray:
+    """The inverse (3, 3) of a rotation's information (3, 3) with the stage's small relative
+    ridge (the rotations' covariance)."""
+    return np.linalg.solve(information + _RIDGE * np.trace(information) * np.eye(3), np.eye(3))
+
+
 def _solve(ab: np.ndarray) -> np.ndarray:
     """α (M, 3) of per-sample normal equations (M, 12), a small ridge for conditioning."""
     a = ab[:, :9].reshape(-1, 3, 3)
@@ -370,7 +387,7 @@ def attitude_stage(*, coef: np.ndarray, n_harmonics: int, s_pinv: np.ndarray, se
     after 10 s of blocks of ``block_duration`` [s] (and at least 10 blocks)."""
     n = n_harmonics
     axis = spin_axis(coef[0], coef[n], s_pinv)
-    stop = min(bandwidth * 1.5, 0.5 * sample_rate)
+    stop = min(bandwidth * _SMOOTH_STOP, 0.5 * sample_rate)
     step = max(1, int(sample_rate / (8.0 * stop)))  # 8 solves a period of the stop band's edge
     return AttitudeStage(TiltGeometry.of(sensor_direction, axis), sensor_direction, n,
                          smoothing_taps(sample_rate, bandwidth), step=step,
@@ -379,9 +396,9 @@ def attitude_stage(*, coef: np.ndarray, n_harmonics: int, s_pinv: np.ndarray, se
 
 def smoothing_taps(sample_rate: float, bandwidth: float) -> np.ndarray:
     """The low-pass (odd length, unit sum) of the Kalman stage's per-sample fit for a pass
-    band to ``bandwidth`` [Hz] (stop band from 1.5 times it, 40 dB): the stage holds the MC
+    band to ``bandwidth`` [Hz] (stop band from 2.5 times it, 30 dB): the stage holds the MC
     path back by half its length."""
-    stop = min(bandwidth * 1.5, 0.5 * sample_rate)
+    stop = min(bandwidth * _SMOOTH_STOP, 0.5 * sample_rate)
     return np.ones(1) if stop <= bandwidth else kaiser_lowpass(sample_rate, bandwidth, stop, _SMOOTH_ATTENUATION)
 
 
@@ -505,83 +522,6 @@ def _fit_mixing(u: np.ndarray, c_w: np.ndarray, lon: np.ndarray, lat: np.ndarray
         return None
     full, b, _ = parts(fit.x)
     return fit.x, np.einsum("nkj,kj->nk", full, b) / np.einsum("kj,kj->k", b, b)[None, :]
-
-
-class BatchAttitude:
-    """The attitude stage of the batch estimator, batch by batch.
-
-    Each batch's harmonic coefficients (Eq. 22, at the batch's phase reference) are turned
-    to a common spin phase (the rotation that best matches their first harmonic to the
-    template's), the template is their running mean, and the deviations from it are the
-    stage's phasors (:meth:`AttitudeStage.learn_block`). Once the latitude template stands
-    (:attr:`AttitudeStage.calibrated`), the batch's rotation is the weighted least-squares
-    fit of its deviation by the three rotations' gradients, and its zonal response is taken
-    off the batch's z_0 (:meth:`AttitudeStage.correct_rows`). A batch's tilt is the mean over
-    the batch, as its z_0 is; the tilt within a batch (whose lines near the harmonics alias
-    onto the MC band) is not followed.
-
-    Parameters
-    ----------
-    sensor_direction : numpy.ndarray
-        ŝ^k (K, 3) [1].
-    s_pinv : numpy.ndarray
-        S† (3, K).
-    update_batches : int
-        Batches between derivations of the latitude template [1].
-    """
-
-    def __init__(self, sensor_direction: np.ndarray, s_pinv: np.ndarray, update_batches: int = 10) -> None:
-        self._directions = np.asarray(sensor_direction, dtype=float)
-        self._s_pinv = s_pinv
-        self._every = int(update_batches)
-        self.stage: AttitudeStage | None = None
-        self._sum: np.ndarray | None = None  # Σ of the turned coefficients (N, K) complex
-        self._count = 0
-        self._since = 0
-
-    def batch(self, coef: np.ndarray, resid: np.ndarray, good: np.ndarray, batch_samples: int
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """A batch's fit ``coef`` (2N+1, K) (z_0, A_n, B_n), residual variances (K,) [m²]
-        and sensors with data: its z_0 (K,) less the zonal response, its tilt (3,) [rad] in
-        housing axes, that tilt's covariance (3, 3) [rad²] and its components' standard
-        deviations (3,) [rad] (NaN before the stage stands)."""
-        n = (coef.shape[0] - 1) // 2
-        z0 = coef[0].copy()
-        nan = (np.full(3, np.nan), np.full((3, 3), np.nan), np.full(3, np.nan))
-        c = coef[1: n + 1] + 1j * coef[n + 1:]  # C_n = (α + iβ) e^{−inΘ}
-        if self._sum is None or self._sum.shape != c.shape:
-            self.stage = AttitudeStage(TiltGeometry.of(self._directions, spin_axis(coef[1], coef[1 + n], self._s_pinv)),
-                                       self._directions, n, np.ones(1), zonal_rows=10, zonal_memory=100)
-            self._sum, self._count, self._since = np.where(good[None, :], c, 0.0), 1, 0
-            return z0, *nan
-        template = self._sum / self._count
-        w = np.where(good, 1.0 / np.maximum(resid, 1e-300), 0.0)
-        turn = np.angle(np.sum(w * c[0] * np.conj(template[0])))  # −Θ of the batch
-        harmonic = np.arange(1, n + 1)[:, None]
-        aligned = c * np.exp(-1j * harmonic * turn)
-        dev = np.where(good[None, :], aligned - template, 0.0)
-        self._sum += np.where(good[None, :], aligned, template)
-        self._count += 1
-        stage = self.stage
-        real = np.vstack([template.real, template.imag])
-        coef_d = np.vstack([harmonic * real[n:], -harmonic * real[:n]])  # ∂T/∂φ, as estimators._template.derivative
-        weight = np.broadcast_to(w, real.shape)
-        stage.learn_block(0.5 * batch_samples * np.vstack([dev.real, dev.imag]), weight)
-        self._since += 1
-        if self._since >= self._every:
-            stage.update(coef_d, weight, batch_samples)
-            self._since = 0
-        if not stage.calibrated:
-            return z0, *nan
-        g = stage.gradients(coef_d).reshape(2 * n, 3, -1)
-        gw = g * w[None, None, :]
-        info = np.einsum("nak,nbk->ab", gw, g)
-        rhs = np.einsum("nak,nk->a", gw, np.vstack([dev.real, dev.imag]))
-        cov = np.linalg.solve(info + _RIDGE * np.trace(info) * np.eye(3), np.eye(3))
-        alpha = cov @ rhs
-        corrected = stage.correct_rows(np.where(good, z0, np.nan)[None], alpha[None])[0]
-        return (np.where(good, corrected, z0), stage.housing(alpha[None])[0], stage.housing_covariance(cov[:2, :2]),
-                stage.housing_std(cov[:2, :2]))
 
 
 @functools.lru_cache(maxsize=8)

@@ -96,7 +96,7 @@ from ._batch_steps import (
 from ._inputs import check_block, check_samples
 from ._robust import screen_blocks
 from ._threads import one_blas_thread
-from .attitude_stage import BatchAttitude
+from .batch_attitude import BatchAttitude
 from .base import Estimates, SensorLayout
 from .choices import ATTITUDE_MODES
 from .equations import first_harmonic_phase, harmonic_design
@@ -137,7 +137,7 @@ class BatchLSConfig:
         Memory of the in-band noise scale of Cov p̂ and of the stated σ of f̂ (see the
         module notes) [s].
     attitude : str
-        The attitude stage (:class:`estimators.attitude_stage.BatchAttitude`): ``"off"``,
+        The attitude stage (:class:`estimators.batch_attitude.BatchAttitude`): ``"off"``,
         or ``"on"``/``"auto"`` (both act once the tilt's signature stands above the noise,
         the estimates those of ``"off"`` until then and without a tilt).
 

@@ -283,3 +283,30 @@ def test_with_blocks_shorter_than_the_smoothing_the_stream_stays_aligned():
         late = (out.time > 25.0) & (index >= h) & (index < 60000 - h)
         runs[mode] = _band_power(out.p[late] - _filtered(chunk.p, taps, index[late]))
     assert np.all(runs["auto"][:2] < 0.5 * runs["off"][:2]), runs
+
+
+def test_the_drag_free_loop_at_ten_times_the_attitude_bound_with_the_stage():
+    """scenarios/dragfree_attitude.toml (300 µrad/√Hz jitter, loop.attitude = "auto"), 300 s
+    with 150 s left out (the stage learns the zonal response over its first ~100 s): the stage takes the systematic out of the loop's p̂ − p on the two
+    tilted axes to below half of the same loop without it (measured over 2000 s: 7.8 / 9.1
+    pm RMS against 56 / 71), the design counts the stage's latency, and a bad mode is
+    refused by its key."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from mgrs_fmu.runs.loop import loop_design, run_dragfree
+    from mgrs_fmu.runs.loop_config import load_dragfree
+
+    cfg = replace(load_dragfree(Path(__file__).resolve().parents[1] / "scenarios" / "dragfree_attitude.toml"),
+                  duration=300.0, settle=150.0)
+    assert cfg.attitude == "auto"
+    off = replace(cfg, attitude="off")
+    from estimators.attitude_stage import smoothing_taps
+
+    taps = smoothing_taps(1000.0, cfg.scenario.spin.frequency + 1.0)  # the Kalman band edge, 1 Hz
+    assert loop_design(cfg)[0] == pytest.approx(loop_design(off)[0] + 0.5 * (taps.size - 1) / 1000.0, abs=1e-12)
+    on_error = np.array(run_dragfree(cfg)["measurement_error_rms_m"])
+    off_error = np.array(run_dragfree(off)["measurement_error_rms_m"])
+    assert np.all(on_error[:2] < 0.5 * off_error[:2]), (on_error, off_error)
+    with pytest.raises(ValueError, match="loop.attitude"):
+        replace(cfg, attitude="sometimes")
