@@ -11,13 +11,14 @@ sidebands are there, and gives f_p:
 2. the residual's periodogram (Hann window, zero-padded ×4), divided by its running median
    (the local noise: coloured noise and the anti-alias roll-off are normalised away), is
    summed over the sensors and over the candidate sideband frequencies f, n f_s ± f
-   (n = 1 … N below Nyquist), for every candidate f on the grid (0, f_s/2): S(f); where
-   the harmonics' own skirts (offsets 2/T … 4/T, below the grid) have at least the best
-   candidate's excess, S is the tail of a continuum (the sidebands of attitude jitter fall
-   away from every harmonic), not a polhode's line, and that excess is taken off S;
+   (n = 1 … N below Nyquist), for every candidate f on the grid (0, f_s/2): S(f);
 3. without a polhode, S(f) is a sum of ``count`` unit-mean exponentials (Gamma(count));
    the polhode is detected when the chance that noise alone reaches max S anywhere on the
-   grid is below ``false_alarm``;
+   grid is below ``false_alarm`` and its sidebands are lines: fitted at the best candidate
+   on each half of the stretch, their amplitudes agree (coherence of the two halves'
+   coefficients over all lines and sensors at least ``_COHERENCE``). Attitude jitter, which
+   spreads every harmonic over the jitter's band, raises S too, but as a continuum whose
+   amplitudes at any f change from one half to the other;
 4. f_p is refined with the spin frequency by Gauss–Newton on the joint fit of the spin
    harmonics and the sidebands j = ±1, ±2 (all n), whose coefficients start the template.
 
@@ -43,6 +44,7 @@ __all__ = ["PolhodeSearch", "aliased_harmonics", "distinct_lines", "line_priorit
 _TWO_PI = 2.0 * math.pi
 _PAD = 4  # zero-padding of the periodogram
 _MEDIAN_HZ = 1.0  # half-width of the running median (local noise) [Hz]
+_COHERENCE = 0.8  # of the sidebands' amplitudes between the stretch's halves, for a polhode [1]
 
 
 @dataclass(frozen=True)
@@ -152,17 +154,6 @@ def _statistic(resid: np.ndarray, fs: float, f_s: float, n: int) -> tuple[np.nda
     top = 0.5 * fs - 2.0 / duration
     grid = np.arange(math.ceil(lo / df), math.floor(hi / df) + 1) * df
     stat, count = _summed(norm, grid, f_s, n, top, df, k)
-    # The harmonics' own skirts, offsets 2/T … 4/T: a polhode's line stands above them at
-    # f_p; a continuum that falls away from the harmonics (the sidebands of attitude
-    # jitter, which spread every harmonic over the jitter's band) is highest there. Where
-    # the skirts' excess reaches the best candidate's, S is a continuum's tail, and that
-    # excess is taken off every candidate.
-    near = np.arange(math.ceil(2.0 / duration / df), math.ceil(lo / df)) * df
-    if near.size and grid.size:
-        s_near, c_near = _summed(norm, near, f_s, n, top, df, k)
-        excess = float(np.median(s_near - c_near))
-        if excess >= float(np.max(stat - count)):
-            stat = stat - excess
     return grid, stat, count
 
 
@@ -245,7 +236,7 @@ def search_polhode(z: np.ndarray, fs: float, *, false_alarm: float = 1e-6, sideb
         raise ValueError(f"polhode acquisition: {duration:g} s of data leave no candidate polhode frequency "
                          f"below f_s/2 = {0.5 * f_s:g} Hz; expected at least {16.0 / f_s:g} s")
     best, f_p, p_any = _best_candidate(grid, stat, count, duration)
-    detected = bool(p_any < false_alarm)
+    detected = bool(p_any < false_alarm) and _coherent(zg, fs, f_s, f_p, n, main)
     found = {"detected": detected, "statistic": float(stat[best]), "count": int(count[best]),
              "false_alarm_probability": p_any}
     if not (refine or (refine is None and detected)):
@@ -265,6 +256,27 @@ def search_polhode(z: np.ndarray, fs: float, *, false_alarm: float = 1e-6, sideb
     return PolhodeSearch(spin_frequency=float(f_s), spin_frequency_std=float(f_s_std), polhode_frequency=float(f_p),
                          polhode_frequency_std=float(f_p_std), lines=lines, coefficients=c, noise_variance=noise,
                          **found)
+
+
+def _coherent(zg: np.ndarray, fs: float, f_s: float, f_p: float, n: int, main: np.ndarray) -> bool:
+    """Whether the sidebands j = ±1 at ``f_p`` are lines (step 3): their coefficients, fitted
+    with the spin harmonics ``main`` and a cubic on each half of ``zg`` (M, K) on one time
+    origin, agree to a coherence |Σ c₁ c₂*| / √(Σ|c₁|² Σ|c₂|²) of at least ``_COHERENCE``."""
+    m = zg.shape[0]
+    half = m // 2
+    t = (np.arange(m) - 0.5 * (m - 1)) / fs
+    side = np.array([(nn, jj) for nn in range(n + 1) for jj in (-1, 1) if nn or jj > 0], dtype=int)
+    lines = distinct_lines(np.vstack([main, side]), f_s, f_p, fs, half / fs)
+    sidebands = lines[:, 1] != 0
+    parts = []
+    for rows in (slice(0, half), slice(half, 2 * half)):
+        x = _line_design(t[rows], lines, f_s, f_p)
+        coef, *_ = np.linalg.lstsq(x, zg[rows], rcond=None)
+        nl = lines.shape[0]
+        parts.append((coef[4: 4 + nl] + 1j * coef[4 + nl:])[sidebands])
+    a, b = parts
+    den = math.sqrt(float(np.sum(np.abs(a) ** 2) * np.sum(np.abs(b) ** 2)))
+    return den > 0 and abs(complex(np.sum(a * np.conj(b)))) / den >= _COHERENCE
 
 
 def _spin_fit(zg: np.ndarray, fs: float, block_duration: float

@@ -206,14 +206,17 @@ def test_compare_scores_the_spin_against_the_bound_with_the_rotation_and_writes_
 
 @pytest.mark.parametrize("jitter", [30e-6, 300e-6])
 def test_attitude_jitter_does_not_switch_the_polhode_stage_on(jitter):
-    """Jitter spreads every harmonic over its band; the polhode search sees the tail of
-    that continuum as its best candidate (at 1.6 Hz, false-alarm probability 3e-14 at
-    30 µrad/√Hz and 5e-159 at 300 before the skirts were compared) and now finds none."""
+    """Jitter spreads every harmonic over its band, and the polhode search's statistic S(f)
+    finds the continuum's tail far above noise (false-alarm probabilities down to 1e-137 on
+    these seeds); its sidebands are no lines: fitted on each half of the 4 s their
+    amplitudes agree to a coherence of 0.16–0.72 (a polhode's 0.997), under the 0.8 asked.
+    Ten seeds at each level, none detected."""
     from estimators._polhode_search import search_polhode
 
-    plant = Plant(_scenario(jitter, 4.0), seed=1)
-    found = search_polhode(plant.step(4000).z, 1000.0, refine=None)
-    assert not found.detected, found.false_alarm_probability
+    for seed in range(101, 111):
+        plant = Plant(_scenario(jitter, 4.0), seed=seed)
+        found = search_polhode(plant.step(4000).z, 1000.0, refine=None)
+        assert not found.detected, (seed, found.false_alarm_probability)
 
 
 def test_the_estimator_fmu_outputs_the_tilt_the_library_gives(tmp_path):
