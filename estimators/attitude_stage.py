@@ -55,6 +55,7 @@ __all__ = ["AttitudePath", "AttitudeStage", "TiltGeometry", "attitude_stage", "r
 
 _CALIBRATION_BLOCKS = 10  # blocks of phasors before the latitude template is derived, at least
 _CALIBRATION_SECONDS = 10.0  # and seconds of them
+_SIGNATURE_MISFIT = 5.0  # largest misfit of the longitude condition, relative to the longitude part
 _RESTART_CHANGE = 0.3  # relative change of the latitude template that restarts the zonal response
 _ZONAL_MEMORY = 1000  # rows: the zonal response's exponential memory (100 s of the Kalman filter's rows)
 _WINDOW_BLOCKS = 300  # latest blocks whose phasors the derivation uses
@@ -268,8 +269,10 @@ class AttitudeStage:
         longitude part fixes M and κ (variable projection: Λ̂_k eliminated per sensor, the
         rest by least squares, U the observations); Λ^k is then each sensor's rest.
 
-        Nothing is derived before ``min_blocks`` blocks, nor while the pair does not stand
-        above the noise: twice the largest eigenvalue white phasors give (M/2 per block and
+        Nothing is derived before ``min_blocks`` blocks, nor from a pair whose longitude
+        condition does not fit (a misfit over 5 times the longitude part it fixes: a tilt's
+        signature fits to 0.1–2, other structure of the phasors, such as a template still
+        settling, 12–240), nor while the pair does not stand above the noise: twice the largest eigenvalue white phasors give (M/2 per block and
         direction, B blocks in D directions: B·M/2·(1 + √(D/B))²).""" 
         blocks = len(self._phasors)
         self._updates += 1
@@ -520,7 +523,10 @@ def _fit_mixing(u: np.ndarray, c_w: np.ndarray, lon: np.ndarray, lat: np.ndarray
     fit = least_squares(residual, np.concatenate([m0.ravel(), -sol[4:] @ m0]), method="lm")
     if not fit.success or not np.all(np.isfinite(fit.x)):
         return None
-    full, b, _ = parts(fit.x)
+    full, b, across = parts(fit.x)
+    known = np.einsum("nk,kj->nk", c_w, (lon @ fit.x[:4].reshape(2, 2) + fit.x[4:][None, :]) * across)
+    if np.linalg.norm(residual(fit.x)) > _SIGNATURE_MISFIT * np.linalg.norm(known):
+        return None  # the pair is not a tilt's signature (its longitude part does not fit)
     return fit.x, np.einsum("nkj,kj->nk", full, b) / np.einsum("kj,kj->k", b, b)[None, :]
 
 

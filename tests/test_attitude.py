@@ -70,7 +70,7 @@ def _run(plant: Plant, attitude: str, seconds: float, method: str = "kf"):
     chunk = plant.step(int(seconds * plant.scenario.sensors.sample_rate))
     est = make_estimator(method, plant.scenario.sensors.sample_rate, plant.readout.sensor_direction,
                          delay=plant.readout_delay, attitude=attitude)
-    out = Estimates.concatenate([est.step(chunk.z), est.finish()], est.step(np.zeros((0, 12))))
+    out = Estimates.concatenate([est.step(chunk.z), est.finish()], est.step(np.zeros((0, chunk.z.shape[1]))))
     return out, chunk, est
 
 
@@ -313,3 +313,19 @@ def test_the_drag_free_loop_at_ten_times_the_attitude_bound_with_the_stage():
     assert np.all(on_error[:2] < 0.5 * off_error[:2]), (on_error, off_error)
     with pytest.raises(ValueError, match="loop.attitude"):
         replace(cfg, attitude="sometimes")
+
+
+@pytest.mark.parametrize("method", ["kf", "ls"])
+def test_phasor_structure_that_is_no_tilt_does_not_switch_the_stage_on(method):
+    """scenarios/sweep_sensors.toml cut to l_max = 200, six sensors, no jitter, 80 s: the
+    phasors' leading pair stands above the noise (a template still settling), but its
+    longitude condition misfits by 12–100 times the longitude part (a tilt's: 0.1–2), so
+    "auto" stays "off", bit for bit."""
+    sc = load_scenario("scenarios/sweep_sensors.toml").replace("testmass", l_max=200).replace("sensors", count=6)
+    runs = {}
+    for mode in ("off", "auto"):
+        plant = Plant(sc, seed=sc.simulation.seed)
+        runs[mode], _, _ = _run(plant, mode, 80.0, method)
+    for name in ("p", "p_covariance", "spin_frequency"):
+        assert np.array_equal(getattr(runs["off"], name), getattr(runs["auto"], name)), name
+    assert np.all(np.isnan(runs["auto"].extras["attitude"]))
