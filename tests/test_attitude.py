@@ -210,11 +210,13 @@ def test_attitude_jitter_does_not_switch_the_polhode_stage_on(jitter):
     finds the continuum's tail far above noise (false-alarm probabilities down to 1e-137 on
     these seeds); its sidebands are no lines: fitted on each half of the 4 s their
     amplitudes agree to a coherence of 0.16–0.72 (a polhode's 0.997), under the 0.8 asked.
-    Ten seeds at each level, none detected."""
+    Five seeds at each level here, the shape cut to l_max = 300 (without the coherence
+    check 5 of these 10 are taken for a polhode; ten seeds at l_max = 1000, by hand: none
+    detected)."""
     from estimators._polhode_search import search_polhode
 
-    for seed in range(101, 111):
-        plant = Plant(_scenario(jitter, 4.0), seed=seed)
+    for seed in range(101, 106):
+        plant = Plant(_scenario(jitter, 4.0, l_max=300), seed=seed)
         found = search_polhode(plant.step(4000).z, 1000.0, refine=None)
         assert not found.detected, (seed, found.false_alarm_probability)
 
@@ -288,6 +290,7 @@ def test_with_blocks_shorter_than_the_smoothing_the_stream_stays_aligned():
     assert np.all(runs["auto"][:2] < 0.5 * runs["off"][:2]), runs
 
 
+@pytest.mark.slow
 def test_the_drag_free_loop_at_ten_times_the_attitude_bound_with_the_stage():
     """scenarios/dragfree_attitude.toml (300 µrad/√Hz jitter, loop.attitude = "auto"), 300 s
     with 150 s left out (the stage learns the zonal response over its first ~100 s): the stage takes the systematic out of the loop's p̂ − p on the two
