@@ -243,17 +243,8 @@ class AttitudeStage:
         """The covariance (3, 3) [rad²] of a row's tilt through the output filter ``taps``
         (Σh² times the per-sample covariance of the last block), NaN along the spin axis,
         and the standard deviations (3,) [rad] of the reported vector's components."""
-        a = self.information
-        cov = np.linalg.solve(a + _RIDGE * np.trace(a) * np.eye(3), np.eye(3))[:2, :2] * float(np.sum(taps**2))
+        cov = ridge_inverse(self.information)[:2, :2] * float(np.sum(taps**2))
         return self.housing_covariance(cov), self.housing_std(cov)
-
-    def block_tilt(self, ab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The block's mean rotation (3,) [rad] and its covariance (3, 3) [rad²] from the sum
-        of its per-sample normal equations."""
-        total = ab.sum(axis=0)
-        a = total[:9].reshape(3, 3)
-        cov = np.linalg.solve(a + _RIDGE * np.trace(a) * np.eye(3), np.eye(3))
-        return cov @ total[9:], cov
 
     def learn_block(self, rho: np.ndarray, weight: np.ndarray) -> None:
         """Keep a block's phase-corrected residual phasors ``rho`` (2N, K), whitened by the
@@ -272,8 +263,9 @@ class AttitudeStage:
         Nothing is derived before ``min_blocks`` blocks, nor from a pair whose longitude
         condition does not fit (a misfit over 5 times the longitude part it fixes: a tilt's
         signature fits to 0.1–2, other structure of the phasors, such as a template still
-        settling, 12–240), nor while the pair does not stand above the noise: twice the largest eigenvalue white phasors give (M/2 per block and
-        direction, B blocks in D directions: B·M/2·(1 + √(D/B))²).""" 
+        settling, 12–240), nor while the pair does not stand above the noise: twice the
+        largest eigenvalue white phasors give (M/2 per block and direction, B blocks in D
+        directions: B·M/2·(1 + √(D/B))²)."""
         blocks = len(self._phasors)
         self._updates += 1
         settled = self.calibrated and blocks == self._phasors.maxlen

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from ._template import derivative
 from .attitude_stage import AttitudeStage, TiltGeometry, ridge_inverse, spin_axis
 
 __all__ = ["BatchAttitude"]
@@ -70,7 +71,7 @@ class BatchAttitude:
         self._count += 1
         stage = self.stage
         real = np.vstack([template.real, template.imag])
-        coef_d = np.vstack([harmonic * real[n:], -harmonic * real[:n]])  # ∂T/∂φ, as estimators._template.derivative
+        coef_d = derivative(real, harmonic[:, 0].astype(float))  # ∂T/∂φ
         weight = np.broadcast_to(w, real.shape)
         stage.learn_block(0.5 * batch_samples * np.vstack([dev.real, dev.imag]), weight)
         self._since += 1

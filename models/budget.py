@@ -115,12 +115,13 @@ class Contribution:
         return float(np.max(self.asd)) if self.asd.size else 0.0
 
 
-def error_budget(scenario, inputs: BudgetInputs | None = None,
-                 frequencies: np.ndarray | None = None) -> tuple[np.ndarray, list[Contribution]]:
+def error_budget(scenario, inputs: BudgetInputs | None = None, frequencies: np.ndarray | None = None, *,
+                 after: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, list[Contribution]]:
     """The budget of ``scenario`` (a :class:`models.scenario.Scenario`: its shape
     realisation, layout, spin axis, sensor noise) over ``frequencies`` (default 40
     log-spaced points over the science band): the frequencies and the contributions,
-    the total last."""
+    the total last. ``after``: :func:`attitude_after_stage` of the scenario, when the
+    caller has it (it runs the plant's line table)."""
     from .plant import build_shape, sensor_direction
 
     inp = inputs or BudgetInputs()
@@ -154,7 +155,7 @@ def error_budget(scenario, inputs: BudgetInputs | None = None,
     thermal = inp.expansion_coefficient * tm.radius**2 * inp.gradient_asd
     out.append(Contribution("temperature gradient", "change of A_10 = α G R²/c_10, read as p along the spin axis",
                             np.full((f.size, 3), thermal) * np.abs(e)[None, :]))
-    residual, tilt_noise = attitude_after_stage(scenario)
+    residual, tilt_noise = attitude_after_stage(scenario) if after is None else after
     after = np.sqrt((att[:, None] * np.sqrt(np.sum(residual**2, axis=1))[None, :]) ** 2 + tilt_noise[None, :] ** 2)
     out.append(Contribution(AFTER_STAGE, "what the attitude stage leaves: the MC offset along the spin axis "
                             "(its response an MC shift) and the tilt's noise at its bound", after))
@@ -199,11 +200,12 @@ def attitude_after_stage(scenario) -> tuple[np.ndarray, np.ndarray]:
     return residual, noise
 
 
-def attitude_limits(scenario, excess: float = 0.1) -> dict[str, float]:
+def attitude_limits(scenario, excess: float = 0.1, *,
+                    after: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, float]:
     """The attitude ASD (white, per axis) [rad/√Hz] that keeps the MC error within
     ``excess`` of the sensor floor on every axis, without the attitude stage and with it
-    (its residual and the tilt's noise, :func:`attitude_after_stage`); inf when nothing
-    limits it."""
+    (its residual and the tilt's noise, :func:`attitude_after_stage`, or ``after`` when
+    the caller has it); inf when nothing limits it."""
     from .plant import build_shape, sensor_direction
 
     s = sensor_direction(scenario)
@@ -211,7 +213,7 @@ def attitude_limits(scenario, excess: float = 0.1) -> dict[str, float]:
     floor = scenario.sensors.noise_asd * np.sqrt(np.sum(pseudo_inverse(s) ** 2, axis=1))
     room = ((1.0 + excess) ** 2 - 1.0) * floor**2  # (3,) power the attitude may add
     full = pseudo_inverse(s) @ attitude_coupling(build_shape(scenario), s, e / np.linalg.norm(e))
-    residual, noise = attitude_after_stage(scenario)
+    residual, noise = attitude_after_stage(scenario) if after is None else after
 
     def limit(transfer: np.ndarray, fixed: np.ndarray) -> float:
         gain = np.sqrt(np.sum(transfer**2, axis=1))

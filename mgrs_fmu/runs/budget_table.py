@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from models.budget import BudgetInputs, attitude_limits, budget_requirements, error_budget
+from models.budget import BudgetInputs, attitude_after_stage, attitude_limits, budget_requirements, error_budget
 from models.scenario import Scenario
 from models.scenario_toml import load_scenario
 
@@ -52,7 +52,8 @@ def load_budget(path: str | Path) -> tuple[Scenario, BudgetInputs]:
 def run_budget(scenario: Scenario, inputs: BudgetInputs, *, output: str | Path | None = None) -> dict[str, Any]:
     """The budget as a summary (per contribution: the largest ASD in the band per axis
     [m/√Hz] and its description); with ``output``, write ``error_budget.png``."""
-    f, contributions = error_budget(scenario, inputs)
+    after = attitude_after_stage(scenario)  # the plant's line table, once for both uses
+    f, contributions = error_budget(scenario, inputs, after=after)
     lines = budget_requirements()
     total = contributions[-1]
     summary: dict[str, Any] = {
@@ -65,7 +66,7 @@ def run_budget(scenario: Scenario, inputs: BudgetInputs, *, output: str | Path |
         "total_max_m_rthz": total.band_max(),
         "meets_requirement": bool(total.band_max() <= lines["science requirement"]),
         "within_optical_path_budget": bool(total.band_max() <= lines["optical-path budget"]),
-        "attitude_within_10pct_of_floor": attitude_limits(scenario),
+        "attitude_within_10pct_of_floor": attitude_limits(scenario, after=after),
     }
     if output is not None:
         out_dir = Path(output)
